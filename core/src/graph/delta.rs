@@ -1,0 +1,84 @@
+use std::collections::HashSet;
+
+use serde::{Deserialize, Serialize};
+
+use super::{Edge, Feature, GraphError, Node, NodeId, RobotName};
+
+/// Names the codec that made a delta's codes: its id and the fingerprint of
+/// its weights, so a code is never decoded by a different codec.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct CodecTag {
+    /// The codec's id, e.g. `minilm-indoor-k3`.
+    pub id: String,
+    /// Checksum of the codec's weights ([`crate::codec::FeatureCodec::fingerprint`]).
+    pub fingerprint: u32,
+}
+
+/// One robot's change to its COGraph since its previous delta.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GraphDelta {
+    /// The robot that sends it.
+    pub robot: RobotName,
+    /// 1, 2, 3, ... per robot.
+    pub seq: u64,
+    /// The codec of the codes among `nodes`; required when any node is coded.
+    pub codec: Option<CodecTag>,
+    /// Yaw (radians) of the robot's local x-axis against the team's reference
+    /// direction, when the robot has a compass.
+    pub heading: Option<f32>,
+    /// Nodes added or updated.
+    pub nodes: Vec<Node>,
+    /// Ids of nodes removed.
+    pub removed_nodes: Vec<NodeId>,
+    /// Edges added.
+    pub added_edges: Vec<Edge>,
+    /// Edges removed.
+    pub removed_edges: Vec<Edge>,
+}
+
+impl GraphDelta {
+    /// An empty delta.
+    pub fn new(robot: RobotName, seq: u64) -> Self {
+        Self {
+            robot,
+            seq,
+            codec: None,
+            heading: None,
+            nodes: Vec::new(),
+            removed_nodes: Vec::new(),
+            added_edges: Vec::new(),
+            removed_edges: Vec::new(),
+        }
+    }
+
+    /// Checks what needs no graph state: every node (see [`Node::validate`]),
+    /// unique node ids, a finite heading, a codec named when any node is
+    /// coded, and codes of `code_len` components when given.
+    pub fn validate(&self, dim: Option<usize>, code_len: Option<usize>) -> Result<(), GraphError> {
+        if self.heading.is_some_and(|h| !h.is_finite()) {
+            return Err(GraphError::HeadingNotFinite);
+        }
+        let mut seen = HashSet::with_capacity(self.nodes.len());
+        for node in &self.nodes {
+            if !seen.insert(node.id) {
+                return Err(GraphError::DuplicateNode(node.id));
+            }
+            node.validate(dim)?;
+            if let Feature::Code(c) = &node.feature {
+                if self.codec.is_none() {
+                    return Err(GraphError::MissingCodec(node.id));
+                }
+                if let Some(k) = code_len
+                    && c.len() != k
+                {
+                    return Err(GraphError::CodeLength {
+                        node: node.id,
+                        expected: k,
+                        got: c.len(),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,92 @@
+use super::NodeId;
+
+/// Why a graph value or a delta is not acceptable. Each variant names the
+/// offending field so that callers can report it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GraphError {
+    /// Robot names are 1 to 64 of `[A-Za-z0-9_-]`.
+    #[error("robot: name {0:?} is not 1 to 64 of [A-Za-z0-9_-]")]
+    BadRobotName(String),
+    /// Seq must be the robot's last seq + 1.
+    #[error("seq: expected {expected}, got {got}")]
+    BadSeq {
+        /// The seq the graph expects next.
+        expected: u64,
+        /// The seq the delta carries.
+        got: u64,
+    },
+    /// A number is NaN or infinite.
+    #[error("nodes[{node}].{field}: NaN or infinite number")]
+    NotFinite {
+        /// The node id.
+        node: NodeId,
+        /// The field name.
+        field: &'static str,
+    },
+    /// The heading is NaN or infinite.
+    #[error("heading: NaN or infinite")]
+    HeadingNotFinite,
+    /// A box size is negative.
+    #[error("nodes[{0}].size: negative")]
+    NegativeSize(NodeId),
+    /// A label is longer than 128 bytes.
+    #[error("nodes[{node}].label: {len} bytes, more than 128")]
+    LabelTooLong {
+        /// The node id.
+        node: NodeId,
+        /// The label's length in bytes.
+        len: usize,
+    },
+    /// A dense feature has the wrong dimension.
+    #[error("nodes[{node}].feature: dimension {got}, expected {expected}")]
+    FeatureDimension {
+        /// The node id.
+        node: NodeId,
+        /// The dimension the team uses.
+        expected: usize,
+        /// The dimension sent.
+        got: usize,
+    },
+    /// A dense feature is all zeros, so it has no direction.
+    #[error("nodes[{0}].feature: zero norm")]
+    ZeroFeature(NodeId),
+    /// A code has the wrong number of components.
+    #[error("nodes[{node}].code: {got} components, the codec makes {expected}")]
+    CodeLength {
+        /// The node id.
+        node: NodeId,
+        /// Components the codec makes.
+        expected: usize,
+        /// Components sent.
+        got: usize,
+    },
+    /// A JSON node must carry exactly one of `feature` and `code`.
+    #[error("nodes[{0}]: needs exactly one of feature and code")]
+    FeatureOrCode(NodeId),
+    /// A node carries a code but the delta names no codec.
+    #[error("codec: node {0} carries a code but the delta names no codec")]
+    MissingCodec(NodeId),
+    /// A node id appears twice among a delta's nodes.
+    #[error("nodes: id {0} appears more than once")]
+    DuplicateNode(NodeId),
+    /// An edge joins a node to itself.
+    #[error("edges: edge joins node {0} to itself")]
+    SelfLoop(NodeId),
+    /// An edge names a node the robot does not have after the delta.
+    #[error("edges: edge ({0}, {1}) names a node the robot does not have")]
+    EdgeToUnknownNode(NodeId, NodeId),
+    /// A removal names a node the robot does not have.
+    #[error("removed_nodes: node {0} is unknown")]
+    RemoveUnknownNode(NodeId),
+    /// A removal names an edge the robot does not have.
+    #[error("removed_edges: edge ({0}, {1}) is unknown")]
+    RemoveUnknownEdge(NodeId, NodeId),
+    /// A delta for one robot was applied to another robot's graph.
+    #[error("robot: delta is for {delta}, graph is {graph}")]
+    WrongRobot {
+        /// The graph's robot.
+        graph: String,
+        /// The delta's robot.
+        delta: String,
+    },
+}

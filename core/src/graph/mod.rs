@@ -1,0 +1,16 @@
+//! The COGraph model: one robot's object nodes and adjacency edges, and the
+//! deltas by which it grows.
+
+mod cograph;
+mod delta;
+mod edge;
+mod error;
+mod node;
+mod robot;
+
+pub use cograph::CoGraph;
+pub use delta::{CodecTag, GraphDelta};
+pub use edge::Edge;
+pub use error::GraphError;
+pub use node::{Feature, MAX_LABEL_BYTES, Node, NodeId};
+pub use robot::RobotName;

@@ -1,0 +1,67 @@
+//! Small dense-vector operations shared by the codec, validation and retrieval.
+
+/// Dot product of two equal-length slices.
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Euclidean norm.
+pub fn norm(a: &[f32]) -> f32 {
+    dot(a, a).sqrt()
+}
+
+/// Scales `a` to unit norm in place; a zero vector stays zero.
+pub fn normalize(a: &mut [f32]) {
+    let n = norm(a);
+    if n > 0.0 {
+        a.iter_mut().for_each(|x| *x /= n);
+    }
+}
+
+/// Cosine similarity; 0 when either vector is zero.
+pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
+    let d = norm(a) * norm(b);
+    if d > 0.0 { dot(a, b) / d } else { 0.0 }
+}
+
+/// Indices of the `k` largest scores, best first (ties broken by index).
+pub fn top_k(scores: &[f32], k: usize) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..scores.len()).collect();
+    idx.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
+    idx.truncate(k);
+    idx
+}
+
+/// 1-based rank of entry `target` among `scores` (1 = best); ties count against it.
+pub fn rank_of(scores: &[f32], target: usize) -> usize {
+    let s = scores[target];
+    1 + scores
+        .iter()
+        .enumerate()
+        .filter(|&(i, &x)| i != target && x >= s)
+        .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rank_and_top_k_agree() {
+        let s = [0.1, 0.9, 0.5, 0.7];
+        assert_eq!(top_k(&s, 2), vec![1, 3]);
+        assert_eq!(rank_of(&s, 1), 1);
+        assert_eq!(rank_of(&s, 2), 3);
+        assert_eq!(rank_of(&s, 0), 4);
+    }
+
+    #[test]
+    fn normalize_gives_unit_norm_and_keeps_zero() {
+        let mut a = [3.0, 4.0];
+        normalize(&mut a);
+        assert!((norm(&a) - 1.0).abs() < 1e-6);
+        let mut z = [0.0, 0.0];
+        normalize(&mut z);
+        assert_eq!(z, [0.0, 0.0]);
+    }
+}
