@@ -1,0 +1,21 @@
+//! The wire format: a [`GraphDelta`](crate::graph::GraphDelta) as the
+//! protobuf `cograph.v1.GraphDelta`, with nodes stored column-wise and
+//! quantized.
+//!
+//! Per node: id (delta-coded varint, usually 1 byte), centre in whole
+//! centimetres (zigzag varints, 2 bytes each within ±81.9 m), box size in
+//! units of 2 cm (1 byte each up to 2.54 m), label index (1 to 2 bytes), and
+//! the code (k bytes) or, for raw nodes, D int8 bytes plus a 4-byte scale.
+//! Rounding bounds the error at 0.5 cm for positions and 1 cm for sizes.
+
+mod decode;
+mod encode;
+mod error;
+mod json;
+mod quantize;
+
+pub use decode::{DecodeLimits, decode_delta};
+pub use encode::encode_delta;
+pub use error::WireError;
+pub use json::{JsonDelta, JsonNode};
+pub use quantize::{MAX_COORDINATE_M, MAX_SIZE_M, POSITION_STEP_M, SIZE_STEP_M};
