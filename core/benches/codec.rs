@@ -1,0 +1,68 @@
+//! Codec speed: encode and decode per node, one at a time and batched, and
+//! the validation that decides which nodes go raw.
+
+use std::hint::black_box;
+
+use cograph_core::codec::{CompressionPolicy, Compressor, FeatureCodec};
+use cograph_core::table::EmbeddingTable;
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+
+const CODEC: &[u8] = include_bytes!("../../data/codecs/minilm-indoor-k3.safetensors");
+
+fn features(n: usize) -> Vec<f32> {
+    let t = EmbeddingTable::parse(
+        include_str!("../../data/embeddings/rows.tsv"),
+        include_str!("../../data/embeddings/vocab.json"),
+        include_bytes!("../../data/embeddings/embeddings.f32"),
+    )
+    .expect("shipped table");
+    (0..n)
+        .flat_map(|i| t.embedding(i % t.rows.len()).to_vec())
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let codec = FeatureCodec::from_bytes(CODEC).expect("shipped codec");
+    let one = features(1);
+    let mut g = c.benchmark_group("codec/single");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("encode", |b| {
+        b.iter(|| codec.encode(black_box(&one)).unwrap())
+    });
+    let code = codec.encode(&one).unwrap();
+    g.bench_function("decode", |b| {
+        b.iter(|| codec.decode(codec.tag(), black_box(&code)).unwrap())
+    });
+    g.finish();
+
+    let mut g = c.benchmark_group("codec/batched");
+    for n in [50usize, 1000] {
+        let x = features(n);
+        let codes = codec.encode_batch(&x, n).unwrap();
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_with_input(BenchmarkId::new("encode", n), &n, |b, &n| {
+            b.iter(|| codec.encode_batch(black_box(&x), n).unwrap())
+        });
+        g.bench_with_input(BenchmarkId::new("decode", n), &n, |b, &n| {
+            b.iter(|| {
+                codec
+                    .decode_batch(codec.tag(), black_box(&codes), n)
+                    .unwrap()
+            })
+        });
+        g.bench_with_input(BenchmarkId::new("encode+decode", n), &n, |b, &n| {
+            b.iter(|| {
+                let c = codec.encode_batch(black_box(&x), n).unwrap();
+                codec.decode_batch(codec.tag(), &c, n).unwrap()
+            })
+        });
+        let compressor = Compressor::new(&codec, CompressionPolicy::default());
+        g.bench_with_input(BenchmarkId::new("encode+validate", n), &n, |b, &n| {
+            b.iter(|| compressor.encode_checked(black_box(&x), n).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

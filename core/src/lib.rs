@@ -1,0 +1,31 @@
+//! cograph's core: the COGraph model, its compact wire format and the learned
+//! feature codec, with no IO, no async and no network or database dependency,
+//! so that a robot can link it alone.
+//!
+//! # Layout
+//! - [`graph`]: robots, nodes, edges, deltas, and [`graph::CoGraph`], one
+//!   robot's graph that deltas are applied to.
+//! - [`vocabulary`]: the label vocabulary shared by a team; labels travel as
+//!   indices into it.
+//! - [`wire`]: the protobuf delta (`cograph.v1.GraphDelta`) and its
+//!   column-wise, quantized node encoding.
+//! - [`codec`]: the feature codec (an MLP encoder to a k-number code and its
+//!   decoder), loaded from safetensors bytes and run in plain Rust, plus the
+//!   pre-compression validation that decides which nodes travel raw.
+//! - [`table`]: the embedding table format (`rows.tsv`, `vocab.json`,
+//!   `embeddings.f32`) used for training and evaluation, parsed from bytes.
+//! - [`retrieval`]: ranking metrics (top-k, AUC over k).
+//! - [`codec_eval`]: a codec scored on a table (raw, decoded, delivered).
+//! - [`vector`]: small dense-vector operations.
+//!
+//! Everything takes bytes or values in and gives values out; reading files is
+//! the caller's business.
+
+pub mod codec;
+pub mod codec_eval;
+pub mod graph;
+pub mod retrieval;
+pub mod table;
+pub mod vector;
+pub mod vocabulary;
+pub mod wire;

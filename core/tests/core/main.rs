@@ -1,0 +1,7 @@
+//! Integration tests of cograph-core: one binary, one module per concern.
+
+mod codec;
+mod fixtures;
+mod properties;
+mod retrieval_guard;
+mod wire;
