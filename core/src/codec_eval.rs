@@ -32,6 +32,8 @@ pub enum RowSelection {
 pub struct SplitReport {
     /// Rows in the split.
     pub n: usize,
+    /// Fraction of the split's rows that validation sends raw.
+    pub fallback_rate: f64,
     /// Ranking by the raw features.
     pub raw: RetrievalScores,
     /// Ranking by the decoded features, every row coded.
@@ -82,7 +84,7 @@ pub fn delivered_bytes_per_node(codec: &FeatureCodec, fallback_rate: f64, base: 
 /// Bytes per node of the non-feature columns of a typical 50-node delta
 /// (id, position, size, label, framing), as measured by the wire's byte-count
 /// test; used to turn the fallback rate into delivered bytes.
-pub const TYPICAL_NODE_OVERHEAD_BYTES: f64 = 12.0;
+pub const TYPICAL_NODE_OVERHEAD_BYTES: f64 = 11.75;
 
 /// Evaluates `codec` on `table` under `policy`.
 pub fn evaluate(
@@ -126,7 +128,7 @@ pub fn evaluate(
     let raw_scores = matmul_transposed(&features, n, &names, c, d);
     let dec_scores = matmul_transposed(&decoded, n, &names, c, d);
 
-    let mut ranks: [Vec<[usize; 3]>; 3] = Default::default();
+    let mut ranks: [Vec<[usize; 4]>; 3] = Default::default();
     for (j, &r) in rows.iter().enumerate() {
         let row = &table.rows[r];
         let Some(target) = candidate_class.iter().position(|&k| k == row.class) else {
@@ -135,7 +137,7 @@ pub fn evaluate(
         let raw = rank_of(&raw_scores[j * c..(j + 1) * c], target);
         let dec = rank_of(&dec_scores[j * c..(j + 1) * c], target);
         let delivered = if keep[j] { dec } else { raw };
-        let entry = [raw, dec, delivered];
+        let entry = [raw, dec, delivered, usize::from(!keep[j])];
         match table.classes[row.class].domain {
             Domain::Indoor => ranks[0].push(entry),
             Domain::Other => ranks[1].push(entry),
@@ -144,10 +146,12 @@ pub fn evaluate(
             ranks[2].push(entry);
         }
     }
-    let split = |rs: &[[usize; 3]]| {
+    let split = |rs: &[[usize; 4]]| {
         let col = |i: usize| rs.iter().map(|e| e[i]).collect::<Vec<_>>();
+        let raw_count: usize = col(3).iter().sum();
         SplitReport {
             n: rs.len(),
+            fallback_rate: if rs.is_empty() { 0.0 } else { raw_count as f64 / rs.len() as f64 },
             raw: RetrievalScores::from_ranks(&col(0), c),
             decoded: RetrievalScores::from_ranks(&col(1), c),
             delivered: RetrievalScores::from_ranks(&col(2), c),

@@ -1,5 +1,16 @@
-//! A linear layer applied to a batch of rows, in plain Rust over a maintained
-//! GEMM kernel (`matrixmultiply`), so robots need no ML framework.
+//! A linear layer applied to a batch of rows, in plain Rust, so robots need
+//! no ML framework.
+//!
+//! Large batches go through a maintained GEMM kernel (`matrixmultiply`). It
+//! repacks the weights on every call, which dominates for a handful of rows,
+//! so small batches use an axpy loop over the transposed weights instead:
+//! contiguous, vectorised, and it skips the zeros that ReLU leaves (about
+//! half of every hidden activation).
+
+use multiversion::multiversion;
+
+/// Below this many rows the axpy path beats the GEMM (see `benches/codec.rs`).
+const GEMM_MIN_ROWS: usize = 16;
 
 /// `y = x Wᵀ + b`, optionally followed by ReLU.
 #[derive(Clone, Debug, PartialEq)]
@@ -8,6 +19,8 @@ pub struct Dense {
     outputs: usize,
     /// Row-major `[outputs, inputs]`, as PyTorch and candle store it.
     weight: Vec<f32>,
+    /// The same weights row-major `[inputs, outputs]`, for the axpy path.
+    weight_t: Vec<f32>,
     bias: Vec<f32>,
     relu: bool,
 }
@@ -26,10 +39,17 @@ impl Dense {
     ) -> Self {
         assert_eq!(weight.len(), inputs * outputs, "weight shape");
         assert_eq!(bias.len(), outputs, "bias shape");
+        let mut weight_t = vec![0.0; weight.len()];
+        for o in 0..outputs {
+            for i in 0..inputs {
+                weight_t[i * outputs + o] = weight[o * inputs + i];
+            }
+        }
         Self {
             inputs,
             outputs,
             weight,
+            weight_t,
             bias,
             relu,
         }
@@ -53,6 +73,18 @@ impl Dense {
         for _ in 0..rows {
             y.extend_from_slice(&self.bias);
         }
+        if rows < GEMM_MIN_ROWS {
+            axpy_forward(&self.weight_t, self.inputs, self.outputs, x, &mut y);
+        } else {
+            self.gemm_forward(x, rows, &mut y);
+        }
+        if self.relu {
+            y.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        y
+    }
+
+    fn gemm_forward(&self, x: &[f32], rows: usize, y: &mut [f32]) {
         // SAFETY: the pointers cover rows×inputs (x), outputs×inputs (weight)
         // and rows×outputs (y) elements, with the strides given.
         unsafe {
@@ -74,10 +106,21 @@ impl Dense {
                 1,
             );
         }
-        if self.relu {
-            y.iter_mut().for_each(|v| *v = v.max(0.0));
+    }
+}
+
+/// `y[r] += Σ_i x[r][i] · Wᵀ[i]` for each row r; `y` holds the bias already.
+#[multiversion(targets("x86_64+avx512f+avx2+fma", "x86_64+avx2+fma", "aarch64+neon"))]
+fn axpy_forward(weight_t: &[f32], inputs: usize, outputs: usize, x: &[f32], y: &mut [f32]) {
+    for (xr, yr) in x.chunks_exact(inputs).zip(y.chunks_exact_mut(outputs)) {
+        for (&xv, w) in xr.iter().zip(weight_t.chunks_exact(outputs)) {
+            if xv == 0.0 {
+                continue;
+            }
+            for (a, &wv) in yr.iter_mut().zip(w) {
+                *a += xv * wv;
+            }
         }
-        y
     }
 }
 
@@ -119,5 +162,22 @@ mod tests {
         let d = Dense::new(2, 3, vec![1., 2., 3., 4., -5., 0.], vec![0.5, 0., 0.], true);
         let y = d.forward(&[1., 1., 2., 0.], 2);
         assert_eq!(y, vec![3.5, 7., 0., 2.5, 6., 0.]);
+    }
+
+    #[test]
+    fn the_axpy_and_gemm_paths_agree() {
+        let (i, o) = (37, 29);
+        let w: Vec<f32> = (0..i * o).map(|k| ((k * 7919) % 101) as f32 / 50.0 - 1.0).collect();
+        let b: Vec<f32> = (0..o).map(|k| k as f32 / 10.0).collect();
+        let d = Dense::new(i, o, w, b, false);
+        let rows = GEMM_MIN_ROWS + 3;
+        let x: Vec<f32> = (0..rows * i).map(|k| ((k * 31) % 17) as f32 / 8.0 - 1.0).collect();
+        let batched = d.forward(&x, rows);
+        for r in 0..rows {
+            let one = d.forward(&x[r * i..(r + 1) * i], 1);
+            for (a, b) in one.iter().zip(&batched[r * o..(r + 1) * o]) {
+                assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+            }
+        }
     }
 }

@@ -23,9 +23,11 @@ pub struct CompressionPolicy {
 }
 
 impl Default for CompressionPolicy {
-    /// Raw top-1 within decoded top-3: chosen from `cogctl codec eval` (see README).
+    /// Raw top-1 within decoded top-10, chosen from `cogctl codec eval
+    /// --held-out --validate-threshold T` over T = 1..30 (README): the
+    /// smallest fallback at which indoor delivered top-5 still equals raw.
     fn default() -> Self {
-        Self { max_rank: 3 }
+        Self { max_rank: 10 }
     }
 }
 

@@ -1,0 +1,99 @@
+//! `cogctl encode`: a JSON delta to protobuf bytes, with the features coded
+//! and validated.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use cograph_core::codec::{CompressionPolicy, Compressor};
+use cograph_core::graph::RobotName;
+use cograph_core::vocabulary::LabelVocabulary;
+use cograph_core::wire::{JsonDelta, encode_delta};
+
+use crate::codec::registry;
+
+/// The label vocabulary shipped with the embedding table (class names in order).
+pub const SHIPPED_VOCAB_JSON: &str = include_str!("../../../data/embeddings/vocab.json");
+
+/// Options of `cogctl encode`.
+#[derive(Args, Debug)]
+pub struct EncodeArgs {
+    /// The JSON delta (`-` for stdin).
+    pub file: PathBuf,
+    /// A shipped codec id or a codec file.
+    #[arg(long, default_value = registry::DEFAULT_CODEC)]
+    pub codec: String,
+    /// Validation rule: keep a code when the raw top-1 label is within the
+    /// decoded top-T; 0 codes every node.
+    #[arg(long, default_value_t = CompressionPolicy::default().max_rank)]
+    pub validate_threshold: usize,
+    /// Robot name, when the JSON has no `robot` field (wins over it when both are given).
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Label vocabulary: a vocab.json of the table format; default the shipped one.
+    #[arg(long)]
+    pub vocabulary: Option<PathBuf>,
+}
+
+/// Reads the label vocabulary from a vocab.json's class names.
+pub fn vocabulary_from_json(json: &str) -> anyhow::Result<LabelVocabulary> {
+    #[derive(serde::Deserialize)]
+    struct Vocab {
+        classes: Vec<Class>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Class {
+        name: String,
+    }
+    let v: Vocab = serde_json::from_str(json)
+        .context("vocabulary: expected vocab.json with classes[].name")?;
+    Ok(LabelVocabulary::new(
+        v.classes.into_iter().map(|c| c.name).collect(),
+    ))
+}
+
+/// Loads `--vocabulary` or the shipped one.
+pub fn load_vocabulary(path: Option<&std::path::Path>) -> anyhow::Result<LabelVocabulary> {
+    match path {
+        None => vocabulary_from_json(SHIPPED_VOCAB_JSON),
+        Some(p) => vocabulary_from_json(
+            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        ),
+    }
+}
+
+/// Runs `cogctl encode`.
+pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
+    let text = if args.file.as_os_str() == "-" {
+        std::io::read_to_string(std::io::stdin()).context("reading stdin")?
+    } else {
+        std::fs::read_to_string(&args.file)
+            .with_context(|| format!("reading {}", args.file.display()))?
+    };
+    let json: JsonDelta = serde_json::from_str(&text).context("parsing the JSON delta")?;
+    let robot = args.robot.map(RobotName::new).transpose()?;
+    let mut delta = json.into_delta(robot)?;
+    let codec = registry::load(&args.codec)?;
+    delta.validate(Some(codec.dim()), None)?;
+    let stats = Compressor::new(
+        &codec,
+        CompressionPolicy {
+            max_rank: args.validate_threshold,
+        },
+    )
+    .compress(&mut delta)?;
+    let vocabulary = load_vocabulary(args.vocabulary.as_deref())?;
+    let bytes = encode_delta(&delta, &vocabulary)?;
+    eprintln!(
+        "{} nodes: {} coded, {} raw; {} bytes",
+        delta.nodes.len(),
+        stats.coded,
+        stats.raw,
+        bytes.len()
+    );
+    std::io::stdout()
+        .write_all(&bytes)
+        .context("writing stdout")?;
+    Ok(())
+}

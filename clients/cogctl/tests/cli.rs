@@ -1,0 +1,173 @@
+//! cogctl end to end: the binary as a user runs it.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use cograph_core::graph::Feature;
+use cograph_core::vocabulary::LabelVocabulary;
+use cograph_core::wire::{DecodeLimits, decode_delta};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn cogctl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cogctl"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .expect("cogctl runs")
+}
+
+fn vocabulary() -> LabelVocabulary {
+    let v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(repo().join("data/embeddings/vocab.json")).unwrap(),
+    )
+    .unwrap();
+    LabelVocabulary::new(
+        v["classes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["name"].as_str().unwrap().to_owned())
+            .collect(),
+    )
+}
+
+#[test]
+fn encode_writes_a_protobuf_delta_that_decodes_to_the_input() {
+    let out = cogctl(&[
+        "encode",
+        "data/examples/robot_a_delta1.json",
+        "--validate-threshold",
+        "0",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let d = decode_delta(&out.stdout, &vocabulary(), &DecodeLimits::default()).unwrap();
+    assert_eq!(d.robot.as_str(), "robot_a");
+    assert_eq!(d.nodes.len(), 7);
+    assert!(
+        d.nodes
+            .iter()
+            .all(|n| matches!(n.feature, Feature::Code(ref c) if c.len() == 3))
+    );
+    assert_eq!(d.codec.as_ref().unwrap().id, "minilm-indoor-k3");
+    assert_eq!(d.added_edges.len(), 6);
+    // Well under the 22 bytes per node of the paper even for this small delta.
+    assert!(out.stdout.len() < 22 * 7 + 40, "{} bytes", out.stdout.len());
+}
+
+#[test]
+fn encode_with_validation_can_send_nodes_raw() {
+    // A threshold of 1 is the strictest rule: decoded top-1 must be the raw top-1.
+    let out = cogctl(&[
+        "encode",
+        "data/examples/robot_a_delta1.json",
+        "--validate-threshold",
+        "1",
+    ]);
+    assert!(out.status.success());
+    let d = decode_delta(&out.stdout, &vocabulary(), &DecodeLimits::default()).unwrap();
+    let raw = d
+        .nodes
+        .iter()
+        .filter(|n| matches!(n.feature, Feature::Dense(_)))
+        .count();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains(&format!("{raw} raw")), "{stderr}");
+}
+
+#[test]
+fn bad_input_is_a_clear_error_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, r#"{"seq": 1, "nodes": [{"id": 1, "position": [0,0,0], "size": [1,1,1], "label": "sofa", "feature": [1, 2]}]}"#).unwrap();
+    let out = cogctl(&["encode", bad.to_str().unwrap(), "--robot", "r1"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("dimension 2, expected 384"), "{err}");
+    assert!(!err.contains("panicked"));
+
+    let out = cogctl(&[
+        "encode",
+        "data/examples/robot_a_delta1.json",
+        "--codec",
+        "no-such-codec",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown codec"));
+}
+
+#[test]
+fn train_then_eval_writes_a_loadable_codec_and_a_json_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let codec = dir.path().join("tiny.safetensors");
+    let report = dir.path().join("report.json");
+    let out = cogctl(&[
+        "codec",
+        "train",
+        "--id",
+        "tiny-k3",
+        "--epochs",
+        "2",
+        "--domain",
+        "indoor",
+        "--out",
+        codec.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = cogctl(&[
+        "codec",
+        "eval",
+        "--codec",
+        codec.to_str().unwrap(),
+        "--held-out",
+        "--json",
+        report.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("| indoor |") && table.contains("| name_free |"),
+        "{table}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["codec"], "tiny-k3");
+    for split in ["indoor", "other", "name_free"] {
+        for kind in ["raw", "decoded", "delivered"] {
+            let top5 = r["splits"][split][kind]["top5"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&top5));
+        }
+    }
+    // Raw features do not depend on the codec: the held-out indoor raw top-5
+    // is the table's own (0.870 on the shipped table).
+    assert!(r["splits"]["indoor"]["raw"]["top5"].as_f64().unwrap() > 0.8);
+}
+
+#[test]
+fn every_command_has_help() {
+    for args in [
+        vec!["--help"],
+        vec!["codec", "--help"],
+        vec!["codec", "train", "--help"],
+        vec!["codec", "eval", "--help"],
+        vec!["encode", "--help"],
+    ] {
+        let out = cogctl(&args);
+        assert!(out.status.success());
+        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"));
+    }
+}
