@@ -34,6 +34,9 @@ pub struct SplitReport {
     pub n: usize,
     /// Fraction of the split's rows that validation sends raw.
     pub fallback_rate: f64,
+    /// Mean bytes per node of a typical delta of this split's nodes as
+    /// delivered (see [`delivered_bytes_per_node`]).
+    pub delivered_bytes_per_node: f64,
     /// Ranking by the raw features.
     pub raw: RetrievalScores,
     /// Ranking by the decoded features, every row coded.
@@ -149,9 +152,19 @@ pub fn evaluate(
     let split = |rs: &[[usize; 4]]| {
         let col = |i: usize| rs.iter().map(|e| e[i]).collect::<Vec<_>>();
         let raw_count: usize = col(3).iter().sum();
+        let fallback_rate = if rs.is_empty() {
+            0.0
+        } else {
+            raw_count as f64 / rs.len() as f64
+        };
         SplitReport {
             n: rs.len(),
-            fallback_rate: if rs.is_empty() { 0.0 } else { raw_count as f64 / rs.len() as f64 },
+            fallback_rate,
+            delivered_bytes_per_node: delivered_bytes_per_node(
+                codec,
+                fallback_rate,
+                TYPICAL_NODE_OVERHEAD_BYTES,
+            ),
             raw: RetrievalScores::from_ranks(&col(0), c),
             decoded: RetrievalScores::from_ranks(&col(1), c),
             delivered: RetrievalScores::from_ranks(&col(2), c),

@@ -167,11 +167,15 @@ mod tests {
     #[test]
     fn the_axpy_and_gemm_paths_agree() {
         let (i, o) = (37, 29);
-        let w: Vec<f32> = (0..i * o).map(|k| ((k * 7919) % 101) as f32 / 50.0 - 1.0).collect();
+        let w: Vec<f32> = (0..i * o)
+            .map(|k| ((k * 7919) % 101) as f32 / 50.0 - 1.0)
+            .collect();
         let b: Vec<f32> = (0..o).map(|k| k as f32 / 10.0).collect();
         let d = Dense::new(i, o, w, b, false);
         let rows = GEMM_MIN_ROWS + 3;
-        let x: Vec<f32> = (0..rows * i).map(|k| ((k * 31) % 17) as f32 / 8.0 - 1.0).collect();
+        let x: Vec<f32> = (0..rows * i)
+            .map(|k| ((k * 31) % 17) as f32 / 8.0 - 1.0)
+            .collect();
         let batched = d.forward(&x, rows);
         for r in 0..rows {
             let one = d.forward(&x[r * i..(r + 1) * i], 1);

@@ -8,6 +8,9 @@ use super::fixtures::*;
 
 /// Decoded top-5 on held-out indoor descriptions may trail raw by at most this.
 const MAX_TOP5_GAP: f64 = 0.05;
+/// What the shipped default codec reaches (0.827 in the README), less a
+/// rounding margin: a retrained codec must not fall below it.
+const MIN_DECODED_TOP5: f64 = 0.82;
 
 #[test]
 fn default_codec_keeps_indoor_top5_within_5_points_of_raw_with_no_fallback() {
@@ -24,6 +27,11 @@ fn default_codec_keeps_indoor_top5_within_5_points_of_raw_with_no_fallback() {
     println!(
         "indoor held-out top-5: raw {:.3}, decoded {:.3}",
         indoor.raw.top5, indoor.decoded.top5
+    );
+    assert!(
+        indoor.decoded.top5 >= MIN_DECODED_TOP5,
+        "decoded top-5 {:.3}",
+        indoor.decoded.top5
     );
     assert!(
         indoor.decoded.top5 >= indoor.raw.top5 - MAX_TOP5_GAP,
