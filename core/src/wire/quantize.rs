@@ -17,15 +17,27 @@ pub const MAX_COORDINATE_M: f32 = 100_000.0;
 /// Largest box side the wire carries.
 pub const MAX_SIZE_M: f32 = 10_000.0;
 
-pub(super) fn position_to_cm(node: NodeId, x: f32) -> Result<i32, WireError> {
-    if !x.is_finite() || x.abs() > MAX_COORDINATE_M {
+/// `x` in whole steps of `1 / per_m` metres, when it lies in `range`.
+fn to_steps(
+    node: NodeId,
+    field: &'static str,
+    x: f32,
+    range: std::ops::RangeInclusive<f32>,
+    per_m: f64,
+) -> Result<f64, WireError> {
+    if !x.is_finite() || !range.contains(&x) {
         return Err(WireError::OutOfRange {
             node,
-            field: "position",
+            field,
             value: x,
         });
     }
-    Ok((x as f64 * POSITIONS_PER_M).round() as i32)
+    Ok((x as f64 * per_m).round())
+}
+
+pub(super) fn position_to_cm(node: NodeId, x: f32) -> Result<i32, WireError> {
+    let range = -MAX_COORDINATE_M..=MAX_COORDINATE_M;
+    Ok(to_steps(node, "position", x, range, POSITIONS_PER_M)? as i32)
 }
 
 pub(super) fn cm_to_position(cm: i32) -> f32 {
@@ -34,14 +46,7 @@ pub(super) fn cm_to_position(cm: i32) -> f32 {
 }
 
 pub(super) fn size_to_steps(node: NodeId, s: f32) -> Result<u32, WireError> {
-    if !s.is_finite() || !(0.0..=MAX_SIZE_M).contains(&s) {
-        return Err(WireError::OutOfRange {
-            node,
-            field: "size",
-            value: s,
-        });
-    }
-    Ok((s as f64 * SIZES_PER_M).round() as u32)
+    Ok(to_steps(node, "size", s, 0.0..=MAX_SIZE_M, SIZES_PER_M)? as u32)
 }
 
 pub(super) fn steps_to_size(steps: u32) -> f32 {

@@ -1,11 +1,25 @@
 //! The codec: inference equals the unfolded network, the file round-trips,
 //! and bad input gets typed errors.
 
-use cograph_core::codec::{CodecError, CodecWeights, CompressionPolicy, Compressor, FeatureCodec};
+use cograph_core::codec::{
+    CodecError, CodecWeights, CompressionPolicy, Compressor, FeatureCodec, LinearWeights,
+};
 use cograph_core::graph::{Feature, GraphDelta};
 use cograph_core::vector::{cosine, normalize};
 
 use super::fixtures::*;
+
+/// `W h + b`, the slow way.
+fn linear(l: &LinearWeights, h: &[f32]) -> Vec<f32> {
+    (0..l.outputs)
+        .map(|j| {
+            l.bias[j]
+                + (0..l.inputs)
+                    .map(|k| l.weight[j * l.inputs + k] * h[k])
+                    .sum::<f32>()
+        })
+        .collect()
+}
 
 /// The encoder and decoder computed the slow way, BatchNorm unfolded.
 fn reference(w: &CodecWeights, x: &[f32]) -> (Vec<i8>, Vec<f32>) {
@@ -13,14 +27,7 @@ fn reference(w: &CodecWeights, x: &[f32]) -> (Vec<i8>, Vec<f32>) {
     normalize(&mut h);
     let n = w.encoder.len();
     for (i, (l, bn)) in w.encoder.iter().enumerate() {
-        let mut y: Vec<f32> = (0..l.outputs)
-            .map(|j| {
-                l.bias[j]
-                    + (0..l.inputs)
-                        .map(|k| l.weight[j * l.inputs + k] * h[k])
-                        .sum::<f32>()
-            })
-            .collect();
+        let mut y = linear(l, &h);
         if let Some(bn) = bn {
             for (j, v) in y.iter_mut().enumerate() {
                 *v = (*v - bn.mean[j]) / (bn.var[j] + w.bn_eps).sqrt() * bn.gamma[j] + bn.beta[j];
@@ -36,14 +43,7 @@ fn reference(w: &CodecWeights, x: &[f32]) -> (Vec<i8>, Vec<f32>) {
     let mut h: Vec<f32> = code.iter().map(|&c| c as f32 / 127.0).collect();
     let n = w.decoder.len();
     for (i, l) in w.decoder.iter().enumerate() {
-        let mut y: Vec<f32> = (0..l.outputs)
-            .map(|j| {
-                l.bias[j]
-                    + (0..l.inputs)
-                        .map(|k| l.weight[j * l.inputs + k] * h[k])
-                        .sum::<f32>()
-            })
-            .collect();
+        let mut y = linear(l, &h);
         if i + 1 < n {
             y.iter_mut().for_each(|v| *v = v.max(0.0));
         }
