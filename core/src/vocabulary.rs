@@ -30,6 +30,21 @@ impl LabelVocabulary {
         }
     }
 
+    /// The class names of an embedding table's `vocab.json` (its contents),
+    /// in order: the vocabulary the shipped codecs and data use.
+    pub fn from_vocab_json(json: &str) -> Result<Self, serde_json::Error> {
+        #[derive(serde::Deserialize)]
+        struct Vocab {
+            classes: Vec<Class>,
+        }
+        #[derive(serde::Deserialize)]
+        struct Class {
+            name: String,
+        }
+        let v: Vocab = serde_json::from_str(json)?;
+        Ok(Self::new(v.classes.into_iter().map(|c| c.name).collect()))
+    }
+
     /// The names, in index order.
     pub fn names(&self) -> &[String] {
         &self.names

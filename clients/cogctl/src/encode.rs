@@ -36,31 +36,16 @@ pub struct EncodeArgs {
     pub vocabulary: Option<PathBuf>,
 }
 
-/// Reads the label vocabulary from a vocab.json's class names.
-pub fn vocabulary_from_json(json: &str) -> anyhow::Result<LabelVocabulary> {
-    #[derive(serde::Deserialize)]
-    struct Vocab {
-        classes: Vec<Class>,
-    }
-    #[derive(serde::Deserialize)]
-    struct Class {
-        name: String,
-    }
-    let v: Vocab = serde_json::from_str(json)
-        .context("vocabulary: expected vocab.json with classes[].name")?;
-    Ok(LabelVocabulary::new(
-        v.classes.into_iter().map(|c| c.name).collect(),
-    ))
-}
-
 /// Loads `--vocabulary` or the shipped one.
 pub fn load_vocabulary(path: Option<&std::path::Path>) -> anyhow::Result<LabelVocabulary> {
-    match path {
-        None => vocabulary_from_json(SHIPPED_VOCAB_JSON),
-        Some(p) => vocabulary_from_json(
-            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-        ),
-    }
+    let json = match path {
+        None => SHIPPED_VOCAB_JSON.to_owned(),
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
+        }
+    };
+    LabelVocabulary::from_vocab_json(&json)
+        .context("vocabulary: expected vocab.json with classes[].name")
 }
 
 /// Runs `cogctl encode`.

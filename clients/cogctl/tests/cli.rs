@@ -20,18 +20,8 @@ fn cogctl(args: &[&str]) -> Output {
 }
 
 fn vocabulary() -> LabelVocabulary {
-    let v: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(repo().join("data/embeddings/vocab.json")).unwrap(),
-    )
-    .unwrap();
-    LabelVocabulary::new(
-        v["classes"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|c| c["name"].as_str().unwrap().to_owned())
-            .collect(),
-    )
+    let json = std::fs::read_to_string(repo().join("data/embeddings/vocab.json")).unwrap();
+    LabelVocabulary::from_vocab_json(&json).unwrap()
 }
 
 #[test]

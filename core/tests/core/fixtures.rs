@@ -21,14 +21,7 @@ pub fn table() -> EmbeddingTable {
 }
 
 pub fn vocabulary() -> LabelVocabulary {
-    let v: serde_json::Value = serde_json::from_str(VOCAB_JSON).unwrap();
-    let names = v["classes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|c| c["name"].as_str().unwrap().to_owned())
-        .collect();
-    LabelVocabulary::new(names)
+    LabelVocabulary::from_vocab_json(VOCAB_JSON).expect("shipped vocab.json")
 }
 
 pub fn default_codec() -> FeatureCodec {
