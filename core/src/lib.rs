@@ -16,15 +16,22 @@
 //!   `embeddings.f32`) used for training and evaluation, parsed from bytes.
 //! - [`retrieval`]: ranking metrics (top-k, AUC over k).
 //! - [`codec_eval`]: a codec scored on a table (raw, decoded, delivered).
+//! - [`merge`]: the team map: robots' graphs aligned by place recognition
+//!   and fused into one [`merge::GlobalMap`].
+//! - [`scenario`]: synthetic multi-robot scenes from the embedding table.
+//! - [`shipped`]: the codecs and vocabulary in `data/`, built in.
 //! - [`vector`]: small dense-vector operations.
 //!
 //! Everything takes bytes or values in and gives values out; reading files is
-//! the caller's business.
+//! the caller's business (the shipped data is built in at compile time).
 
 pub mod codec;
 pub mod codec_eval;
 pub mod graph;
+pub mod merge;
 pub mod retrieval;
+pub mod scenario;
+pub mod shipped;
 pub mod table;
 pub mod vector;
 pub mod vocabulary;

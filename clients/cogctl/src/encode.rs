@@ -13,8 +13,6 @@ use cograph_core::wire::{JsonDelta, encode_delta};
 
 use crate::codec::registry;
 
-/// The label vocabulary shipped with the embedding table (class names in order).
-pub const SHIPPED_VOCAB_JSON: &str = include_str!("../../../data/embeddings/vocab.json");
 
 /// Options of `cogctl encode`.
 #[derive(Args, Debug)]
@@ -39,7 +37,7 @@ pub struct EncodeArgs {
 /// Loads `--vocabulary` or the shipped one.
 pub fn load_vocabulary(path: Option<&std::path::Path>) -> anyhow::Result<LabelVocabulary> {
     let json = match path {
-        None => SHIPPED_VOCAB_JSON.to_owned(),
+        None => cograph_core::shipped::VOCAB_JSON.to_owned(),
         Some(p) => {
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
         }

@@ -66,8 +66,8 @@ impl CoGraph {
         Ok(())
     }
 
-    /// Everything [`Self::apply`] could fail on, checked before anything changes.
-    fn check(&self, delta: &GraphDelta) -> Result<(), GraphError> {
+    /// Everything [`Self::apply`] could fail on, checked without changing anything.
+    pub fn check(&self, delta: &GraphDelta) -> Result<(), GraphError> {
         if delta.robot != self.robot {
             return Err(GraphError::WrongRobot {
                 graph: self.robot.to_string(),

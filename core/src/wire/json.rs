@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::codec::feature_codec::quantize_code;
+use crate::codec::feature_codec::{CODE_SCALE, quantize_code};
 use crate::graph::{CodecTag, Edge, Feature, GraphDelta, GraphError, Node, NodeId, RobotName};
 
 /// A delta as JSON.
@@ -21,7 +21,7 @@ pub struct JsonDelta {
     pub heading: Option<f32>,
     /// Codec of the nodes' codes; needed when any node carries `code`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub codec: Option<CodecTag>,
+    pub codec: Option<JsonCodec>,
     /// Nodes added or updated.
     #[serde(default)]
     pub nodes: Vec<JsonNode>,
@@ -34,6 +34,36 @@ pub struct JsonDelta {
     /// Edges removed, as `[a, b]`.
     #[serde(default)]
     pub removed_edges: Vec<[NodeId; 2]>,
+}
+
+/// The codec as JSON: its id alone (the receiver knows the fingerprint of
+/// its own copy), or id and fingerprint (a code is then decoded only by
+/// exactly those weights).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum JsonCodec {
+    /// `"minilm-indoor-k3"`.
+    Id(String),
+    /// `{"id": "minilm-indoor-k3", "fingerprint": 1285200405}`.
+    Tag(CodecTag),
+}
+
+impl JsonCodec {
+    /// The codec id.
+    pub fn id(&self) -> &str {
+        match self {
+            Self::Id(id) => id,
+            Self::Tag(t) => &t.id,
+        }
+    }
+
+    /// The fingerprint, when given.
+    pub fn fingerprint(&self) -> Option<u32> {
+        match self {
+            Self::Id(_) => None,
+            Self::Tag(t) => Some(t.fingerprint),
+        }
+    }
 }
 
 /// A node as JSON: exactly one of `feature` (D floats) and `code` (k floats
@@ -58,8 +88,69 @@ pub struct JsonNode {
 }
 
 impl JsonDelta {
+    /// The JSON form of `delta`; codes as floats (byte / 127).
+    pub fn from_delta(delta: &GraphDelta) -> Self {
+        let pair = |e: &Edge| [e.low(), e.high()];
+        Self {
+            robot: Some(delta.robot.to_string()),
+            seq: delta.seq,
+            heading: delta.heading,
+            codec: delta.codec.clone().map(JsonCodec::Tag),
+            nodes: delta
+                .nodes
+                .iter()
+                .map(|n| {
+                    let (feature, code) = match &n.feature {
+                        Feature::Dense(f) => (Some(f.clone()), None),
+                        Feature::Code(c) => (
+                            None,
+                            Some(c.iter().map(|&b| b as f32 / CODE_SCALE).collect()),
+                        ),
+                    };
+                    JsonNode {
+                        id: n.id,
+                        position: n.position,
+                        size: n.size,
+                        label: n.label.clone(),
+                        feature,
+                        code,
+                    }
+                })
+                .collect(),
+            edges: delta.added_edges.iter().map(pair).collect(),
+            removed_nodes: delta.removed_nodes.clone(),
+            removed_edges: delta.removed_edges.iter().map(pair).collect(),
+        }
+    }
+
     /// Converts to a delta of `robot` (which wins over the JSON's own `robot`
     /// field when given) and checks it with [`GraphDelta::validate`].
+    /// `resolve` gives the fingerprint of a codec named by id alone (`None`:
+    /// unknown codec, which the caller reports).
+    pub fn into_delta_with(
+        self,
+        robot: Option<RobotName>,
+        resolve: impl Fn(&str) -> Option<u32>,
+    ) -> Result<GraphDelta, GraphError> {
+        let codec = match &self.codec {
+            None => None,
+            Some(JsonCodec::Tag(t)) => Some(t.clone()),
+            Some(JsonCodec::Id(id)) => Some(CodecTag {
+                id: id.clone(),
+                // An unknown id keeps fingerprint 0, which no codec has; the
+                // codec lookup then rejects it by name.
+                fingerprint: resolve(id).unwrap_or(0),
+            }),
+        };
+        let mut delta = Self { codec: None, ..self }.into_delta(robot)?;
+        delta.codec = codec;
+        delta.validate(None, None)?;
+        Ok(delta)
+    }
+
+    /// Converts to a delta of `robot` (which wins over the JSON's own `robot`
+    /// field when given) and checks it with [`GraphDelta::validate`]. A codec
+    /// named by id alone gets the fingerprint of the shipped codec of that id.
     pub fn into_delta(self, robot: Option<RobotName>) -> Result<GraphDelta, GraphError> {
         let robot = match (robot, self.robot) {
             (Some(r), _) => r,
@@ -103,7 +194,13 @@ impl JsonDelta {
         let delta = GraphDelta {
             robot,
             seq: self.seq,
-            codec: self.codec,
+            codec: self.codec.map(|c| match c {
+                JsonCodec::Tag(t) => t,
+                JsonCodec::Id(id) => CodecTag {
+                    fingerprint: shipped_fingerprint(&id).unwrap_or(0),
+                    id,
+                },
+            }),
             heading: self.heading,
             nodes,
             removed_nodes: self.removed_nodes,
@@ -113,4 +210,9 @@ impl JsonDelta {
         delta.validate(None, None)?;
         Ok(delta)
     }
+}
+
+/// The fingerprint of the shipped codec `id`.
+pub fn shipped_fingerprint(id: &str) -> Option<u32> {
+    crate::shipped::codec(id)?.ok().map(|c| c.fingerprint())
 }

@@ -17,5 +17,5 @@ mod quantize;
 pub use decode::{DecodeLimits, decode_delta};
 pub use encode::encode_delta;
 pub use error::WireError;
-pub use json::{JsonDelta, JsonNode};
+pub use json::{JsonCodec, JsonDelta, JsonNode, shipped_fingerprint};
 pub use quantize::{MAX_COORDINATE_M, MAX_SIZE_M, POSITION_STEP_M, SIZE_STEP_M};

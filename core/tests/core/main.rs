@@ -2,6 +2,7 @@
 
 mod codec;
 mod fixtures;
+mod merge;
 mod properties;
 mod retrieval_guard;
 mod wire;

@@ -1,0 +1,231 @@
+//! [`GlobalMap`]: the nodes fused from every aligned robot, in the global frame.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use rstar::RTree;
+use rstar::primitives::GeomWithData;
+use serde::{Deserialize, Serialize};
+
+use crate::graph::{NodeId, RobotName};
+use crate::vector::{dot, normalize};
+
+/// A global node's id; never reused, so clients can follow a node over time.
+pub type GlobalNodeId = u64;
+
+/// One robot's node that a global node was fused from.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct Member {
+    /// The robot.
+    pub robot: RobotName,
+    /// Its node id.
+    pub node: NodeId,
+}
+
+/// An object of the global map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GlobalNode {
+    /// Stable id.
+    pub id: GlobalNodeId,
+    /// Centre in the global frame: the mean of the members' centres.
+    pub position: [f32; 3],
+    /// Axis-aligned box size: the mean of the members' sizes.
+    pub size: [f32; 3],
+    /// The members' majority label.
+    pub label: String,
+    /// Unit-norm mean of the members' unit features (what queries rank by).
+    pub feature: Vec<f32>,
+    /// The same in the matching space (what fusion and recognition compare).
+    pub match_feature: Vec<f32>,
+    /// The robots' nodes fused into this one, in the order they joined.
+    pub members: Vec<Member>,
+}
+
+impl GlobalNode {
+    /// Whether `robot` contributed to this node.
+    pub fn has_member_of(&self, robot: &RobotName) -> bool {
+        self.members.iter().any(|m| &m.robot == robot)
+    }
+}
+
+type Point = GeomWithData<[f32; 3], GlobalNodeId>;
+
+/// The global map: nodes, a spatial index over their centres, and edges
+/// counted by how many robot edges support them.
+#[derive(Clone, Debug, Default)]
+pub struct GlobalMap {
+    nodes: BTreeMap<GlobalNodeId, GlobalNode>,
+    next_id: GlobalNodeId,
+    // Centres for radius look-ups (fusion and `near` queries); kept in step
+    // with `nodes` by every mutation below.
+    index: RTree<Point>,
+    // (low, high) → number of robot edges that map onto it; the edge exists
+    // while the count is positive, so removing one robot's edge keeps another's.
+    edges: BTreeMap<(GlobalNodeId, GlobalNodeId), u32>,
+}
+
+/// A ranked query over the global map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapQuery {
+    /// The query feature (any norm but zero).
+    pub embedding: Vec<f32>,
+    /// Results wanted.
+    pub k: usize,
+    /// Only nodes this robot contributed to.
+    pub robot: Option<RobotName>,
+    /// Only nodes whose centre is within `radius` metres of `center`.
+    pub near: Option<([f32; 3], f32)>,
+}
+
+/// One query result.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QueryHit {
+    /// The global node.
+    pub node: GlobalNodeId,
+    /// Cosine between the query and the node's feature.
+    pub score: f32,
+}
+
+impl GlobalMap {
+    /// Nodes in id order.
+    pub fn nodes(&self) -> impl Iterator<Item = &GlobalNode> {
+        self.nodes.values()
+    }
+
+    /// The node `id`.
+    pub fn node(&self, id: GlobalNodeId) -> Option<&GlobalNode> {
+        self.nodes.get(&id)
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Whether the map has no node.
+    pub fn is_empty(&self) -> bool {
+        self.nodes.is_empty()
+    }
+
+    /// Edges as (low, high), sorted.
+    pub fn edges(&self) -> impl Iterator<Item = (GlobalNodeId, GlobalNodeId)> + '_ {
+        self.edges.keys().copied()
+    }
+
+    /// Number of edges.
+    pub fn edge_count(&self) -> usize {
+        self.edges.len()
+    }
+
+    /// Ids of the nodes whose centre is within `radius` of `center`, sorted.
+    pub fn within(&self, center: [f32; 3], radius: f32) -> Vec<GlobalNodeId> {
+        let mut ids: Vec<GlobalNodeId> = self
+            .index
+            .locate_within_distance(center, radius * radius)
+            .map(|p| p.data)
+            .collect();
+        ids.sort_unstable();
+        ids
+    }
+
+    /// The `k` nodes most similar to the query, best first (ties by id).
+    pub fn query(&self, q: &MapQuery) -> Vec<QueryHit> {
+        let mut e = q.embedding.clone();
+        normalize(&mut e);
+        let score = |n: &GlobalNode| QueryHit {
+            node: n.id,
+            score: dot(&e, &n.feature),
+        };
+        let keep = |n: &&GlobalNode| q.robot.as_ref().is_none_or(|r| n.has_member_of(r));
+        let mut hits: Vec<QueryHit> = match q.near {
+            Some((center, radius)) => self
+                .within(center, radius)
+                .into_iter()
+                .filter_map(|id| self.nodes.get(&id))
+                .filter(keep)
+                .map(score)
+                .collect(),
+            None => self.nodes.values().filter(keep).map(score).collect(),
+        };
+        hits.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.node.cmp(&b.node)));
+        hits.truncate(q.k);
+        hits
+    }
+
+    /// Adds a node with a fresh id and returns the id.
+    pub(crate) fn insert(&mut self, mut node: GlobalNode) -> GlobalNodeId {
+        let id = self.next_id;
+        self.next_id += 1;
+        node.id = id;
+        self.index.insert(Point::new(node.position, id));
+        self.nodes.insert(id, node);
+        id
+    }
+
+    /// Mutable access to a node's members (the caller recomputes the rest).
+    pub(crate) fn members_mut(&mut self, id: GlobalNodeId) -> Option<&mut Vec<Member>> {
+        self.nodes.get_mut(&id).map(|n| &mut n.members)
+    }
+
+    /// Sets what a node's members add up to, moving it in the index.
+    pub(crate) fn set_summary(
+        &mut self,
+        id: GlobalNodeId,
+        position: [f32; 3],
+        size: [f32; 3],
+        label: String,
+        feature: Vec<f32>,
+        match_feature: Vec<f32>,
+    ) {
+        let Some(n) = self.nodes.get_mut(&id) else {
+            return;
+        };
+        if n.position != position {
+            self.index.remove(&Point::new(n.position, id));
+            self.index.insert(Point::new(position, id));
+            n.position = position;
+        }
+        n.size = size;
+        n.label = label;
+        n.feature = feature;
+        n.match_feature = match_feature;
+    }
+
+    /// Removes a node (its edges must already be gone).
+    pub(crate) fn remove(&mut self, id: GlobalNodeId) -> Option<GlobalNode> {
+        let n = self.nodes.remove(&id)?;
+        self.index.remove(&Point::new(n.position, id));
+        Some(n)
+    }
+
+    /// Counts one more robot edge onto (a, b); true when the edge is new.
+    pub(crate) fn add_edge(&mut self, a: GlobalNodeId, b: GlobalNodeId) -> bool {
+        let c = self.edges.entry((a.min(b), a.max(b))).or_insert(0);
+        *c += 1;
+        *c == 1
+    }
+
+    /// Counts one robot edge off (a, b); true when the edge is gone.
+    pub(crate) fn remove_edge(&mut self, a: GlobalNodeId, b: GlobalNodeId) -> bool {
+        let key = (a.min(b), a.max(b));
+        match self.edges.get_mut(&key) {
+            Some(c) if *c > 1 => {
+                *c -= 1;
+                false
+            }
+            Some(_) => {
+                self.edges.remove(&key);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Edges that touch `id`.
+    pub fn edges_of(&self, id: GlobalNodeId) -> BTreeSet<(GlobalNodeId, GlobalNodeId)> {
+        self.edges
+            .keys()
+            .filter(|(a, b)| *a == id || *b == id)
+            .copied()
+            .collect()
+    }
+}
