@@ -2,7 +2,7 @@
 //! install is needed anywhere.
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let protos = ["cograph/v1/graph.proto"];
+    let protos = ["cograph/v1/graph.proto", "cograph/v1/map_service.proto"];
     for p in &protos {
         println!("cargo:rerun-if-changed={p}");
     }

@@ -46,27 +46,37 @@ pub fn load_vocabulary(path: Option<&std::path::Path>) -> anyhow::Result<LabelVo
         .context("vocabulary: expected vocab.json with classes[].name")
 }
 
-/// Runs `cogctl encode`.
-pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
-    let text = if args.file.as_os_str() == "-" {
+/// Reads a JSON delta from `file` (`-` for stdin).
+pub fn read_json(file: &std::path::Path) -> anyhow::Result<JsonDelta> {
+    let text = if file.as_os_str() == "-" {
         std::io::read_to_string(std::io::stdin()).context("reading stdin")?
     } else {
-        std::fs::read_to_string(&args.file)
-            .with_context(|| format!("reading {}", args.file.display()))?
+        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?
     };
-    let json: JsonDelta = serde_json::from_str(&text).context("parsing the JSON delta")?;
-    let robot = args.robot.map(RobotName::new).transpose()?;
+    serde_json::from_str(&text).with_context(|| format!("parsing the JSON delta {}", file.display()))
+}
+
+/// Codes and validates a JSON delta and encodes it to protobuf bytes,
+/// reporting the node counts on stderr.
+pub fn encode_json(
+    json: JsonDelta,
+    robot: Option<&str>,
+    codec: &str,
+    validate_threshold: usize,
+    vocabulary: Option<&std::path::Path>,
+) -> anyhow::Result<Vec<u8>> {
+    let robot = robot.map(RobotName::new).transpose()?;
     let mut delta = json.into_delta(robot)?;
-    let codec = registry::load(&args.codec)?;
+    let codec = registry::load(codec)?;
     delta.validate(Some(codec.dim()), None)?;
     let stats = Compressor::new(
         &codec,
         CompressionPolicy {
-            max_rank: args.validate_threshold,
+            max_rank: validate_threshold,
         },
     )
     .compress(&mut delta)?;
-    let vocabulary = load_vocabulary(args.vocabulary.as_deref())?;
+    let vocabulary = load_vocabulary(vocabulary)?;
     let bytes = encode_delta(&delta, &vocabulary)?;
     eprintln!(
         "{} nodes: {} coded, {} raw; {} bytes",
@@ -75,6 +85,19 @@ pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
         stats.raw,
         bytes.len()
     );
+    Ok(bytes)
+}
+
+/// Runs `cogctl encode`.
+pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
+    let json = read_json(&args.file)?;
+    let bytes = encode_json(
+        json,
+        args.robot.as_deref(),
+        &args.codec,
+        args.validate_threshold,
+        args.vocabulary.as_deref(),
+    )?;
     std::io::stdout()
         .write_all(&bytes)
         .context("writing stdout")?;

@@ -2,14 +2,16 @@
 //!
 //! - `cogctl codec train|eval|list|info`: feature codecs ([`codec`]).
 //! - `cogctl encode FILE.json`: a JSON delta to the protobuf wire format ([`encode`]).
+//! - `cogctl push|robots|map|query`: the map service ([`service`]).
 
 mod codec;
 mod encode;
+mod service;
 mod table_dir;
 
 use clap::{Parser, Subcommand};
 
-/// cograph's command-line tool: feature codecs and the delta wire format.
+/// cograph's command-line tool: feature codecs, the delta wire format, and the map service.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Cli {
@@ -24,6 +26,14 @@ enum Command {
     Codec(codec::CodecCommand),
     /// Encode a JSON delta (features as floats) into the protobuf wire format on stdout.
     Encode(encode::EncodeArgs),
+    /// Send JSON delta files to the service (as JSON, or coded protobuf with --compress).
+    Push(service::PushArgs),
+    /// List the robots the service knows, with versions and alignments.
+    Robots(service::ListArgs),
+    /// Print the global map.
+    Map(service::ListArgs),
+    /// Rank the global map's nodes against a class name or an embedding.
+    Query(service::QueryArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -31,5 +41,9 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Codec(c) => codec::run(c),
         Command::Encode(a) => encode::run(a),
+        Command::Push(a) => service::push(a),
+        Command::Robots(a) => service::robots(a),
+        Command::Map(a) => service::map(a),
+        Command::Query(a) => service::query(a),
     }
 }

@@ -90,3 +90,49 @@ pub enum GraphError {
         delta: String,
     },
 }
+
+impl GraphError {
+    /// The field to blame, as a path into the JSON delta (`nodes[3].size`).
+    pub fn field(&self) -> String {
+        match self {
+            Self::BadRobotName(_) | Self::WrongRobot { .. } => "robot".into(),
+            Self::BadSeq { .. } => "seq".into(),
+            Self::NotFinite { node, field } => format!("nodes[{node}].{field}"),
+            Self::HeadingNotFinite => "heading".into(),
+            Self::NegativeSize(n) => format!("nodes[{n}].size"),
+            Self::LabelTooLong { node, .. } => format!("nodes[{node}].label"),
+            Self::FeatureDimension { node, .. } | Self::ZeroFeature(node) => {
+                format!("nodes[{node}].feature")
+            }
+            Self::CodeLength { node, .. } => format!("nodes[{node}].code"),
+            Self::FeatureOrCode(n) => format!("nodes[{n}]"),
+            Self::MissingCodec(_) => "codec".into(),
+            Self::DuplicateNode(_) => "nodes".into(),
+            Self::SelfLoop(_) | Self::EdgeToUnknownNode(..) => "edges".into(),
+            Self::RemoveUnknownNode(_) => "removed_nodes".into(),
+            Self::RemoveUnknownEdge(..) => "removed_edges".into(),
+        }
+    }
+
+    /// A stable machine-readable code (`negative_size`).
+    pub fn code(&self) -> &'static str {
+        match self {
+            Self::BadRobotName(_) => "bad_robot_name",
+            Self::WrongRobot { .. } => "wrong_robot",
+            Self::BadSeq { .. } => "bad_seq",
+            Self::NotFinite { .. } | Self::HeadingNotFinite => "not_finite",
+            Self::NegativeSize(_) => "negative_size",
+            Self::LabelTooLong { .. } => "label_too_long",
+            Self::FeatureDimension { .. } => "feature_dimension",
+            Self::ZeroFeature(_) => "zero_feature",
+            Self::CodeLength { .. } => "code_length",
+            Self::FeatureOrCode(_) => "feature_or_code",
+            Self::MissingCodec(_) => "missing_codec",
+            Self::DuplicateNode(_) => "duplicate_node",
+            Self::SelfLoop(_) => "self_loop",
+            Self::EdgeToUnknownNode(..) => "edge_to_unknown_node",
+            Self::RemoveUnknownNode(_) => "remove_unknown_node",
+            Self::RemoveUnknownEdge(..) => "remove_unknown_edge",
+        }
+    }
+}

@@ -76,3 +76,38 @@ pub enum WireError {
     #[error("codec: coded nodes present but no codec named")]
     MissingCodec,
 }
+
+impl WireError {
+    /// The field to blame, as a path into the delta.
+    pub fn field(&self) -> String {
+        match self {
+            Self::Protobuf(_) => "body".into(),
+            Self::Graph(g) => g.field(),
+            Self::OutOfRange { node, field, .. } => format!("nodes[{node}].{field}"),
+            Self::ColumnLength { column, .. } | Self::RepeatedId { column, .. } => {
+                (*column).into()
+            }
+            Self::IdOverflow(c) => (*c).into(),
+            Self::LabelIndex { node, .. } => format!("nodes[{node}].label"),
+            Self::VocabularyMismatch { .. } => "vocabulary_fingerprint".into(),
+            Self::TooLarge { what, .. } => (*what).into(),
+            Self::MissingCodec => "codec".into(),
+        }
+    }
+
+    /// A stable machine-readable code.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Self::Protobuf(_) => "bad_protobuf",
+            Self::Graph(g) => g.code(),
+            Self::OutOfRange { .. } => "out_of_range",
+            Self::ColumnLength { .. } => "column_length",
+            Self::IdOverflow(_) => "id_overflow",
+            Self::RepeatedId { .. } => "duplicate_node",
+            Self::LabelIndex { .. } => "label_index",
+            Self::VocabularyMismatch { .. } => "vocabulary_mismatch",
+            Self::TooLarge { .. } => "too_large",
+            Self::MissingCodec => "missing_codec",
+        }
+    }
+}

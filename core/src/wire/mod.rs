@@ -7,7 +7,10 @@
 //! units of 2 cm (1 byte each up to 2.54 m), label index (1 to 2 bytes), and
 //! the code (k bytes) or, for raw nodes, D int8 bytes plus a 4-byte scale.
 //! Rounding bounds the error at 0.5 cm for positions and 1 cm for sizes.
+//!
+//! [`api`] holds the JSON model of the service's REST bodies.
 
+pub mod api;
 mod decode;
 mod encode;
 mod error;

@@ -1,0 +1,264 @@
+//! `cogctl push|robots|map|query`: the map service from the command line,
+//! through [`cograph_client::Client`].
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use cograph_client::Client;
+use cograph_core::shipped;
+use cograph_core::table::EmbeddingTable;
+use cograph_core::wire::api::{AlignmentState, AlignmentView, Near, QueryRequest};
+
+use crate::encode;
+
+/// Where the service is.
+#[derive(Args, Debug, Clone)]
+pub struct ServerArg {
+    /// The service's REST address.
+    #[arg(long, env = "COGRAPH_URL", default_value = "http://127.0.0.1:8080")]
+    pub server: String,
+}
+
+/// Options of `cogctl push`.
+#[derive(Args, Debug)]
+pub struct PushArgs {
+    /// JSON delta files, sent in order (`-` for stdin).
+    #[arg(required = true)]
+    pub files: Vec<PathBuf>,
+    /// The robot that sends them.
+    #[arg(long)]
+    pub robot: String,
+    /// Code and validate the features as `cogctl encode` does and send protobuf.
+    #[arg(long)]
+    pub compress: bool,
+    /// Codec for `--compress`: a shipped id or a file.
+    #[arg(long, default_value = shipped::DEFAULT_CODEC)]
+    pub codec: String,
+    /// Validation rule for `--compress` (see `cogctl encode --help`).
+    #[arg(long, default_value_t = cograph_core::codec::CompressionPolicy::default().max_rank)]
+    pub validate_threshold: usize,
+    /// Print the answers as JSON.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub server: ServerArg,
+}
+
+/// Options of `cogctl robots` and `cogctl map`.
+#[derive(Args, Debug)]
+pub struct ListArgs {
+    /// Print the service's JSON answer.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub server: ServerArg,
+}
+
+/// Options of `cogctl query`.
+#[derive(Args, Debug)]
+pub struct QueryArgs {
+    /// What to look for: a class name, synonym or description of the shipped
+    /// table, whose embedding becomes the query (free text needs the text
+    /// encoder, which is not built in yet).
+    pub text: Option<String>,
+    /// A JSON file holding the query embedding (D floats) instead of text.
+    #[arg(long, conflicts_with = "text")]
+    pub embedding: Option<PathBuf>,
+    /// Results wanted.
+    #[arg(short, long, default_value_t = 5)]
+    pub k: usize,
+    /// Only nodes this robot contributed to.
+    #[arg(long)]
+    pub robot: Option<String>,
+    /// Only nodes within a ball: `x,y,z,radius` in metres, global frame.
+    #[arg(long, value_parser = parse_near)]
+    pub near: Option<Near>,
+    /// Print the service's JSON answer.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub server: ServerArg,
+}
+
+fn parse_near(s: &str) -> Result<Near, String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f32>().map_err(|e| format!("{x:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    match v[..] {
+        [x, y, z, r] => Ok(Near {
+            center: [x, y, z],
+            radius: r,
+        }),
+        _ => Err("expected x,y,z,radius".into()),
+    }
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
+}
+
+fn alignment(a: &AlignmentView) -> String {
+    match (a.state, a.yaw, a.translation) {
+        (AlignmentState::Aligned, Some(yaw), Some(t)) => format!(
+            "aligned  yaw {:+.3} rad  t [{:.2}, {:.2}, {:.2}] m  {} inliers of {} matches",
+            yaw, t[0], t[1], t[2], a.inliers, a.matched_pairs
+        ),
+        _ => format!(
+            "pending  ({} matches, {} inliers so far)",
+            a.matched_pairs, a.inliers
+        ),
+    }
+}
+
+/// Runs `cogctl push`.
+pub fn push(args: PushArgs) -> anyhow::Result<()> {
+    let client = Client::new(&args.server.server);
+    let rt = runtime()?;
+    for file in &args.files {
+        let receipt = if args.compress {
+            let json = encode::read_json(file)?;
+            let bytes = encode::encode_json(
+                json,
+                Some(&args.robot),
+                &args.codec,
+                args.validate_threshold,
+                None,
+            )?;
+            rt.block_on(client.push_protobuf(&args.robot, bytes))
+        } else {
+            let json = encode::read_json(file)?;
+            rt.block_on(client.push_json(&args.robot, &json))
+        }
+        .with_context(|| format!("pushing {} to {}", file.display(), client.base()))?;
+        if args.json {
+            println!("{}", serde_json::to_string(&receipt)?);
+        } else {
+            println!(
+                "{} v{}: {} bytes, {} global nodes created, {} merged; {}",
+                receipt.robot,
+                receipt.version,
+                receipt.bytes,
+                receipt.global_nodes_created,
+                receipt.global_nodes_merged,
+                alignment(&receipt.alignment)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Runs `cogctl robots`.
+pub fn robots(args: ListArgs) -> anyhow::Result<()> {
+    let client = Client::new(&args.server.server);
+    let list = runtime()?
+        .block_on(client.robots())
+        .with_context(|| format!("asking {}", client.base()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&list)?);
+        return Ok(());
+    }
+    println!("{:<16} {:>7} {:>6} {:>6} {:>9}  alignment", "robot", "version", "nodes", "edges", "bytes");
+    for r in &list.robots {
+        println!(
+            "{:<16} {:>7} {:>6} {:>6} {:>9}  {}",
+            r.robot,
+            r.version,
+            r.nodes,
+            r.edges,
+            r.bytes_received,
+            alignment(&r.alignment)
+        );
+    }
+    Ok(())
+}
+
+/// Runs `cogctl map`.
+pub fn map(args: ListArgs) -> anyhow::Result<()> {
+    let client = Client::new(&args.server.server);
+    let map = runtime()?
+        .block_on(client.map(false))
+        .with_context(|| format!("asking {}", client.base()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&map)?);
+        return Ok(());
+    }
+    println!("{} global nodes, {} edges", map.nodes.len(), map.edges.len());
+    for n in &map.nodes {
+        let members: Vec<String> = n.members.iter().map(|m| format!("{}/{}", m.robot, m.node)).collect();
+        println!(
+            "{:>6}  {:<24} [{:7.2} {:7.2} {:6.2}]  {}",
+            n.id,
+            n.label,
+            n.position[0],
+            n.position[1],
+            n.position[2],
+            members.join(" ")
+        );
+    }
+    Ok(())
+}
+
+const ROWS: &str = include_str!("../../../data/embeddings/rows.tsv");
+const EMBEDDINGS: &[u8] = include_bytes!("../../../data/embeddings/embeddings.f32");
+
+fn embedding_of(text: &str) -> anyhow::Result<Vec<f32>> {
+    let table = EmbeddingTable::parse(ROWS, shipped::VOCAB_JSON, EMBEDDINGS)
+        .context("the shipped embedding table")?;
+    let want = text.trim().to_lowercase();
+    match table.rows.iter().position(|r| r.text.to_lowercase() == want) {
+        Some(i) => Ok(table.embedding(i).to_vec()),
+        None => bail!(
+            "{text:?} is not a class name, synonym or description of the shipped table, and free \
+             text needs a text encoder, which this build does not have; pass --embedding FILE.json"
+        ),
+    }
+}
+
+/// Runs `cogctl query`.
+pub fn query(args: QueryArgs) -> anyhow::Result<()> {
+    let embedding = match (&args.text, &args.embedding) {
+        (_, Some(file)) => {
+            let text = std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+            serde_json::from_str::<Vec<f32>>(&text).with_context(|| format!("{}: expected a JSON array of numbers", file.display()))?
+        }
+        (Some(t), None) => embedding_of(t)?,
+        (None, None) => bail!("give the text to look for, or --embedding FILE.json"),
+    };
+    let client = Client::new(&args.server.server);
+    let q = QueryRequest {
+        embedding,
+        k: args.k,
+        robot: args.robot,
+        near: args.near,
+    };
+    let answer = runtime()?
+        .block_on(client.query(&q))
+        .with_context(|| format!("asking {}", client.base()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&answer)?);
+        return Ok(());
+    }
+    for (i, r) in answer.results.iter().enumerate() {
+        let members: Vec<String> = r.members.iter().map(|m| format!("{}/{}", m.robot, m.node)).collect();
+        println!(
+            "{}. {:<24} score {:.3}  at [{:.2}, {:.2}, {:.2}]  node {}  seen by {}",
+            i + 1,
+            r.label,
+            r.score,
+            r.position[0],
+            r.position[1],
+            r.position[2],
+            r.node,
+            members.join(" ")
+        );
+    }
+    if answer.results.is_empty() {
+        println!("no results (the global map is empty)");
+    }
+    Ok(())
+}

@@ -1,0 +1,229 @@
+//! Rust client of the cograph map service.
+//!
+//! - [`Client`]: the REST API, returning the JSON model of
+//!   [`cograph_core::wire::api`].
+//! - [`GrpcClient`]: the gRPC `cograph.v1.MapService`, for planners that
+//!   want the change stream ([`GrpcClient::watch`]).
+
+use cograph_core::wire::JsonDelta;
+use cograph_core::wire::api::{
+    ErrorBody, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList, ServiceInfo,
+    UploadReceipt,
+};
+use cograph_proto::v1 as pb;
+use cograph_proto::v1::map_service_client::MapServiceClient;
+use prost::Message;
+use serde::de::DeserializeOwned;
+
+/// Why a call failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The request did not get an HTTP answer (connection refused, timeout).
+    #[error("request failed: {0}")]
+    Transport(#[from] reqwest::Error),
+    /// The service answered with an error body.
+    #[error("{status}: {}{}", body.error.field.as_deref().map(|f| format!("{f}: ")).unwrap_or_default(), body.error.message)]
+    Api {
+        /// HTTP status.
+        status: u16,
+        /// The error body.
+        body: ErrorBody,
+    },
+    /// The service answered with something that is not the API's JSON.
+    #[error("{status}: unexpected answer: {text}")]
+    Unexpected {
+        /// HTTP status.
+        status: u16,
+        /// The body.
+        text: String,
+    },
+    /// A gRPC call failed.
+    #[error("grpc: {0}")]
+    Grpc(#[from] tonic::Status),
+    /// The gRPC channel could not connect.
+    #[error("grpc connect: {0}")]
+    Connect(#[from] tonic::transport::Error),
+    /// Bytes given as a protobuf delta are not one.
+    #[error("not a protobuf delta: {0}")]
+    Protobuf(#[from] prost::DecodeError),
+}
+
+impl ClientError {
+    /// The HTTP status, for an error the service answered.
+    pub fn status(&self) -> Option<u16> {
+        match self {
+            Self::Api { status, .. } | Self::Unexpected { status, .. } => Some(*status),
+            _ => None,
+        }
+    }
+
+    /// The error body, for an error the service answered.
+    pub fn body(&self) -> Option<&ErrorBody> {
+        match self {
+            Self::Api { body, .. } => Some(body),
+            _ => None,
+        }
+    }
+}
+
+/// A REST client of one service.
+#[derive(Clone, Debug)]
+pub struct Client {
+    http: reqwest::Client,
+    base: String,
+}
+
+impl Client {
+    /// A client of the service at `base` (`http://127.0.0.1:8080`).
+    pub fn new(base: impl Into<String>) -> Self {
+        Self {
+            http: reqwest::Client::new(),
+            base: base.into().trim_end_matches('/').to_owned(),
+        }
+    }
+
+    /// The service's address.
+    pub fn base(&self) -> &str {
+        &self.base
+    }
+
+    async fn answer<T: DeserializeOwned>(r: reqwest::Response) -> Result<T, ClientError> {
+        let status = r.status().as_u16();
+        let text = r.text().await?;
+        if (200..300).contains(&status) {
+            return serde_json::from_str(&text).map_err(|_| ClientError::Unexpected { status, text });
+        }
+        match serde_json::from_str::<ErrorBody>(&text) {
+            Ok(body) => Err(ClientError::Api { status, body }),
+            Err(_) => Err(ClientError::Unexpected { status, text }),
+        }
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// Uploads a JSON delta for `robot`.
+    pub async fn push_json(&self, robot: &str, delta: &JsonDelta) -> Result<UploadReceipt, ClientError> {
+        let body = serde_json::to_vec(delta).map_err(|e| ClientError::Unexpected {
+            status: 0,
+            text: e.to_string(),
+        })?;
+        self.push_bytes(robot, "application/json", body).await
+    }
+
+    /// Uploads a protobuf delta (`cogctl encode`'s output) for `robot`.
+    pub async fn push_protobuf(&self, robot: &str, bytes: Vec<u8>) -> Result<UploadReceipt, ClientError> {
+        self.push_bytes(robot, "application/x-protobuf", bytes).await
+    }
+
+    /// Uploads a body of `content_type` as it is (tests use it for bad bodies).
+    pub async fn push_bytes(
+        &self,
+        robot: &str,
+        content_type: &str,
+        body: Vec<u8>,
+    ) -> Result<UploadReceipt, ClientError> {
+        let r = self
+            .http
+            .post(self.url(&format!("/v1/robots/{robot}/deltas")))
+            .header(reqwest::header::CONTENT_TYPE, content_type)
+            .body(body)
+            .send()
+            .await?;
+        Self::answer(r).await
+    }
+
+    /// Every robot.
+    pub async fn robots(&self) -> Result<RobotList, ClientError> {
+        Self::answer(self.http.get(self.url("/v1/robots")).send().await?).await
+    }
+
+    /// A robot's graph at `version` (default the latest).
+    pub async fn robot_graph(&self, robot: &str, version: Option<u64>) -> Result<RobotGraphView, ClientError> {
+        let mut req = self.http.get(self.url(&format!("/v1/robots/{robot}/graph")));
+        if let Some(v) = version {
+            req = req.query(&[("version", v)]);
+        }
+        Self::answer(req.send().await?).await
+    }
+
+    /// The global map, with features when asked.
+    pub async fn map(&self, features: bool) -> Result<MapView, ClientError> {
+        let req = self.http.get(self.url("/v1/map")).query(&[("features", features)]);
+        Self::answer(req.send().await?).await
+    }
+
+    /// A ranked query.
+    pub async fn query(&self, q: &QueryRequest) -> Result<QueryResponse, ClientError> {
+        Self::answer(self.http.post(self.url("/v1/query")).json(q).send().await?).await
+    }
+
+    /// The service's dimensions, codecs and thresholds.
+    pub async fn info(&self) -> Result<ServiceInfo, ClientError> {
+        Self::answer(self.http.get(self.url("/v1/info")).send().await?).await
+    }
+
+    /// Whether the service answers its health check.
+    pub async fn healthy(&self) -> bool {
+        matches!(self.http.get(self.url("/healthz")).send().await, Ok(r) if r.status().is_success())
+    }
+}
+
+/// A gRPC client of one service.
+#[derive(Clone, Debug)]
+pub struct GrpcClient {
+    inner: MapServiceClient<tonic::transport::Channel>,
+}
+
+impl GrpcClient {
+    /// Connects to `url` (`http://127.0.0.1:50051`).
+    pub async fn connect(url: impl Into<String>) -> Result<Self, ClientError> {
+        let channel = tonic::transport::Endpoint::from_shared(url.into())?.connect().await?;
+        Ok(Self {
+            inner: MapServiceClient::new(channel),
+        })
+    }
+
+    /// Uploads a protobuf delta.
+    pub async fn upload(&mut self, bytes: &[u8]) -> Result<pb::UploadReply, ClientError> {
+        let delta = pb::GraphDelta::decode(bytes)?;
+        Ok(self.inner.upload_delta(delta).await?.into_inner())
+    }
+
+    /// Every robot.
+    pub async fn robots(&mut self) -> Result<pb::ListRobotsReply, ClientError> {
+        Ok(self.inner.list_robots(pb::ListRobotsRequest {}).await?.into_inner())
+    }
+
+    /// The global map.
+    pub async fn map(&mut self, features: bool) -> Result<pb::GlobalMap, ClientError> {
+        Ok(self
+            .inner
+            .get_global_map(pb::GetGlobalMapRequest { features })
+            .await?
+            .into_inner())
+    }
+
+    /// A robot's graph.
+    pub async fn robot_graph(&mut self, robot: &str, version: Option<u64>) -> Result<pb::RobotGraph, ClientError> {
+        Ok(self
+            .inner
+            .get_robot_graph(pb::GetRobotGraphRequest {
+                robot: robot.into(),
+                version,
+            })
+            .await?
+            .into_inner())
+    }
+
+    /// A ranked query.
+    pub async fn query(&mut self, q: pb::QueryRequest) -> Result<pb::QueryReply, ClientError> {
+        Ok(self.inner.query(q).await?.into_inner())
+    }
+
+    /// The map now, then its changes.
+    pub async fn watch(&mut self) -> Result<tonic::Streaming<pb::MapChange>, ClientError> {
+        Ok(self.inner.watch_map(pb::WatchMapRequest {}).await?.into_inner())
+    }
+}

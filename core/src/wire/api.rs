@@ -1,0 +1,229 @@
+//! The service's JSON model: what REST bodies look like. The service speaks
+//! these types; REST serialises them as they are, gRPC converts them to the
+//! messages of `cograph/v1/map_service.proto`.
+
+use serde::{Deserialize, Serialize};
+
+use super::JsonNode;
+use crate::graph::NodeId;
+use crate::merge::{GlobalNodeId, MergeConfig};
+
+/// Whether a robot's frame is tied to the global frame yet.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlignmentState {
+    /// Its nodes are in the global map.
+    Aligned,
+    /// Waiting for enough evidence.
+    Pending,
+}
+
+/// A robot's alignment as the API reports it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AlignmentView {
+    /// Aligned or pending.
+    pub state: AlignmentState,
+    /// Rotation about z (radians) when aligned: p_global = Rz(yaw) p_local + translation.
+    pub yaw: Option<f32>,
+    /// Translation (metres) when aligned.
+    pub translation: Option<[f32; 3]>,
+    /// Feature matches behind the estimate (or the latest attempt).
+    pub matched_pairs: usize,
+    /// Matches that agree with it.
+    pub inliers: usize,
+}
+
+/// The answer to an accepted delta.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UploadReceipt {
+    /// The robot.
+    pub robot: String,
+    /// Its version after this delta.
+    pub version: u64,
+    /// Its alignment after this delta.
+    pub alignment: AlignmentView,
+    /// Global nodes made from this delta's nodes.
+    pub global_nodes_created: usize,
+    /// This delta's nodes fused into existing global nodes.
+    pub global_nodes_merged: usize,
+    /// Size of the request body.
+    pub bytes: usize,
+}
+
+/// One robot in `GET /v1/robots`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotSummary {
+    /// Name.
+    pub robot: String,
+    /// Latest version.
+    pub version: u64,
+    /// Alignment.
+    pub alignment: AlignmentView,
+    /// Nodes in its latest graph.
+    pub nodes: usize,
+    /// Edges in its latest graph.
+    pub edges: usize,
+    /// Request bytes received over all its accepted deltas.
+    pub bytes_received: u64,
+    /// Codec of its latest coded delta.
+    pub codec: Option<String>,
+}
+
+/// `GET /v1/robots`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotList {
+    /// Robots by name.
+    pub robots: Vec<RobotSummary>,
+}
+
+/// `GET /v1/robots/{robot}/graph`: a robot's graph at a version, own frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotGraphView {
+    /// Name.
+    pub robot: String,
+    /// The version shown.
+    pub version: u64,
+    /// Nodes in the delta format (`feature` or `code`, as sent).
+    pub nodes: Vec<JsonNode>,
+    /// Edges as `[a, b]`, a < b.
+    pub edges: Vec<[NodeId; 2]>,
+}
+
+/// A robot node inside a global node.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MemberView {
+    /// The robot.
+    pub robot: String,
+    /// Its node id.
+    pub node: NodeId,
+}
+
+/// A node of the global map.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapNodeView {
+    /// Stable id.
+    pub id: GlobalNodeId,
+    /// Centre, global frame.
+    pub position: [f32; 3],
+    /// Box size.
+    pub size: [f32; 3],
+    /// Majority label.
+    pub label: String,
+    /// The robot nodes fused into it.
+    pub members: Vec<MemberView>,
+    /// Its feature, when asked for (`?features=true`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feature: Option<Vec<f32>>,
+}
+
+/// `GET /v1/map`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapView {
+    /// Nodes by id.
+    pub nodes: Vec<MapNodeView>,
+    /// Edges as `[a, b]`, a < b.
+    pub edges: Vec<[GlobalNodeId; 2]>,
+}
+
+/// A ball to search in.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Near {
+    /// Centre, global frame.
+    pub center: [f32; 3],
+    /// Radius, metres.
+    pub radius: f32,
+}
+
+/// `POST /v1/query`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QueryRequest {
+    /// The query feature, D floats.
+    pub embedding: Vec<f32>,
+    /// Results wanted (default 5).
+    #[serde(default = "default_k")]
+    pub k: usize,
+    /// Only nodes this robot contributed to.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
+    /// Only nodes within this ball.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub near: Option<Near>,
+}
+
+fn default_k() -> usize {
+    5
+}
+
+/// One ranked result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct QueryResult {
+    /// The global node.
+    pub node: GlobalNodeId,
+    /// Cosine to the query.
+    pub score: f32,
+    /// Its label.
+    pub label: String,
+    /// Its centre.
+    pub position: [f32; 3],
+    /// Its size.
+    pub size: [f32; 3],
+    /// Its members.
+    pub members: Vec<MemberView>,
+}
+
+/// The answer to a query.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct QueryResponse {
+    /// Best first.
+    pub results: Vec<QueryResult>,
+}
+
+/// A codec the service decodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CodecInfo {
+    /// Id.
+    pub id: String,
+    /// Weights checksum.
+    pub fingerprint: u32,
+    /// Feature dimension D.
+    pub dim: usize,
+    /// Code length k.
+    pub code_len: usize,
+}
+
+/// `GET /v1/info`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ServiceInfo {
+    /// The server's version.
+    pub version: String,
+    /// Feature dimension D the service takes.
+    pub feature_dim: usize,
+    /// Codecs it decodes.
+    pub codecs: Vec<CodecInfo>,
+    /// The codec whose decoded space merging compares features in.
+    pub matching_codec: String,
+    /// Merge thresholds in force.
+    pub thresholds: MergeConfig,
+    /// Largest accepted request body, bytes.
+    pub body_limit: usize,
+}
+
+/// Every error body: `{"error": {"code", "field", "message"}}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ErrorBody {
+    /// The error.
+    pub error: ErrorDetail,
+}
+
+/// What went wrong.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ErrorDetail {
+    /// A stable machine-readable code, e.g. `bad_seq`.
+    pub code: String,
+    /// The offending field, e.g. `nodes[3].feature`, when one is to blame.
+    pub field: Option<String>,
+    /// A sentence for people.
+    pub message: String,
+}

@@ -1,0 +1,79 @@
+//! [`ServiceConfig`]: limits and thresholds, from a TOML file (`--config`)
+//! with documented defaults for everything left out.
+
+use std::path::Path;
+
+use cograph_core::merge::MergeConfig;
+use serde::{Deserialize, Serialize};
+
+/// Everything the service can be told besides its addresses and database.
+///
+/// ```toml
+/// body_limit = 8388608
+/// matching_codec = "minilm-indoor-k3"
+/// [merge]
+/// tau_sim = 0.55
+/// reference_robot = "robot_a"
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// Largest request body accepted, bytes (413 above it). 8 MiB holds a
+    /// raw delta of about 5,000 nodes as JSON.
+    pub body_limit: usize,
+    /// Most nodes in one delta.
+    pub max_nodes_per_delta: usize,
+    /// Most results a query may ask for.
+    pub max_k: usize,
+    /// Codec whose decoded space merging compares features in.
+    pub matching_codec: String,
+    /// Merge thresholds.
+    pub merge: MergeConfig,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        Self {
+            body_limit: 8 << 20,
+            max_nodes_per_delta: 20_000,
+            max_k: 1000,
+            matching_codec: cograph_core::shipped::DEFAULT_CODEC.into(),
+            merge: MergeConfig::default(),
+        }
+    }
+}
+
+impl ServiceConfig {
+    /// Reads a TOML file; unknown keys are an error, so a typo is not ignored.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            path: path.display().to_string(),
+            error: e.to_string(),
+        })?;
+        toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.display().to_string(),
+            error: e.to_string(),
+        })
+    }
+}
+
+/// Why a config file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("reading {path}: {error}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        error: String,
+    },
+    /// The file is not a valid config.
+    #[error("{path}: {error}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// Why.
+        error: String,
+    },
+}

@@ -1,0 +1,167 @@
+//! [`ServiceError`]: every way a request can fail, independent of transport.
+//! REST maps it to an HTTP status (`rest::status_of`), gRPC to a status code
+//! (`grpc::status_of`); both matches are exhaustive, so a new variant cannot
+//! be forgotten by either.
+
+use cograph_core::graph::GraphError;
+use cograph_core::merge::MergeError;
+use cograph_core::wire::WireError;
+use cograph_core::wire::api::{ErrorBody, ErrorDetail};
+
+/// Why the service refused or failed a request.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ServiceError {
+    /// The body is not a readable delta or request (bad JSON or protobuf).
+    #[error("{field}: {message}")]
+    Malformed {
+        /// Where.
+        field: String,
+        /// What.
+        message: String,
+    },
+    /// The request is readable but not acceptable.
+    #[error("{field}: {message}")]
+    Invalid {
+        /// Stable code, e.g. `negative_size`.
+        code: &'static str,
+        /// Where.
+        field: String,
+        /// What.
+        message: String,
+    },
+    /// The delta does not follow the robot's history: a gap in seq, or other
+    /// content under a seq already taken.
+    #[error("{field}: {message}")]
+    Conflict {
+        /// Stable code: `seq_gap` or `seq_conflict`.
+        code: &'static str,
+        /// Where.
+        field: String,
+        /// What.
+        message: String,
+    },
+    /// The body is larger than the configured limit.
+    #[error("body: {got} bytes, more than the limit of {limit}")]
+    TooLarge {
+        /// Limit, bytes.
+        limit: usize,
+        /// Size sent (at least), bytes.
+        got: usize,
+    },
+    /// A content type the endpoint does not take.
+    #[error("content-type: {0:?} is neither application/json nor application/x-protobuf")]
+    UnsupportedMedia(String),
+    /// A robot, version or node that does not exist.
+    #[error("{0} not found")]
+    NotFound(String),
+    /// The service failed (the database, most likely); nothing was changed.
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+impl ServiceError {
+    /// The stable code of the error.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Self::Malformed { .. } => "malformed",
+            Self::Invalid { code, .. } | Self::Conflict { code, .. } => code,
+            Self::TooLarge { .. } => "too_large",
+            Self::UnsupportedMedia(_) => "unsupported_media_type",
+            Self::NotFound(_) => "not_found",
+            Self::Internal(_) => "internal",
+        }
+    }
+
+    /// The field to blame, if any.
+    pub fn field(&self) -> Option<String> {
+        match self {
+            Self::Malformed { field, .. }
+            | Self::Invalid { field, .. }
+            | Self::Conflict { field, .. } => Some(field.clone()),
+            Self::TooLarge { .. } => Some("body".into()),
+            Self::UnsupportedMedia(_) => Some("content-type".into()),
+            Self::NotFound(_) | Self::Internal(_) => None,
+        }
+    }
+
+    /// The JSON error body.
+    pub fn body(&self) -> ErrorBody {
+        ErrorBody {
+            error: ErrorDetail {
+                code: self.code().into(),
+                field: self.field(),
+                message: self.to_string(),
+            },
+        }
+    }
+
+    /// An `Invalid` error for `field`.
+    pub fn invalid(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self::Invalid {
+            code,
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+}
+
+// Messages of the core errors already start with "field: "; keep the reason only.
+fn reason(message: String, field: &str) -> String {
+    message
+        .strip_prefix(&format!("{field}: "))
+        .map(str::to_owned)
+        .unwrap_or(message)
+}
+
+impl From<GraphError> for ServiceError {
+    fn from(e: GraphError) -> Self {
+        let field = e.field();
+        if let GraphError::BadSeq { .. } = e {
+            return Self::Conflict {
+                code: "seq_gap",
+                message: reason(e.to_string(), &field),
+                field,
+            };
+        }
+        Self::Invalid {
+            code: e.code(),
+            message: reason(e.to_string(), &field),
+            field,
+        }
+    }
+}
+
+impl From<WireError> for ServiceError {
+    fn from(e: WireError) -> Self {
+        match e {
+            WireError::Graph(g) => g.into(),
+            WireError::Protobuf(p) => Self::Malformed {
+                field: "body".into(),
+                message: format!("not a cograph.v1.GraphDelta: {p}"),
+            },
+            other => {
+                let field = other.field();
+                Self::Invalid {
+                    code: other.code(),
+                    message: reason(other.to_string(), &field),
+                    field,
+                }
+            }
+        }
+    }
+}
+
+impl From<MergeError> for ServiceError {
+    fn from(e: MergeError) -> Self {
+        match e {
+            MergeError::Graph(g) => g.into(),
+            MergeError::Coded(id) => Self::Internal(format!("node {id} reached the merge coded")),
+        }
+    }
+}
+
+impl From<crate::store::StoreError> for ServiceError {
+    fn from(e: crate::store::StoreError) -> Self {
+        Self::Internal(e.to_string())
+    }
+}

@@ -1,0 +1,254 @@
+//! The gRPC API (tonic, `cograph.v1.MapService`): a thin layer over
+//! [`MapService`] that converts the JSON model to protobuf messages.
+
+use std::pin::Pin;
+
+use cograph_core::wire::api::{AlignmentState, AlignmentView, MapNodeView, MemberView, Near, QueryRequest};
+use cograph_proto::v1 as pb;
+use cograph_proto::v1::map_service_server::{self, MapServiceServer};
+use futures_util::Stream;
+use prost::Message;
+use tokio::sync::broadcast::error::RecvError;
+use tonic::{Request, Response, Status};
+
+use crate::error::ServiceError;
+use crate::service::{DeltaBody, MapChangeEvent, MapService};
+
+/// The gRPC status of each error.
+pub fn status_of(e: &ServiceError) -> tonic::Code {
+    use tonic::Code;
+    match e {
+        ServiceError::Malformed { .. } | ServiceError::Invalid { .. } => Code::InvalidArgument,
+        ServiceError::Conflict { .. } => Code::FailedPrecondition,
+        ServiceError::TooLarge { .. } => Code::ResourceExhausted,
+        ServiceError::UnsupportedMedia(_) => Code::InvalidArgument,
+        ServiceError::NotFound(_) => Code::NotFound,
+        ServiceError::Internal(_) => Code::Internal,
+    }
+}
+
+impl From<ServiceError> for Status {
+    fn from(e: ServiceError) -> Self {
+        // The JSON error body rides along in the details, so gRPC clients get
+        // the same code and field as REST clients.
+        let details = serde_json::to_vec(&e.body()).unwrap_or_default();
+        Status::with_details(status_of(&e), e.to_string(), details.into())
+    }
+}
+
+/// The tonic service over `service`, with the message limit set to the body limit.
+pub fn server(service: MapService) -> MapServiceServer<GrpcMapService> {
+    let limit = service.config().body_limit;
+    MapServiceServer::new(GrpcMapService { service }).max_decoding_message_size(limit)
+}
+
+/// `cograph.v1.MapService` implemented by [`MapService`].
+#[derive(Clone)]
+pub struct GrpcMapService {
+    service: MapService,
+}
+
+fn alignment(a: AlignmentView) -> pb::Alignment {
+    pb::Alignment {
+        state: match a.state {
+            AlignmentState::Aligned => pb::alignment::State::Aligned,
+            AlignmentState::Pending => pb::alignment::State::Pending,
+        } as i32,
+        yaw: a.yaw,
+        translation: a.translation.map(|t| t.to_vec()).unwrap_or_default(),
+        matched_pairs: a.matched_pairs as u32,
+        inliers: a.inliers as u32,
+    }
+}
+
+fn members(m: Vec<MemberView>) -> Vec<pb::Member> {
+    m.into_iter()
+        .map(|m| pb::Member {
+            robot: m.robot,
+            node: m.node,
+        })
+        .collect()
+}
+
+fn global_node(n: MapNodeView) -> pb::GlobalNode {
+    pb::GlobalNode {
+        id: n.id,
+        position: n.position.to_vec(),
+        size: n.size.to_vec(),
+        label: n.label,
+        members: members(n.members),
+        feature: n.feature.unwrap_or_default(),
+    }
+}
+
+fn pairs<T: Into<u64> + Copy>(edges: &[[T; 2]]) -> Vec<pb::NodePair> {
+    edges
+        .iter()
+        .map(|e| pb::NodePair {
+            a: e[0].into(),
+            b: e[1].into(),
+        })
+        .collect()
+}
+
+fn change(e: MapChangeEvent, snapshot: bool) -> pb::MapChange {
+    pb::MapChange {
+        sequence: e.sequence,
+        snapshot,
+        upserted: e.upserted.into_iter().map(global_node).collect(),
+        removed: e.removed,
+        added_edges: pairs(&e.added_edges),
+        removed_edges: pairs(&e.removed_edges),
+    }
+}
+
+type ChangeStream = Pin<Box<dyn Stream<Item = Result<pb::MapChange, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl map_service_server::MapService for GrpcMapService {
+    async fn upload_delta(
+        &self,
+        request: Request<pb::GraphDelta>,
+    ) -> Result<Response<pb::UploadReply>, Status> {
+        // The core decoder owns every check of the wire form, so hand it the bytes.
+        let bytes = request.into_inner().encode_to_vec();
+        let r = self.service.upload(None, DeltaBody::Protobuf(&bytes)).await?;
+        Ok(Response::new(pb::UploadReply {
+            robot: r.robot,
+            version: r.version,
+            alignment: Some(alignment(r.alignment)),
+            global_nodes_created: r.global_nodes_created as u32,
+            global_nodes_merged: r.global_nodes_merged as u32,
+            bytes: r.bytes as u64,
+        }))
+    }
+
+    async fn list_robots(
+        &self,
+        _: Request<pb::ListRobotsRequest>,
+    ) -> Result<Response<pb::ListRobotsReply>, Status> {
+        let list = self.service.robots().await;
+        Ok(Response::new(pb::ListRobotsReply {
+            robots: list
+                .robots
+                .into_iter()
+                .map(|r| pb::RobotSummary {
+                    robot: r.robot,
+                    version: r.version,
+                    alignment: Some(alignment(r.alignment)),
+                    nodes: r.nodes as u32,
+                    edges: r.edges as u32,
+                    bytes_received: r.bytes_received,
+                    codec: r.codec,
+                })
+                .collect(),
+        }))
+    }
+
+    async fn get_robot_graph(
+        &self,
+        request: Request<pb::GetRobotGraphRequest>,
+    ) -> Result<Response<pb::RobotGraph>, Status> {
+        let q = request.into_inner();
+        let g = self.service.robot_graph(&q.robot, q.version).await?;
+        Ok(Response::new(pb::RobotGraph {
+            robot: g.robot,
+            version: g.version,
+            nodes: g
+                .nodes
+                .into_iter()
+                .map(|n| pb::RobotNode {
+                    id: n.id,
+                    position: n.position.to_vec(),
+                    size: n.size.to_vec(),
+                    label: n.label,
+                    feature: n.feature.unwrap_or_default(),
+                    code: n.code.unwrap_or_default(),
+                })
+                .collect(),
+            edges: pairs(&g.edges),
+        }))
+    }
+
+    async fn get_global_map(
+        &self,
+        request: Request<pb::GetGlobalMapRequest>,
+    ) -> Result<Response<pb::GlobalMap>, Status> {
+        let m = self.service.map(request.into_inner().features).await;
+        Ok(Response::new(pb::GlobalMap {
+            edges: pairs(&m.edges),
+            nodes: m.nodes.into_iter().map(global_node).collect(),
+        }))
+    }
+
+    async fn query(
+        &self,
+        request: Request<pb::QueryRequest>,
+    ) -> Result<Response<pb::QueryReply>, Status> {
+        let q = request.into_inner();
+        let near = match q.near {
+            None => None,
+            Some(n) => {
+                let center: [f32; 3] = n.center.as_slice().try_into().map_err(|_| {
+                    Status::from(ServiceError::invalid("bad_near", "near.center", "needs 3 numbers"))
+                })?;
+                Some(Near {
+                    center,
+                    radius: n.radius,
+                })
+            }
+        };
+        let r = self
+            .service
+            .query(QueryRequest {
+                embedding: q.embedding,
+                k: q.k.map_or(5, |k| k as usize),
+                robot: q.robot,
+                near,
+            })
+            .await?;
+        Ok(Response::new(pb::QueryReply {
+            results: r
+                .results
+                .into_iter()
+                .map(|h| pb::QueryResult {
+                    node: h.node,
+                    score: h.score,
+                    label: h.label,
+                    position: h.position.to_vec(),
+                    size: h.size.to_vec(),
+                    members: members(h.members),
+                })
+                .collect(),
+        }))
+    }
+
+    type WatchMapStream = ChangeStream;
+
+    async fn watch_map(
+        &self,
+        _: Request<pb::WatchMapRequest>,
+    ) -> Result<Response<Self::WatchMapStream>, Status> {
+        let service = self.service.clone();
+        let (snapshot, rx) = service.watch().await;
+        // State: the receiver, and a snapshot still to send (first, and after
+        // a reader fell behind and missed changes).
+        let stream = futures_util::stream::unfold(
+            (service, rx, Some(snapshot)),
+            |(service, mut rx, pending)| async move {
+                if let Some(s) = pending {
+                    return Some((Ok(change(s, true)), (service, rx, None)));
+                }
+                match rx.recv().await {
+                    Ok(e) => Some((Ok(change(e, false)), (service, rx, None))),
+                    Err(RecvError::Lagged(_)) => {
+                        let (s, rx) = service.watch().await;
+                        Some((Ok(change(s, true)), (service, rx, None)))
+                    }
+                    Err(RecvError::Closed) => None,
+                }
+            },
+        );
+        Ok(Response::new(Box::pin(stream)))
+    }
+}

@@ -1,0 +1,82 @@
+//! cograph's map service: robots upload graph deltas, SQLite keeps every
+//! version, the graphs merge into one global map, REST and gRPC answer.
+//!
+//! # Layout
+//! - [`service`]: [`MapService`], the transport-neutral service: ingest,
+//!   reads, queries, the change feed. It owns the [`cograph_core::merge::TeamMap`].
+//! - [`store`]: [`store::Store`], the SQLite database (sqlx, `migrations/`).
+//! - [`rest`]: the axum routes; [`grpc`]: the tonic `cograph.v1.MapService`.
+//! - [`error`]: [`ServiceError`], mapped to HTTP by `rest` and to gRPC by `grpc`.
+//! - [`config`]: [`ServiceConfig`], limits and merge thresholds.
+//!
+//! [`run`] serves both APIs on listeners the caller binds (tests bind port
+//! 0) until a shutdown future resolves, then closes the database.
+
+pub mod config;
+pub mod error;
+pub mod grpc;
+pub mod rest;
+pub mod service;
+pub mod store;
+
+use std::future::Future;
+use std::path::Path;
+
+pub use config::ServiceConfig;
+pub use error::ServiceError;
+pub use service::MapService;
+use tokio::net::TcpListener;
+use tokio_stream::wrappers::TcpListenerStream;
+
+/// Why the server stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The service could not start.
+    #[error(transparent)]
+    Start(#[from] service::StartError),
+    /// The store could not open.
+    #[error(transparent)]
+    Store(#[from] store::StoreError),
+    /// The HTTP server failed.
+    #[error("http: {0}")]
+    Http(std::io::Error),
+    /// The gRPC server failed.
+    #[error("grpc: {0}")]
+    Grpc(#[from] tonic::transport::Error),
+}
+
+/// Opens the database at `db` (creating and migrating it) and rebuilds the
+/// service's map from it.
+pub async fn open(db: &Path, config: ServiceConfig) -> Result<MapService, RunError> {
+    let store = store::Store::open(db).await?;
+    Ok(MapService::open(config, store).await?)
+}
+
+/// Serves REST on `http` and gRPC on `grpc` until `shutdown` resolves; then
+/// stops accepting, lets requests in flight finish, and closes the database.
+pub async fn run(
+    service: MapService,
+    http: TcpListener,
+    grpc: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), RunError> {
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    tokio::spawn(async move {
+        shutdown.await;
+        let _ = stop_tx.send(true);
+    });
+    let stopped = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        // An error means the sender is gone, which also means stop.
+        let _ = rx.wait_for(|s| *s).await;
+    };
+    let rest = axum::serve(http, rest::router(service.clone()))
+        .with_graceful_shutdown(stopped(stop_rx.clone()));
+    let grpc = tonic::transport::Server::builder()
+        .add_service(grpc::server(service.clone()))
+        .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), stopped(stop_rx));
+    let (r, g) = tokio::join!(rest, grpc);
+    service.close().await;
+    r.map_err(RunError::Http)?;
+    g?;
+    Ok(())
+}

@@ -1,0 +1,81 @@
+//! `cograph-server`: the map service binary.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Parser;
+use cograph_server::ServiceConfig;
+use tracing_subscriber::EnvFilter;
+
+/// cograph's map service: robots upload graph deltas over REST or gRPC, SQLite
+/// keeps every version, the graphs merge into one global map.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    /// REST address.
+    #[arg(long, env = "COGRAPH_HTTP", default_value = "127.0.0.1:8080")]
+    http: SocketAddr,
+    /// gRPC address.
+    #[arg(long, env = "COGRAPH_GRPC", default_value = "127.0.0.1:50051")]
+    grpc: SocketAddr,
+    /// SQLite database file (created when missing).
+    #[arg(long, env = "COGRAPH_DB", default_value = "./cograph.db")]
+    db: PathBuf,
+    /// TOML file with limits and merge thresholds (see `ServiceConfig`).
+    #[arg(long, env = "COGRAPH_CONFIG")]
+    config: Option<PathBuf>,
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+    tracing::info!("shutting down: finishing requests in flight");
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+        .init();
+    let args = Args::parse();
+    let config = match &args.config {
+        Some(p) => ServiceConfig::from_file(p)?,
+        None => ServiceConfig::default(),
+    };
+    let service = cograph_server::open(&args.db, config)
+        .await
+        .with_context(|| format!("opening {}", args.db.display()))?;
+    let http = tokio::net::TcpListener::bind(args.http)
+        .await
+        .with_context(|| format!("binding REST to {}", args.http))?;
+    let grpc = tokio::net::TcpListener::bind(args.grpc)
+        .await
+        .with_context(|| format!("binding gRPC to {}", args.grpc))?;
+    let robots = service.robots().await.robots.len();
+    tracing::info!(
+        "cograph-server {}: REST on http://{}, gRPC on {}, database {} ({robots} robots)",
+        env!("CARGO_PKG_VERSION"),
+        http.local_addr()?,
+        grpc.local_addr()?,
+        args.db.display()
+    );
+    cograph_server::run(service, http, grpc, shutdown_signal()).await?;
+    Ok(())
+}

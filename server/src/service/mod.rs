@@ -1,0 +1,300 @@
+//! [`MapService`]: the transport-neutral service. REST and gRPC call these
+//! methods and only translate bodies and errors.
+//!
+//! - [`codecs`]: the codecs the service decodes.
+//! - [`ingest`]: one delta, from bytes to a stored version.
+//! - [`views`]: the team map rendered as the API's JSON model.
+
+pub mod codecs;
+mod ingest;
+pub mod views;
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use cograph_core::graph::RobotName;
+use cograph_core::merge::{AlignMode, GlobalNodeId, MapQuery, TeamMap};
+use cograph_core::vocabulary::LabelVocabulary;
+use cograph_core::wire::api::{
+    CodecInfo, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList, ServiceInfo,
+};
+use tokio::sync::{RwLock, broadcast};
+
+pub use codecs::CodecRegistry;
+pub use ingest::DeltaBody;
+
+use crate::config::ServiceConfig;
+use crate::error::ServiceError;
+use crate::store::Store;
+
+/// A change to the global map, as sent to watchers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapChangeEvent {
+    /// 1, 2, 3, ... since the service started.
+    pub sequence: u64,
+    /// Nodes created or changed, as they are now.
+    pub upserted: Vec<views::MapNode>,
+    /// Nodes removed.
+    pub removed: Vec<GlobalNodeId>,
+    /// Edges that appeared.
+    pub added_edges: Vec<[GlobalNodeId; 2]>,
+    /// Edges that disappeared.
+    pub removed_edges: Vec<[GlobalNodeId; 2]>,
+}
+
+/// Per-robot facts the team map does not keep.
+#[derive(Clone, Debug, Default)]
+struct RobotMeta {
+    bytes_received: u64,
+    codec: Option<String>,
+}
+
+/// What the lock guards: the team map and what goes with it.
+struct State {
+    team: TeamMap,
+    meta: BTreeMap<RobotName, RobotMeta>,
+    // Sequence number of the latest change sent to watchers.
+    change_seq: u64,
+}
+
+struct Inner {
+    config: ServiceConfig,
+    codecs: CodecRegistry,
+    vocabulary: LabelVocabulary,
+    store: Store,
+    // Writers hold it across the database write, so deltas apply one at a
+    // time in the order they are stored; readers share it.
+    state: RwLock<State>,
+    changes: broadcast::Sender<MapChangeEvent>,
+}
+
+/// The map service; cheap to clone (one shared state).
+#[derive(Clone)]
+pub struct MapService {
+    inner: Arc<Inner>,
+}
+
+/// Why the service could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// A shipped codec does not load.
+    #[error("codec: {0}")]
+    Codec(#[from] cograph_core::codec::CodecError),
+    /// The configured matching codec is not known.
+    #[error("matching_codec: {0:?} is not a known codec ({1})")]
+    UnknownMatchingCodec(String, String),
+    /// The store failed.
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    /// A stored delta does not replay (the database does not match this build).
+    #[error("rebuilding the map from the database: {0}")]
+    Replay(String),
+}
+
+impl MapService {
+    /// A service over `store`, with the global map rebuilt from it.
+    pub async fn open(config: ServiceConfig, store: Store) -> Result<Self, StartError> {
+        let codecs = CodecRegistry::shipped()?;
+        if codecs.get(&config.matching_codec).is_none() {
+            return Err(StartError::UnknownMatchingCodec(
+                config.matching_codec.clone(),
+                codecs.ids().join(", "),
+            ));
+        }
+        let state = rebuild(&config, &codecs, &store).await?;
+        let (changes, _) = broadcast::channel(1024);
+        Ok(Self {
+            inner: Arc::new(Inner {
+                config,
+                codecs,
+                vocabulary: cograph_core::shipped::vocabulary(),
+                store,
+                state: RwLock::new(state),
+                changes,
+            }),
+        })
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &ServiceConfig {
+        &self.inner.config
+    }
+
+    /// The feature dimension D.
+    pub fn feature_dim(&self) -> usize {
+        self.inner
+            .codecs
+            .get(&self.inner.config.matching_codec)
+            .map_or(0, |c| c.dim())
+    }
+
+    /// Closes the database cleanly.
+    pub async fn close(&self) {
+        self.inner.store.close().await;
+    }
+
+    /// `GET /v1/robots`.
+    pub async fn robots(&self) -> RobotList {
+        let s = self.inner.state.read().await;
+        RobotList {
+            robots: s
+                .team
+                .robots()
+                .iter()
+                .map(|(name, r)| {
+                    let meta = s.meta.get(name).cloned().unwrap_or_default();
+                    views::robot_summary(name, r, meta.bytes_received, meta.codec)
+                })
+                .collect(),
+        }
+    }
+
+    /// `GET /v1/robots/{robot}/graph?version=N`.
+    pub async fn robot_graph(
+        &self,
+        robot: &str,
+        version: Option<u64>,
+    ) -> Result<RobotGraphView, ServiceError> {
+        let name = RobotName::new(robot)?;
+        let latest = {
+            let s = self.inner.state.read().await;
+            s.team
+                .robot(&name)
+                .map(|r| r.graph().version())
+                .ok_or_else(|| ServiceError::NotFound(format!("robot {name}")))?
+        };
+        let version = version.unwrap_or(latest);
+        if version > latest {
+            return Err(ServiceError::NotFound(format!(
+                "version {version} of robot {name} (latest is {latest})"
+            )));
+        }
+        let g = self.inner.store.graph_at(&name, version).await?;
+        Ok(views::robot_graph(&name, version, g))
+    }
+
+    /// `GET /v1/map`.
+    pub async fn map(&self, features: bool) -> MapView {
+        let s = self.inner.state.read().await;
+        views::map_view(s.team.map(), features)
+    }
+
+    /// `POST /v1/query`.
+    pub async fn query(&self, q: QueryRequest) -> Result<QueryResponse, ServiceError> {
+        let dim = self.feature_dim();
+        if q.embedding.len() != dim {
+            return Err(ServiceError::invalid(
+                "embedding_dimension",
+                "embedding",
+                format!("{} numbers, the service's features have {dim}", q.embedding.len()),
+            ));
+        }
+        if !q.embedding.iter().all(|x| x.is_finite()) {
+            return Err(ServiceError::invalid("not_finite", "embedding", "NaN or infinite number"));
+        }
+        if q.embedding.iter().all(|&x| x == 0.0) {
+            return Err(ServiceError::invalid("zero_feature", "embedding", "zero norm"));
+        }
+        if q.k == 0 || q.k > self.inner.config.max_k {
+            return Err(ServiceError::invalid(
+                "bad_k",
+                "k",
+                format!("{} is not between 1 and {}", q.k, self.inner.config.max_k),
+            ));
+        }
+        let robot = q.robot.as_deref().map(RobotName::new).transpose()?;
+        let near = match &q.near {
+            Some(n) if n.center.iter().all(|x| x.is_finite()) && n.radius.is_finite() && n.radius >= 0.0 => {
+                Some((n.center, n.radius))
+            }
+            Some(_) => {
+                return Err(ServiceError::invalid(
+                    "bad_near",
+                    "near",
+                    "center must be finite and radius finite and not negative",
+                ));
+            }
+            None => None,
+        };
+        let s = self.inner.state.read().await;
+        if let Some(r) = &robot
+            && s.team.robot(r).is_none()
+        {
+            return Err(ServiceError::NotFound(format!("robot {r}")));
+        }
+        let hits = s.team.map().query(&MapQuery {
+            embedding: q.embedding,
+            k: q.k,
+            robot,
+            near,
+        });
+        Ok(views::query_response(s.team.map(), &hits))
+    }
+
+    /// `GET /v1/info`.
+    pub fn info(&self) -> ServiceInfo {
+        let c = &self.inner.config;
+        ServiceInfo {
+            version: env!("CARGO_PKG_VERSION").into(),
+            feature_dim: self.feature_dim(),
+            codecs: self
+                .inner
+                .codecs
+                .iter()
+                .map(|k| CodecInfo {
+                    id: k.id().into(),
+                    fingerprint: k.fingerprint(),
+                    dim: k.dim(),
+                    code_len: k.code_len(),
+                })
+                .collect(),
+            matching_codec: c.matching_codec.clone(),
+            thresholds: c.merge.clone(),
+            body_limit: c.body_limit,
+        }
+    }
+
+    /// The whole map now (as one event) and a receiver of every later change.
+    pub async fn watch(&self) -> (MapChangeEvent, broadcast::Receiver<MapChangeEvent>) {
+        let s = self.inner.state.read().await;
+        // Subscribed under the lock, so no change falls between the two.
+        let rx = self.inner.changes.subscribe();
+        let map = s.team.map();
+        let snapshot = MapChangeEvent {
+            sequence: s.change_seq,
+            upserted: map.nodes().map(|n| views::map_node(n, false)).collect(),
+            removed: Vec::new(),
+            added_edges: map.edges().map(|(a, b)| [a, b]).collect(),
+            removed_edges: Vec::new(),
+        };
+        (snapshot, rx)
+    }
+}
+
+// Replays every stored delta with its stored decisions.
+async fn rebuild(
+    config: &ServiceConfig,
+    codecs: &CodecRegistry,
+    store: &Store,
+) -> Result<State, StartError> {
+    let matching = codecs
+        .get(&config.matching_codec)
+        .cloned()
+        .ok_or_else(|| StartError::UnknownMatchingCodec(config.matching_codec.clone(), String::new()))?;
+    let mut team = TeamMap::with_matching_codec(config.merge.clone(), matching);
+    let mut meta: BTreeMap<RobotName, RobotMeta> = BTreeMap::new();
+    for d in store.load().await? {
+        team.apply(&d.delta, AlignMode::Replay(d.decisions))
+            .map_err(|e| StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq)))?;
+        let m = meta.entry(d.delta.robot.clone()).or_default();
+        m.bytes_received += d.bytes;
+        if d.codec.is_some() {
+            m.codec = d.codec;
+        }
+    }
+    Ok(State {
+        team,
+        meta,
+        change_seq: 0,
+    })
+}

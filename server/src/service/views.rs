@@ -1,0 +1,132 @@
+//! The team map rendered as the API's JSON model ([`cograph_core::wire::api`]).
+
+use cograph_core::graph::RobotName;
+use cograph_core::merge::{GlobalMap, GlobalNode, QueryHit, RobotState};
+use cograph_core::wire::JsonNode;
+use cograph_core::wire::api::{
+    AlignmentState, AlignmentView, MapNodeView, MapView, MemberView, QueryResponse, QueryResult,
+    RobotGraphView, RobotSummary,
+};
+
+use crate::store::StoredGraph;
+
+/// A global node as the API shows it.
+pub type MapNode = MapNodeView;
+
+/// A robot's alignment, or its latest attempt while pending.
+pub fn alignment_view(r: &RobotState) -> AlignmentView {
+    match r.alignment() {
+        Some(a) => AlignmentView {
+            state: AlignmentState::Aligned,
+            yaw: Some(a.transform.yaw),
+            translation: Some(a.transform.translation),
+            matched_pairs: a.matched_pairs,
+            inliers: a.inliers,
+        },
+        None => {
+            let (matched_pairs, inliers) = r.last_attempt();
+            AlignmentView {
+                state: AlignmentState::Pending,
+                yaw: None,
+                translation: None,
+                matched_pairs,
+                inliers,
+            }
+        }
+    }
+}
+
+/// One robot's line in the robot list.
+pub fn robot_summary(
+    name: &RobotName,
+    r: &RobotState,
+    bytes_received: u64,
+    codec: Option<String>,
+) -> RobotSummary {
+    RobotSummary {
+        robot: name.to_string(),
+        version: r.graph().version(),
+        alignment: alignment_view(r),
+        nodes: r.graph().nodes().len(),
+        edges: r.graph().edges().len(),
+        bytes_received,
+        codec,
+    }
+}
+
+/// A stored graph in the delta's node format.
+pub fn robot_graph(name: &RobotName, version: u64, g: StoredGraph) -> RobotGraphView {
+    RobotGraphView {
+        robot: name.to_string(),
+        version,
+        nodes: g
+            .nodes
+            .into_iter()
+            .map(|n| {
+                let (feature, code) = match n.code {
+                    Some(c) => (None, Some(c.iter().map(|&b| b as f32 / 127.0).collect())),
+                    None => (Some(n.feature), None),
+                };
+                JsonNode {
+                    id: n.id,
+                    position: n.position,
+                    size: n.size,
+                    label: n.label,
+                    feature,
+                    code,
+                }
+            })
+            .collect(),
+        edges: g.edges.into_iter().map(|(a, b)| [a, b]).collect(),
+    }
+}
+
+fn members(n: &GlobalNode) -> Vec<MemberView> {
+    n.members
+        .iter()
+        .map(|m| MemberView {
+            robot: m.robot.to_string(),
+            node: m.node,
+        })
+        .collect()
+}
+
+/// A global node.
+pub fn map_node(n: &GlobalNode, features: bool) -> MapNodeView {
+    MapNodeView {
+        id: n.id,
+        position: n.position,
+        size: n.size,
+        label: n.label.clone(),
+        members: members(n),
+        feature: features.then(|| n.feature.clone()),
+    }
+}
+
+/// The whole global map.
+pub fn map_view(map: &GlobalMap, features: bool) -> MapView {
+    MapView {
+        nodes: map.nodes().map(|n| map_node(n, features)).collect(),
+        edges: map.edges().map(|(a, b)| [a, b]).collect(),
+    }
+}
+
+/// Ranked hits with their nodes.
+pub fn query_response(map: &GlobalMap, hits: &[QueryHit]) -> QueryResponse {
+    QueryResponse {
+        results: hits
+            .iter()
+            .filter_map(|h| {
+                let n = map.node(h.node)?;
+                Some(QueryResult {
+                    node: n.id,
+                    score: h.score,
+                    label: n.label.clone(),
+                    position: n.position,
+                    size: n.size,
+                    members: members(n),
+                })
+            })
+            .collect(),
+    }
+}

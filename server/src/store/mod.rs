@@ -1,0 +1,357 @@
+//! [`Store`]: the SQLite database (sqlx) that keeps every accepted delta,
+//! every version of every robot's graph, and every alignment decision.
+//!
+//! Writes happen one delta at a time, each in one transaction, so a delta is
+//! stored whole or not at all. The schema is in `migrations/`, applied at
+//! open.
+
+mod rows;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Duration;
+
+use cograph_core::graph::{Edge, Feature, GraphDelta, Node, NodeId, RobotName};
+use cograph_core::merge::{Alignment, AlignmentDecision, Transform};
+use sqlx::Row;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+
+pub use rows::{StoredNode, feature_from_blob};
+
+/// Why the store failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// The database said no.
+    #[error("database: {0}")]
+    Database(#[from] sqlx::Error),
+    /// The schema could not be brought up to date.
+    #[error("database migration: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    /// A stored value does not read back (a damaged or foreign database).
+    #[error("database holds an unreadable {0}")]
+    Corrupt(String),
+}
+
+/// One delta as written: what the service checked and decided.
+#[derive(Debug)]
+pub struct DeltaWrite<'a> {
+    /// The delta, features dense (decoded codes).
+    pub delta: &'a GraphDelta,
+    /// Per node of `delta.nodes`, the int8 code it was sent as.
+    pub codes: &'a [Option<Vec<i8>>],
+    /// SHA-256 of the delta as received.
+    pub content_hash: [u8; 32],
+    /// Request body size.
+    pub bytes: usize,
+    /// The answer, JSON.
+    pub receipt: String,
+    /// Edges that end with this delta: removed, or touching a removed node.
+    pub closed_edges: &'a [Edge],
+    /// Edges that begin with this delta (added and not already present).
+    pub opened_edges: &'a [Edge],
+    /// Alignments decided while applying it.
+    pub decisions: &'a [AlignmentDecision],
+}
+
+/// A delta read back for a rebuild, with the decisions taken when it arrived.
+#[derive(Debug)]
+pub struct StoredDelta {
+    /// The delta, dense features.
+    pub delta: GraphDelta,
+    /// Request body size.
+    pub bytes: u64,
+    /// Codec named by the delta.
+    pub codec: Option<String>,
+    /// Decisions taken while it was applied.
+    pub decisions: Vec<AlignmentDecision>,
+}
+
+/// A robot's graph at one version, as stored.
+#[derive(Debug)]
+pub struct StoredGraph {
+    /// Nodes by id.
+    pub nodes: Vec<StoredNode>,
+    /// Edges, sorted.
+    pub edges: Vec<(NodeId, NodeId)>,
+}
+
+/// The SQLite database.
+#[derive(Clone, Debug)]
+pub struct Store {
+    pool: SqlitePool,
+}
+
+fn now() -> String {
+    humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()
+}
+
+impl Store {
+    /// Opens (creating if missing) the database at `path` and migrates it.
+    ///
+    /// WAL with `synchronous = FULL`: a delta that was answered is on disk.
+    pub async fn open(path: &Path) -> Result<Self, StoreError> {
+        let options = SqliteConnectOptions::new()
+            .filename(path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Full)
+            .busy_timeout(Duration::from_secs(5))
+            .foreign_keys(true);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(options)
+            .await?;
+        sqlx::migrate!("../migrations").run(&pool).await?;
+        Ok(Self { pool })
+    }
+
+    /// Closes the pool, checkpointing the WAL.
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
+
+    /// The stored hash and answer of `robot`'s delta `seq`.
+    pub async fn receipt(
+        &self,
+        robot: &RobotName,
+        seq: u64,
+    ) -> Result<Option<([u8; 32], String)>, StoreError> {
+        let row = sqlx::query("SELECT content_hash, receipt FROM deltas WHERE robot = ? AND seq = ?")
+            .bind(robot.as_str())
+            .bind(seq as i64)
+            .fetch_optional(&self.pool)
+            .await?;
+        let Some(row) = row else { return Ok(None) };
+        let hash: Vec<u8> = row.try_get("content_hash")?;
+        let hash: [u8; 32] = hash
+            .try_into()
+            .map_err(|_| StoreError::Corrupt("content hash".into()))?;
+        Ok(Some((hash, row.try_get("receipt")?)))
+    }
+
+    /// Writes one accepted delta, its graph rows and its decisions in one transaction.
+    pub async fn write(&self, w: &DeltaWrite<'_>) -> Result<(), StoreError> {
+        let d = w.delta;
+        let robot = d.robot.as_str();
+        let v = d.seq as i64;
+        let at = now();
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("INSERT OR IGNORE INTO robots (name, created_at) VALUES (?, ?)")
+            .bind(robot)
+            .bind(&at)
+            .execute(&mut *tx)
+            .await?;
+        let order: i64 = sqlx::query(
+            "INSERT INTO deltas (robot, seq, content_hash, codec, heading, bytes, receipt, received_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING ingest_order",
+        )
+        .bind(robot)
+        .bind(v)
+        .bind(&w.content_hash[..])
+        .bind(d.codec.as_ref().map(|c| c.id.as_str()))
+        .bind(d.heading.map(f64::from))
+        .bind(w.bytes as i64)
+        .bind(&w.receipt)
+        .bind(&at)
+        .fetch_one(&mut *tx)
+        .await?
+        .try_get(0)?;
+        let close_node = "UPDATE node_versions SET to_version = ? WHERE robot = ? AND node = ? AND to_version IS NULL";
+        for id in d.removed_nodes.iter().chain(d.nodes.iter().map(|n| &n.id)) {
+            sqlx::query(close_node)
+                .bind(v)
+                .bind(robot)
+                .bind(*id as i64)
+                .execute(&mut *tx)
+                .await?;
+        }
+        for (n, code) in d.nodes.iter().zip(w.codes) {
+            let Feature::Dense(f) = &n.feature else {
+                return Err(StoreError::Corrupt(format!("node {} reached the store coded", n.id)));
+            };
+            sqlx::query(
+                "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(robot)
+            .bind(n.id as i64)
+            .bind(v)
+            .bind(n.position[0] as f64)
+            .bind(n.position[1] as f64)
+            .bind(n.position[2] as f64)
+            .bind(n.size[0] as f64)
+            .bind(n.size[1] as f64)
+            .bind(n.size[2] as f64)
+            .bind(&n.label)
+            .bind(code.as_ref().map(|c| c.iter().map(|&b| b as u8).collect::<Vec<u8>>()))
+            .bind(rows::feature_blob(f))
+            .execute(&mut *tx)
+            .await?;
+        }
+        for e in w.closed_edges {
+            sqlx::query("UPDATE edge_versions SET to_version = ? WHERE robot = ? AND a = ? AND b = ? AND to_version IS NULL")
+                .bind(v)
+                .bind(robot)
+                .bind(e.low() as i64)
+                .bind(e.high() as i64)
+                .execute(&mut *tx)
+                .await?;
+        }
+        for e in w.opened_edges {
+            sqlx::query("INSERT INTO edge_versions (robot, a, b, from_version) VALUES (?, ?, ?, ?)")
+                .bind(robot)
+                .bind(e.low() as i64)
+                .bind(e.high() as i64)
+                .bind(v)
+                .execute(&mut *tx)
+                .await?;
+        }
+        for dec in w.decisions {
+            let t = dec.alignment.transform;
+            sqlx::query(
+                "INSERT INTO alignments (ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers, decided_at)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(order)
+            .bind(dec.robot.as_str())
+            .bind(dec.robot_version as i64)
+            .bind(t.yaw as f64)
+            .bind(t.translation[0] as f64)
+            .bind(t.translation[1] as f64)
+            .bind(t.translation[2] as f64)
+            .bind(dec.alignment.matched_pairs as i64)
+            .bind(dec.alignment.inliers as i64)
+            .bind(&at)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Every stored delta in the order it was accepted, rebuilt from the
+    /// version rows, with the decisions taken while each was applied.
+    pub async fn load(&self) -> Result<Vec<StoredDelta>, StoreError> {
+        let deltas = sqlx::query("SELECT ingest_order, robot, seq, codec, heading, bytes FROM deltas ORDER BY ingest_order")
+            .fetch_all(&self.pool)
+            .await?;
+        // (robot, version) → index into `out`.
+        let mut at: BTreeMap<(String, i64), usize> = BTreeMap::new();
+        let mut by_order: BTreeMap<i64, usize> = BTreeMap::new();
+        let mut out = Vec::with_capacity(deltas.len());
+        for row in deltas {
+            let robot: String = row.try_get("robot")?;
+            let seq: i64 = row.try_get("seq")?;
+            let name = RobotName::new(robot.clone()).map_err(|_| StoreError::Corrupt(format!("robot name {robot:?}")))?;
+            let mut delta = GraphDelta::new(name, seq as u64);
+            delta.heading = row.try_get::<Option<f64>, _>("heading")?.map(|h| h as f32);
+            at.insert((robot, seq), out.len());
+            by_order.insert(row.try_get("ingest_order")?, out.len());
+            out.push(StoredDelta {
+                delta,
+                bytes: row.try_get::<i64, _>("bytes")? as u64,
+                codec: row.try_get("codec")?,
+                decisions: Vec::new(),
+            });
+        }
+        let nodes = sqlx::query("SELECT robot, node, from_version, to_version, x, y, z, sx, sy, sz, label, code, feature FROM node_versions ORDER BY robot, from_version, node")
+            .fetch_all(&self.pool)
+            .await?;
+        // Per (robot, version), nodes that end there and do not start again there.
+        let mut ended: BTreeMap<(String, i64), Vec<NodeId>> = BTreeMap::new();
+        for row in &nodes {
+            let n = rows::stored_node(row)?;
+            let robot: String = row.try_get("robot")?;
+            let from: i64 = row.try_get("from_version")?;
+            if let Some(to) = row.try_get::<Option<i64>, _>("to_version")? {
+                ended.entry((robot.clone(), to)).or_default().push(n.id);
+            }
+            let Some(&i) = at.get(&(robot, from)) else {
+                return Err(StoreError::Corrupt("node row of an unknown delta".into()));
+            };
+            out[i].delta.nodes.push(Node {
+                id: n.id,
+                position: n.position,
+                size: n.size,
+                label: n.label,
+                feature: Feature::Dense(n.feature),
+            });
+        }
+        for (key, ids) in ended {
+            let Some(&i) = at.get(&key) else { continue };
+            let d = &mut out[i].delta;
+            let restarted: std::collections::HashSet<NodeId> = d.nodes.iter().map(|n| n.id).collect();
+            d.removed_nodes.extend(ids.into_iter().filter(|id| !restarted.contains(id)));
+        }
+        let edges = sqlx::query("SELECT robot, a, b, from_version, to_version FROM edge_versions ORDER BY robot, from_version, a, b")
+            .fetch_all(&self.pool)
+            .await?;
+        for row in &edges {
+            let robot: String = row.try_get("robot")?;
+            let e = rows::edge(row)?;
+            let from: i64 = row.try_get("from_version")?;
+            if let Some(&i) = at.get(&(robot.clone(), from)) {
+                out[i].delta.added_edges.push(e);
+            }
+            if let Some(to) = row.try_get::<Option<i64>, _>("to_version")?
+                && let Some(&i) = at.get(&(robot, to))
+            {
+                out[i].delta.removed_edges.push(e);
+            }
+        }
+        let decisions = sqlx::query("SELECT ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers FROM alignments ORDER BY id")
+            .fetch_all(&self.pool)
+            .await?;
+        for row in decisions {
+            let order: i64 = row.try_get("ingest_order")?;
+            let robot: String = row.try_get("robot")?;
+            let Some(&i) = by_order.get(&order) else {
+                return Err(StoreError::Corrupt("alignment of an unknown delta".into()));
+            };
+            let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
+            out[i].decisions.push(AlignmentDecision {
+                robot: RobotName::new(robot).map_err(|_| StoreError::Corrupt("robot name".into()))?,
+                robot_version: row.try_get::<i64, _>("robot_version")? as u64,
+                alignment: Alignment {
+                    transform: Transform {
+                        yaw: f("yaw")?,
+                        translation: [f("tx")?, f("ty")?, f("tz")?],
+                    },
+                    matched_pairs: row.try_get::<i64, _>("matched_pairs")? as usize,
+                    inliers: row.try_get::<i64, _>("inliers")? as usize,
+                },
+            });
+        }
+        Ok(out)
+    }
+
+    /// `robot`'s graph as it was at `version`.
+    pub async fn graph_at(&self, robot: &RobotName, version: u64) -> Result<StoredGraph, StoreError> {
+        let v = version as i64;
+        let nodes = sqlx::query(
+            "SELECT robot, node, from_version, to_version, x, y, z, sx, sy, sz, label, code, feature FROM node_versions
+             WHERE robot = ? AND from_version <= ? AND (to_version IS NULL OR to_version > ?) ORDER BY node",
+        )
+        .bind(robot.as_str())
+        .bind(v)
+        .bind(v)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(rows::stored_node)
+        .collect::<Result<Vec<_>, _>>()?;
+        let edges = sqlx::query(
+            "SELECT a, b FROM edge_versions
+             WHERE robot = ? AND from_version <= ? AND (to_version IS NULL OR to_version > ?) ORDER BY a, b",
+        )
+        .bind(robot.as_str())
+        .bind(v)
+        .bind(v)
+        .fetch_all(&self.pool)
+        .await?
+        .iter()
+        .map(|r| rows::edge(r).map(|e| (e.low(), e.high())))
+        .collect::<Result<Vec<_>, _>>()?;
+        Ok(StoredGraph { nodes, edges })
+    }
+}

@@ -1,0 +1,64 @@
+//! Reading rows back into values.
+
+use cograph_core::graph::{Edge, NodeId};
+use sqlx::Row;
+use sqlx::sqlite::SqliteRow;
+
+use super::StoreError;
+
+/// A node row.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredNode {
+    /// Id.
+    pub id: NodeId,
+    /// Centre, robot frame.
+    pub position: [f32; 3],
+    /// Size.
+    pub size: [f32; 3],
+    /// Label.
+    pub label: String,
+    /// The code as sent, if coded.
+    pub code: Option<Vec<i8>>,
+    /// The dense feature (decoded when coded).
+    pub feature: Vec<f32>,
+}
+
+/// A feature as little-endian f32 bytes.
+pub(super) fn feature_blob(f: &[f32]) -> Vec<u8> {
+    f.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Little-endian f32 bytes back to a feature.
+pub fn feature_from_blob(b: &[u8]) -> Option<Vec<f32>> {
+    if b.len() % 4 != 0 {
+        return None;
+    }
+    Some(
+        b.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect(),
+    )
+}
+
+fn id(row: &SqliteRow, col: &str) -> Result<NodeId, StoreError> {
+    let v: i64 = row.try_get(col)?;
+    NodeId::try_from(v).map_err(|_| StoreError::Corrupt(format!("{col} {v}")))
+}
+
+pub(super) fn stored_node(row: &SqliteRow) -> Result<StoredNode, StoreError> {
+    let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
+    let blob: Vec<u8> = row.try_get("feature")?;
+    let code: Option<Vec<u8>> = row.try_get("code")?;
+    Ok(StoredNode {
+        id: id(row, "node")?,
+        position: [f("x")?, f("y")?, f("z")?],
+        size: [f("sx")?, f("sy")?, f("sz")?],
+        label: row.try_get("label")?,
+        code: code.map(|c| c.into_iter().map(|b| b as i8).collect()),
+        feature: feature_from_blob(&blob).ok_or_else(|| StoreError::Corrupt("feature".into()))?,
+    })
+}
+
+pub(super) fn edge(row: &SqliteRow) -> Result<Edge, StoreError> {
+    Edge::new(id(row, "a")?, id(row, "b")?).map_err(|_| StoreError::Corrupt("edge".into()))
+}
