@@ -162,7 +162,9 @@ impl Scene {
                         .map(|(_, &row)| row)
                         .collect();
                     let row = mine[rng.random_range(0..mine.len())];
-                    let noisy = o.position.map(|x| x + gaussian(&mut rng) * config.position_noise);
+                    let noisy = o
+                        .position
+                        .map(|x| x + gaussian(&mut rng) * config.position_noise);
                     delta.nodes.push(Node {
                         id,
                         position: to_local(&frame, noisy),
@@ -173,8 +175,7 @@ impl Scene {
                 }
                 for (x, &(i, a)) in seen.iter().enumerate() {
                     for &(j, b) in &seen[x + 1..] {
-                        if distance(objects[i].position, objects[j].position)
-                            < config.edge_distance
+                        if distance(objects[i].position, objects[j].position) < config.edge_distance
                             && let Ok(e) = Edge::new(a, b)
                         {
                             delta.added_edges.push(e);

@@ -96,7 +96,11 @@ impl ServiceError {
     }
 
     /// An `Invalid` error for `field`.
-    pub fn invalid(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
+    pub fn invalid(
+        code: &'static str,
+        field: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
         Self::Invalid {
             code,
             field: field.into(),

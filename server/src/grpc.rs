@@ -3,7 +3,9 @@
 
 use std::pin::Pin;
 
-use cograph_core::wire::api::{AlignmentState, AlignmentView, MapNodeView, MemberView, Near, QueryRequest};
+use cograph_core::wire::api::{
+    AlignmentState, AlignmentView, MapNodeView, MemberView, Near, QueryRequest,
+};
 use cograph_proto::v1 as pb;
 use cograph_proto::v1::map_service_server::{self, MapServiceServer};
 use futures_util::Stream;
@@ -112,7 +114,10 @@ impl map_service_server::MapService for GrpcMapService {
     ) -> Result<Response<pb::UploadReply>, Status> {
         // The core decoder owns every check of the wire form, so hand it the bytes.
         let bytes = request.into_inner().encode_to_vec();
-        let r = self.service.upload(None, DeltaBody::Protobuf(&bytes)).await?;
+        let r = self
+            .service
+            .upload(None, DeltaBody::Protobuf(&bytes))
+            .await?;
         Ok(Response::new(pb::UploadReply {
             robot: r.robot,
             version: r.version,
@@ -190,7 +195,11 @@ impl map_service_server::MapService for GrpcMapService {
             None => None,
             Some(n) => {
                 let center: [f32; 3] = n.center.as_slice().try_into().map_err(|_| {
-                    Status::from(ServiceError::invalid("bad_near", "near.center", "needs 3 numbers"))
+                    Status::from(ServiceError::invalid(
+                        "bad_near",
+                        "near.center",
+                        "needs 3 numbers",
+                    ))
                 })?;
                 Some(Near {
                     center,
@@ -239,7 +248,11 @@ impl map_service_server::MapService for GrpcMapService {
                 if let Some(s) = pending {
                     return Some((Ok(change(s, true)), (service, rx, None)));
                 }
-                match rx.recv().await {
+                let next = tokio::select! {
+                    r = rx.recv() => r,
+                    _ = service.closing() => return None,
+                };
+                match next {
                     Ok(e) => Some((Ok(change(e, false)), (service, rx, None))),
                     Err(RecvError::Lagged(_)) => {
                         let (s, rx) = service.watch().await;

@@ -147,7 +147,9 @@ async fn query(
     body: Result<Json<QueryRequest>, JsonRejection>,
 ) -> Result<Response, ServiceError> {
     let Json(q) = body.map_err(|e| match e {
-        JsonRejection::JsonDataError(_) => ServiceError::invalid("bad_query", "body", e.body_text()),
+        JsonRejection::JsonDataError(_) => {
+            ServiceError::invalid("bad_query", "body", e.body_text())
+        }
         _ => ServiceError::Malformed {
             field: "body".into(),
             message: e.body_text(),

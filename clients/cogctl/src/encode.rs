@@ -13,7 +13,6 @@ use cograph_core::wire::{JsonDelta, encode_delta};
 
 use crate::codec::registry;
 
-
 /// Options of `cogctl encode`.
 #[derive(Args, Debug)]
 pub struct EncodeArgs {
@@ -53,7 +52,8 @@ pub fn read_json(file: &std::path::Path) -> anyhow::Result<JsonDelta> {
     } else {
         std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?
     };
-    serde_json::from_str(&text).with_context(|| format!("parsing the JSON delta {}", file.display()))
+    serde_json::from_str(&text)
+        .with_context(|| format!("parsing the JSON delta {}", file.display()))
 }
 
 /// Codes and validates a JSON delta and encodes it to protobuf bytes,

@@ -162,7 +162,10 @@ pub fn robots(args: ListArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&list)?);
         return Ok(());
     }
-    println!("{:<16} {:>7} {:>6} {:>6} {:>9}  alignment", "robot", "version", "nodes", "edges", "bytes");
+    println!(
+        "{:<16} {:>7} {:>6} {:>6} {:>9}  alignment",
+        "robot", "version", "nodes", "edges", "bytes"
+    );
     for r in &list.robots {
         println!(
             "{:<16} {:>7} {:>6} {:>6} {:>9}  {}",
@@ -187,9 +190,17 @@ pub fn map(args: ListArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&map)?);
         return Ok(());
     }
-    println!("{} global nodes, {} edges", map.nodes.len(), map.edges.len());
+    println!(
+        "{} global nodes, {} edges",
+        map.nodes.len(),
+        map.edges.len()
+    );
     for n in &map.nodes {
-        let members: Vec<String> = n.members.iter().map(|m| format!("{}/{}", m.robot, m.node)).collect();
+        let members: Vec<String> = n
+            .members
+            .iter()
+            .map(|m| format!("{}/{}", m.robot, m.node))
+            .collect();
         println!(
             "{:>6}  {:<24} [{:7.2} {:7.2} {:6.2}]  {}",
             n.id,
@@ -210,7 +221,11 @@ fn embedding_of(text: &str) -> anyhow::Result<Vec<f32>> {
     let table = EmbeddingTable::parse(ROWS, shipped::VOCAB_JSON, EMBEDDINGS)
         .context("the shipped embedding table")?;
     let want = text.trim().to_lowercase();
-    match table.rows.iter().position(|r| r.text.to_lowercase() == want) {
+    match table
+        .rows
+        .iter()
+        .position(|r| r.text.to_lowercase() == want)
+    {
         Some(i) => Ok(table.embedding(i).to_vec()),
         None => bail!(
             "{text:?} is not a class name, synonym or description of the shipped table, and free \
@@ -223,8 +238,10 @@ fn embedding_of(text: &str) -> anyhow::Result<Vec<f32>> {
 pub fn query(args: QueryArgs) -> anyhow::Result<()> {
     let embedding = match (&args.text, &args.embedding) {
         (_, Some(file)) => {
-            let text = std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
-            serde_json::from_str::<Vec<f32>>(&text).with_context(|| format!("{}: expected a JSON array of numbers", file.display()))?
+            let text = std::fs::read_to_string(file)
+                .with_context(|| format!("reading {}", file.display()))?;
+            serde_json::from_str::<Vec<f32>>(&text)
+                .with_context(|| format!("{}: expected a JSON array of numbers", file.display()))?
         }
         (Some(t), None) => embedding_of(t)?,
         (None, None) => bail!("give the text to look for, or --embedding FILE.json"),
@@ -244,7 +261,11 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     for (i, r) in answer.results.iter().enumerate() {
-        let members: Vec<String> = r.members.iter().map(|m| format!("{}/{}", m.robot, m.node)).collect();
+        let members: Vec<String> = r
+            .members
+            .iter()
+            .map(|m| format!("{}/{}", m.robot, m.node))
+            .collect();
         println!(
             "{}. {:<24} score {:.3}  at [{:.2}, {:.2}, {:.2}]  node {}  seen by {}",
             i + 1,

@@ -91,7 +91,8 @@ impl Client {
         let status = r.status().as_u16();
         let text = r.text().await?;
         if (200..300).contains(&status) {
-            return serde_json::from_str(&text).map_err(|_| ClientError::Unexpected { status, text });
+            return serde_json::from_str(&text)
+                .map_err(|_| ClientError::Unexpected { status, text });
         }
         match serde_json::from_str::<ErrorBody>(&text) {
             Ok(body) => Err(ClientError::Api { status, body }),
@@ -104,7 +105,11 @@ impl Client {
     }
 
     /// Uploads a JSON delta for `robot`.
-    pub async fn push_json(&self, robot: &str, delta: &JsonDelta) -> Result<UploadReceipt, ClientError> {
+    pub async fn push_json(
+        &self,
+        robot: &str,
+        delta: &JsonDelta,
+    ) -> Result<UploadReceipt, ClientError> {
         let body = serde_json::to_vec(delta).map_err(|e| ClientError::Unexpected {
             status: 0,
             text: e.to_string(),
@@ -113,8 +118,13 @@ impl Client {
     }
 
     /// Uploads a protobuf delta (`cogctl encode`'s output) for `robot`.
-    pub async fn push_protobuf(&self, robot: &str, bytes: Vec<u8>) -> Result<UploadReceipt, ClientError> {
-        self.push_bytes(robot, "application/x-protobuf", bytes).await
+    pub async fn push_protobuf(
+        &self,
+        robot: &str,
+        bytes: Vec<u8>,
+    ) -> Result<UploadReceipt, ClientError> {
+        self.push_bytes(robot, "application/x-protobuf", bytes)
+            .await
     }
 
     /// Uploads a body of `content_type` as it is (tests use it for bad bodies).
@@ -140,8 +150,14 @@ impl Client {
     }
 
     /// A robot's graph at `version` (default the latest).
-    pub async fn robot_graph(&self, robot: &str, version: Option<u64>) -> Result<RobotGraphView, ClientError> {
-        let mut req = self.http.get(self.url(&format!("/v1/robots/{robot}/graph")));
+    pub async fn robot_graph(
+        &self,
+        robot: &str,
+        version: Option<u64>,
+    ) -> Result<RobotGraphView, ClientError> {
+        let mut req = self
+            .http
+            .get(self.url(&format!("/v1/robots/{robot}/graph")));
         if let Some(v) = version {
             req = req.query(&[("version", v)]);
         }
@@ -150,7 +166,10 @@ impl Client {
 
     /// The global map, with features when asked.
     pub async fn map(&self, features: bool) -> Result<MapView, ClientError> {
-        let req = self.http.get(self.url("/v1/map")).query(&[("features", features)]);
+        let req = self
+            .http
+            .get(self.url("/v1/map"))
+            .query(&[("features", features)]);
         Self::answer(req.send().await?).await
     }
 
@@ -179,7 +198,9 @@ pub struct GrpcClient {
 impl GrpcClient {
     /// Connects to `url` (`http://127.0.0.1:50051`).
     pub async fn connect(url: impl Into<String>) -> Result<Self, ClientError> {
-        let channel = tonic::transport::Endpoint::from_shared(url.into())?.connect().await?;
+        let channel = tonic::transport::Endpoint::from_shared(url.into())?
+            .connect()
+            .await?;
         Ok(Self {
             inner: MapServiceClient::new(channel),
         })
@@ -193,7 +214,11 @@ impl GrpcClient {
 
     /// Every robot.
     pub async fn robots(&mut self) -> Result<pb::ListRobotsReply, ClientError> {
-        Ok(self.inner.list_robots(pb::ListRobotsRequest {}).await?.into_inner())
+        Ok(self
+            .inner
+            .list_robots(pb::ListRobotsRequest {})
+            .await?
+            .into_inner())
     }
 
     /// The global map.
@@ -206,7 +231,11 @@ impl GrpcClient {
     }
 
     /// A robot's graph.
-    pub async fn robot_graph(&mut self, robot: &str, version: Option<u64>) -> Result<pb::RobotGraph, ClientError> {
+    pub async fn robot_graph(
+        &mut self,
+        robot: &str,
+        version: Option<u64>,
+    ) -> Result<pb::RobotGraph, ClientError> {
         Ok(self
             .inner
             .get_robot_graph(pb::GetRobotGraphRequest {
@@ -224,6 +253,10 @@ impl GrpcClient {
 
     /// The map now, then its changes.
     pub async fn watch(&mut self) -> Result<tonic::Streaming<pb::MapChange>, ClientError> {
-        Ok(self.inner.watch_map(pb::WatchMapRequest {}).await?.into_inner())
+        Ok(self
+            .inner
+            .watch_map(pb::WatchMapRequest {})
+            .await?
+            .into_inner())
     }
 }

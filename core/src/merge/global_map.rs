@@ -127,13 +127,24 @@ impl GlobalMap {
         ids
     }
 
-    /// The `k` nodes most similar to the query, best first (ties by id).
+    /// The `k` nodes whose feature is most similar to the query, best first
+    /// (ties by id).
     pub fn query(&self, q: &MapQuery) -> Vec<QueryHit> {
+        self.rank(q, |n| &n.feature)
+    }
+
+    /// The same ranking in the matching space: `q.embedding` must already be
+    /// projected into it ([`super::TeamMap::query`] does that).
+    pub fn query_matching(&self, q: &MapQuery) -> Vec<QueryHit> {
+        self.rank(q, |n| &n.match_feature)
+    }
+
+    fn rank(&self, q: &MapQuery, feature: impl Fn(&GlobalNode) -> &[f32]) -> Vec<QueryHit> {
         let mut e = q.embedding.clone();
         normalize(&mut e);
         let score = |n: &GlobalNode| QueryHit {
             node: n.id,
-            score: dot(&e, &n.feature),
+            score: dot(&e, feature(n)),
         };
         let keep = |n: &&GlobalNode| q.robot.as_ref().is_none_or(|r| n.has_member_of(r));
         let mut hits: Vec<QueryHit> = match q.near {

@@ -6,8 +6,8 @@ use std::collections::{BTreeMap, BTreeSet, HashSet};
 use serde::{Deserialize, Serialize};
 
 use super::{
-    GlobalMap, GlobalNode, GlobalNodeId, Member, MergeConfig, Observation, PlaceRecognizer,
-    Transform,
+    GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, MergeConfig, Observation,
+    PlaceRecognizer, Transform,
 };
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, NodeId, RobotName};
@@ -256,6 +256,26 @@ impl TeamMap {
     /// The robot whose frame is the global frame.
     pub fn anchor(&self) -> Option<&RobotName> {
         self.anchor.as_ref()
+    }
+
+    /// Ranks the global map against `q`. With a matching codec the query is
+    /// projected through it and compared with the nodes' matching features,
+    /// so raw and coded nodes score on one scale (a decoded feature sits near
+    /// its class centre and would outscore raw views in the raw space).
+    pub fn query(&self, q: &MapQuery) -> Vec<super::QueryHit> {
+        let Some(codec) = &self.matching_codec else {
+            return self.map.query(q);
+        };
+        let projected = codec
+            .encode(&q.embedding)
+            .and_then(|c| codec.decode(codec.tag(), &c));
+        match projected {
+            Ok(embedding) => self.map.query_matching(&MapQuery {
+                embedding,
+                ..q.clone()
+            }),
+            Err(_) => self.map.query(q),
+        }
     }
 
     /// Everything [`Self::apply`] could reject `delta` for, checked without
@@ -565,18 +585,15 @@ impl TeamMap {
                 self.refresh(g);
                 g
             }
-            None => {
-                let g = self.map.insert(GlobalNode {
-                    id: 0,
-                    position: center,
-                    size: t.apply_size(node.size),
-                    label: node.label.clone(),
-                    feature: feature.clone(),
-                    match_feature: matching.clone(),
-                    members: vec![member],
-                });
-                g
-            }
+            None => self.map.insert(GlobalNode {
+                id: 0,
+                position: center,
+                size: t.apply_size(node.size),
+                label: node.label.clone(),
+                feature: feature.clone(),
+                match_feature: matching.clone(),
+                members: vec![member],
+            }),
         };
         changes.upsert(gid);
         if let Some(s) = self.robots.get_mut(robot) {

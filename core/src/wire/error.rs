@@ -84,9 +84,7 @@ impl WireError {
             Self::Protobuf(_) => "body".into(),
             Self::Graph(g) => g.field(),
             Self::OutOfRange { node, field, .. } => format!("nodes[{node}].{field}"),
-            Self::ColumnLength { column, .. } | Self::RepeatedId { column, .. } => {
-                (*column).into()
-            }
+            Self::ColumnLength { column, .. } | Self::RepeatedId { column, .. } => (*column).into(),
             Self::IdOverflow(c) => (*c).into(),
             Self::LabelIndex { node, .. } => format!("nodes[{node}].label"),
             Self::VocabularyMismatch { .. } => "vocabulary_fingerprint".into(),

@@ -142,7 +142,11 @@ impl JsonDelta {
                 fingerprint: resolve(id).unwrap_or(0),
             }),
         };
-        let mut delta = Self { codec: None, ..self }.into_delta(robot)?;
+        let mut delta = Self {
+            codec: None,
+            ..self
+        }
+        .into_delta(robot)?;
         delta.codec = codec;
         delta.validate(None, None)?;
         Ok(delta)

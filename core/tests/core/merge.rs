@@ -105,7 +105,11 @@ fn removals_and_updates_reach_the_global_nodes() {
     let b = &s.robots[1];
     let shared = s.shared_objects()[0];
     let node_b = b.seen.iter().find(|&&(o, _)| o == shared).unwrap().1;
-    let g = team.robot(&b.robot).unwrap().global_node_of(node_b).unwrap();
+    let g = team
+        .robot(&b.robot)
+        .unwrap()
+        .global_node_of(node_b)
+        .unwrap();
     assert_eq!(team.map().node(g).unwrap().members.len(), 2);
     let edges_before = team.map().edge_count();
 
@@ -114,7 +118,12 @@ fn removals_and_updates_reach_the_global_nodes() {
     let out = team.apply(&d2, AlignMode::Search).unwrap();
     assert!(out.changes.upserted.contains(&g));
     assert_eq!(team.map().node(g).unwrap().members.len(), 1);
-    assert!(team.robot(&b.robot).unwrap().global_node_of(node_b).is_none());
+    assert!(
+        team.robot(&b.robot)
+            .unwrap()
+            .global_node_of(node_b)
+            .is_none()
+    );
     assert!(team.map().edge_count() <= edges_before);
 
     // A node only robot_b has, removed: its global node goes.
@@ -124,7 +133,11 @@ fn removals_and_updates_reach_the_global_nodes() {
         .find(|&&(o, _)| !s.shared_objects().contains(&o))
         .unwrap()
         .1;
-    let gb = team.robot(&b.robot).unwrap().global_node_of(only_b).unwrap();
+    let gb = team
+        .robot(&b.robot)
+        .unwrap()
+        .global_node_of(only_b)
+        .unwrap();
     let mut d3 = GraphDelta::new(b.robot.clone(), 3);
     d3.removed_nodes = vec![only_b];
     let out = team.apply(&d3, AlignMode::Search).unwrap();
@@ -132,7 +145,14 @@ fn removals_and_updates_reach_the_global_nodes() {
     assert!(team.map().node(gb).is_none());
 
     // An edge added and removed again leaves the edge set as it was.
-    let ids: Vec<u32> = team.robot(&b.robot).unwrap().graph().nodes().keys().copied().collect();
+    let ids: Vec<u32> = team
+        .robot(&b.robot)
+        .unwrap()
+        .graph()
+        .nodes()
+        .keys()
+        .copied()
+        .collect();
     let e = (0..ids.len())
         .flat_map(|i| (i + 1..ids.len()).map(move |j| (i, j)))
         .map(|(i, j)| Edge::new(ids[i], ids[j]).unwrap())
@@ -147,4 +167,3 @@ fn removals_and_updates_reach_the_global_nodes() {
     team.apply(&d5, AlignMode::Search).unwrap();
     assert_eq!(team.map().edges().collect::<Vec<_>>(), before);
 }
-

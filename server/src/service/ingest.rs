@@ -97,9 +97,9 @@ impl MapService {
             UploadReceipt {
                 robot: dense.robot.to_string(),
                 version: outcome.version,
-                alignment: r.map(views::alignment_view).ok_or_else(|| {
-                    ServiceError::Internal("robot missing after apply".into())
-                })?,
+                alignment: r
+                    .map(views::alignment_view)
+                    .ok_or_else(|| ServiceError::Internal("robot missing after apply".into()))?,
                 global_nodes_created: outcome.created,
                 global_nodes_merged: outcome.merged,
                 bytes,
@@ -143,7 +143,12 @@ impl MapService {
                     .map(|n| views::map_node(n, false))
                     .collect(),
                 removed: outcome.changes.removed.iter().copied().collect(),
-                added_edges: outcome.changes.added_edges.iter().map(|&(a, b)| [a, b]).collect(),
+                added_edges: outcome
+                    .changes
+                    .added_edges
+                    .iter()
+                    .map(|&(a, b)| [a, b])
+                    .collect(),
                 removed_edges: outcome
                     .changes
                     .removed_edges

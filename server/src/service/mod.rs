@@ -66,6 +66,9 @@ struct Inner {
     // time in the order they are stored; readers share it.
     state: RwLock<State>,
     changes: broadcast::Sender<MapChangeEvent>,
+    // Set when the server shuts down, so that change streams end and a
+    // graceful shutdown does not wait on them forever.
+    closing: tokio::sync::watch::Sender<bool>,
 }
 
 /// The map service; cheap to clone (one shared state).
@@ -111,6 +114,7 @@ impl MapService {
                 store,
                 state: RwLock::new(state),
                 changes,
+                closing: tokio::sync::watch::Sender::new(false),
             }),
         })
     }
@@ -126,6 +130,17 @@ impl MapService {
             .codecs
             .get(&self.inner.config.matching_codec)
             .map_or(0, |c| c.dim())
+    }
+
+    /// Ends every change stream (the server is shutting down).
+    pub fn begin_shutdown(&self) {
+        self.inner.closing.send_replace(true);
+    }
+
+    /// Resolves once [`Self::begin_shutdown`] was called.
+    pub async fn closing(&self) {
+        let mut rx = self.inner.closing.subscribe();
+        let _ = rx.wait_for(|c| *c).await;
     }
 
     /// Closes the database cleanly.
@@ -186,14 +201,25 @@ impl MapService {
             return Err(ServiceError::invalid(
                 "embedding_dimension",
                 "embedding",
-                format!("{} numbers, the service's features have {dim}", q.embedding.len()),
+                format!(
+                    "{} numbers, the service's features have {dim}",
+                    q.embedding.len()
+                ),
             ));
         }
         if !q.embedding.iter().all(|x| x.is_finite()) {
-            return Err(ServiceError::invalid("not_finite", "embedding", "NaN or infinite number"));
+            return Err(ServiceError::invalid(
+                "not_finite",
+                "embedding",
+                "NaN or infinite number",
+            ));
         }
         if q.embedding.iter().all(|&x| x == 0.0) {
-            return Err(ServiceError::invalid("zero_feature", "embedding", "zero norm"));
+            return Err(ServiceError::invalid(
+                "zero_feature",
+                "embedding",
+                "zero norm",
+            ));
         }
         if q.k == 0 || q.k > self.inner.config.max_k {
             return Err(ServiceError::invalid(
@@ -204,7 +230,11 @@ impl MapService {
         }
         let robot = q.robot.as_deref().map(RobotName::new).transpose()?;
         let near = match &q.near {
-            Some(n) if n.center.iter().all(|x| x.is_finite()) && n.radius.is_finite() && n.radius >= 0.0 => {
+            Some(n)
+                if n.center.iter().all(|x| x.is_finite())
+                    && n.radius.is_finite()
+                    && n.radius >= 0.0 =>
+            {
                 Some((n.center, n.radius))
             }
             Some(_) => {
@@ -277,15 +307,16 @@ async fn rebuild(
     codecs: &CodecRegistry,
     store: &Store,
 ) -> Result<State, StartError> {
-    let matching = codecs
-        .get(&config.matching_codec)
-        .cloned()
-        .ok_or_else(|| StartError::UnknownMatchingCodec(config.matching_codec.clone(), String::new()))?;
+    let matching = codecs.get(&config.matching_codec).cloned().ok_or_else(|| {
+        StartError::UnknownMatchingCodec(config.matching_codec.clone(), String::new())
+    })?;
     let mut team = TeamMap::with_matching_codec(config.merge.clone(), matching);
     let mut meta: BTreeMap<RobotName, RobotMeta> = BTreeMap::new();
     for d in store.load().await? {
         team.apply(&d.delta, AlignMode::Replay(d.decisions))
-            .map_err(|e| StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq)))?;
+            .map_err(|e| {
+                StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq))
+            })?;
         let m = meta.entry(d.delta.robot.clone()).or_default();
         m.bytes_received += d.bytes;
         if d.codec.is_some() {

@@ -14,7 +14,9 @@ use std::time::Duration;
 use cograph_core::graph::{Edge, Feature, GraphDelta, Node, NodeId, RobotName};
 use cograph_core::merge::{Alignment, AlignmentDecision, Transform};
 use sqlx::Row;
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
+};
 
 pub use rows::{StoredNode, feature_from_blob};
 
@@ -116,11 +118,12 @@ impl Store {
         robot: &RobotName,
         seq: u64,
     ) -> Result<Option<([u8; 32], String)>, StoreError> {
-        let row = sqlx::query("SELECT content_hash, receipt FROM deltas WHERE robot = ? AND seq = ?")
-            .bind(robot.as_str())
-            .bind(seq as i64)
-            .fetch_optional(&self.pool)
-            .await?;
+        let row =
+            sqlx::query("SELECT content_hash, receipt FROM deltas WHERE robot = ? AND seq = ?")
+                .bind(robot.as_str())
+                .bind(seq as i64)
+                .fetch_optional(&self.pool)
+                .await?;
         let Some(row) = row else { return Ok(None) };
         let hash: Vec<u8> = row.try_get("content_hash")?;
         let hash: [u8; 32] = hash
@@ -167,7 +170,10 @@ impl Store {
         }
         for (n, code) in d.nodes.iter().zip(w.codes) {
             let Feature::Dense(f) = &n.feature else {
-                return Err(StoreError::Corrupt(format!("node {} reached the store coded", n.id)));
+                return Err(StoreError::Corrupt(format!(
+                    "node {} reached the store coded",
+                    n.id
+                )));
             };
             sqlx::query(
                 "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature)
@@ -198,13 +204,15 @@ impl Store {
                 .await?;
         }
         for e in w.opened_edges {
-            sqlx::query("INSERT INTO edge_versions (robot, a, b, from_version) VALUES (?, ?, ?, ?)")
-                .bind(robot)
-                .bind(e.low() as i64)
-                .bind(e.high() as i64)
-                .bind(v)
-                .execute(&mut *tx)
-                .await?;
+            sqlx::query(
+                "INSERT INTO edge_versions (robot, a, b, from_version) VALUES (?, ?, ?, ?)",
+            )
+            .bind(robot)
+            .bind(e.low() as i64)
+            .bind(e.high() as i64)
+            .bind(v)
+            .execute(&mut *tx)
+            .await?;
         }
         for dec in w.decisions {
             let t = dec.alignment.transform;
@@ -242,7 +250,8 @@ impl Store {
         for row in deltas {
             let robot: String = row.try_get("robot")?;
             let seq: i64 = row.try_get("seq")?;
-            let name = RobotName::new(robot.clone()).map_err(|_| StoreError::Corrupt(format!("robot name {robot:?}")))?;
+            let name = RobotName::new(robot.clone())
+                .map_err(|_| StoreError::Corrupt(format!("robot name {robot:?}")))?;
             let mut delta = GraphDelta::new(name, seq as u64);
             delta.heading = row.try_get::<Option<f64>, _>("heading")?.map(|h| h as f32);
             at.insert((robot, seq), out.len());
@@ -280,8 +289,10 @@ impl Store {
         for (key, ids) in ended {
             let Some(&i) = at.get(&key) else { continue };
             let d = &mut out[i].delta;
-            let restarted: std::collections::HashSet<NodeId> = d.nodes.iter().map(|n| n.id).collect();
-            d.removed_nodes.extend(ids.into_iter().filter(|id| !restarted.contains(id)));
+            let restarted: std::collections::HashSet<NodeId> =
+                d.nodes.iter().map(|n| n.id).collect();
+            d.removed_nodes
+                .extend(ids.into_iter().filter(|id| !restarted.contains(id)));
         }
         let edges = sqlx::query("SELECT robot, a, b, from_version, to_version FROM edge_versions ORDER BY robot, from_version, a, b")
             .fetch_all(&self.pool)
@@ -310,7 +321,8 @@ impl Store {
             };
             let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
             out[i].decisions.push(AlignmentDecision {
-                robot: RobotName::new(robot).map_err(|_| StoreError::Corrupt("robot name".into()))?,
+                robot: RobotName::new(robot)
+                    .map_err(|_| StoreError::Corrupt("robot name".into()))?,
                 robot_version: row.try_get::<i64, _>("robot_version")? as u64,
                 alignment: Alignment {
                     transform: Transform {
@@ -326,7 +338,11 @@ impl Store {
     }
 
     /// `robot`'s graph as it was at `version`.
-    pub async fn graph_at(&self, robot: &RobotName, version: u64) -> Result<StoredGraph, StoreError> {
+    pub async fn graph_at(
+        &self,
+        robot: &RobotName,
+        version: u64,
+    ) -> Result<StoredGraph, StoreError> {
         let v = version as i64;
         let nodes = sqlx::query(
             "SELECT robot, node, from_version, to_version, x, y, z, sx, sy, sz, label, code, feature FROM node_versions

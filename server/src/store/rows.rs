@@ -30,7 +30,7 @@ pub(super) fn feature_blob(f: &[f32]) -> Vec<u8> {
 
 /// Little-endian f32 bytes back to a feature.
 pub fn feature_from_blob(b: &[u8]) -> Option<Vec<f32>> {
-    if b.len() % 4 != 0 {
+    if !b.len().is_multiple_of(4) {
         return None;
     }
     Some(

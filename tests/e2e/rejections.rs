@@ -1,0 +1,210 @@
+//! Every rejection case answers with its status and a JSON error naming the
+//! field, and leaves the stored state unchanged.
+
+use cograph_core::graph::{GraphDelta, RobotName};
+use cograph_core::shipped;
+use cograph_core::wire::{JsonDelta, encode_delta};
+use cograph_server::ServiceConfig;
+use cograph_tests::{TestServer, scene, table};
+use prost::Message;
+use serde_json::{Value, json};
+
+fn body(v: &Value) -> Vec<u8> {
+    serde_json::to_vec(v).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_bad_delta_is_refused_whole_and_changes_nothing() {
+    let t = table();
+    let s = scene(&t, 21);
+    let dir = tempfile::tempdir().unwrap();
+    let config = ServiceConfig {
+        body_limit: 200_000,
+        ..ServiceConfig::default()
+    };
+    let server = TestServer::start(&dir.path().join("c.db"), config).await;
+    let c = &server.client;
+    let a = &s.robots[0];
+    let first = JsonDelta::from_delta(&a.delta);
+    let ok = c.push_json("robot_a", &first).await.unwrap();
+    assert_eq!(ok.version, 1);
+
+    // A valid second delta to bend: one new node and an edge to it.
+    let feature: Vec<f32> = t.embedding(5).to_vec();
+    let good = json!({
+        "seq": 2,
+        "nodes": [{"id": 900, "position": [1.0, 2.0, 0.5], "size": [0.4, 0.4, 0.4],
+                   "label": "lamp", "feature": feature}],
+        "edges": [[900, 1]],
+    });
+    let with = |f: &dyn Fn(&mut Value)| {
+        let mut v = good.clone();
+        f(&mut v);
+        v
+    };
+    let long_label = "x".repeat(129);
+    let cases: Vec<(&str, Value, u16, &str)> = vec![
+        ("seq gap", with(&|v| v["seq"] = json!(3)), 409, "seq"),
+        (
+            "unknown codec",
+            with(&|v| {
+                v["codec"] = json!("no-such-codec");
+                v["nodes"][0].as_object_mut().unwrap().remove("feature");
+                v["nodes"][0]["code"] = json!([0.1, 0.2, 0.3]);
+            }),
+            422,
+            "codec",
+        ),
+        (
+            "wrong dimension",
+            with(&|v| v["nodes"][0]["feature"] = json!([1.0, 2.0])),
+            422,
+            "nodes[900].feature",
+        ),
+        (
+            "edge to unknown node",
+            with(&|v| v["edges"] = json!([[900, 7777]])),
+            422,
+            "edges",
+        ),
+        (
+            "removal of unknown node",
+            with(&|v| v["removed_nodes"] = json!([4242])),
+            422,
+            "removed_nodes",
+        ),
+        (
+            "repeated node id",
+            with(&|v| {
+                let n = v["nodes"][0].clone();
+                v["nodes"].as_array_mut().unwrap().push(n);
+            }),
+            422,
+            "nodes",
+        ),
+        (
+            "self loop",
+            with(&|v| v["edges"] = json!([[900, 900]])),
+            422,
+            "edges",
+        ),
+        (
+            "zero norm",
+            with(&|v| v["nodes"][0]["feature"] = json!(vec![0.0f32; 384])),
+            422,
+            "nodes[900].feature",
+        ),
+        (
+            "negative size",
+            with(&|v| v["nodes"][0]["size"] = json!([0.4, -0.1, 0.4])),
+            422,
+            "nodes[900].size",
+        ),
+        (
+            "long label",
+            with(&|v| v["nodes"][0]["label"] = json!(long_label)),
+            422,
+            "nodes[900].label",
+        ),
+        (
+            "too large",
+            with(&|v| v["pad"] = json!("y".repeat(300_000))),
+            413,
+            "body",
+        ),
+        ("not JSON", json!("not a delta"), 400, "body"),
+    ];
+    let state = || async { (c.robots().await.unwrap(), c.map(true).await.unwrap()) };
+    let before = state().await;
+    for (name, v, status, field) in &cases {
+        let e = c
+            .push_bytes("robot_a", "application/json", body(v))
+            .await
+            .expect_err(name);
+        assert_eq!(e.status(), Some(*status), "{name}: {e}");
+        let b = e
+            .body()
+            .unwrap_or_else(|| panic!("{name}: no JSON error body"));
+        assert_eq!(b.error.field.as_deref(), Some(*field), "{name}: {e}");
+        assert_eq!(state().await, before, "{name} changed the state");
+    }
+
+    // NaN cannot be written in JSON; in protobuf it can (the heading).
+    let mut nan = GraphDelta::new(RobotName::new("robot_a").unwrap(), 2);
+    nan.heading = Some(0.5);
+    let bytes = encode_delta(&nan, &shipped::vocabulary()).unwrap();
+    let mut pb = cograph_proto::v1::GraphDelta::decode(&bytes[..]).unwrap();
+    pb.heading = Some(f32::NAN);
+    let e = c
+        .push_protobuf("robot_a", pb.encode_to_vec())
+        .await
+        .unwrap_err();
+    assert_eq!(
+        (e.status(), e.body().unwrap().error.field.as_deref()),
+        (Some(422), Some("heading"))
+    );
+    // JSON numbers out of f32's range are refused as malformed.
+    let inf = r#"{"seq": 2, "heading": 1e999}"#.as_bytes().to_vec();
+    let e = c
+        .push_bytes("robot_a", "application/json", inf)
+        .await
+        .unwrap_err();
+    assert_eq!(e.status(), Some(400));
+
+    // A bad robot name, and a body whose robot disagrees with the URL.
+    let e = c
+        .push_bytes("bad.name", "application/json", body(&good))
+        .await
+        .unwrap_err();
+    assert_eq!(
+        (e.status(), e.body().unwrap().error.field.as_deref()),
+        (Some(422), Some("robot"))
+    );
+    let e = c
+        .push_bytes(
+            "robot_b",
+            "application/json",
+            body(&with(&|v| v["robot"] = json!("robot_a"))),
+        )
+        .await
+        .unwrap_err();
+    assert_eq!(e.status(), Some(422));
+    let e = c
+        .push_bytes("robot_a", "text/plain", body(&good))
+        .await
+        .unwrap_err();
+    assert_eq!(e.status(), Some(415));
+    assert_eq!(state().await, before);
+
+    // A retry of the last delta gets the same answer; other content under it is 409.
+    let again = c.push_json("robot_a", &first).await.unwrap();
+    assert_eq!(again, ok);
+    let mut other = first.clone();
+    other.nodes[0].position[0] += 1.0;
+    let e = c.push_json("robot_a", &other).await.unwrap_err();
+    assert_eq!(
+        (e.status(), e.body().unwrap().error.field.as_deref()),
+        (Some(409), Some("seq"))
+    );
+    assert_eq!(state().await, before);
+
+    // And the good delta still goes in after all that.
+    let r = c
+        .push_bytes("robot_a", "application/json", body(&good))
+        .await
+        .unwrap();
+    assert_eq!(r.version, 2);
+    assert_eq!(r.global_nodes_created, 1);
+    // Queries check their input too.
+    let e = c
+        .query(&cograph_core::wire::api::QueryRequest {
+            embedding: vec![1.0; 3],
+            k: 5,
+            robot: None,
+            near: None,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.status(), Some(422));
+    server.stop().await;
+}

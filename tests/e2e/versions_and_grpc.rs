@@ -1,0 +1,122 @@
+//! Versions of a robot's graph, and the gRPC API with its change stream.
+
+use cograph_core::graph::GraphDelta;
+use cograph_core::shipped;
+use cograph_core::wire::{JsonDelta, encode_delta};
+use cograph_server::ServiceConfig;
+use cograph_tests::{TestServer, coded_protobuf, scene, table};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_version_of_a_graph_stays_readable() {
+    let t = table();
+    let s = scene(&t, 31);
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(&dir.path().join("c.db"), ServiceConfig::default()).await;
+    let c = &server.client;
+    let a = &s.robots[0];
+    c.push_json("robot_a", &JsonDelta::from_delta(&a.delta))
+        .await
+        .unwrap();
+    let mut d2 = GraphDelta::new(a.robot.clone(), 2);
+    d2.removed_nodes = vec![1];
+    let mut moved = a.delta.nodes[1].clone();
+    moved.position[0] += 0.25;
+    d2.nodes = vec![moved.clone()];
+    c.push_json("robot_a", &JsonDelta::from_delta(&d2))
+        .await
+        .unwrap();
+
+    let v1 = c.robot_graph("robot_a", Some(1)).await.unwrap();
+    let v2 = c.robot_graph("robot_a", None).await.unwrap();
+    assert_eq!(v1.nodes.len(), a.delta.nodes.len());
+    assert_eq!(v2.version, 2);
+    assert_eq!(v2.nodes.len(), a.delta.nodes.len() - 1);
+    assert!(v2.nodes.iter().all(|n| n.id != 1));
+    assert!(v2.edges.iter().all(|e| e[0] != 1 && e[1] != 1));
+    let n2 = v2.nodes.iter().find(|n| n.id == moved.id).unwrap();
+    assert_eq!(n2.position, moved.position);
+    let n1 = v1.nodes.iter().find(|n| n.id == moved.id).unwrap();
+    assert_eq!(n1.position, a.delta.nodes[1].position);
+    assert_eq!(
+        c.robot_graph("robot_a", Some(0)).await.unwrap().nodes.len(),
+        0
+    );
+    assert_eq!(
+        c.robot_graph("robot_a", Some(3))
+            .await
+            .unwrap_err()
+            .status(),
+        Some(404)
+    );
+    assert_eq!(
+        c.robot_graph("nobody", None).await.unwrap_err().status(),
+        Some(404)
+    );
+    // The global map followed: robot_a's node 1 is gone from it.
+    let map = c.map(false).await.unwrap();
+    assert!(map.nodes.iter().all(|n| {
+        !n.members
+            .iter()
+            .any(|m| m.robot == "robot_a" && m.node == 1)
+    }));
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn grpc_uploads_lists_queries_and_streams_changes() {
+    let t = table();
+    let s = scene(&t, 41);
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(&dir.path().join("c.db"), ServiceConfig::default()).await;
+    let mut g = server.grpc().await;
+    let mut watch = g.watch().await.unwrap();
+    let first = watch.message().await.unwrap().unwrap();
+    assert!(first.snapshot && first.upserted.is_empty());
+
+    let a = &s.robots[0];
+    let r = g.upload(&coded_protobuf(&a.delta)).await.unwrap();
+    assert_eq!(r.version, 1);
+    assert_eq!(r.global_nodes_created as usize, a.seen.len());
+    let change = watch.message().await.unwrap().unwrap();
+    assert!(!change.snapshot);
+    assert_eq!(change.upserted.len(), a.seen.len());
+
+    let robots = g.robots().await.unwrap();
+    assert_eq!(robots.robots.len(), 1);
+    assert_eq!(
+        robots.robots[0].codec.as_deref(),
+        Some(shipped::DEFAULT_CODEC)
+    );
+    let map = g.map(false).await.unwrap();
+    assert_eq!(map.nodes.len(), a.seen.len());
+    let names = t.name_rows();
+    let o = &s.objects[a.seen[0].0];
+    let reply = g
+        .query(cograph_proto::v1::QueryRequest {
+            embedding: t.embedding(names[o.class].unwrap()).to_vec(),
+            k: Some(1),
+            robot: None,
+            near: None,
+        })
+        .await
+        .unwrap();
+    assert_eq!(reply.results[0].label, o.label);
+
+    // A bad delta is refused with the field in the message.
+    let mut bad = GraphDelta::new(a.robot.clone(), 5);
+    bad.heading = Some(0.0);
+    let bytes = encode_delta(&bad, &shipped::vocabulary()).unwrap();
+    let e = g.upload(&bytes).await.unwrap_err();
+    match e {
+        cograph_client::ClientError::Grpc(status) => {
+            assert_eq!(status.code(), tonic_code_failed_precondition());
+            assert!(status.message().starts_with("seq:"), "{}", status.message());
+        }
+        other => panic!("{other}"),
+    }
+    server.stop().await;
+}
+
+fn tonic_code_failed_precondition() -> tonic::Code {
+    tonic::Code::FailedPrecondition
+}
