@@ -161,3 +161,59 @@ fn every_command_has_help() {
         assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"));
     }
 }
+
+/// The demo of the README, through the real binary: two robots pushed to a
+/// server on port 0, then `robots` and `query`.
+#[test]
+fn push_robots_map_and_query_against_a_running_server() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let server = rt.block_on(cograph_tests::TestServer::start(
+        &dir.path().join("c.db"),
+        cograph_server::ServiceConfig::default(),
+    ));
+    let url = server.client.base().to_owned();
+    let run = |args: &[&str]| {
+        let mut all = args.to_vec();
+        all.extend(["--server", &url]);
+        let out = cogctl(&all);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let a = run(&[
+        "push",
+        "--robot",
+        "robot_a",
+        "--json",
+        "data/examples/robot_a_delta1.json",
+    ]);
+    assert!(a.contains("\"version\":1"), "{a}");
+    let b = run(&[
+        "push",
+        "--robot",
+        "robot_b",
+        "--compress",
+        "--json",
+        "data/examples/robot_b_delta1.json",
+    ]);
+    let receipt: serde_json::Value = serde_json::from_str(b.trim()).unwrap();
+    assert_eq!(receipt["alignment"]["state"], "aligned", "{b}");
+    // robot_b saw six of robot_a's seven objects: they fuse.
+    assert_eq!(receipt["global_nodes_merged"], 6, "{b}");
+    let robots: serde_json::Value = serde_json::from_str(&run(&["robots", "--json"])).unwrap();
+    assert_eq!(robots["robots"].as_array().unwrap().len(), 2);
+    let map: serde_json::Value = serde_json::from_str(&run(&["map", "--json"])).unwrap();
+    assert_eq!(map["nodes"].as_array().unwrap().len(), 7 + 3);
+    let q: serde_json::Value =
+        serde_json::from_str(&run(&["query", "fire extinguisher", "-k", "3", "--json"])).unwrap();
+    assert_eq!(q["results"][0]["label"], "fire extinguisher", "{q}");
+    // Text the table does not hold is a clear error, not a panic.
+    let out = cogctl(&["query", "a purple unicorn", "--server", &url]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--embedding"));
+    rt.block_on(server.stop());
+}

@@ -1,6 +1,6 @@
 //! [`GlobalMap`]: the nodes fused from every aligned robot, in the global frame.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
 use rstar::RTree;
 use rstar::primitives::GeomWithData;
@@ -229,14 +229,5 @@ impl GlobalMap {
             }
             None => false,
         }
-    }
-
-    /// Edges that touch `id`.
-    pub fn edges_of(&self, id: GlobalNodeId) -> BTreeSet<(GlobalNodeId, GlobalNodeId)> {
-        self.edges
-            .keys()
-            .filter(|(a, b)| *a == id || *b == id)
-            .copied()
-            .collect()
     }
 }
