@@ -157,8 +157,13 @@ impl GlobalMap {
                 .collect(),
             None => self.nodes.values().filter(keep).map(score).collect(),
         };
-        hits.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.node.cmp(&b.node)));
-        hits.truncate(q.k);
+        let order = |a: &QueryHit, b: &QueryHit| b.score.total_cmp(&a.score).then(a.node.cmp(&b.node));
+        // Select the k best first, so a large map is not sorted whole.
+        if q.k < hits.len() {
+            hits.select_nth_unstable_by(q.k, order);
+            hits.truncate(q.k);
+        }
+        hits.sort_by(order);
         hits
     }
 
