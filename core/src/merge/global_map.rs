@@ -157,7 +157,8 @@ impl GlobalMap {
                 .collect(),
             None => self.nodes.values().filter(keep).map(score).collect(),
         };
-        let order = |a: &QueryHit, b: &QueryHit| b.score.total_cmp(&a.score).then(a.node.cmp(&b.node));
+        let order =
+            |a: &QueryHit, b: &QueryHit| b.score.total_cmp(&a.score).then(a.node.cmp(&b.node));
         // Select the k best first, so a large map is not sorted whole.
         if q.k < hits.len() {
             hits.select_nth_unstable_by(q.k, order);
