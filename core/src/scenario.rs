@@ -167,7 +167,7 @@ impl Scene {
                         .map(|x| x + gaussian(&mut rng) * config.position_noise);
                     delta.nodes.push(Node {
                         id,
-                        position: to_local(&frame, noisy),
+                        position: frame.inverse().apply(noisy),
                         size: o.size,
                         label: o.label.clone(),
                         feature: Feature::Dense(table.embedding(row).to_vec()),
@@ -196,21 +196,10 @@ impl Scene {
 
     /// The true transform from robot `r`'s frame into robot 0's (the global frame).
     pub fn true_alignment(&self, r: usize) -> Transform {
-        let f0 = self.robots[0].frame;
-        let fr = self.robots[r].frame;
-        let inv0 = Transform {
-            yaw: -f0.yaw,
-            translation: [0.0; 3],
-        };
-        let d = [
-            fr.translation[0] - f0.translation[0],
-            fr.translation[1] - f0.translation[1],
-            fr.translation[2] - f0.translation[2],
-        ];
-        Transform {
-            yaw: fr.yaw - f0.yaw,
-            translation: inv0.rotate(d),
-        }
+        self.robots[0]
+            .frame
+            .inverse()
+            .then_after(&self.robots[r].frame)
     }
 
     /// Objects seen by more than one robot.
@@ -235,18 +224,6 @@ fn descriptions_by_class(table: &EmbeddingTable) -> Vec<Vec<usize>> {
         }
     }
     out
-}
-
-fn to_local(frame: &Transform, p: [f32; 3]) -> [f32; 3] {
-    let inv = Transform {
-        yaw: -frame.yaw,
-        translation: [0.0; 3],
-    };
-    inv.rotate([
-        p[0] - frame.translation[0],
-        p[1] - frame.translation[1],
-        p[2] - frame.translation[2],
-    ])
 }
 
 fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {

@@ -18,15 +18,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: JsonDelta =
         serde_json::from_str(&std::fs::read_to_string(data.join("robot_a_delta1.json"))?)?;
     let yaw = 1.2f32;
-    // p_a = Rz(yaw) p_b + shift, so p_b = Rz(-yaw) (p_a - shift).
-    let shift = [3.0f32, -2.0, 0.0];
-    let to_b = |p: [f32; 3]| {
-        Transform {
-            yaw: -yaw,
-            translation: [0.0; 3],
-        }
-        .rotate([p[0] - shift[0], p[1] - shift[1], p[2] - shift[2]])
+    // p_a = Rz(yaw) p_b + shift.
+    let b_in_a = Transform {
+        yaw,
+        translation: [3.0, -2.0, 0.0],
     };
+    let to_b = |p: [f32; 3]| b_in_a.inverse().apply(p);
     // A different view: the description row of the class least like robot_a's feature.
     let view = |label: &str, not_like: Option<&[f32]>| -> Option<Vec<f32>> {
         let class = t.classes.iter().position(|c| c.name == label)?;

@@ -39,6 +39,27 @@ impl Transform {
         ]
     }
 
+    /// The transform back: `self.inverse().apply(self.apply(p)) == p`.
+    pub fn inverse(&self) -> Self {
+        let back = Self {
+            yaw: -self.yaw,
+            translation: [0.0; 3],
+        };
+        let t = back.rotate(self.translation);
+        Self {
+            yaw: -self.yaw,
+            translation: [-t[0], -t[1], -t[2]],
+        }
+    }
+
+    /// `self` after `inner`: `self.then_after(inner).apply(p) == self.apply(inner.apply(p))`.
+    pub fn then_after(&self, inner: &Self) -> Self {
+        Self {
+            yaw: self.yaw + inner.yaw,
+            translation: self.apply(inner.translation),
+        }
+    }
+
     /// The axis-aligned size, in the global frame, of a local axis-aligned box
     /// of size `s` (the box that holds the rotated box).
     pub fn apply_size(&self, s: [f32; 3]) -> [f32; 3] {
@@ -61,5 +82,10 @@ mod tests {
         assert!((p[0] - 1.0).abs() < 1e-6 && (p[1] - 3.0).abs() < 1e-6 && p[2] == 3.0);
         let s = t.apply_size([2.0, 1.0, 0.5]);
         assert!((s[0] - 1.0).abs() < 1e-6 && (s[1] - 2.0).abs() < 1e-6 && s[2] == 0.5);
+        let back = t.inverse().apply(p);
+        assert!((back[0] - 1.0).abs() < 1e-6 && back[1].abs() < 1e-6 && back[2].abs() < 1e-6);
+        let twice = t.then_after(&t).apply([0.0; 3]);
+        let want = t.apply(t.apply([0.0; 3]));
+        assert!((0..3).all(|j| (twice[j] - want[j]).abs() < 1e-5));
     }
 }

@@ -87,6 +87,27 @@ pub struct JsonNode {
     pub code: Option<Vec<f32>>,
 }
 
+impl JsonNode {
+    /// The JSON form of `n`; a code as floats (byte / 127).
+    pub fn from_node(n: &Node) -> Self {
+        let (feature, code) = match &n.feature {
+            Feature::Dense(f) => (Some(f.clone()), None),
+            Feature::Code(c) => (
+                None,
+                Some(c.iter().map(|&b| b as f32 / CODE_SCALE).collect()),
+            ),
+        };
+        Self {
+            id: n.id,
+            position: n.position,
+            size: n.size,
+            label: n.label.clone(),
+            feature,
+            code,
+        }
+    }
+}
+
 impl JsonDelta {
     /// The JSON form of `delta`; codes as floats (byte / 127).
     pub fn from_delta(delta: &GraphDelta) -> Self {
@@ -96,27 +117,7 @@ impl JsonDelta {
             seq: delta.seq,
             heading: delta.heading,
             codec: delta.codec.clone().map(JsonCodec::Tag),
-            nodes: delta
-                .nodes
-                .iter()
-                .map(|n| {
-                    let (feature, code) = match &n.feature {
-                        Feature::Dense(f) => (Some(f.clone()), None),
-                        Feature::Code(c) => (
-                            None,
-                            Some(c.iter().map(|&b| b as f32 / CODE_SCALE).collect()),
-                        ),
-                    };
-                    JsonNode {
-                        id: n.id,
-                        position: n.position,
-                        size: n.size,
-                        label: n.label.clone(),
-                        feature,
-                        code,
-                    }
-                })
-                .collect(),
+            nodes: delta.nodes.iter().map(JsonNode::from_node).collect(),
             edges: delta.added_edges.iter().map(pair).collect(),
             removed_nodes: delta.removed_nodes.clone(),
             removed_edges: delta.removed_edges.iter().map(pair).collect(),

@@ -1,6 +1,6 @@
 //! The team map rendered as the API's JSON model ([`cograph_core::wire::api`]).
 
-use cograph_core::graph::RobotName;
+use cograph_core::graph::{Feature, Node, RobotName};
 use cograph_core::merge::{GlobalMap, GlobalNode, QueryHit, RobotState};
 use cograph_core::wire::JsonNode;
 use cograph_core::wire::api::{
@@ -63,18 +63,14 @@ pub fn robot_graph(name: &RobotName, version: u64, g: StoredGraph) -> RobotGraph
             .nodes
             .into_iter()
             .map(|n| {
-                let (feature, code) = match n.code {
-                    Some(c) => (None, Some(c.iter().map(|&b| b as f32 / 127.0).collect())),
-                    None => (Some(n.feature), None),
-                };
-                JsonNode {
+                JsonNode::from_node(&Node {
                     id: n.id,
                     position: n.position,
                     size: n.size,
                     label: n.label,
-                    feature,
-                    code,
-                }
+                    // As sent: the code when it came coded.
+                    feature: n.code.map_or(Feature::Dense(n.feature), Feature::Code),
+                })
             })
             .collect(),
         edges: g.edges.into_iter().map(|(a, b)| [a, b]).collect(),
