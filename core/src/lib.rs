@@ -18,8 +18,10 @@
 //! - [`codec_eval`]: a codec scored on a table (raw, decoded, delivered).
 //! - [`merge`]: the team map: robots' graphs aligned by place recognition
 //!   and fused into one [`merge::GlobalMap`].
-//! - [`scenario`]: synthetic multi-robot scenes from the embedding table.
-//! - [`shipped`]: the codecs and vocabulary in `data/`, built in.
+//! - [`scenario`]: small synthetic multi-robot scenes for unit tests and benchmarks.
+//! - [`simulation`]: the scenario simulator: houses, exploring robots,
+//!   their deltas, and scoring a merged map against the truth.
+//! - [`shipped`]: the codecs, vocabulary and embedding table in `data/`, built in.
 //! - [`vector`]: small dense-vector operations.
 //!
 //! Everything takes bytes or values in and gives values out; reading files is
@@ -32,6 +34,7 @@ pub mod merge;
 pub mod retrieval;
 pub mod scenario;
 pub mod shipped;
+pub mod simulation;
 pub mod table;
 pub mod vector;
 pub mod vocabulary;

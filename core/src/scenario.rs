@@ -9,6 +9,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::graph::{Edge, Feature, GraphDelta, Node, NodeId, RobotName};
 use crate::merge::Transform;
+use crate::simulation::robots::gaussian;
 use crate::table::{Domain, EmbeddingTable, RowKind};
 
 /// What to generate.
@@ -228,11 +229,4 @@ fn descriptions_by_class(table: &EmbeddingTable) -> Vec<Vec<usize>> {
 
 fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-}
-
-// Box–Muller; rand_distr would be one more dependency for one line.
-fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
-    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
-    let u2: f32 = rng.random();
-    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }

@@ -1,8 +1,9 @@
 //! What the repository ships in `data/`, built into the crate at compile
-//! time (so no file is read at run time): the trained codecs and the label
-//! vocabulary of the embedding table.
+//! time (so no file is read at run time): the trained codecs, the label
+//! vocabulary and the embedding table itself.
 
 use crate::codec::{CodecError, FeatureCodec};
+use crate::table::EmbeddingTable;
 use crate::vocabulary::LabelVocabulary;
 
 /// The default codec: indoor classes, k = 3.
@@ -28,6 +29,18 @@ pub const CODECS: &[(&str, &[u8])] = &[
 /// are the team's label vocabulary.
 pub const VOCAB_JSON: &str = include_str!("../../data/embeddings/vocab.json");
 
+/// `rows.tsv` of the shipped embedding table.
+pub const ROWS_TSV: &str = include_str!("../../data/embeddings/rows.tsv");
+
+/// `embeddings.f32` of the shipped embedding table.
+pub const EMBEDDINGS_F32: &[u8] = include_bytes!("../../data/embeddings/embeddings.f32");
+
+/// The shipped embedding table (parsed on each call: callers keep it).
+pub fn table() -> EmbeddingTable {
+    // The files are part of the crate and checked by the tests, so they parse.
+    EmbeddingTable::parse(ROWS_TSV, VOCAB_JSON, EMBEDDINGS_F32).expect("shipped table parses")
+}
+
 /// Loads the shipped codec `id`; `None` when no shipped codec has that id.
 pub fn codec(id: &str) -> Option<Result<FeatureCodec, CodecError>> {
     CODECS
@@ -52,5 +65,8 @@ mod tests {
         }
         assert!(super::codec("nope").is_none());
         assert_eq!(super::vocabulary().len(), 355);
+        let t = super::table();
+        assert_eq!(t.classes.len(), 355);
+        assert_eq!(t.embeddings.len(), t.rows.len() * t.dim);
     }
 }

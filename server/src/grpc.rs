@@ -60,6 +60,8 @@ fn alignment(a: AlignmentView) -> pb::Alignment {
         translation: a.translation.map(|t| t.to_vec()).unwrap_or_default(),
         matched_pairs: a.matched_pairs as u32,
         inliers: a.inliers as u32,
+        runner_up: a.runner_up as u32,
+        pending_group: a.pending_group,
     }
 }
 
@@ -145,6 +147,34 @@ impl map_service_server::MapService for GrpcMapService {
                     edges: r.edges as u32,
                     bytes_received: r.bytes_received,
                     codec: r.codec,
+                })
+                .collect(),
+        }))
+    }
+
+    async fn get_alignment_history(
+        &self,
+        request: Request<pb::GetAlignmentHistoryRequest>,
+    ) -> Result<Response<pb::AlignmentHistory>, Status> {
+        let h = self
+            .service
+            .alignment_history(&request.into_inner().robot)
+            .await?;
+        Ok(Response::new(pb::AlignmentHistory {
+            robot: h.robot,
+            alignments: h
+                .alignments
+                .into_iter()
+                .map(|a| pb::AlignmentRecord {
+                    robot_version: a.robot_version,
+                    kind: a.kind,
+                    via: a.via,
+                    yaw: a.yaw,
+                    translation: a.translation.to_vec(),
+                    matched_pairs: a.matched_pairs as u32,
+                    inliers: a.inliers as u32,
+                    runner_up: a.runner_up as u32,
+                    decided_at: a.decided_at,
                 })
                 .collect(),
         }))

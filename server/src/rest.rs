@@ -45,6 +45,7 @@ pub fn router(service: MapService) -> Router {
         .route("/v1/robots", get(robots))
         .route("/v1/robots/{robot}/deltas", post(upload))
         .route("/v1/robots/{robot}/graph", get(robot_graph))
+        .route("/v1/robots/{robot}/alignments", get(alignment_history))
         .route("/v1/map", get(map))
         .route("/v1/query", post(query))
         .fallback(not_found)
@@ -126,6 +127,13 @@ async fn robot_graph(
 ) -> Result<Response, ServiceError> {
     let Query(p) = params.map_err(bad_query)?;
     Ok(Json(s.robot_graph(&robot, p.version).await?).into_response())
+}
+
+async fn alignment_history(
+    State(s): State<MapService>,
+    Path(robot): Path<String>,
+) -> Result<Response, ServiceError> {
+    Ok(Json(s.alignment_history(&robot).await?).into_response())
 }
 
 #[derive(Deserialize)]

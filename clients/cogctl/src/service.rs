@@ -7,7 +7,6 @@ use anyhow::{Context, bail};
 use clap::Args;
 use cograph_client::Client;
 use cograph_core::shipped;
-use cograph_core::table::EmbeddingTable;
 use cograph_core::wire::api::{AlignmentState, AlignmentView, Near, QueryRequest};
 
 use crate::encode;
@@ -214,12 +213,8 @@ pub fn map(args: ListArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-const ROWS: &str = include_str!("../../../data/embeddings/rows.tsv");
-const EMBEDDINGS: &[u8] = include_bytes!("../../../data/embeddings/embeddings.f32");
-
 fn embedding_of(text: &str) -> anyhow::Result<Vec<f32>> {
-    let table = EmbeddingTable::parse(ROWS, shipped::VOCAB_JSON, EMBEDDINGS)
-        .context("the shipped embedding table")?;
+    let table = shipped::table();
     let want = text.trim().to_lowercase();
     match table
         .rows

@@ -7,8 +7,8 @@
 
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
-    ErrorBody, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList, ServiceInfo,
-    UploadReceipt,
+    AlignmentHistory, ErrorBody, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList,
+    ServiceInfo, UploadReceipt,
 };
 use cograph_proto::v1 as pb;
 use cograph_proto::v1::map_service_client::MapServiceClient;
@@ -164,6 +164,12 @@ impl Client {
         Self::answer(req.send().await?).await
     }
 
+    /// Every alignment decision about `robot`, oldest first.
+    pub async fn alignments(&self, robot: &str) -> Result<AlignmentHistory, ClientError> {
+        let url = self.url(&format!("/v1/robots/{robot}/alignments"));
+        Self::answer(self.http.get(url).send().await?).await
+    }
+
     /// The global map, with features when asked.
     pub async fn map(&self, features: bool) -> Result<MapView, ClientError> {
         let req = self
@@ -241,6 +247,17 @@ impl GrpcClient {
             .get_robot_graph(pb::GetRobotGraphRequest {
                 robot: robot.into(),
                 version,
+            })
+            .await?
+            .into_inner())
+    }
+
+    /// Every alignment decision about `robot`, oldest first.
+    pub async fn alignments(&mut self, robot: &str) -> Result<pb::AlignmentHistory, ClientError> {
+        Ok(self
+            .inner
+            .get_alignment_history(pb::GetAlignmentHistoryRequest {
+                robot: robot.into(),
             })
             .await?
             .into_inner())

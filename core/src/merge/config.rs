@@ -16,13 +16,35 @@ pub struct MergeConfig {
     /// carries the same label: the segmenter's label is evidence too, and a
     /// view that the codec decodes poorly would otherwise stay a duplicate.
     pub tau_sim_same_label: f32,
+    /// A correspondence agrees with a hypothesis when it puts the two centres
+    /// within this distance (metres). Tighter than d_merge: two rooms that
+    /// share classes put a few same-class pairs within 0.5 m of each other by
+    /// chance under some translation, far fewer within 0.25 m.
+    pub vote_radius: f32,
     /// N_match: matches needed before a translation is estimated.
     pub n_match: usize,
     /// d_merge (metres): a transformed node within this distance of a matching
-    /// global node is the same object; also the inlier radius of the vote.
+    /// global node is the same object.
     pub d_merge: f32,
-    /// N_inlier: inliers needed to accept a translation.
+    /// N_inlier: inliers needed to accept a translation (heading known).
     pub n_inlier: usize,
+    /// Inliers needed to accept yaw and translation (no heading): a pair of
+    /// matches fixes a hypothesis, so both of its own are free.
+    pub n_inlier_free_yaw: usize,
+    /// The winner needs this many inliers more than the best hypothesis that
+    /// contradicts it (a shifted chair row, the twin of a room).
+    pub min_margin: usize,
+    /// ... and at least this multiple of the runner-up's inliers.
+    pub min_ratio: f32,
+    /// Correspondences (the most similar) whose pairs propose a yaw: the
+    /// free-yaw vote costs this squared over two, times the correspondences.
+    pub max_seed_pairs: usize,
+    /// Least distance (metres) between the two source nodes of a yaw
+    /// proposal: closer pairs fix the direction too loosely.
+    pub min_baseline: f32,
+    /// An aligned robot is re-fused when a re-estimate moves one of its
+    /// matched nodes by more than this (metres).
+    pub realign_distance: f32,
     /// Most matches kept per robot node for the vote (the best by cosine), so
     /// a room of look-alike chairs does not make the vote quadratic in the map.
     pub max_matches_per_node: usize,
@@ -35,9 +57,16 @@ impl Default for MergeConfig {
         Self {
             tau_sim: 0.55,
             tau_sim_same_label: 0.35,
+            vote_radius: 0.25,
             n_match: 3,
             d_merge: 0.5,
-            n_inlier: 3,
+            n_inlier: 4,
+            n_inlier_free_yaw: 5,
+            min_margin: 2,
+            min_ratio: 1.5,
+            max_seed_pairs: 60,
+            min_baseline: 1.0,
+            realign_distance: 0.03,
             max_matches_per_node: 4,
             reference_robot: None,
         }

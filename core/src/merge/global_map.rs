@@ -1,11 +1,12 @@
 //! [`GlobalMap`]: the nodes fused from every aligned robot, in the global frame.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use rstar::RTree;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
+use super::FeatureIndex;
 use crate::graph::{NodeId, RobotName};
 use crate::vector::{dot, normalize};
 
@@ -33,9 +34,9 @@ pub struct GlobalNode {
     /// The members' majority label.
     pub label: String,
     /// Unit-norm mean of the members' unit features (what queries rank by).
+    /// The same in the matching space lives in the map's feature index
+    /// ([`GlobalMap::match_feature`]).
     pub feature: Vec<f32>,
-    /// The same in the matching space (what fusion and recognition compare).
-    pub match_feature: Vec<f32>,
     /// The robots' nodes fused into this one, in the order they joined.
     pub members: Vec<Member>,
 }
@@ -61,6 +62,13 @@ pub struct GlobalMap {
     // (low, high) → number of robot edges that map onto it; the edge exists
     // while the count is positive, so removing one robot's edge keeps another's.
     edges: BTreeMap<(GlobalNodeId, GlobalNodeId), u32>,
+    // Each node's feature in the matching space (what fusion and recognition
+    // compare), as one matrix so a batch of robot nodes meets the whole map
+    // in one matrix product.
+    matching: FeatureIndex,
+    // Nodes created, changed or removed since the last `take_touched`: what
+    // cached place-recognition matches must look at again.
+    touched: BTreeSet<GlobalNodeId>,
 }
 
 /// A ranked query over the global map.
@@ -94,6 +102,21 @@ impl GlobalMap {
     /// The node `id`.
     pub fn node(&self, id: GlobalNodeId) -> Option<&GlobalNode> {
         self.nodes.get(&id)
+    }
+
+    /// The node's feature in the matching space.
+    pub fn match_feature(&self, id: GlobalNodeId) -> Option<&[f32]> {
+        self.matching.get(id)
+    }
+
+    /// The index of matching features (for batched comparisons).
+    pub fn matching_index(&self) -> &FeatureIndex {
+        &self.matching
+    }
+
+    /// Ids of the nodes created, changed or removed since the last call.
+    pub(crate) fn take_touched(&mut self) -> BTreeSet<GlobalNodeId> {
+        std::mem::take(&mut self.touched)
     }
 
     /// Number of nodes.
@@ -130,21 +153,25 @@ impl GlobalMap {
     /// The `k` nodes whose feature is most similar to the query, best first
     /// (ties by id).
     pub fn query(&self, q: &MapQuery) -> Vec<QueryHit> {
-        self.rank(q, |n| &n.feature)
+        self.rank(q, |n| Some(&n.feature))
     }
 
     /// The same ranking in the matching space: `q.embedding` must already be
     /// projected into it ([`super::TeamMap::query`] does that).
     pub fn query_matching(&self, q: &MapQuery) -> Vec<QueryHit> {
-        self.rank(q, |n| &n.match_feature)
+        self.rank(q, |n| self.matching.get(n.id))
     }
 
-    fn rank(&self, q: &MapQuery, feature: impl Fn(&GlobalNode) -> &[f32]) -> Vec<QueryHit> {
+    fn rank<'a>(
+        &'a self,
+        q: &MapQuery,
+        feature: impl Fn(&'a GlobalNode) -> Option<&'a [f32]>,
+    ) -> Vec<QueryHit> {
         let mut e = q.embedding.clone();
         normalize(&mut e);
-        let score = |n: &GlobalNode| QueryHit {
+        let score = |n: &'a GlobalNode| QueryHit {
             node: n.id,
-            score: dot(&e, feature(n)),
+            score: feature(n).map_or(-1.0, |f| dot(&e, f)),
         };
         let keep = |n: &&GlobalNode| q.robot.as_ref().is_none_or(|r| n.has_member_of(r));
         let mut hits: Vec<QueryHit> = match q.near {
@@ -169,10 +196,12 @@ impl GlobalMap {
     }
 
     /// Adds a node with a fresh id and returns the id.
-    pub(crate) fn insert(&mut self, mut node: GlobalNode) -> GlobalNodeId {
+    pub(crate) fn insert(&mut self, mut node: GlobalNode, match_feature: &[f32]) -> GlobalNodeId {
         let id = self.next_id;
         self.next_id += 1;
         node.id = id;
+        self.matching.upsert(id, match_feature);
+        self.touched.insert(id);
         self.index.insert(Point::new(node.position, id));
         self.nodes.insert(id, node);
         id
@@ -191,11 +220,13 @@ impl GlobalMap {
         size: [f32; 3],
         label: String,
         feature: Vec<f32>,
-        match_feature: Vec<f32>,
+        match_feature: &[f32],
     ) {
         let Some(n) = self.nodes.get_mut(&id) else {
             return;
         };
+        self.matching.upsert(id, match_feature);
+        self.touched.insert(id);
         if n.position != position {
             self.index.remove(&Point::new(n.position, id));
             self.index.insert(Point::new(position, id));
@@ -204,13 +235,14 @@ impl GlobalMap {
         n.size = size;
         n.label = label;
         n.feature = feature;
-        n.match_feature = match_feature;
     }
 
     /// Removes a node (its edges must already be gone).
     pub(crate) fn remove(&mut self, id: GlobalNodeId) -> Option<GlobalNode> {
         let n = self.nodes.remove(&id)?;
         self.index.remove(&Point::new(n.position, id));
+        self.matching.remove(id);
+        self.touched.insert(id);
         Some(n)
     }
 

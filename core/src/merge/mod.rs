@@ -3,7 +3,10 @@
 //! from the aligned graphs.
 //!
 //! - [`config`]: [`MergeConfig`], every threshold with its default.
-//! - [`transform`]: [`Transform`], a robot frame's yaw and translation.
+//! - [`transform`]: [`Transform`], a robot frame's yaw and translation, and
+//!   its least-squares fit to point pairs.
+//! - [`feature_index`]: [`FeatureIndex`], features as one matrix, compared in
+//!   blocked matrix products.
 //! - [`place_recognition`]: [`PlaceRecognizer`]: feature matches between a
 //!   robot and the map, and the translation vote over them.
 //! - [`global_map`]: [`GlobalMap`], the fused nodes, their members and edges,
@@ -16,16 +19,18 @@
 //! ([`AlignMode::Replay`]) rebuilds exactly the same map.
 
 pub mod config;
+pub mod feature_index;
 pub mod global_map;
 pub mod place_recognition;
 pub mod team_map;
 pub mod transform;
 
 pub use config::MergeConfig;
+pub use feature_index::FeatureIndex;
 pub use global_map::{GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, QueryHit};
-pub use place_recognition::{Observation, PlaceRecognizer, Recognition};
+pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recognition};
 pub use team_map::{
-    AlignMode, Alignment, AlignmentDecision, IngestOutcome, MapChanges, MergeError, RobotState,
-    TeamMap,
+    AlignMode, Alignment, AlignmentDecision, AlignmentKind, IngestOutcome, MapChanges, MergeError,
+    RobotState, TeamMap,
 };
 pub use transform::Transform;

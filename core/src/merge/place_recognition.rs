@@ -1,51 +1,156 @@
-//! [`PlaceRecognizer`]: which of a robot's nodes the global map has seen
-//! (feature matches), and where the robot's frame must sit for those matches
-//! to coincide (the translation vote).
+//! [`PlaceRecognizer`]: given feature matches between a robot's nodes and a
+//! target (the global map, or another pending robot), where must the robot's
+//! frame sit for those matches to coincide, and does that answer win clearly?
+//!
+//! With both compass headings known, the rotation is known and each match
+//! proposes a translation (the paper's vote). Without, each pair of matches
+//! proposes a yaw and a translation (4 degrees of freedom). Either way the
+//! proposal that most matches agree with wins, is refined by least squares
+//! over its inliers, and is accepted only with a margin over the best
+//! proposal that contradicts it — so a room of look-alike chairs, or two
+//! identical rooms, leaves the robot pending instead of aligned wrong.
 
-use super::{GlobalMap, GlobalNodeId, MergeConfig, Transform};
-use crate::vector::dot;
+use super::{MergeConfig, Transform};
 
-/// A robot node as recognition sees it.
-#[derive(Clone, Copy, Debug)]
-pub struct Observation<'a> {
-    /// Centre in the robot's frame.
-    pub position: [f32; 3],
-    /// Unit-norm feature in the matching space.
-    pub feature: &'a [f32],
+/// A candidate correspondence: source node ↔ target node, with their cosine
+/// in the matching space and their centres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Correspondence {
+    /// The source (robot) node id.
+    pub source: u64,
+    /// The target node id.
+    pub target: u64,
+    /// Cosine of the two features.
+    pub cos: f32,
+    /// Source centre, in the source frame.
+    pub local: [f32; 3],
+    /// Target centre, in the target frame.
+    pub target_position: [f32; 3],
+}
+
+/// A transform and the correspondences that agree with it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hypothesis {
+    /// Source frame → target frame.
+    pub transform: Transform,
+    /// One-to-one correspondences within the vote radius under it.
+    pub inliers: usize,
 }
 
 /// What one recognition attempt found.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Recognition {
-    /// Pairs (robot node, global node) with cosine at or above τ_sim.
+    /// Candidate correspondences considered.
     pub matched_pairs: usize,
-    /// The best translation and its inliers, when the vote ran.
-    pub best: Option<(Transform, usize)>,
+    /// The best hypothesis, refined, when any could be formed.
+    pub best: Option<Hypothesis>,
+    /// Inliers of the best hypothesis that contradicts `best`.
+    pub runner_up: usize,
+    /// Whether yaw was estimated (no heading) rather than given.
+    pub free_yaw: bool,
 }
 
 impl Recognition {
-    /// The transform, when it has the inliers `config` asks for.
-    pub fn accepted(&self, config: &MergeConfig) -> Option<(Transform, usize)> {
-        self.best.filter(|&(_, inliers)| {
-            self.matched_pairs >= config.n_match && inliers >= config.n_inlier
+    /// The best hypothesis, when it has the inliers `config` asks for and
+    /// wins clearly over the runner-up.
+    pub fn accepted(&self, config: &MergeConfig) -> Option<Hypothesis> {
+        let need = if self.free_yaw {
+            config.n_inlier_free_yaw
+        } else {
+            config.n_inlier
+        };
+        self.best.filter(|h| {
+            self.matched_pairs >= config.n_match
+                && h.inliers >= need
+                && h.inliers >= self.runner_up + config.min_margin
+                && h.inliers as f32 >= config.min_ratio * self.runner_up as f32
         })
     }
 }
 
-/// Matches a robot's nodes against the global map and votes on the translation.
+/// Votes on where a robot's frame sits, from candidate correspondences.
 #[derive(Clone, Copy, Debug)]
 pub struct PlaceRecognizer<'a> {
     config: &'a MergeConfig,
 }
 
-// A candidate pair for the vote: robot node index, global node, cosine, the
-// rotated local centre and the global centre.
-struct Pair {
-    obs: usize,
-    global: GlobalNodeId,
-    cos: f32,
-    rotated: [f32; 3],
-    target: [f32; 3],
+// Correspondences with dense source/target indices, most similar first, so
+// the greedy one-to-one inlier count prefers the better match.
+struct Pairs {
+    list: Vec<Correspondence>,
+    source: Vec<usize>,
+    target: Vec<usize>,
+    n_source: usize,
+    n_target: usize,
+}
+
+impl Pairs {
+    fn new(mut list: Vec<Correspondence>) -> Self {
+        list.sort_by(|a, b| {
+            b.cos
+                .total_cmp(&a.cos)
+                .then(a.source.cmp(&b.source))
+                .then(a.target.cmp(&b.target))
+        });
+        let dense = |key: fn(&Correspondence) -> u64| {
+            let mut ids: Vec<u64> = list.iter().map(key).collect();
+            ids.sort_unstable();
+            ids.dedup();
+            let idx = list
+                .iter()
+                .map(|c| ids.binary_search(&key(c)).unwrap_or(0))
+                .collect::<Vec<_>>();
+            (idx, ids.len())
+        };
+        let (source, n_source) = dense(|c| c.source);
+        let (target, n_target) = dense(|c| c.target);
+        Self {
+            list,
+            source,
+            target,
+            n_source,
+            n_target,
+        }
+    }
+
+    // Indices of the correspondences that agree with `t`, one-to-one, greedy
+    // in similarity order.
+    fn inliers(&self, t: &Transform, radius: f32) -> Vec<usize> {
+        let r2 = radius * radius;
+        let mut used_s = vec![false; self.n_source];
+        let mut used_t = vec![false; self.n_target];
+        let mut kept = Vec::new();
+        // `Transform::apply` by hand: one sin/cos per call, not per pair.
+        let (sin, cos) = t.yaw.sin_cos();
+        let tr = t.translation;
+        for (k, c) in self.list.iter().enumerate() {
+            let (s, g) = (self.source[k], self.target[k]);
+            if used_s[s] || used_t[g] {
+                continue;
+            }
+            let [x, y, z] = c.local;
+            let p = [
+                cos * x - sin * y + tr[0],
+                sin * x + cos * y + tr[1],
+                z + tr[2],
+            ];
+            let e2: f32 = (0..3).map(|j| (p[j] - c.target_position[j]).powi(2)).sum();
+            if e2 <= r2 {
+                used_s[s] = true;
+                used_t[g] = true;
+                kept.push(k);
+            }
+        }
+        kept
+    }
+
+    fn fit(&self, inliers: &[usize], yaw: Option<f32>) -> Option<Transform> {
+        let pts: Vec<_> = inliers
+            .iter()
+            .map(|&k| (self.list[k].local, self.list[k].target_position))
+            .collect();
+        Transform::fit(&pts, yaw)
+    }
 }
 
 impl<'a> PlaceRecognizer<'a> {
@@ -54,135 +159,116 @@ impl<'a> PlaceRecognizer<'a> {
         Self { config }
     }
 
-    /// Compares every observation with every global node, keeps the matches
-    /// (cosine ≥ τ_sim, at most `max_matches_per_node` per observation), and
-    /// with at least N_match of them, lets each match propose a translation
-    /// under rotation `yaw`; the proposal that most matches agree with (within
-    /// d_merge, one global node per observation and back) wins, refined by
-    /// least squares over its inliers.
-    pub fn recognize(&self, robot: &[Observation<'_>], map: &GlobalMap, yaw: f32) -> Recognition {
-        let rot = Transform {
-            yaw,
-            translation: [0.0; 3],
+    /// Votes over `candidates`. With `yaw` (from the headings) each
+    /// correspondence proposes a translation; without, pairs of the most
+    /// similar correspondences propose yaw and translation.
+    pub fn recognize(&self, candidates: Vec<Correspondence>, yaw: Option<f32>) -> Recognition {
+        let matched_pairs = candidates.len();
+        let mut out = Recognition {
+            matched_pairs,
+            best: None,
+            runner_up: 0,
+            free_yaw: yaw.is_none(),
         };
-        let mut pairs = Vec::new();
-        for (i, o) in robot.iter().enumerate() {
-            let mut best: Vec<(f32, GlobalNodeId, [f32; 3])> = map
-                .nodes()
-                .filter_map(|g| {
-                    let c = dot(o.feature, &g.match_feature);
-                    (c >= self.config.tau_sim).then_some((c, g.id, g.position))
-                })
-                .collect();
-            best.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-            best.truncate(self.config.max_matches_per_node.max(1));
-            let rotated = rot.rotate(o.position);
-            pairs.extend(best.into_iter().map(|(cos, global, target)| Pair {
-                obs: i,
-                global,
-                cos,
-                rotated,
-                target,
-            }));
-        }
-        let matched_pairs = pairs.len();
         if matched_pairs < self.config.n_match.max(1) {
-            return Recognition {
-                matched_pairs,
-                best: None,
-            };
+            return out;
         }
-        // Most similar pairs first, so the one-to-one inlier count prefers them.
-        pairs.sort_by(|a, b| {
-            b.cos
-                .total_cmp(&a.cos)
-                .then(a.obs.cmp(&b.obs))
-                .then(a.global.cmp(&b.global))
-        });
-        let mut best: Option<([f32; 3], Vec<usize>, f32)> = None;
-        for p in &pairs {
-            let t = sub(p.target, p.rotated);
-            let (inliers, residual) = self.inliers(&pairs, t, robot.len());
-            let better = match &best {
-                None => true,
-                Some((_, bi, br)) => {
-                    inliers.len() > bi.len() || (inliers.len() == bi.len() && residual < *br)
-                }
-            };
-            if better {
-                best = Some((t, inliers, residual));
-            }
-        }
-        let Some((mut t, mut inliers, _)) = best else {
-            return Recognition {
-                matched_pairs,
-                best: None,
-            };
+        let pairs = Pairs::new(candidates);
+        let proposals = match yaw {
+            Some(yaw) => translation_proposals(&pairs, yaw),
+            None => self.rigid_proposals(&pairs),
         };
-        // Least squares with the rotation fixed: the mean offset of the
-        // inliers; then count again under the refined translation.
+        let d = self.config.vote_radius;
+        // Every proposal with its inliers; the best by count, then by order.
+        let scored: Vec<(Transform, Vec<usize>)> = proposals
+            .into_iter()
+            .map(|t| {
+                let inl = pairs.inliers(&t, d);
+                (t, inl)
+            })
+            .filter(|(_, inl)| !inl.is_empty())
+            .collect();
+        let Some(winner) = scored
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.1.len().cmp(&b.1.1.len()).then(b.0.cmp(&a.0)))
+            .map(|(i, _)| i)
+        else {
+            return out;
+        };
+        let (mut t, mut inliers) = scored[winner].clone();
+        // Least squares over the inliers, then count again, twice.
         for _ in 0..2 {
-            let refined = mean_offset(&pairs, &inliers);
-            let (again, _) = self.inliers(&pairs, refined, robot.len());
+            let Some(refined) = pairs.fit(&inliers, yaw) else {
+                break;
+            };
+            let again = pairs.inliers(&refined, d);
             if again.len() < inliers.len() {
                 break;
             }
             t = refined;
             inliers = again;
         }
-        Recognition {
-            matched_pairs,
-            best: Some((
-                Transform {
-                    yaw,
-                    translation: t,
-                },
-                inliers.len(),
-            )),
-        }
+        // The runner-up: the strongest proposal that puts fewer than half of
+        // the winner's inlier nodes where the winner does.
+        let points: Vec<[f32; 3]> = inliers.iter().map(|&k| pairs.list[k].local).collect();
+        let contradicts = |other: &Transform| {
+            let agree = points
+                .iter()
+                .filter(|&&p| t.disagreement(other, [p]) <= d)
+                .count();
+            2 * agree < points.len()
+        };
+        out.runner_up = scored
+            .iter()
+            .filter(|(o, _)| contradicts(o))
+            .map(|(_, inl)| inl.len())
+            .max()
+            .unwrap_or(0);
+        out.best = Some(Hypothesis {
+            transform: t,
+            inliers: inliers.len(),
+        });
+        out
     }
 
-    // Pairs that agree with translation `t`, one-to-one, greedy in `pairs`
-    // order; and the sum of their residuals.
-    fn inliers(&self, pairs: &[Pair], t: [f32; 3], n_obs: usize) -> (Vec<usize>, f32) {
-        let d2 = self.config.d_merge * self.config.d_merge;
-        let mut used_obs = vec![false; n_obs];
-        let mut used_global = std::collections::HashSet::new();
-        let mut kept = Vec::new();
-        let mut residual = 0.0;
-        for (k, p) in pairs.iter().enumerate() {
-            if used_obs[p.obs] || used_global.contains(&p.global) {
-                continue;
+    // Yaw and translation from pairs of the most similar correspondences
+    // whose two source nodes are far enough apart to fix a direction and
+    // whose distances agree in both frames.
+    fn rigid_proposals(&self, pairs: &Pairs) -> Vec<Transform> {
+        let seeds = pairs.list.len().min(self.config.max_seed_pairs.max(2));
+        let d = 2.0 * self.config.vote_radius;
+        let min_base = self.config.min_baseline;
+        let mut out = Vec::new();
+        for i in 0..seeds {
+            for j in i + 1..seeds {
+                if pairs.source[i] == pairs.source[j] || pairs.target[i] == pairs.target[j] {
+                    continue;
+                }
+                let (a, b) = (&pairs.list[i], &pairs.list[j]);
+                let dl = [b.local[0] - a.local[0], b.local[1] - a.local[1]];
+                let dg = [
+                    b.target_position[0] - a.target_position[0],
+                    b.target_position[1] - a.target_position[1],
+                ];
+                let (ll, lg) = (dl[0].hypot(dl[1]), dg[0].hypot(dg[1]));
+                if ll < min_base || (ll - lg).abs() > d {
+                    continue;
+                }
+                let yaw = dg[1].atan2(dg[0]) - dl[1].atan2(dl[0]);
+                if let Some(t) = pairs.fit(&[i, j], Some(yaw)) {
+                    out.push(t);
+                }
             }
-            let r = sub(p.target, add(p.rotated, t));
-            let e2 = dot(&r, &r);
-            if e2 <= d2 {
-                used_obs[p.obs] = true;
-                used_global.insert(p.global);
-                kept.push(k);
-                residual += e2.sqrt();
-            }
         }
-        (kept, residual)
+        out
     }
 }
 
-fn mean_offset(pairs: &[Pair], inliers: &[usize]) -> [f32; 3] {
-    let mut s = [0.0f64; 3];
-    for &k in inliers {
-        let o = sub(pairs[k].target, pairs[k].rotated);
-        for j in 0..3 {
-            s[j] += o[j] as f64;
-        }
-    }
-    let n = inliers.len().max(1) as f64;
-    s.map(|x| (x / n) as f32)
-}
-
-fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn add(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+// With yaw known, each correspondence proposes the translation that puts its
+// source node on its target.
+fn translation_proposals(pairs: &Pairs, yaw: f32) -> Vec<Transform> {
+    (0..pairs.list.len())
+        .filter_map(|k| pairs.fit(&[k], Some(yaw)))
+        .collect()
 }

@@ -1,6 +1,6 @@
 //! [`Transform`]: where a robot's frame sits in the global frame.
 
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Matrix2, Rotation3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// A robot frame in the global frame: `p_global = Rz(yaw) p_local + translation`.
@@ -60,12 +60,75 @@ impl Transform {
         }
     }
 
+    /// The least-squares transform taking each `local` point onto its
+    /// `global` partner: with `yaw` given, only the translation (the mean
+    /// offset after rotating); without, yaw and translation together (the
+    /// 2-D Procrustes problem in xy, solved in closed form, and the mean
+    /// offset in z). `None` without a pair.
+    pub fn fit(pairs: &[([f32; 3], [f32; 3])], yaw: Option<f32>) -> Option<Self> {
+        if pairs.is_empty() {
+            return None;
+        }
+        let n = pairs.len() as f64;
+        let mut pl = [0.0f64; 3];
+        let mut pg = [0.0f64; 3];
+        for (l, g) in pairs {
+            for j in 0..3 {
+                pl[j] += l[j] as f64 / n;
+                pg[j] += g[j] as f64 / n;
+            }
+        }
+        let yaw = yaw.unwrap_or_else(|| {
+            // H = Σ (l − l̄)(g − ḡ)ᵀ in xy; the best rotation's angle is
+            // atan2(H₀₁ − H₁₀, H₀₀ + H₁₁).
+            let mut h = Matrix2::<f64>::zeros();
+            for (l, g) in pairs {
+                let dl = Vector2::new(l[0] as f64 - pl[0], l[1] as f64 - pl[1]);
+                let dg = Vector2::new(g[0] as f64 - pg[0], g[1] as f64 - pg[1]);
+                h += dl * dg.transpose();
+            }
+            (h[(0, 1)] - h[(1, 0)]).atan2(h[(0, 0)] + h[(1, 1)]) as f32
+        });
+        let rot = Self {
+            yaw,
+            translation: [0.0; 3],
+        };
+        let r = rot.rotate(pl.map(|x| x as f32));
+        Some(Self {
+            yaw,
+            translation: [
+                (pg[0] - r[0] as f64) as f32,
+                (pg[1] - r[1] as f64) as f32,
+                (pg[2] - r[2] as f64) as f32,
+            ],
+        })
+    }
+
+    /// How far apart `self` and `other` put any of `points` (metres): the
+    /// largest distance between the two images of one point.
+    pub fn disagreement(&self, other: &Self, points: impl IntoIterator<Item = [f32; 3]>) -> f32 {
+        points
+            .into_iter()
+            .map(|p| {
+                let (a, b) = (self.apply(p), other.apply(p));
+                Vector3::from(a).metric_distance(&Vector3::from(b))
+            })
+            .fold(0.0, f32::max)
+    }
+
     /// The axis-aligned size, in the global frame, of a local axis-aligned box
     /// of size `s` (the box that holds the rotated box).
     pub fn apply_size(&self, s: [f32; 3]) -> [f32; 3] {
         let r = self.rotation().into_inner().abs();
         (r * Vector3::from(s)).into()
     }
+}
+
+/// `a` (radians) wrapped into (−π, π].
+pub fn wrap_angle(a: f32) -> f32 {
+    let tau = std::f32::consts::TAU;
+    let w = a.rem_euclid(tau);
+    if w > std::f32::consts::PI { w - tau } else { w }
 }
 
 #[cfg(test)]
@@ -87,5 +150,28 @@ mod tests {
         let twice = t.then_after(&t).apply([0.0; 3]);
         let want = t.apply(t.apply([0.0; 3]));
         assert!((0..3).all(|j| (twice[j] - want[j]).abs() < 1e-5));
+    }
+
+    #[test]
+    fn fit_recovers_yaw_and_translation_and_keeps_a_given_yaw() {
+        let t = Transform {
+            yaw: -2.5,
+            translation: [4.0, -1.0, 0.3],
+        };
+        let local = [
+            [0.0, 0.0, 1.0],
+            [3.0, 1.0, 0.5],
+            [-2.0, 4.0, 0.2],
+            [1.0, -3.0, 1.1],
+        ];
+        let pairs: Vec<_> = local.iter().map(|&p| (p, t.apply(p))).collect();
+        let got = Transform::fit(&pairs, None).unwrap();
+        assert!((got.yaw - t.yaw).abs() < 1e-4, "{got:?}");
+        assert!(got.disagreement(&t, local) < 1e-4);
+        // A wrong yaw, given, is kept: only the translation is fitted.
+        let fixed = Transform::fit(&pairs, Some(0.0)).unwrap();
+        assert_eq!(fixed.yaw, 0.0);
+        assert!(fixed.disagreement(&t, local) > 1.0);
+        assert!(Transform::fit(&[], None).is_none());
     }
 }

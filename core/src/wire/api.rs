@@ -31,6 +31,49 @@ pub struct AlignmentView {
     pub matched_pairs: usize,
     /// Matches that agree with it.
     pub inliers: usize,
+    /// Inliers of the best contradicting hypothesis: the margin the winner
+    /// had (or, while pending, why the best one was not enough).
+    #[serde(default)]
+    pub runner_up: usize,
+    /// While pending: the pending robots it is grouped with, which join
+    /// the map together with it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pending_group: Vec<String>,
+}
+
+/// One alignment decision in a robot's history.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AlignmentRecord {
+    /// The robot's graph version when it was decided.
+    pub robot_version: u64,
+    /// `anchor`, `recognized`, `joined` (through a pending group) or
+    /// `realigned` (re-estimated from more matches).
+    pub kind: String,
+    /// For `joined`: the robot it joined through.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub via: Option<String>,
+    /// Rotation about z, radians.
+    pub yaw: f32,
+    /// Translation, metres.
+    pub translation: [f32; 3],
+    /// Feature matches behind it.
+    pub matched_pairs: usize,
+    /// Matches that agree with it.
+    pub inliers: usize,
+    /// Inliers of the best contradicting hypothesis.
+    pub runner_up: usize,
+    /// When (RFC 3339).
+    pub decided_at: String,
+}
+
+/// `GET /v1/robots/{robot}/alignments`: every alignment decision about a
+/// robot, oldest first; the last one is in force.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AlignmentHistory {
+    /// The robot.
+    pub robot: String,
+    /// Its decisions.
+    pub alignments: Vec<AlignmentRecord>,
 }
 
 /// The answer to an accepted delta.

@@ -1,5 +1,6 @@
 //! Integration tests of cograph-core: one binary, one module per concern.
 
+mod alignment;
 mod codec;
 mod fixtures;
 mod merge;

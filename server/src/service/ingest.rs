@@ -93,12 +93,10 @@ impl MapService {
         let (closed, opened) = edge_changes(&state, &dense);
         let outcome = state.team.apply(&dense, AlignMode::Search)?;
         let receipt = {
-            let r = state.team.robot(&dense.robot);
             UploadReceipt {
                 robot: dense.robot.to_string(),
                 version: outcome.version,
-                alignment: r
-                    .map(views::alignment_view)
+                alignment: views::alignment_view(&state.team, &dense.robot)
                     .ok_or_else(|| ServiceError::Internal("robot missing after apply".into()))?,
                 global_nodes_created: outcome.created,
                 global_nodes_merged: outcome.merged,

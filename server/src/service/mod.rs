@@ -16,7 +16,8 @@ use cograph_core::graph::RobotName;
 use cograph_core::merge::{AlignMode, GlobalNodeId, MapQuery, TeamMap};
 use cograph_core::vocabulary::LabelVocabulary;
 use cograph_core::wire::api::{
-    CodecInfo, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList, ServiceInfo,
+    AlignmentHistory, CodecInfo, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList,
+    ServiceInfo,
 };
 use tokio::sync::{RwLock, broadcast};
 
@@ -155,10 +156,10 @@ impl MapService {
             robots: s
                 .team
                 .robots()
-                .iter()
-                .map(|(name, r)| {
+                .keys()
+                .filter_map(|name| {
                     let meta = s.meta.get(name).cloned().unwrap_or_default();
-                    views::robot_summary(name, r, meta.bytes_received, meta.codec)
+                    views::robot_summary(&s.team, name, meta.bytes_received, meta.codec)
                 })
                 .collect(),
         }
@@ -186,6 +187,19 @@ impl MapService {
         }
         let g = self.inner.store.graph_at(&name, version).await?;
         Ok(views::robot_graph(&name, version, g))
+    }
+
+    /// `GET /v1/robots/{robot}/alignments`.
+    pub async fn alignment_history(&self, robot: &str) -> Result<AlignmentHistory, ServiceError> {
+        let name = RobotName::new(robot)?;
+        if self.inner.state.read().await.team.robot(&name).is_none() {
+            return Err(ServiceError::NotFound(format!("robot {name}")));
+        }
+        let records = self.inner.store.alignment_history(&name).await?;
+        Ok(AlignmentHistory {
+            robot: name.to_string(),
+            alignments: records.into_iter().map(views::alignment_record).collect(),
+        })
     }
 
     /// `GET /v1/map`.

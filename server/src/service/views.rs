@@ -1,57 +1,83 @@
 //! The team map rendered as the API's JSON model ([`cograph_core::wire::api`]).
 
 use cograph_core::graph::{Feature, Node, RobotName};
-use cograph_core::merge::{GlobalMap, GlobalNode, QueryHit, RobotState};
+use cograph_core::merge::{GlobalMap, GlobalNode, QueryHit, TeamMap};
 use cograph_core::wire::JsonNode;
 use cograph_core::wire::api::{
-    AlignmentState, AlignmentView, MapNodeView, MapView, MemberView, QueryResponse, QueryResult,
-    RobotGraphView, RobotSummary,
+    AlignmentRecord, AlignmentState, AlignmentView, MapNodeView, MapView, MemberView,
+    QueryResponse, QueryResult, RobotGraphView, RobotSummary,
 };
 
-use crate::store::StoredGraph;
+use crate::store::{StoredDecision, StoredGraph};
 
 /// A global node as the API shows it.
 pub type MapNode = MapNodeView;
 
-/// A robot's alignment, or its latest attempt while pending.
-pub fn alignment_view(r: &RobotState) -> AlignmentView {
-    match r.alignment() {
+/// A robot's alignment, or its latest attempt (and its pending group) while pending.
+pub fn alignment_view(team: &TeamMap, name: &RobotName) -> Option<AlignmentView> {
+    let r = team.robot(name)?;
+    Some(match r.alignment() {
         Some(a) => AlignmentView {
             state: AlignmentState::Aligned,
             yaw: Some(a.transform.yaw),
             translation: Some(a.transform.translation),
             matched_pairs: a.matched_pairs,
             inliers: a.inliers,
+            runner_up: a.runner_up,
+            pending_group: Vec::new(),
         },
         None => {
-            let (matched_pairs, inliers) = r.last_attempt();
+            let (matched_pairs, inliers, runner_up) = r.last_attempt();
             AlignmentView {
                 state: AlignmentState::Pending,
                 yaw: None,
                 translation: None,
                 matched_pairs,
                 inliers,
+                runner_up,
+                pending_group: team
+                    .pending_group(name)
+                    .iter()
+                    .map(ToString::to_string)
+                    .collect(),
             }
         }
+    })
+}
+
+/// A stored decision as the history shows it.
+pub fn alignment_record(d: StoredDecision) -> AlignmentRecord {
+    let a = d.decision.alignment;
+    AlignmentRecord {
+        robot_version: d.decision.robot_version,
+        kind: d.decision.kind.as_str().to_owned(),
+        via: d.decision.via.map(|v| v.to_string()),
+        yaw: a.transform.yaw,
+        translation: a.transform.translation,
+        matched_pairs: a.matched_pairs,
+        inliers: a.inliers,
+        runner_up: a.runner_up,
+        decided_at: d.decided_at,
     }
 }
 
 /// One robot's line in the robot list.
 pub fn robot_summary(
+    team: &TeamMap,
     name: &RobotName,
-    r: &RobotState,
     bytes_received: u64,
     codec: Option<String>,
-) -> RobotSummary {
-    RobotSummary {
+) -> Option<RobotSummary> {
+    let r = team.robot(name)?;
+    Some(RobotSummary {
         robot: name.to_string(),
         version: r.graph().version(),
-        alignment: alignment_view(r),
+        alignment: alignment_view(team, name)?,
         nodes: r.graph().nodes().len(),
         edges: r.graph().edges().len(),
         bytes_received,
         codec,
-    }
+    })
 }
 
 /// A stored graph in the delta's node format.

@@ -12,7 +12,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use cograph_core::graph::{Edge, Feature, GraphDelta, Node, NodeId, RobotName};
-use cograph_core::merge::{Alignment, AlignmentDecision, Transform};
+use cograph_core::merge::AlignmentDecision;
 use sqlx::Row;
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
@@ -32,6 +32,15 @@ pub enum StoreError {
     /// A stored value does not read back (a damaged or foreign database).
     #[error("database holds an unreadable {0}")]
     Corrupt(String),
+}
+
+pub use rows::StoredDecision;
+
+// The columns `rows::decision` reads; a macro so that queries stay `&'static str`.
+macro_rules! decision_columns {
+    () => {
+        "ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers, runner_up, kind, via, decided_at"
+    };
 }
 
 /// One delta as written: what the service checked and decided.
@@ -217,8 +226,8 @@ impl Store {
         for dec in w.decisions {
             let t = dec.alignment.transform;
             sqlx::query(
-                "INSERT INTO alignments (ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers, decided_at)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO alignments (ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers, runner_up, kind, via, decided_at)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(order)
             .bind(dec.robot.as_str())
@@ -229,6 +238,9 @@ impl Store {
             .bind(t.translation[2] as f64)
             .bind(dec.alignment.matched_pairs as i64)
             .bind(dec.alignment.inliers as i64)
+            .bind(dec.alignment.runner_up as i64)
+            .bind(dec.kind.as_str())
+            .bind(dec.via.as_ref().map(|v| v.as_str()))
             .bind(&at)
             .execute(&mut *tx)
             .await?;
@@ -310,31 +322,37 @@ impl Store {
                 out[i].delta.removed_edges.push(e);
             }
         }
-        let decisions = sqlx::query("SELECT ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers FROM alignments ORDER BY id")
-            .fetch_all(&self.pool)
-            .await?;
+        let decisions = sqlx::query(concat!(
+            "SELECT ",
+            decision_columns!(),
+            " FROM alignments ORDER BY id"
+        ))
+        .fetch_all(&self.pool)
+        .await?;
         for row in decisions {
             let order: i64 = row.try_get("ingest_order")?;
-            let robot: String = row.try_get("robot")?;
             let Some(&i) = by_order.get(&order) else {
                 return Err(StoreError::Corrupt("alignment of an unknown delta".into()));
             };
-            let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
-            out[i].decisions.push(AlignmentDecision {
-                robot: RobotName::new(robot)
-                    .map_err(|_| StoreError::Corrupt("robot name".into()))?,
-                robot_version: row.try_get::<i64, _>("robot_version")? as u64,
-                alignment: Alignment {
-                    transform: Transform {
-                        yaw: f("yaw")?,
-                        translation: [f("tx")?, f("ty")?, f("tz")?],
-                    },
-                    matched_pairs: row.try_get::<i64, _>("matched_pairs")? as usize,
-                    inliers: row.try_get::<i64, _>("inliers")? as usize,
-                },
-            });
+            out[i].decisions.push(rows::decision(&row)?.decision);
         }
         Ok(out)
+    }
+
+    /// Every alignment decision about `robot`, oldest first.
+    pub async fn alignment_history(
+        &self,
+        robot: &RobotName,
+    ) -> Result<Vec<StoredDecision>, StoreError> {
+        let rows = sqlx::query(concat!(
+            "SELECT ",
+            decision_columns!(),
+            " FROM alignments WHERE robot = ? ORDER BY id"
+        ))
+        .bind(robot.as_str())
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(rows::decision).collect()
     }
 
     /// `robot`'s graph as it was at `version`.

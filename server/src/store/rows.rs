@@ -1,6 +1,7 @@
 //! Reading rows back into values.
 
-use cograph_core::graph::{Edge, NodeId};
+use cograph_core::graph::{Edge, NodeId, RobotName};
+use cograph_core::merge::{Alignment, AlignmentDecision, AlignmentKind, Transform};
 use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
 
@@ -61,4 +62,51 @@ pub(super) fn stored_node(row: &SqliteRow) -> Result<StoredNode, StoreError> {
 
 pub(super) fn edge(row: &SqliteRow) -> Result<Edge, StoreError> {
     Edge::new(id(row, "a")?, id(row, "b")?).map_err(|_| StoreError::Corrupt("edge".into()))
+}
+
+/// An alignment decision as stored, with when it was taken.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StoredDecision {
+    /// Order of the delta during which it was taken.
+    pub ingest_order: i64,
+    /// The decision.
+    pub decision: AlignmentDecision,
+    /// RFC 3339 time of the decision.
+    pub decided_at: String,
+}
+
+fn robot_name(s: String) -> Result<RobotName, StoreError> {
+    RobotName::new(s).map_err(|_| StoreError::Corrupt("robot name".into()))
+}
+
+/// A row of `decision_columns!()` from `alignments`.
+pub(super) fn decision(row: &SqliteRow) -> Result<StoredDecision, StoreError> {
+    let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
+    let count = |c: &str| row.try_get::<i64, _>(c).map(|x| x.max(0) as usize);
+    let kind: String = row.try_get("kind")?;
+    let kind = AlignmentKind::parse(&kind)
+        .ok_or_else(|| StoreError::Corrupt(format!("alignment kind {kind:?}")))?;
+    let via = row
+        .try_get::<Option<String>, _>("via")?
+        .map(robot_name)
+        .transpose()?;
+    Ok(StoredDecision {
+        ingest_order: row.try_get("ingest_order")?,
+        decision: AlignmentDecision {
+            robot: robot_name(row.try_get("robot")?)?,
+            robot_version: row.try_get::<i64, _>("robot_version")?.max(0) as u64,
+            alignment: Alignment {
+                transform: Transform {
+                    yaw: f("yaw")?,
+                    translation: [f("tx")?, f("ty")?, f("tz")?],
+                },
+                matched_pairs: count("matched_pairs")?,
+                inliers: count("inliers")?,
+                runner_up: count("runner_up")?,
+            },
+            kind,
+            via,
+        },
+        decided_at: row.try_get("decided_at")?,
+    })
 }

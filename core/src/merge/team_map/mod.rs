@@ -1,17 +1,26 @@
 //! [`TeamMap`]: the robots' graphs, their alignments, and the global map
 //! fused from them, updated delta by delta.
+//!
+//! - this file: the types, and [`TeamMap::apply`], which applies a delta and
+//!   keeps the global map in step with it;
+//! - [`alignment`]: finding alignments (pending robots against the map and
+//!   against each other, pending groups) and re-estimating them;
+//! - [`candidates`]: each pending robot's cached feature matches, kept up to
+//!   date as the robot and the map change;
+//! - [`fusion`]: fusing a robot's nodes into global nodes and taking them out.
+
+mod alignment;
+mod candidates;
+mod fusion;
 
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 
 use serde::{Deserialize, Serialize};
 
-use super::{
-    GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, MergeConfig, Observation,
-    PlaceRecognizer, Transform,
-};
+use super::{GlobalMap, GlobalNodeId, MapQuery, MergeConfig, Transform};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, NodeId, RobotName};
-use crate::vector::{dot, normalize};
+use crate::vector::normalize;
 
 /// How a robot's frame was tied to the global frame, and on what evidence.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -22,6 +31,48 @@ pub struct Alignment {
     pub matched_pairs: usize,
     /// Matches that agree with the transform.
     pub inliers: usize,
+    /// Inliers of the best hypothesis that contradicted it (0 for the
+    /// anchor and for re-estimates from fused nodes).
+    #[serde(default)]
+    pub runner_up: usize,
+}
+
+/// Why an alignment was decided.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlignmentKind {
+    /// The robot's frame is the global frame.
+    Anchor,
+    /// Place recognition against the global map.
+    Recognized,
+    /// Its pending group joined the map through another member.
+    Joined,
+    /// An aligned robot's transform, re-estimated from more matches.
+    Realigned,
+}
+
+impl AlignmentKind {
+    /// The stored name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Anchor => "anchor",
+            Self::Recognized => "recognized",
+            Self::Joined => "joined",
+            Self::Realigned => "realigned",
+        }
+    }
+
+    /// Parses [`Self::as_str`].
+    pub fn parse(s: &str) -> Option<Self> {
+        [
+            Self::Anchor,
+            Self::Recognized,
+            Self::Joined,
+            Self::Realigned,
+        ]
+        .into_iter()
+        .find(|k| k.as_str() == s)
+    }
 }
 
 /// A decision to align `robot`, taken while its graph was at `robot_version`.
@@ -34,6 +85,10 @@ pub struct AlignmentDecision {
     pub robot_version: u64,
     /// The alignment.
     pub alignment: Alignment,
+    /// Why.
+    pub kind: AlignmentKind,
+    /// For [`AlignmentKind::Joined`]: the group member it joined through.
+    pub via: Option<RobotName>,
 }
 
 /// Whether [`TeamMap::apply`] searches for alignments or replays stored ones.
@@ -100,8 +155,8 @@ pub struct IngestOutcome {
     pub created: usize,
     /// This robot's nodes fused into existing global nodes.
     pub merged: usize,
-    /// Alignments decided during this delta (of this robot or of pending
-    /// robots that the grown map now explains), in order.
+    /// Alignments decided during this delta (of this robot, of pending
+    /// robots that the grown map now explains, and re-estimates), in order.
     pub decisions: Vec<AlignmentDecision>,
     /// What changed in the global map.
     pub changes: MapChanges,
@@ -135,13 +190,20 @@ pub struct RobotState {
     graph: CoGraph,
     heading: Option<f32>,
     alignment: Option<Alignment>,
-    // Evidence of the latest failed attempt (matches, best inliers), reported
-    // while the robot is pending.
-    last_attempt: (usize, usize),
+    // Evidence of the latest failed attempt (matches, best inliers, runner-up
+    // inliers), reported while the robot is pending.
+    last_attempt: (usize, usize, usize),
     // Robot node → the global node it is fused into (aligned robots only).
     assigned: BTreeMap<NodeId, GlobalNodeId>,
     // Robot node → its feature in the matching space (see `TeamMap::new`).
     matching: BTreeMap<NodeId, Vec<f32>>,
+    // Pending robots: robot node → its best global matches (id, cosine),
+    // kept up to date incrementally so a retry does not compare the whole
+    // graph with the whole map again; `None` until first needed.
+    candidates: Option<BTreeMap<NodeId, Vec<(GlobalNodeId, f32)>>>,
+    // Whether the robot's graph or its candidates changed since its last
+    // recognition attempt (no point voting on the same evidence twice).
+    dirty: bool,
 }
 
 impl RobotState {
@@ -160,8 +222,9 @@ impl RobotState {
         self.alignment.as_ref()
     }
 
-    /// (matched pairs, inliers) of the latest failed alignment attempt.
-    pub fn last_attempt(&self) -> (usize, usize) {
+    /// (matched pairs, best inliers, runner-up inliers) of the latest failed
+    /// alignment attempt.
+    pub fn last_attempt(&self) -> (usize, usize, usize) {
         self.last_attempt
     }
 
@@ -169,6 +232,18 @@ impl RobotState {
     pub fn global_node_of(&self, id: NodeId) -> Option<GlobalNodeId> {
         self.assigned.get(&id).copied()
     }
+}
+
+/// A pending robot's frame tied to another pending robot's frame: the two
+/// join the global map together once either aligns.
+#[derive(Clone, Debug, PartialEq)]
+struct GroupLink {
+    /// The robot whose delta found the link.
+    from: RobotName,
+    /// The robot it overlaps.
+    to: RobotName,
+    /// `from`'s frame → `to`'s frame, with its evidence.
+    alignment: Alignment,
 }
 
 /// Every robot's graph and the global map derived from them.
@@ -183,6 +258,9 @@ pub struct TeamMap {
     // decode), so that raw and coded nodes of one object agree: raw views of
     // one class are far apart (median cosine 0.51), decoded ones close (0.99).
     matching_codec: Option<FeatureCodec>,
+    // Links between pending robots (pending groups); dropped once the robots
+    // are aligned. Only live search uses them: replay has the decisions.
+    links: Vec<GroupLink>,
 }
 
 impl TeamMap {
@@ -194,6 +272,7 @@ impl TeamMap {
             map: GlobalMap::default(),
             anchor: None,
             matching_codec: None,
+            links: Vec::new(),
         }
     }
 
@@ -258,6 +337,19 @@ impl TeamMap {
         self.anchor.as_ref()
     }
 
+    /// The pending robots each pending robot is linked with (its pending
+    /// group, without itself), by name.
+    pub fn pending_group(&self, robot: &RobotName) -> Vec<RobotName> {
+        let mut group: Vec<RobotName> = self
+            .group_of(robot)
+            .into_iter()
+            .map(|(r, _)| r)
+            .filter(|r| r != robot)
+            .collect();
+        group.sort();
+        group
+    }
+
     /// Ranks the global map against `q`. With a matching codec the query is
     /// projected through it and compared with the nodes' matching features,
     /// so raw and coded nodes score on one scale (a decoded feature sits near
@@ -297,7 +389,7 @@ impl TeamMap {
 
     /// Applies one robot's delta (dense features) whole or not at all, fuses
     /// the change into the global map when the robot is aligned, and then
-    /// aligns what can be aligned, as `mode` says.
+    /// aligns and re-aligns what the evidence allows, as `mode` says.
     pub fn apply(
         &mut self,
         delta: &GraphDelta,
@@ -327,9 +419,11 @@ impl TeamMap {
                 graph: CoGraph::new(robot.clone()),
                 heading: None,
                 alignment: None,
-                last_attempt: (0, 0),
+                last_attempt: (0, 0, 0),
                 assigned: BTreeMap::new(),
                 matching: BTreeMap::new(),
+                candidates: None,
+                dirty: true,
             });
         if delta.heading.is_some() {
             state.heading = delta.heading;
@@ -353,9 +447,12 @@ impl TeamMap {
             for (n, m) in delta.nodes.iter().zip(matching) {
                 state.matching.insert(n.id, m);
             }
+            state.dirty = true;
         }
         if aligned {
             self.remap_delta(&delta, &fresh_edges, &mut out);
+        } else {
+            self.update_own_candidates(&delta);
         }
         match mode {
             AlignMode::Search => self.search(&robot, &mut out),
@@ -363,6 +460,11 @@ impl TeamMap {
                 for d in decisions {
                     self.align(&d.robot, d.alignment, &mut out);
                     out.decisions.push(d);
+                }
+                // Replay keeps no match caches: live search rebuilds them.
+                self.map.take_touched();
+                for s in self.robots.values_mut() {
+                    s.candidates = None;
                 }
             }
         }
@@ -423,298 +525,4 @@ impl TeamMap {
             self.map_edge(robot, e, &mut out.changes);
         }
     }
-
-    // Tries to align pending robots until nothing more aligns: first the
-    // global frame's robot, then every pending robot with a heading.
-    fn search(&mut self, robot: &RobotName, out: &mut IngestOutcome) {
-        if self.anchor.is_none() {
-            let anchor = self
-                .config
-                .reference_robot
-                .clone()
-                .unwrap_or_else(|| robot.clone());
-            if self.robots.contains_key(&anchor) {
-                let alignment = Alignment {
-                    transform: Transform::IDENTITY,
-                    matched_pairs: 0,
-                    inliers: 0,
-                };
-                self.decide(&anchor, alignment, out);
-            }
-        }
-        let Some(anchor_heading) = self
-            .anchor
-            .as_ref()
-            .and_then(|a| self.robots.get(a))
-            .map(|a| a.heading)
-        else {
-            return;
-        };
-        loop {
-            let pending: Vec<RobotName> = self
-                .robots
-                .iter()
-                .filter(|(_, s)| s.alignment.is_none())
-                .map(|(n, _)| n.clone())
-                .collect();
-            let mut progressed = false;
-            for name in pending {
-                let Some(state) = self.robots.get(&name) else {
-                    continue;
-                };
-                // Known rotation only (the paper's compass); without both
-                // headings the robot waits.
-                let (Some(h), Some(h0)) = (state.heading, anchor_heading) else {
-                    continue;
-                };
-                let yaw = wrap_angle(h - h0);
-                let obs: Vec<Observation<'_>> = state
-                    .graph
-                    .nodes()
-                    .values()
-                    .filter_map(|n| {
-                        Some(Observation {
-                            position: n.position,
-                            feature: state.matching.get(&n.id)?,
-                        })
-                    })
-                    .collect();
-                let rec = PlaceRecognizer::new(&self.config).recognize(&obs, &self.map, yaw);
-                match rec.accepted(&self.config) {
-                    Some((transform, inliers)) => {
-                        let alignment = Alignment {
-                            transform,
-                            matched_pairs: rec.matched_pairs,
-                            inliers,
-                        };
-                        self.decide(&name, alignment, out);
-                        progressed = true;
-                    }
-                    None => {
-                        let inliers = rec.best.map_or(0, |(_, i)| i);
-                        if let Some(s) = self.robots.get_mut(&name) {
-                            s.last_attempt = (rec.matched_pairs, inliers);
-                        }
-                    }
-                }
-            }
-            if !progressed {
-                break;
-            }
-        }
-    }
-
-    fn decide(&mut self, robot: &RobotName, alignment: Alignment, out: &mut IngestOutcome) {
-        let robot_version = self.robots.get(robot).map_or(0, |s| s.graph.version());
-        self.align(robot, alignment, out);
-        out.decisions.push(AlignmentDecision {
-            robot: robot.clone(),
-            robot_version,
-            alignment,
-        });
-    }
-
-    // Ties a pending robot to the global frame and fuses its whole graph.
-    fn align(&mut self, robot: &RobotName, alignment: Alignment, out: &mut IngestOutcome) {
-        let Some(state) = self.robots.get_mut(robot) else {
-            return;
-        };
-        if state.alignment.is_some() {
-            return;
-        }
-        state.alignment = Some(alignment);
-        if self.anchor.is_none() {
-            self.anchor = Some(robot.clone());
-        }
-        let ids: Vec<NodeId> = state.graph.nodes().keys().copied().collect();
-        let edges: Vec<Edge> = state.graph.edges().iter().copied().collect();
-        // The outcome counts the delta's own robot; a robot aligned through
-        // another robot's delta is reported by its decision instead.
-        let counted = out.robot == *robot;
-        for id in ids {
-            let fused = self.fuse(robot, id, &mut out.changes);
-            if counted {
-                out.count(fused);
-            }
-        }
-        for e in edges {
-            self.map_edge(robot, e, &mut out.changes);
-        }
-    }
-
-    // Fuses robot node `id` into the best matching global node near it, or
-    // makes it a new global node.
-    fn fuse(&mut self, robot: &RobotName, id: NodeId, changes: &mut MapChanges) -> Option<bool> {
-        let state = self.robots.get(robot)?;
-        let (Some(alignment), Some(node)) = (state.alignment, state.graph.nodes().get(&id)) else {
-            return None;
-        };
-        let (Feature::Dense(feature), Some(matching)) = (&node.feature, state.matching.get(&id))
-        else {
-            return None;
-        };
-        let t = alignment.transform;
-        let center = t.apply(node.position);
-        let best = self
-            .map
-            .within(center, self.config.d_merge)
-            .into_iter()
-            .filter_map(|g| self.map.node(g))
-            .filter(|g| !g.has_member_of(robot))
-            .map(|g| {
-                let bar = if g.label == node.label {
-                    self.config.tau_sim_same_label
-                } else {
-                    self.config.tau_sim
-                };
-                (dot(matching, &g.match_feature), bar, g.id)
-            })
-            .filter(|&(c, bar, _)| c >= bar)
-            .map(|(c, _, g)| (c, g))
-            .max_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
-        let member = Member {
-            robot: robot.clone(),
-            node: id,
-        };
-        let merged = best.is_some();
-        let gid = match best {
-            Some((_, g)) => {
-                if let Some(m) = self.map.members_mut(g) {
-                    m.push(member);
-                }
-                self.refresh(g);
-                g
-            }
-            None => self.map.insert(GlobalNode {
-                id: 0,
-                position: center,
-                size: t.apply_size(node.size),
-                label: node.label.clone(),
-                feature: feature.clone(),
-                match_feature: matching.clone(),
-                members: vec![member],
-            }),
-        };
-        changes.upsert(gid);
-        if let Some(s) = self.robots.get_mut(robot) {
-            s.assigned.insert(id, gid);
-        }
-        Some(merged)
-    }
-
-    // Takes robot node `id` out of its global node; an empty global node goes.
-    fn detach(&mut self, robot: &RobotName, id: NodeId, changes: &mut MapChanges) {
-        let Some(g) = self
-            .robots
-            .get_mut(robot)
-            .and_then(|s| s.assigned.remove(&id))
-        else {
-            return;
-        };
-        let Some(members) = self.map.members_mut(g) else {
-            return;
-        };
-        members.retain(|m| !(m.robot == *robot && m.node == id));
-        if members.is_empty() {
-            self.map.remove(g);
-            changes.remove(g);
-        } else {
-            self.refresh(g);
-            changes.upsert(g);
-        }
-    }
-
-    // Recomputes a global node from its members: mean centre and size,
-    // unit mean feature, majority label (ties: the earliest member's).
-    fn refresh(&mut self, g: GlobalNodeId) {
-        let Some(node) = self.map.node(g) else {
-            return;
-        };
-        let mut pos = [0.0f64; 3];
-        let mut size = [0.0f64; 3];
-        let mut feature: Vec<f32> = Vec::new();
-        let mut matching: Vec<f32> = Vec::new();
-        let mut labels: Vec<(&str, usize)> = Vec::new();
-        let mut n = 0usize;
-        for m in &node.members {
-            let Some(s) = self.robots.get(&m.robot) else {
-                continue;
-            };
-            let (Some(a), Some(rn)) = (s.alignment, s.graph.nodes().get(&m.node)) else {
-                continue;
-            };
-            let (Feature::Dense(f), Some(mf)) = (&rn.feature, s.matching.get(&m.node)) else {
-                continue;
-            };
-            let p = a.transform.apply(rn.position);
-            let sz = a.transform.apply_size(rn.size);
-            for j in 0..3 {
-                pos[j] += p[j] as f64;
-                size[j] += sz[j] as f64;
-            }
-            if feature.is_empty() {
-                feature = vec![0.0; f.len()];
-            }
-            feature.iter_mut().zip(f).for_each(|(a, b)| *a += b);
-            if matching.is_empty() {
-                matching = vec![0.0; mf.len()];
-            }
-            matching.iter_mut().zip(mf).for_each(|(a, b)| *a += b);
-            match labels.iter_mut().find(|(l, _)| *l == rn.label) {
-                Some((_, c)) => *c += 1,
-                None => labels.push((&rn.label, 1)),
-            }
-            n += 1;
-        }
-        if n == 0 {
-            return;
-        }
-        normalize(&mut feature);
-        normalize(&mut matching);
-        let mut label = labels[0];
-        for &l in &labels[1..] {
-            if l.1 > label.1 {
-                label = l;
-            }
-        }
-        let label = label.0.to_owned();
-        let k = n as f64;
-        self.map.set_summary(
-            g,
-            pos.map(|x| (x / k) as f32),
-            size.map(|x| (x / k) as f32),
-            label,
-            feature,
-            matching,
-        );
-    }
-
-    fn global_edge(&self, robot: &RobotName, e: Edge) -> Option<(GlobalNodeId, GlobalNodeId)> {
-        let s = self.robots.get(robot)?;
-        let a = s.assigned.get(&e.low())?;
-        let b = s.assigned.get(&e.high())?;
-        (a != b).then_some((*a.min(b), *a.max(b)))
-    }
-
-    fn map_edge(&mut self, robot: &RobotName, e: Edge, changes: &mut MapChanges) {
-        if let Some((a, b)) = self.global_edge(robot, e)
-            && self.map.add_edge(a, b)
-        {
-            changes.edge_added((a, b));
-        }
-    }
-
-    fn unmap_edge(&mut self, robot: &RobotName, e: Edge, changes: &mut MapChanges) {
-        if let Some((a, b)) = self.global_edge(robot, e)
-            && self.map.remove_edge(a, b)
-        {
-            changes.edge_removed((a, b));
-        }
-    }
-}
-
-fn wrap_angle(a: f32) -> f32 {
-    let tau = std::f32::consts::TAU;
-    let w = a.rem_euclid(tau);
-    if w > std::f32::consts::PI { w - tau } else { w }
 }

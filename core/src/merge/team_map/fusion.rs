@@ -1,0 +1,236 @@
+//! Fusion: a robot node joins the best matching global node near it or
+//! becomes one; taking it out again; and tying a whole robot to the global
+//! frame (or moving it there anew).
+
+use super::{Alignment, IngestOutcome, MapChanges, TeamMap};
+use crate::graph::{Edge, Feature, NodeId, RobotName};
+use crate::merge::{GlobalNode, GlobalNodeId, Member};
+use crate::vector::{dot, normalize};
+
+impl TeamMap {
+    // Ties a robot to the global frame with `alignment` and fuses its whole
+    // graph; an aligned robot is first taken off the map (its nodes and
+    // edges), then fused again where the new transform puts it.
+    pub(super) fn align(
+        &mut self,
+        robot: &RobotName,
+        alignment: Alignment,
+        out: &mut IngestOutcome,
+    ) {
+        let Some(state) = self.robots.get(robot) else {
+            return;
+        };
+        let ids: Vec<NodeId> = state.graph.nodes().keys().copied().collect();
+        let edges: Vec<Edge> = state.graph.edges().iter().copied().collect();
+        if state.alignment.is_some() {
+            for &e in &edges {
+                self.unmap_edge(robot, e, &mut out.changes);
+            }
+            for &id in &ids {
+                self.detach(robot, id, &mut out.changes);
+            }
+        }
+        let Some(state) = self.robots.get_mut(robot) else {
+            return;
+        };
+        let first = state.alignment.is_none();
+        state.alignment = Some(alignment);
+        state.candidates = None;
+        if self.anchor.is_none() {
+            self.anchor = Some(robot.clone());
+        }
+        // The outcome counts the delta's own robot aligning; a robot aligned
+        // through another robot's delta, or moved, is reported by its decision.
+        let counted = first && out.robot == *robot;
+        for id in ids {
+            let fused = self.fuse(robot, id, &mut out.changes);
+            if counted {
+                out.count(fused);
+            }
+        }
+        for e in edges {
+            self.map_edge(robot, e, &mut out.changes);
+        }
+    }
+
+    // Fuses robot node `id` into the best matching global node near it, or
+    // makes it a new global node.
+    pub(super) fn fuse(
+        &mut self,
+        robot: &RobotName,
+        id: NodeId,
+        changes: &mut MapChanges,
+    ) -> Option<bool> {
+        let state = self.robots.get(robot)?;
+        let (Some(alignment), Some(node)) = (state.alignment, state.graph.nodes().get(&id)) else {
+            return None;
+        };
+        let (Feature::Dense(feature), Some(matching)) = (&node.feature, state.matching.get(&id))
+        else {
+            return None;
+        };
+        let t = alignment.transform;
+        let center = t.apply(node.position);
+        let best = self
+            .map
+            .within(center, self.config.d_merge)
+            .into_iter()
+            .filter_map(|g| self.map.node(g))
+            .filter(|g| !g.has_member_of(robot))
+            .map(|g| {
+                let bar = if g.label == node.label {
+                    self.config.tau_sim_same_label
+                } else {
+                    self.config.tau_sim
+                };
+                let c = self
+                    .map
+                    .match_feature(g.id)
+                    .map_or(-1.0, |f| dot(matching, f));
+                (c, bar, g.id)
+            })
+            .filter(|&(c, bar, _)| c >= bar)
+            .map(|(c, _, g)| (c, g))
+            .max_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
+        let member = Member {
+            robot: robot.clone(),
+            node: id,
+        };
+        let merged = best.is_some();
+        let gid = match best {
+            Some((_, g)) => {
+                if let Some(m) = self.map.members_mut(g) {
+                    m.push(member);
+                }
+                self.refresh(g);
+                g
+            }
+            None => self.map.insert(
+                GlobalNode {
+                    id: 0,
+                    position: center,
+                    size: t.apply_size(node.size),
+                    label: node.label.clone(),
+                    feature: feature.clone(),
+                    members: vec![member],
+                },
+                matching,
+            ),
+        };
+        changes.upsert(gid);
+        if let Some(s) = self.robots.get_mut(robot) {
+            s.assigned.insert(id, gid);
+        }
+        Some(merged)
+    }
+
+    // Takes robot node `id` out of its global node; an empty global node goes.
+    pub(super) fn detach(&mut self, robot: &RobotName, id: NodeId, changes: &mut MapChanges) {
+        let Some(g) = self
+            .robots
+            .get_mut(robot)
+            .and_then(|s| s.assigned.remove(&id))
+        else {
+            return;
+        };
+        let Some(members) = self.map.members_mut(g) else {
+            return;
+        };
+        members.retain(|m| !(m.robot == *robot && m.node == id));
+        if members.is_empty() {
+            self.map.remove(g);
+            changes.remove(g);
+        } else {
+            self.refresh(g);
+            changes.upsert(g);
+        }
+    }
+
+    // Recomputes a global node from its members: mean centre and size,
+    // unit mean feature, majority label (ties: the earliest member's).
+    fn refresh(&mut self, g: GlobalNodeId) {
+        let Some(node) = self.map.node(g) else {
+            return;
+        };
+        let mut pos = [0.0f64; 3];
+        let mut size = [0.0f64; 3];
+        let mut feature: Vec<f32> = Vec::new();
+        let mut matching: Vec<f32> = Vec::new();
+        let mut labels: Vec<(&str, usize)> = Vec::new();
+        let mut n = 0usize;
+        for m in &node.members {
+            let Some(s) = self.robots.get(&m.robot) else {
+                continue;
+            };
+            let (Some(a), Some(rn)) = (s.alignment, s.graph.nodes().get(&m.node)) else {
+                continue;
+            };
+            let (Feature::Dense(f), Some(mf)) = (&rn.feature, s.matching.get(&m.node)) else {
+                continue;
+            };
+            let p = a.transform.apply(rn.position);
+            let sz = a.transform.apply_size(rn.size);
+            for j in 0..3 {
+                pos[j] += p[j] as f64;
+                size[j] += sz[j] as f64;
+            }
+            if feature.is_empty() {
+                feature = vec![0.0; f.len()];
+            }
+            feature.iter_mut().zip(f).for_each(|(a, b)| *a += b);
+            if matching.is_empty() {
+                matching = vec![0.0; mf.len()];
+            }
+            matching.iter_mut().zip(mf).for_each(|(a, b)| *a += b);
+            match labels.iter_mut().find(|(l, _)| *l == rn.label) {
+                Some((_, c)) => *c += 1,
+                None => labels.push((&rn.label, 1)),
+            }
+            n += 1;
+        }
+        if n == 0 {
+            return;
+        }
+        normalize(&mut feature);
+        normalize(&mut matching);
+        let mut label = labels[0];
+        for &l in &labels[1..] {
+            if l.1 > label.1 {
+                label = l;
+            }
+        }
+        let label = label.0.to_owned();
+        let k = n as f64;
+        self.map.set_summary(
+            g,
+            pos.map(|x| (x / k) as f32),
+            size.map(|x| (x / k) as f32),
+            label,
+            feature,
+            &matching,
+        );
+    }
+
+    fn global_edge(&self, robot: &RobotName, e: Edge) -> Option<(GlobalNodeId, GlobalNodeId)> {
+        let s = self.robots.get(robot)?;
+        let a = s.assigned.get(&e.low())?;
+        let b = s.assigned.get(&e.high())?;
+        (a != b).then_some((*a.min(b), *a.max(b)))
+    }
+
+    pub(super) fn map_edge(&mut self, robot: &RobotName, e: Edge, changes: &mut MapChanges) {
+        if let Some((a, b)) = self.global_edge(robot, e)
+            && self.map.add_edge(a, b)
+        {
+            changes.edge_added((a, b));
+        }
+    }
+
+    pub(super) fn unmap_edge(&mut self, robot: &RobotName, e: Edge, changes: &mut MapChanges) {
+        if let Some((a, b)) = self.global_edge(robot, e)
+            && self.map.remove_edge(a, b)
+        {
+            changes.edge_removed((a, b));
+        }
+    }
+}

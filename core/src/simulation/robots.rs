@@ -1,0 +1,246 @@
+//! [`SimRobot`]: a robot that explores a chain of rooms in its own frame and
+//! sends one delta per room: the objects it detects there (noisy centres and
+//! sizes, some missed, some labels confused, features from its own
+//! description rows), a few false detections (which it takes back in its
+//! next delta half of the time), and edges between nearby objects of the room.
+
+use rand::seq::IndexedRandom;
+use rand::{Rng, RngCore};
+use serde::{Deserialize, Serialize};
+
+use super::house::classes_of;
+use super::{House, Layout, SimConfig};
+use crate::graph::{Edge, Feature, GraphDelta, Node, NodeId, RobotName};
+use crate::merge::Transform;
+use crate::table::{EmbeddingTable, RowKind};
+
+/// What one robot node is in truth.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Observed {
+    /// The robot's node id.
+    pub node: NodeId,
+    /// The object it detects; `None` for a false detection.
+    pub object: Option<usize>,
+}
+
+/// One simulated robot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimRobot {
+    /// Its name: `robot_a`, `robot_b`, ...
+    pub robot: RobotName,
+    /// Its frame in the world: `p_world = frame.apply(p_local)`.
+    pub frame: Transform,
+    /// The rooms it explores, in order.
+    pub rooms: Vec<usize>,
+    /// Its deltas, seq 1, 2, ... (dense features).
+    pub deltas: Vec<GraphDelta>,
+    /// Every node it ever sent, with the truth.
+    pub observed: Vec<Observed>,
+}
+
+/// For each class, the description row kept back as its descriptive query
+/// (its first name-free description, when it has one): robots never see it.
+pub fn held_out_rows(table: &EmbeddingTable) -> Vec<Option<usize>> {
+    let mut out = vec![None; table.classes.len()];
+    for (i, r) in table.rows.iter().enumerate() {
+        if r.kind == RowKind::Description && r.name_free && out[r.class].is_none() {
+            out[r.class] = Some(i);
+        }
+    }
+    out
+}
+
+// Robot r's view rows per class: the class's descriptions but the held-out
+// one, those with index ≡ r (mod robots) when there are enough.
+fn view_rows(table: &EmbeddingTable, robot: usize, robots: usize) -> Vec<Vec<usize>> {
+    let held = held_out_rows(table);
+    let mut all = vec![Vec::new(); table.classes.len()];
+    for (i, r) in table.rows.iter().enumerate() {
+        if r.kind == RowKind::Description && held[r.class] != Some(i) {
+            all[r.class].push(i);
+        }
+    }
+    all.into_iter()
+        .map(|rows| {
+            let mine: Vec<usize> = rows
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| j % robots == robot)
+                .map(|(_, &row)| row)
+                .collect();
+            if mine.is_empty() { rows } else { mine }
+        })
+        .collect()
+}
+
+// The rooms robot r explores, in order (odd robots walk the other way, so
+// neighbours meet only when their chains reach each other), and the objects
+// it skips in each (the symmetric layout's partial chair row).
+fn route(config: &SimConfig, house: &House, r: usize) -> Vec<(usize, usize)> {
+    match config.layout {
+        Layout::Symmetric if r == 0 => (0..house.rooms.len()).map(|i| (i, 0)).collect(),
+        Layout::Symmetric => vec![(1, 0), (2, 1)],
+        Layout::House => {
+            let span = config.rooms_per_robot.max(1);
+            let step = span - config.overlap_rooms.min(span - 1);
+            let mut rooms: Vec<(usize, usize)> = (r * step..r * step + span)
+                .filter(|&i| i < house.rooms.len())
+                .map(|i| (i, 0))
+                .collect();
+            if r % 2 == 1 {
+                rooms.reverse();
+            }
+            rooms
+        }
+    }
+}
+
+/// Every robot's exploration of `house`.
+pub(super) fn explore(
+    table: &EmbeddingTable,
+    config: &SimConfig,
+    house: &House,
+    rng: &mut impl RngCore,
+) -> Vec<SimRobot> {
+    let n = match config.layout {
+        Layout::Symmetric => 2,
+        Layout::House => config.robots.max(2),
+    };
+    (0..n)
+        .map(|r| {
+            // A robot's frame is where its SLAM started: near the centre of
+            // its first room, facing anywhere.
+            let rooms = route(config, house, r);
+            let start = rooms.first().map_or([0.0; 2], |&(i, _)| {
+                let room = &house.rooms[i];
+                [
+                    room.origin[0] + room.size[0] / 2.0,
+                    room.origin[1] + room.size[1] / 2.0,
+                ]
+            });
+            let frame = Transform {
+                yaw: rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+                translation: [
+                    start[0] + rng.random_range(-1.0..1.0),
+                    start[1] + rng.random_range(-1.0..1.0),
+                    0.0,
+                ],
+            };
+            let robot = RobotName::new(format!("robot_{}", (b'a' + r as u8) as char))
+                .expect("robot_<letter> is a valid name");
+            let mut sim = SimRobot {
+                robot,
+                frame,
+                rooms: Vec::new(),
+                deltas: Vec::new(),
+                observed: Vec::new(),
+            };
+            let views = view_rows(table, r, n);
+            let mut pending_false: Vec<NodeId> = Vec::new();
+            for (room, skip) in rooms {
+                sim.rooms.push(room);
+                let seq = sim.deltas.len() as u64 + 1;
+                let mut delta = GraphDelta::new(sim.robot.clone(), seq);
+                if config.heading_known {
+                    delta.heading = Some(frame.yaw);
+                }
+                // Half of last room's false detections are taken back.
+                for id in pending_false.drain(..) {
+                    if rng.random::<f32>() < 0.5 {
+                        delta.removed_nodes.push(id);
+                    }
+                }
+                let mut seen: Vec<(NodeId, [f32; 3])> = Vec::new();
+                let detections = detect(table, config, house, room, skip, rng);
+                for (object, class, world, size) in detections {
+                    let id = sim.observed.len() as NodeId + 1;
+                    sim.observed.push(Observed { node: id, object });
+                    if object.is_none() {
+                        pending_false.push(id);
+                    }
+                    let Some(&row) = views[class].choose(rng) else {
+                        continue;
+                    };
+                    let label = if rng.random::<f32>() < config.confusion_rate {
+                        let others = classes_of(table, &house.rooms[room].category);
+                        let c = others.choose(rng).copied().unwrap_or(class);
+                        table.classes[c].name.clone()
+                    } else {
+                        table.classes[class].name.clone()
+                    };
+                    delta.nodes.push(Node {
+                        id,
+                        position: frame.inverse().apply(world),
+                        size,
+                        label,
+                        feature: Feature::Dense(table.embedding(row).to_vec()),
+                    });
+                    seen.push((id, world));
+                }
+                for (x, &(a, pa)) in seen.iter().enumerate() {
+                    for &(b, pb) in &seen[x + 1..] {
+                        let d = (0..3).map(|j| (pa[j] - pb[j]).powi(2)).sum::<f32>().sqrt();
+                        if d < config.edge_distance
+                            && let Ok(e) = Edge::new(a, b)
+                        {
+                            delta.added_edges.push(e);
+                        }
+                    }
+                }
+                sim.deltas.push(delta);
+            }
+            sim
+        })
+        .collect()
+}
+
+// What a robot detects in `room` (skipping its first `skip` objects): for
+// each detection its object (None: false), class, noisy world centre and size.
+type Detection = (Option<usize>, usize, [f32; 3], [f32; 3]);
+
+fn detect(
+    table: &EmbeddingTable,
+    config: &SimConfig,
+    house: &House,
+    room: usize,
+    skip: usize,
+    rng: &mut impl RngCore,
+) -> Vec<Detection> {
+    let mut out = Vec::new();
+    let sigma = config.noise;
+    for i in house.objects_in(room).skip(skip) {
+        if rng.random::<f32>() < config.miss_rate {
+            continue;
+        }
+        let o = &house.objects[i];
+        let p = o.position.map(|x| x + gaussian(rng) * sigma);
+        let s = o.size.map(|x| (x + gaussian(rng) * sigma).max(0.05));
+        out.push((Some(i), o.class, p, s));
+    }
+    // False detections: the whole part of the rate, and one more with the
+    // fractional part's probability.
+    let rate = config.false_rate.max(0.0);
+    let extra = rate.floor() as usize + usize::from(rng.random::<f32>() < rate.fract());
+    let r = &house.rooms[room];
+    let pool = classes_of(table, &r.category);
+    for _ in 0..extra {
+        let Some(&class) = pool.choose(rng) else {
+            break;
+        };
+        let p = [
+            r.origin[0] + rng.random_range(0.0..r.size[0]),
+            r.origin[1] + rng.random_range(0.0..r.size[1]),
+            rng.random_range(0.1..1.8),
+        ];
+        out.push((None, class, p, [0.3, 0.3, 0.3]));
+    }
+    out
+}
+
+/// A standard normal sample (Box–Muller; rand_distr would be one more
+/// dependency for one line).
+pub(crate) fn gaussian(rng: &mut impl RngCore) -> f32 {
+    let u1: f32 = rng.random_range(f32::EPSILON..1.0);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}

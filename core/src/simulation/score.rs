@@ -1,0 +1,226 @@
+//! Scoring a merged map against a [`Simulation`]'s truth, as the paper's
+//! Tables I and II do: objects found (R_obj), duplicates, recall at 1 and 5
+//! of three kinds of query, and each robot's alignment error.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use serde::{Deserialize, Serialize};
+
+use super::Simulation;
+use super::robots::held_out_rows;
+use crate::graph::{NodeId, RobotName};
+use crate::merge::Transform;
+use crate::table::{EmbeddingTable, RowKind};
+
+/// A found object or a query hit is within this distance (metres) of the
+/// object's true centre; the paper's 0.5 m.
+pub const HIT_RADIUS: f32 = 0.5;
+
+/// The paper's three kinds of query.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QueryKind {
+    /// The class name ("appeared").
+    Appeared,
+    /// A synonym ("similar").
+    Similar,
+    /// A description that names neither the class nor a synonym, never seen
+    /// by a robot ("descriptive").
+    Descriptive,
+}
+
+impl QueryKind {
+    /// All kinds, in table order.
+    pub const ALL: [Self; 3] = [Self::Appeared, Self::Similar, Self::Descriptive];
+}
+
+/// One query of a scene: a table row whose class is in the house.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimQuery {
+    /// Its kind.
+    pub kind: QueryKind,
+    /// The class sought.
+    pub class: usize,
+    /// The table row whose embedding is the query.
+    pub row: usize,
+}
+
+/// A node of the merged map, as the score needs it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapNodeTruth {
+    /// Centre, global frame.
+    pub position: [f32; 3],
+    /// The robot nodes fused into it.
+    pub members: Vec<(RobotName, NodeId)>,
+}
+
+/// One robot's alignment against the truth.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AlignmentError {
+    /// The robot.
+    pub robot: String,
+    /// Whether it ended aligned.
+    pub aligned: bool,
+    /// |t − t_true| (metres), when aligned.
+    pub translation: Option<f32>,
+    /// |yaw − yaw_true| (degrees), when aligned.
+    pub yaw_degrees: Option<f32>,
+}
+
+/// A scene's scores.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SceneScore {
+    /// Objects some robot detected.
+    pub observed: usize,
+    /// Of those, objects with a global node within [`HIT_RADIUS`].
+    pub found: usize,
+    /// Global nodes beyond the first of one object (by their members' truth).
+    pub duplicates: usize,
+    /// Global nodes that fused members of different objects.
+    pub conflated: usize,
+    /// Per robot but robot 0.
+    pub alignments: Vec<AlignmentError>,
+    /// Per query kind: (queries, hits in the top 1, hits in the top 5).
+    pub retrieval: BTreeMap<QueryKind, (usize, usize, usize)>,
+}
+
+impl Simulation {
+    /// The scene's queries: for each class of a detected object, its name
+    /// row, its first synonym row, and its held-out description.
+    pub fn queries(&self, table: &EmbeddingTable) -> Vec<SimQuery> {
+        let held = held_out_rows(table);
+        let classes: BTreeSet<usize> = self
+            .observed_objects()
+            .iter()
+            .map(|&i| self.house.objects[i].class)
+            .collect();
+        let first_of = |class: usize, kind: RowKind| {
+            table
+                .rows
+                .iter()
+                .position(|r| r.class == class && r.kind == kind)
+        };
+        let mut out = Vec::new();
+        for class in classes {
+            let rows = [
+                (QueryKind::Appeared, first_of(class, RowKind::Name)),
+                (QueryKind::Similar, first_of(class, RowKind::Synonym)),
+                (QueryKind::Descriptive, held[class]),
+            ];
+            for (kind, row) in rows {
+                if let Some(row) = row {
+                    out.push(SimQuery { kind, class, row });
+                }
+            }
+        }
+        out
+    }
+
+    /// Objects that at least one robot detected.
+    pub fn observed_objects(&self) -> BTreeSet<usize> {
+        self.robots
+            .iter()
+            .flat_map(|r| r.observed.iter().filter_map(|o| o.object))
+            .collect()
+    }
+
+    /// Whether any of `results` (centres, global frame) lies within
+    /// [`HIT_RADIUS`] of an object of `class`.
+    pub fn is_hit(&self, class: usize, results: &[[f32; 3]]) -> bool {
+        (0..self.house.objects.len())
+            .filter(|&i| self.house.objects[i].class == class)
+            .any(|i| {
+                let g = self.global_position(i);
+                results.iter().any(|p| distance(*p, g) <= HIT_RADIUS)
+            })
+    }
+
+    /// Scores a merged map, the robots' final alignments (robot order; `None`
+    /// while pending) and each query's ranked result centres.
+    pub fn score(
+        &self,
+        nodes: &[MapNodeTruth],
+        alignments: &[Option<Transform>],
+        queries: &[(SimQuery, Vec<[f32; 3]>)],
+    ) -> SceneScore {
+        let observed = self.observed_objects();
+        let found = observed
+            .iter()
+            .filter(|&&i| {
+                let g = self.global_position(i);
+                nodes.iter().any(|n| distance(n.position, g) <= HIT_RADIUS)
+            })
+            .count();
+        // Each member's truth, by (robot name, node).
+        let truth: BTreeMap<(&RobotName, NodeId), Option<usize>> = self
+            .robots
+            .iter()
+            .flat_map(|r| {
+                r.observed
+                    .iter()
+                    .map(move |o| ((&r.robot, o.node), o.object))
+            })
+            .collect();
+        let mut per_object: BTreeMap<usize, usize> = BTreeMap::new();
+        let mut conflated = 0;
+        for n in nodes {
+            let objects: BTreeSet<Option<usize>> = n
+                .members
+                .iter()
+                .map(|(r, id)| truth.get(&(r, *id)).copied().flatten())
+                .collect();
+            if objects.len() > 1 {
+                conflated += 1;
+            }
+            // A node counts for the object most of its members detect.
+            let mut votes: BTreeMap<usize, usize> = BTreeMap::new();
+            for (r, id) in &n.members {
+                if let Some(Some(o)) = truth.get(&(r, *id)) {
+                    *votes.entry(*o).or_default() += 1;
+                }
+            }
+            if let Some((&o, _)) = votes
+                .iter()
+                .max_by_key(|(o, c)| (**c, std::cmp::Reverse(**o)))
+            {
+                *per_object.entry(o).or_default() += 1;
+            }
+        }
+        let duplicates = per_object.values().map(|c| c.saturating_sub(1)).sum();
+        let alignments = (1..self.robots.len())
+            .map(|r| {
+                let got = alignments.get(r).copied().flatten();
+                let want = self.true_alignment(r);
+                AlignmentError {
+                    robot: self.robots[r].robot.to_string(),
+                    aligned: got.is_some(),
+                    translation: got.map(|t| distance(t.translation, want.translation)),
+                    yaw_degrees: got.map(|t| {
+                        crate::merge::transform::wrap_angle(t.yaw - want.yaw)
+                            .abs()
+                            .to_degrees()
+                    }),
+                }
+            })
+            .collect();
+        let mut retrieval: BTreeMap<QueryKind, (usize, usize, usize)> = BTreeMap::new();
+        for (q, results) in queries {
+            let e = retrieval.entry(q.kind).or_default();
+            e.0 += 1;
+            e.1 += usize::from(self.is_hit(q.class, &results[..results.len().min(1)]));
+            e.2 += usize::from(self.is_hit(q.class, &results[..results.len().min(5)]));
+        }
+        SceneScore {
+            observed: observed.len(),
+            found,
+            duplicates,
+            conflated,
+            alignments,
+            retrieval,
+        }
+    }
+}
+
+fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
