@@ -2,11 +2,13 @@
 //!
 //! - `cogctl codec train|eval|list|info`: feature codecs ([`codec`]).
 //! - `cogctl encode FILE.json`: a JSON delta to the protobuf wire format ([`encode`]).
-//! - `cogctl push|robots|map|query`: the map service ([`service`]).
+//! - `cogctl push|robots|map|query|alignments`: the map service ([`service`]).
+//! - `cogctl sim [eval]`: simulated houses and teams, and their evaluation ([`sim`]).
 
 mod codec;
 mod encode;
 mod service;
+mod sim;
 mod table_dir;
 
 use clap::{Parser, Subcommand};
@@ -34,6 +36,12 @@ enum Command {
     Map(service::ListArgs),
     /// Rank the global map's nodes against a class name or an embedding.
     Query(service::QueryArgs),
+    /// Show every alignment decision about a robot (anchor, recognized,
+    /// joined through a pending group, re-estimated).
+    Alignments(service::AlignmentsArgs),
+    /// Simulate a house and a robot team (delta files and ground truth), or
+    /// `sim eval`: score simulated scenes against a real server.
+    Sim(sim::SimCommand),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -45,5 +53,7 @@ fn main() -> anyhow::Result<()> {
         Command::Robots(a) => service::robots(a),
         Command::Map(a) => service::map(a),
         Command::Query(a) => service::query(a),
+        Command::Alignments(a) => service::alignments(a),
+        Command::Sim(c) => sim::run(c),
     }
 }

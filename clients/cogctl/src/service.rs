@@ -80,6 +80,54 @@ pub struct QueryArgs {
     pub server: ServerArg,
 }
 
+/// Options of `cogctl alignments`.
+#[derive(Args, Debug)]
+pub struct AlignmentsArgs {
+    /// The robot.
+    pub robot: String,
+    /// Print the service's JSON answer.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub server: ServerArg,
+}
+
+/// Runs `cogctl alignments`.
+pub fn alignments(args: AlignmentsArgs) -> anyhow::Result<()> {
+    let client = Client::new(&args.server.server);
+    let h = runtime()?
+        .block_on(client.alignments(&args.robot))
+        .with_context(|| format!("asking {}", client.base()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&h)?);
+        return Ok(());
+    }
+    if h.alignments.is_empty() {
+        println!("{}: never aligned", h.robot);
+    }
+    for a in &h.alignments {
+        let via = a
+            .via
+            .as_ref()
+            .map(|v| format!(" via {v}"))
+            .unwrap_or_default();
+        println!(
+            "v{:<5} {:<10}{via}  yaw {:+.4} rad  t [{:.3}, {:.3}, {:.3}] m  {} inliers (runner-up {}) of {} matches  {}",
+            a.robot_version,
+            a.kind,
+            a.yaw,
+            a.translation[0],
+            a.translation[1],
+            a.translation[2],
+            a.inliers,
+            a.runner_up,
+            a.matched_pairs,
+            a.decided_at
+        );
+    }
+    Ok(())
+}
+
 fn parse_near(s: &str) -> Result<Near, String> {
     let v: Vec<f32> = s
         .split(',')
@@ -107,10 +155,17 @@ fn alignment(a: &AlignmentView) -> String {
             "aligned  yaw {:+.3} rad  t [{:.2}, {:.2}, {:.2}] m  {} inliers of {} matches",
             yaw, t[0], t[1], t[2], a.inliers, a.matched_pairs
         ),
-        _ => format!(
-            "pending  ({} matches, {} inliers so far)",
-            a.matched_pairs, a.inliers
-        ),
+        _ => {
+            let group = if a.pending_group.is_empty() {
+                String::new()
+            } else {
+                format!("; grouped with {}", a.pending_group.join(", "))
+            };
+            format!(
+                "pending  ({} matches, best {} inliers vs runner-up {}{group})",
+                a.matched_pairs, a.inliers, a.runner_up
+            )
+        }
     }
 }
 
