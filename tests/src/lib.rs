@@ -16,14 +16,7 @@ use tokio::task::JoinHandle;
 
 /// The shipped embedding table.
 pub fn table() -> EmbeddingTable {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/embeddings");
-    let read = |f: &str| std::fs::read(dir.join(f)).expect("shipped table file");
-    EmbeddingTable::parse(
-        &String::from_utf8(read("rows.tsv")).expect("utf-8"),
-        &String::from_utf8(read("vocab.json")).expect("utf-8"),
-        &read("embeddings.f32"),
-    )
-    .expect("shipped table parses")
+    shipped::table()
 }
 
 /// A two-robot scene of the default shape.

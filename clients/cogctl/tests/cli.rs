@@ -155,6 +155,9 @@ fn every_command_has_help() {
         vec!["codec", "train", "--help"],
         vec!["codec", "eval", "--help"],
         vec!["encode", "--help"],
+        vec!["sim", "--help"],
+        vec!["sim", "eval", "--help"],
+        vec!["alignments", "--help"],
     ] {
         let out = cogctl(&args);
         assert!(out.status.success());
@@ -215,5 +218,159 @@ fn push_robots_map_and_query_against_a_running_server() {
     let out = cogctl(&["query", "a purple unicorn", "--server", &url]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--embedding"));
+    rt.block_on(server.stop());
+}
+
+// `cogctl sim eval` over `seeds` scenes with `extra` options: its JSON summary.
+fn sim_eval(seeds: &str, extra: &[&str]) -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("eval.json");
+    let mut args = vec![
+        "sim",
+        "eval",
+        "--seeds",
+        seeds,
+        "--json",
+        json.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    let out = cogctl(&args);
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The table is printed too.
+    assert!(String::from_utf8_lossy(&out.stdout).contains("| objects found R_obj |"));
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
+fn num(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// The targets, on a few seeds of each setting, through the binary
+/// and a real server: coded and raw runs side by side.
+#[test]
+fn sim_eval_meets_the_merge_targets_on_a_few_seeds() {
+    let known = sim_eval("3", &["--heading", "known"]);
+    let unknown = sim_eval("3", &["--heading", "unknown"]);
+    let chain = sim_eval(
+        "3",
+        &[
+            "--heading",
+            "unknown",
+            "--robots",
+            "3",
+            "--rooms-per-robot",
+            "3",
+            "--overlap-rooms",
+            "1",
+        ],
+    );
+    for (name, doc) in [("known", &known), ("unknown", &unknown), ("chain", &chain)] {
+        for variant in ["coded", "raw"] {
+            let s = &doc["summary"][variant];
+            assert_eq!(s["wrong"], 0, "{name} {variant}: {s}");
+            assert_eq!(
+                s["pending"], 0,
+                "{name} {variant}: robot_c and the rest align: {s}"
+            );
+            assert!(num(&s["duplicates"]) <= 0.02, "{name} {variant}: {s}");
+            assert!(num(&s["r_obj"]) >= 0.95, "{name} {variant}: {s}");
+        }
+        // Coded R@5 within 5 points of raw, per query kind.
+        let coded = doc["summary"]["coded"]["recall"].as_array().unwrap();
+        let raw = doc["summary"]["raw"]["recall"].as_array().unwrap();
+        for (c, r) in coded.iter().zip(raw) {
+            assert!(
+                num(&c[2]) >= num(&r[2]) - 0.05,
+                "{name}: coded {c} vs raw {r}"
+            );
+        }
+        // Coded nodes are a fraction of raw ones on the wire.
+        let kb = |v: &str| num(&doc["summary"][v]["kb_per_robot"]);
+        assert!(kb("coded") < 0.3 * kb("raw"), "{name}");
+    }
+    let med = |d: &serde_json::Value, k: &str| num(&d["summary"]["coded"][k]);
+    assert!(med(&known, "median_translation_m") <= 0.05);
+    assert!(med(&unknown, "median_translation_m") <= 0.1);
+    assert!(med(&unknown, "median_yaw_degrees") <= 1.0);
+    // Twin rooms and a chair row: pending is allowed, wrong is not.
+    for heading in ["known", "unknown"] {
+        let sym = sim_eval("3", &["--layout", "symmetric", "--heading", heading]);
+        for variant in ["coded", "raw"] {
+            let s = &sym["summary"][variant];
+            assert_eq!(s["wrong"], 0, "symmetric {heading} {variant}: {s}");
+            assert_eq!(s["conflated"], 0, "symmetric {heading} {variant}: {s}");
+        }
+    }
+}
+
+/// `cogctl sim` writes files that `cogctl push` replays into a server;
+/// `cogctl alignments` then shows how robot_b was aligned.
+#[test]
+fn simulated_delta_files_replay_through_push_and_show_an_alignment_history() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("scene");
+    let out = cogctl(&[
+        "sim",
+        "--seed",
+        "4",
+        "--heading",
+        "unknown",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("truth.json")).unwrap())
+            .unwrap();
+    assert_eq!(truth["robots"].as_array().unwrap().len(), 2);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let server = rt.block_on(cograph_tests::TestServer::start(
+        &dir.path().join("s.db"),
+        cograph_server::ServiceConfig::default(),
+    ));
+    let url = server.client.base().to_owned();
+    let order = std::fs::read_to_string(out_dir.join("order.txt")).unwrap();
+    for line in order.lines() {
+        let (robot, file) = line.split_once(' ').unwrap();
+        let path = out_dir.join(file);
+        let out = cogctl(&[
+            "push",
+            "--robot",
+            robot,
+            "--compress",
+            path.to_str().unwrap(),
+            "--server",
+            &url,
+        ]);
+        assert!(
+            out.status.success(),
+            "{line}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let out = cogctl(&["alignments", "robot_b", "--json", "--server", &url]);
+    assert!(out.status.success());
+    let h: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let first = &h["alignments"][0];
+    assert_eq!(first["kind"], "recognized", "{h}");
+    assert!(first["inliers"].as_u64().unwrap() >= first["runner_up"].as_u64().unwrap() + 2);
+    // Against the truth: within 0.1 m.
+    let want = &truth["robots"][1]["true_alignment"]["translation"];
+    let last = h["alignments"].as_array().unwrap().last().unwrap();
+    let err: f64 = (0..3)
+        .map(|j| (num(&last["translation"][j]) - num(&want[j])).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(err <= 0.1, "{err} m: {h}");
+    let out = cogctl(&["alignments", "robot_z", "--server", &url]);
+    assert!(!out.status.success(), "an unknown robot is an error");
     rt.block_on(server.stop());
 }

@@ -207,11 +207,15 @@ fn replaying_joined_and_realigned_decisions_rebuilds_the_same_map() {
     };
     let mut replayed = TeamMap::with_matching_codec(never, default_codec());
     for ((r, k), d) in sim.upload_order().into_iter().zip(decisions) {
-        replayed
-            .apply(&sim.robots[r].deltas[k], AlignMode::Replay(d))
-            .unwrap();
+        // Node order within a delta must not matter (a stored delta comes
+        // back in id order, the wire groups coded and raw nodes).
+        let mut delta = sim.robots[r].deltas[k].clone();
+        delta.nodes.reverse();
+        replayed.apply(&delta, AlignMode::Replay(d)).unwrap();
     }
-    assert_eq!(nodes_of(&live), nodes_of(&replayed));
+    // The same nodes under the same ids.
+    let all = |t: &TeamMap| t.map().nodes().cloned().collect::<Vec<_>>();
+    assert_eq!(all(&live), all(&replayed));
     for r in &sim.robots {
         let a = live.robot(&r.robot).and_then(|s| s.alignment().copied());
         let b = replayed

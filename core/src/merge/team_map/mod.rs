@@ -397,6 +397,10 @@ impl TeamMap {
     ) -> Result<IngestOutcome, MergeError> {
         self.check(delta)?;
         let mut delta = delta.clone();
+        // Node order must not matter (the wire format groups coded and raw
+        // nodes, a stored delta comes back by id): fusing in id order makes
+        // live ingest and replay hand out the same global ids.
+        delta.nodes.sort_by_key(|n| n.id);
         for n in &mut delta.nodes {
             if let Feature::Dense(f) = &mut n.feature {
                 normalize(f);
