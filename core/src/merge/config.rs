@@ -48,6 +48,10 @@ pub struct MergeConfig {
     /// Most matches kept per robot node for the vote (the best by cosine), so
     /// a room of look-alike chairs does not make the vote quadratic in the map.
     pub max_matches_per_node: usize,
+    /// Label buckets of the map searched for a robot node's matches besides
+    /// its own label's: those whose mean feature is nearest the node's (a
+    /// confused label still finds its class). 0 searches the whole map.
+    pub probe_labels: usize,
     /// The robot whose frame is the global frame; `None`: the first robot to upload.
     pub reference_robot: Option<RobotName>,
 }
@@ -68,6 +72,7 @@ impl Default for MergeConfig {
             min_baseline: 1.0,
             realign_distance: 0.03,
             max_matches_per_node: 4,
+            probe_labels: 4,
             reference_robot: None,
         }
     }

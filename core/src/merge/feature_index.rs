@@ -4,6 +4,8 @@
 
 use std::collections::HashMap;
 
+use crate::vector::dot;
+
 /// Unit-norm features by id, as rows of one matrix.
 #[derive(Clone, Debug, Default)]
 pub struct FeatureIndex {
@@ -15,6 +17,10 @@ pub struct FeatureIndex {
     ids: Vec<u64>,
     row_of: HashMap<u64, usize>,
 }
+
+/// Fewer queries than this are compared row by row: a GEMM first copies
+/// (packs) every row, which costs as much as a few dot products per row.
+const GEMM_MIN_QUERIES: usize = 8;
 
 /// Columns compared per GEMM call: the score block stays in cache (m × 2048 floats).
 const BLOCK: usize = 2048;
@@ -79,11 +85,42 @@ impl FeatureIndex {
     /// length match nothing.
     pub fn top_matches(&self, queries: &[&[f32]], min_cos: f32, k: usize) -> Vec<Vec<(u64, f32)>> {
         let mut out = vec![Vec::new(); queries.len()];
+        self.top_matches_into(queries, min_cos, k, &mut out);
+        out
+    }
+
+    /// [`Self::top_matches`] merged into existing lists (best first, at
+    /// most `k`): `out[i]` belongs to `queries[i]`.
+    pub fn top_matches_into(
+        &self,
+        queries: &[&[f32]],
+        min_cos: f32,
+        k: usize,
+        out: &mut [Vec<(u64, f32)>],
+    ) {
         let valid: Vec<usize> = (0..queries.len())
             .filter(|&q| queries[q].len() == self.dim && self.dim > 0)
             .collect();
         if valid.is_empty() || self.ids.is_empty() || k == 0 {
-            return out;
+            return;
+        }
+        if valid.len() < GEMM_MIN_QUERIES {
+            // Too few queries to repay packing the rows for a GEMM.
+            for &q in &valid {
+                let hits = &mut out[q];
+                for (j, row) in self.rows.chunks_exact(self.dim).enumerate() {
+                    let s = dot(queries[q], row);
+                    let floor = if hits.len() == k {
+                        hits[k - 1].1
+                    } else {
+                        min_cos
+                    };
+                    if s >= floor {
+                        insert_sorted(hits, (self.ids[j], s), k);
+                    }
+                }
+            }
+            return;
         }
         let m = valid.len();
         let a: Vec<f32> = valid
@@ -117,25 +154,39 @@ impl FeatureIndex {
                 );
             }
             for (qi, &q) in valid.iter().enumerate() {
+                let hits = &mut out[q];
                 for (j, &s) in scores[qi * n..(qi + 1) * n].iter().enumerate() {
-                    if s >= min_cos {
-                        out[q].push((self.ids[start + j], s));
+                    // Most scores fall below the bar or below the k-th best
+                    // so far; only the rest touch the short sorted list.
+                    let floor = if hits.len() == k {
+                        hits[k - 1].1
+                    } else {
+                        min_cos
+                    };
+                    if s >= floor {
+                        insert_sorted(hits, (self.ids[start + j], s), k);
                     }
                 }
             }
         }
-        for hits in &mut out {
-            hits.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-            hits.truncate(k);
-        }
-        out
+    }
+}
+
+// Inserts `hit` into `hits` (best first, ties by id, at most `k` long).
+fn insert_sorted(hits: &mut Vec<(u64, f32)>, hit: (u64, f32), k: usize) {
+    let at = hits
+        .iter()
+        .position(|h| hit.1 > h.1 || (hit.1 == h.1 && hit.0 < h.0))
+        .unwrap_or(hits.len());
+    if at < k {
+        hits.insert(at, hit);
+        hits.truncate(k);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vector::dot;
 
     #[test]
     fn top_matches_agree_with_dot_products_across_blocks_and_removals() {
@@ -169,6 +220,15 @@ mod tests {
         for (g, w) in got[0].iter().zip(&want) {
             assert_eq!(g.0, w.0);
             assert!((g.1 - w.1).abs() < 1e-5);
+        }
+        // Enough queries for the GEMM path: the same answer for each.
+        let many = vec![q.as_slice(); GEMM_MIN_QUERIES + 1];
+        for hits in index.top_matches(&many, 0.9, 50) {
+            assert_eq!(hits.len(), got[0].len());
+            for (g, h) in got[0].iter().zip(&hits) {
+                assert_eq!(g.0, h.0);
+                assert!((g.1 - h.1).abs() < 1e-5);
+            }
         }
         assert_eq!(index.get(5).map(<[f32]>::to_vec), Some(feature(5)));
         assert!(index.get(6).is_none());

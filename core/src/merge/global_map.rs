@@ -6,7 +6,7 @@ use rstar::RTree;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
-use super::FeatureIndex;
+use super::MatchIndex;
 use crate::graph::{NodeId, RobotName};
 use crate::vector::{dot, normalize};
 
@@ -63,9 +63,9 @@ pub struct GlobalMap {
     // while the count is positive, so removing one robot's edge keeps another's.
     edges: BTreeMap<(GlobalNodeId, GlobalNodeId), u32>,
     // Each node's feature in the matching space (what fusion and recognition
-    // compare), as one matrix so a batch of robot nodes meets the whole map
-    // in one matrix product.
-    matching: FeatureIndex,
+    // compare), bucketed by label, each bucket one matrix, so a batch of
+    // robot nodes meets the buckets it can match in matrix products.
+    matching: MatchIndex,
     // Nodes created, changed or removed since the last `take_touched`: what
     // cached place-recognition matches must look at again.
     touched: BTreeSet<GlobalNodeId>,
@@ -110,7 +110,7 @@ impl GlobalMap {
     }
 
     /// The index of matching features (for batched comparisons).
-    pub fn matching_index(&self) -> &FeatureIndex {
+    pub fn matching_index(&self) -> &MatchIndex {
         &self.matching
     }
 
@@ -200,7 +200,7 @@ impl GlobalMap {
         let id = self.next_id;
         self.next_id += 1;
         node.id = id;
-        self.matching.upsert(id, match_feature);
+        self.matching.upsert(id, &node.label, match_feature);
         self.touched.insert(id);
         self.index.insert(Point::new(node.position, id));
         self.nodes.insert(id, node);
@@ -225,7 +225,7 @@ impl GlobalMap {
         let Some(n) = self.nodes.get_mut(&id) else {
             return;
         };
-        self.matching.upsert(id, match_feature);
+        self.matching.upsert(id, &label, match_feature);
         self.touched.insert(id);
         if n.position != position {
             self.index.remove(&Point::new(n.position, id));

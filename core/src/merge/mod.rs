@@ -7,6 +7,8 @@
 //!   its least-squares fit to point pairs.
 //! - [`feature_index`]: [`FeatureIndex`], features as one matrix, compared in
 //!   blocked matrix products.
+//! - [`match_index`]: [`MatchIndex`], the map's matching features bucketed by
+//!   label, so a node is compared with the buckets it can plausibly match.
 //! - [`place_recognition`]: [`PlaceRecognizer`]: feature matches between a
 //!   robot and the map, and the translation vote over them.
 //! - [`global_map`]: [`GlobalMap`], the fused nodes, their members and edges,
@@ -21,6 +23,7 @@
 pub mod config;
 pub mod feature_index;
 pub mod global_map;
+pub mod match_index;
 pub mod place_recognition;
 pub mod team_map;
 pub mod transform;
@@ -28,6 +31,7 @@ pub mod transform;
 pub use config::MergeConfig;
 pub use feature_index::FeatureIndex;
 pub use global_map::{GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, QueryHit};
+pub use match_index::{MatchIndex, MatchQuery};
 pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recognition};
 pub use team_map::{
     AlignMode, Alignment, AlignmentDecision, AlignmentKind, IngestOutcome, MapChanges, MergeError,

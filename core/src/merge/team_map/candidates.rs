@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use super::TeamMap;
 use crate::graph::{GraphDelta, NodeId, RobotName};
-use crate::merge::{Correspondence, GlobalNodeId};
+use crate::merge::{Correspondence, GlobalNodeId, MatchQuery};
 use crate::vector::dot;
 
 impl TeamMap {
@@ -32,16 +32,26 @@ impl TeamMap {
             cache.remove(id);
         }
         let ids: Vec<NodeId> = delta.nodes.iter().map(|n| n.id).collect();
-        let queries: Vec<&[f32]> = ids
+        let queries: Vec<MatchQuery<'_>> = delta
+            .nodes
             .iter()
-            .filter_map(|id| state.matching.get(id).map(Vec::as_slice))
+            .filter_map(|n| {
+                Some(MatchQuery {
+                    label: &n.label,
+                    feature: state.matching.get(&n.id)?,
+                })
+            })
             .collect();
         if queries.len() != ids.len() {
             // A node without a matching feature: rebuild from scratch later.
             state.candidates = None;
             return;
         }
-        let found = self.map.matching_index().top_matches(&queries, tau, width);
+        let probe = self.config.probe_labels;
+        let found = self
+            .map
+            .matching_index()
+            .top_matches(&queries, tau, width, probe);
         for (id, hits) in ids.into_iter().zip(found) {
             cache.insert(id, hits);
         }
@@ -99,9 +109,26 @@ impl TeamMap {
         if state.candidates.is_some() || state.alignment.is_some() {
             return;
         }
-        let ids: Vec<NodeId> = state.matching.keys().copied().collect();
-        let queries: Vec<&[f32]> = state.matching.values().map(Vec::as_slice).collect();
-        let found = self.map.matching_index().top_matches(&queries, tau, width);
+        let (ids, queries): (Vec<NodeId>, Vec<MatchQuery<'_>>) = state
+            .graph
+            .nodes()
+            .values()
+            .filter_map(|n| {
+                let feature = state.matching.get(&n.id)?;
+                Some((
+                    n.id,
+                    MatchQuery {
+                        label: &n.label,
+                        feature,
+                    },
+                ))
+            })
+            .unzip();
+        let probe = self.config.probe_labels;
+        let found = self
+            .map
+            .matching_index()
+            .top_matches(&queries, tau, width, probe);
         state.candidates = Some(ids.into_iter().zip(found).collect::<BTreeMap<_, _>>());
         state.dirty = true;
     }
