@@ -50,9 +50,9 @@ pub fn held_out_rows(table: &EmbeddingTable) -> Vec<Option<usize>> {
     out
 }
 
-// Robot r's view rows per class: the class's descriptions but the held-out
-// one, those with index ≡ r (mod robots) when there are enough.
-fn view_rows(table: &EmbeddingTable, robot: usize, robots: usize) -> Vec<Vec<usize>> {
+/// Robot `robot`'s view rows per class: the class's descriptions but the
+/// held-out one, those with index ≡ robot (mod robots) when there are enough.
+pub fn view_rows(table: &EmbeddingTable, robot: usize, robots: usize) -> Vec<Vec<usize>> {
     let held = held_out_rows(table);
     let mut all = vec![Vec::new(); table.classes.len()];
     for (i, r) in table.rows.iter().enumerate() {
@@ -73,10 +73,11 @@ fn view_rows(table: &EmbeddingTable, robot: usize, robots: usize) -> Vec<Vec<usi
         .collect()
 }
 
-// The rooms robot r explores, in order (odd robots walk the other way, so
-// neighbours meet only when their chains reach each other), and the objects
-// it skips in each (the symmetric layout's partial chair row).
-fn route(config: &SimConfig, house: &House, r: usize) -> Vec<(usize, usize)> {
+/// The rooms robot `r` explores, in order (odd robots walk the other way,
+/// so neighbours meet only when their chains reach each other), each with
+/// the number of its first objects the robot skips (the symmetric layout's
+/// partial chair row).
+pub fn route(config: &SimConfig, house: &House, r: usize) -> Vec<(usize, usize)> {
     match config.layout {
         Layout::Symmetric if r == 0 => (0..house.rooms.len()).map(|i| (i, 0)).collect(),
         Layout::Symmetric => vec![(1, 0), (2, 1)],
@@ -239,7 +240,7 @@ fn detect(
 
 /// A standard normal sample (Box–Muller; rand_distr would be one more
 /// dependency for one line).
-pub(crate) fn gaussian(rng: &mut impl RngCore) -> f32 {
+pub fn gaussian(rng: &mut impl RngCore) -> f32 {
     let u1: f32 = rng.random_range(f32::EPSILON..1.0);
     let u2: f32 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()

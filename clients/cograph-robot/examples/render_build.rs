@@ -1,0 +1,92 @@
+//! Renders one run, builds its graph and prints the scores: a quick loop
+//! for tuning the builder (the measured evaluation is `cogctl build eval`).
+//!
+//! `cargo run --release -p cograph-robot --example render_build -- SEED [WIDTH HEIGHT]`
+
+use std::time::Instant;
+
+use cograph_core::shipped;
+use cograph_robot::builder::{BuilderConfig, GraphBuilder};
+use cograph_robot::eval::score;
+use cograph_robot::frames::FrameSet;
+use cograph_robot::render::{RenderConfig, render};
+
+fn main() {
+    let args: Vec<u64> = std::env::args()
+        .skip(1)
+        .filter_map(|a| a.parse().ok())
+        .collect();
+    let seed = args.first().copied().unwrap_or(1);
+    let (w, h) = (
+        args.get(1).copied().unwrap_or(640) as u32,
+        args.get(2).copied().unwrap_or(480) as u32,
+    );
+    let table = shipped::table();
+    let dir = tempfile::tempdir().unwrap();
+    let t = Instant::now();
+    let config = RenderConfig {
+        seed,
+        width: w,
+        height: h,
+        ..RenderConfig::default()
+    };
+    let truth = render(&table, &config, dir.path(), |_, _| {}).unwrap();
+    println!("rendered {} frames in {:?}", truth.frames, t.elapsed());
+    let set = FrameSet::open(dir.path()).unwrap();
+    let config = BuilderConfig::default();
+    let mut b = GraphBuilder::new(
+        config.clone(),
+        set.camera,
+        table.dim,
+        shipped::vocabulary().names().to_vec(),
+        set.grid.clone(),
+    );
+    let mut spent = std::time::Duration::ZERO;
+    for i in 0..set.len() {
+        let f = set.frame(i, table.dim).unwrap();
+        let t = Instant::now();
+        b.add_frame(&f).unwrap();
+        spent += t.elapsed();
+    }
+    b.consolidate();
+    let nodes = b.nodes();
+    let edges = b.edges(&nodes);
+    let s = score(&truth, &nodes, &edges, config.edge_distance);
+    if std::env::var("MISSED").is_ok() {
+        for o in &truth.objects {
+            if o.frames_seen < 5 {
+                continue;
+            }
+            let near = nodes
+                .iter()
+                .filter(|n| n.label == o.object.label)
+                .map(|n| {
+                    let d: f32 = (0..3)
+                        .map(|j| (n.position[j] - o.local_position[j]).powi(2))
+                        .sum::<f32>()
+                        .sqrt();
+                    (d, n.size)
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            if near.is_none_or(|(d, _)| d > 0.3) {
+                println!(
+                    "missed {} room {} seen {} size {:?} nearest {:?}",
+                    o.object.label, o.object.room, o.frames_seen, o.object.size, near
+                );
+            }
+        }
+    }
+    println!(
+        "found {}/{} median err {:?} dup {} nodes {} edges {} walls {} adj {}/{} | {:.2} ms/frame",
+        s.found,
+        s.eligible,
+        s.median_centre_error(),
+        s.duplicates,
+        s.nodes,
+        s.edges,
+        s.edges_through_walls,
+        s.adjacent_joined,
+        s.adjacent_pairs,
+        spent.as_secs_f64() * 1e3 / set.len() as f64
+    );
+}

@@ -1,0 +1,20 @@
+//! The robot's half of cograph (the paper's Sec. III-B): from RGB-D frames,
+//! the poses of the robot's SLAM and an open-vocabulary instance segmenter,
+//! build the robot's own COGraph and the deltas that send only what is new.
+//!
+//! # Layout
+//! - [`frames`]: the input format (camera, depth and FO images, per-instance
+//!   features, TUM poses, the ROS occupancy grid), read and written.
+//! - [`builder`]: [`builder::GraphBuilder`], objects from instances by label
+//!   and 3-D overlap, voxelised, with wall-aware edges; and
+//!   [`builder::DeltaTracker`], the delta since the last one sent.
+//! - [`render`]: a ray-casting renderer of simulated runs through a house,
+//!   writing the input format and its ground truth.
+//! - [`eval`]: a built graph scored against a rendered run's truth.
+//!
+//! No network and no async: `cogctl agent` streams the deltas.
+
+pub mod builder;
+pub mod eval;
+pub mod frames;
+pub mod render;
