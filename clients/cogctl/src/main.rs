@@ -4,9 +4,11 @@
 //! - `cogctl encode FILE.json`: a JSON delta to the protobuf wire format ([`encode`]).
 //! - `cogctl push|robots|map|query|alignments`: the map service ([`service`]).
 //! - `cogctl sim [eval]`: simulated houses and teams, and their evaluation ([`sim`]).
+//! - `cogctl frames render|build [eval]|agent`: the robot side ([`robot`]).
 
 mod codec;
 mod encode;
+mod robot;
 mod service;
 mod sim;
 mod table_dir;
@@ -39,6 +41,15 @@ enum Command {
     /// Show every alignment decision about a robot (anchor, recognized,
     /// joined through a pending group, re-estimated).
     Alignments(service::AlignmentsArgs),
+    /// Render simulated robot runs in the input format (`frames render`).
+    #[command(subcommand)]
+    Frames(robot::FramesCommand),
+    /// Build a COGraph from a frame folder into delta files, or `build eval`:
+    /// render runs, build them and score them against the truth.
+    Build(robot::BuildCommand),
+    /// Process a frame folder in order and stream its deltas to the service,
+    /// retrying with back-off when it is unreachable.
+    Agent(robot::AgentArgs),
     /// Simulate a house and a robot team (delta files and ground truth), or
     /// `sim eval`: score simulated scenes against a real server.
     Sim(sim::SimCommand),
@@ -55,5 +66,8 @@ fn main() -> anyhow::Result<()> {
         Command::Query(a) => service::query(a),
         Command::Alignments(a) => service::alignments(a),
         Command::Sim(c) => sim::run(c),
+        Command::Frames(c) => robot::frames(c),
+        Command::Build(c) => robot::build(c),
+        Command::Agent(a) => robot::agent::run(a),
     }
 }

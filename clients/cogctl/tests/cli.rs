@@ -158,6 +158,10 @@ fn every_command_has_help() {
         vec!["sim", "--help"],
         vec!["sim", "eval", "--help"],
         vec!["alignments", "--help"],
+        vec!["frames", "render", "--help"],
+        vec!["build", "--help"],
+        vec!["build", "eval", "--help"],
+        vec!["agent", "--help"],
     ] {
         let out = cogctl(&args);
         assert!(out.status.success());
@@ -372,5 +376,196 @@ fn simulated_delta_files_replay_through_push_and_show_an_alignment_history() {
     assert!(err <= 0.1, "{err} m: {h}");
     let out = cogctl(&["alignments", "robot_z", "--server", &url]);
     assert!(!out.status.success(), "an unknown robot is an error");
+    rt.block_on(server.stop());
+}
+
+// Renders robot `index`'s run of house `seed` at 320×240 into `dir`.
+fn render_run(dir: &Path, seed: &str, index: &str) {
+    let out = cogctl(&[
+        "frames",
+        "render",
+        "--seed",
+        seed,
+        "--robot-index",
+        index,
+        "--width",
+        "320",
+        "--height",
+        "240",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Two robots' runs through one house, rendered, then streamed by `cogctl
+/// agent` into a real server: the second aligns (no heading: 4 DoF) and the
+/// house's objects are in the global map. The first agent starts before the
+/// server listens and must retry.
+#[test]
+fn two_agents_stream_rendered_runs_into_a_server_that_aligns_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    render_run(&a, "5", "0");
+    render_run(&b, "5", "1");
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("truth.json")).unwrap()).unwrap();
+
+    // A free port, then an agent aimed at it before anything listens there.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let url = format!("http://127.0.0.1:{port}");
+    let agent = |frames: &Path, robot: &str| {
+        Command::new(env!("CARGO_BIN_EXE_cogctl"))
+            .args([
+                "agent",
+                "--frames",
+                frames.to_str().unwrap(),
+                "--robot",
+                robot,
+                "--every",
+                "24",
+            ])
+            .args(["--compress", "--give-up-after", "60", "--server", &url])
+            .current_dir(repo())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("agent starts")
+    };
+    let early = agent(&a, "robot_a");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let db = dir.path().join("s.db");
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let server = rt.spawn(async move {
+        let service = cograph_server::open(&db, cograph_server::ServiceConfig::default())
+            .await
+            .unwrap();
+        let http = tokio::net::TcpListener::bind(("127.0.0.1", port))
+            .await
+            .unwrap();
+        let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        cograph_server::run(service, http, grpc, async {
+            let _ = stopped.await;
+        })
+        .await
+        .unwrap();
+    });
+    let out = early.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "robot_a: {err}");
+    assert!(
+        err.contains("again in"),
+        "robot_a never had to retry: {err}"
+    );
+    let out = agent(&b, "robot_b").wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "robot_b: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let client = cograph_client::Client::new(url.clone());
+    let robots = rt.block_on(client.robots()).unwrap();
+    for r in &robots.robots {
+        assert_eq!(
+            r.alignment.state,
+            cograph_core::wire::api::AlignmentState::Aligned,
+            "{r:?}"
+        );
+        assert!(r.version > 3, "several deltas: {r:?}");
+    }
+    // The objects both robots saw are in the global map once, near their
+    // place in robot_a's frame (the global frame).
+    let map = rt.block_on(client.map(false)).unwrap();
+    let both = truth["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| o["frames_seen"].as_u64().unwrap() >= 5)
+        .collect::<Vec<_>>();
+    let near = |o: &serde_json::Value| {
+        let p = &o["local_position"];
+        map.nodes.iter().any(|n| {
+            n.label == o["label"].as_str().unwrap()
+                && (0..3)
+                    .map(|j| (n.position[j] - p[j].as_f64().unwrap() as f32).powi(2))
+                    .sum::<f32>()
+                    .sqrt()
+                    <= 0.3
+        })
+    };
+    let found = both.iter().filter(|o| near(o)).count();
+    assert!(
+        found * 100 >= both.len() * 95,
+        "{found} of {} objects of robot_a's run",
+        both.len()
+    );
+    let fused = map.nodes.iter().filter(|n| n.members.len() == 2).count();
+    assert!(fused >= 5, "only {fused} objects fused from both robots");
+    let _ = stop.send(());
+    rt.block_on(server).unwrap();
+}
+
+#[test]
+fn build_writes_delta_files_that_push_accepts() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = dir.path().join("f");
+    render_run(&frames, "6", "0");
+    let out_file = dir.path().join("run.json");
+    let out = cogctl(&[
+        "build",
+        frames.to_str().unwrap(),
+        "--out",
+        out_file.to_str().unwrap(),
+        "--every",
+        "48",
+        "--robot",
+        "robot_a",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let files: Vec<_> = (1..=4)
+        .map(|k| dir.path().join(format!("run.{k:04}.json")))
+        .collect();
+    for f in &files {
+        assert!(f.exists(), "{} missing", f.display());
+    }
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let server = rt.block_on(cograph_tests::TestServer::start(
+        &dir.path().join("s.db"),
+        cograph_server::ServiceConfig::default(),
+    ));
+    let url = server.client.base().to_owned();
+    let mut args = vec!["push", "--robot", "robot_a"];
+    let names: Vec<String> = files
+        .iter()
+        .map(|f| f.to_str().unwrap().to_owned())
+        .collect();
+    args.extend(names.iter().map(String::as_str));
+    args.extend(["--server", &url]);
+    let out = cogctl(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let robots = rt.block_on(server.client.robots()).unwrap();
+    assert_eq!(robots.robots[0].version, 4);
+    assert!(robots.robots[0].nodes >= 15);
+    let out = cogctl(&["build", "/nonexistent", "--out", "x.json"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("camera.json"));
     rt.block_on(server.stop());
 }

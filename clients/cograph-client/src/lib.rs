@@ -57,6 +57,26 @@ impl ClientError {
         }
     }
 
+    /// Whether sending the same request again may succeed: no answer at
+    /// all, a timeout, too many requests, or a server-side failure. A
+    /// refused delta (4xx) is not: it would be refused again.
+    pub fn is_retryable(&self) -> bool {
+        match self {
+            Self::Transport(_) => true,
+            Self::Api { status, .. } | Self::Unexpected { status, .. } => {
+                matches!(status, 408 | 429) || *status >= 500
+            }
+            Self::Grpc(s) => matches!(
+                s.code(),
+                tonic::Code::Unavailable
+                    | tonic::Code::ResourceExhausted
+                    | tonic::Code::DeadlineExceeded
+            ),
+            Self::Connect(_) => true,
+            Self::Protobuf(_) => false,
+        }
+    }
+
     /// The error body, for an error the service answered.
     pub fn body(&self) -> Option<&ErrorBody> {
         match self {

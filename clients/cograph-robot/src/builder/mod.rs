@@ -14,9 +14,11 @@
 //!
 //! - [`object`]: [`MapObject`], one object's voxels and feature sum.
 //! - [`deltas`]: [`DeltaTracker`], what changed since the last delta.
+//! - [`stream`]: [`stream_deltas`], a frame folder into deltas every N frames.
 
 pub mod deltas;
 pub mod object;
+pub mod stream;
 
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 
@@ -25,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 pub use deltas::DeltaTracker;
 pub use object::{MapObject, Voxel};
+pub use stream::{StreamError, StreamOptions, StreamStats, stream_deltas};
 
 use crate::frames::{Camera, Frame, FrameError, OccupancyGrid};
 

@@ -1,0 +1,121 @@
+//! `cogctl agent`: a frame folder processed in order and streamed to the
+//! service, a delta every N frames. A delta that cannot be delivered (no
+//! answer, a timeout, 429, 5xx) is sent again, unchanged, with exponential
+//! back-off, before the next is made: deltas arrive in order, each once
+//! (the service answers a repeated delta with its stored receipt). A delta
+//! the service refuses (any other 4xx) stops the agent with the reason.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Args;
+use cograph_client::{Client, ClientError};
+use cograph_core::codec::{CompressionPolicy, Compressor};
+use cograph_core::graph::GraphDelta;
+use cograph_core::shipped;
+use cograph_core::wire::{JsonDelta, encode_delta};
+use cograph_robot::builder::stream_deltas;
+
+use super::{StreamArgs, bar, open_frames};
+
+/// Options of `cogctl agent`.
+#[derive(Args, Debug)]
+pub struct AgentArgs {
+    /// The frame folder.
+    #[arg(long)]
+    frames: PathBuf,
+    #[command(flatten)]
+    stream: StreamArgs,
+    /// Code and validate the features (the default codec) and send protobuf.
+    #[arg(long)]
+    compress: bool,
+    /// Stop retrying a delta after this many seconds (default: never).
+    #[arg(long)]
+    give_up_after: Option<f64>,
+    /// The service's REST address.
+    #[arg(long, env = "COGRAPH_URL", default_value = "http://127.0.0.1:8080")]
+    server: String,
+}
+
+/// Why a delta was not delivered.
+#[derive(Debug, thiserror::Error)]
+pub enum SendError {
+    /// The service refused it, or retrying ran out of time.
+    #[error(transparent)]
+    Client(#[from] ClientError),
+    /// It could not be coded or encoded.
+    #[error("{0}")]
+    Encode(String),
+}
+
+/// Runs `cogctl agent`.
+pub fn run(a: AgentArgs) -> anyhow::Result<()> {
+    let set = open_frames(&a.frames)?;
+    let options = a.stream.options(&set)?;
+    let client = Client::new(&a.server);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let codec = shipped::codec(shipped::DEFAULT_CODEC)
+        .context("the default codec is shipped")?
+        .context("loading the default codec")?;
+    let vocabulary = shipped::vocabulary();
+    let give_up = a.give_up_after.map(Duration::from_secs_f64);
+    let progress = bar(set.len(), "frames")?;
+    let mut bytes = 0usize;
+    let stats = stream_deltas(
+        &set,
+        &options,
+        |mut d: GraphDelta| -> Result<(), SendError> {
+            let body = if a.compress {
+                Compressor::new(&codec, CompressionPolicy::default())
+                    .compress(&mut d)
+                    .map_err(|e| SendError::Encode(e.to_string()))?;
+                Some(encode_delta(&d, &vocabulary).map_err(|e| SendError::Encode(e.to_string()))?)
+            } else {
+                None
+            };
+            let json = JsonDelta::from_delta(&d);
+            let started = Instant::now();
+            let mut wait = Duration::from_millis(100);
+            loop {
+                let sent = match &body {
+                    Some(b) => rt.block_on(client.push_protobuf(d.robot.as_str(), b.clone())),
+                    None => rt.block_on(client.push_json(d.robot.as_str(), &json)),
+                };
+                match sent {
+                    Ok(receipt) => {
+                        bytes += receipt.bytes;
+                        progress.set_message(format!(
+                            "v{} {:?}",
+                            receipt.version, receipt.alignment.state
+                        ));
+                        return Ok(());
+                    }
+                    Err(e) if e.is_retryable() && give_up.is_none_or(|g| started.elapsed() < g) => {
+                        progress.suspend(|| {
+                            eprintln!("delta {}: {e}; again in {:.1} s", d.seq, wait.as_secs_f64())
+                        });
+                        std::thread::sleep(wait);
+                        wait = (wait * 2).min(Duration::from_secs(10));
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
+        },
+        |i| progress.set_position(i as u64 + 1),
+    )
+    .with_context(|| format!("streaming {} to {}", a.frames.display(), client.base()))?;
+    progress.finish_and_clear();
+    println!(
+        "{}: {} frames, {} deltas, {} bytes sent; {:.2} ms per frame building",
+        a.stream.robot,
+        stats.frames,
+        stats.deltas,
+        bytes,
+        stats.building.as_secs_f64() * 1e3 / stats.frames.max(1) as f64
+    );
+    Ok(())
+}
