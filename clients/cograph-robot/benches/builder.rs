@@ -1,5 +1,6 @@
 //! Time per frame of the graph builder (the paper's TPF) on rendered 640×480
-//! frames: back-projection, association and the node and edge read-out.
+//! frames: back-projection, association and the node and edge read-out,
+//! sampling every second pixel (the default) and every pixel.
 //!
 //! `cargo bench -p cograph-robot --bench builder`
 
@@ -27,23 +28,30 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("builder");
     g.sample_size(10)
         .throughput(Throughput::Elements(frames.len() as u64));
-    g.bench_function(format!("{} frames of 640x480", frames.len()), |b| {
-        b.iter(|| {
-            let mut builder = GraphBuilder::new(
-                BuilderConfig::default(),
-                set.camera,
-                table.dim,
-                labels.clone(),
-                set.grid.clone(),
-            );
-            for f in &frames {
-                builder.add_frame(black_box(f)).expect("frame builds");
-            }
-            builder.consolidate();
-            let nodes = builder.nodes();
-            black_box(builder.edges(&nodes))
-        })
-    });
+    for stride in [2usize, 1] {
+        let config = BuilderConfig {
+            pixel_stride: stride,
+            ..BuilderConfig::default()
+        };
+        let name = format!("{} frames of 640x480, pixel stride {stride}", frames.len());
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let mut builder = GraphBuilder::new(
+                    config.clone(),
+                    set.camera,
+                    table.dim,
+                    labels.clone(),
+                    set.grid.clone(),
+                );
+                for f in &frames {
+                    builder.add_frame(black_box(f)).expect("frame builds");
+                }
+                builder.consolidate();
+                let nodes = builder.nodes();
+                black_box(builder.edges(&nodes))
+            })
+        });
+    }
     g.finish();
 }
 
