@@ -136,6 +136,7 @@ async fn main() {
             let row = (i * 37) % w.table.rows.len();
             let q = QueryRequest {
                 embedding: w.table.embedding(row).to_vec(),
+                text: None,
                 k: 5,
                 robot: None,
                 near: None,

@@ -29,6 +29,11 @@ pub struct ServiceConfig {
     pub matching_codec: String,
     /// Merge thresholds.
     pub merge: MergeConfig,
+    /// Folder of the text model (all-MiniLM-L6-v2: config.json,
+    /// tokenizer.json, model.safetensors) for text queries; `cogctl model
+    /// fetch` makes one. Without it the service runs and text queries
+    /// answer 422.
+    pub text_model: Option<std::path::PathBuf>,
 }
 
 impl Default for ServiceConfig {
@@ -39,6 +44,7 @@ impl Default for ServiceConfig {
             max_k: 1000,
             matching_codec: cograph_core::shipped::DEFAULT_CODEC.into(),
             merge: MergeConfig::default(),
+            text_model: None,
         }
     }
 }

@@ -241,6 +241,7 @@ impl map_service_server::MapService for GrpcMapService {
             .service
             .query(QueryRequest {
                 embedding: q.embedding,
+                text: q.text,
                 k: q.k.map_or(5, |k| k as usize),
                 robot: q.robot,
                 near,

@@ -18,6 +18,7 @@ pub mod grpc;
 pub mod rest;
 pub mod service;
 pub mod store;
+pub mod text;
 
 use std::future::Future;
 use std::path::Path;

@@ -25,6 +25,10 @@ struct Args {
     /// TOML file with limits and merge thresholds (see `ServiceConfig`).
     #[arg(long, env = "COGRAPH_CONFIG")]
     config: Option<PathBuf>,
+    /// Text model folder for text queries (`cogctl model fetch` makes one);
+    /// default: `data/model/all-minilm-l6-v2` of this source tree when it is there.
+    #[arg(long, env = "COGRAPH_TEXT_MODEL")]
+    text_model: Option<PathBuf>,
 }
 
 async fn shutdown_signal() {
@@ -55,10 +59,23 @@ async fn main() -> anyhow::Result<()> {
         .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
         .init();
     let args = Args::parse();
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(p) => ServiceConfig::from_file(p)?,
         None => ServiceConfig::default(),
     };
+    if args.text_model.is_some() {
+        config.text_model = args.text_model.clone();
+    }
+    if config.text_model.is_none() {
+        let fetched = cograph_server::text::default_model_dir();
+        if fetched.join("model.safetensors").is_file() {
+            config.text_model = Some(fetched);
+        } else {
+            tracing::info!(
+                "no text model: text queries answer 422 until `cogctl model fetch` is run"
+            );
+        }
+    }
     let service = cograph_server::open(&args.db, config)
         .await
         .with_context(|| format!("opening {}", args.db.display()))?;

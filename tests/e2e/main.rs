@@ -4,4 +4,5 @@
 mod alignment_history;
 mod merge;
 mod rejections;
+mod text_queries;
 mod versions_and_grpc;

@@ -78,6 +78,7 @@ async fn two_robots_align_fuse_answer_queries_and_survive_a_restart() {
         for o in &s.objects {
             let q = QueryRequest {
                 embedding: t.embedding(names[o.class].unwrap()).to_vec(),
+                text: None,
                 k: 3,
                 robot: None,
                 near: None,

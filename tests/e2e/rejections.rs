@@ -199,6 +199,7 @@ async fn each_bad_delta_is_refused_whole_and_changes_nothing() {
     let e = c
         .query(&cograph_core::wire::api::QueryRequest {
             embedding: vec![1.0; 3],
+            text: None,
             k: 5,
             robot: None,
             near: None,

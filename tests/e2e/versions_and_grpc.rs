@@ -94,6 +94,7 @@ async fn grpc_uploads_lists_queries_and_streams_changes() {
     let reply = g
         .query(cograph_proto::v1::QueryRequest {
             embedding: t.embedding(names[o.class].unwrap()).to_vec(),
+            text: None,
             k: Some(1),
             robot: None,
             near: None,

@@ -38,6 +38,9 @@ enum Command {
     Map(service::ListArgs),
     /// Rank the global map's nodes against a class name or an embedding.
     Query(service::QueryArgs),
+    /// The text model for text queries (`model fetch`).
+    #[command(subcommand)]
+    Model(service::ModelCommand),
     /// Show every alignment decision about a robot (anchor, recognized,
     /// joined through a pending group, re-estimated).
     Alignments(service::AlignmentsArgs),
@@ -65,6 +68,7 @@ fn main() -> anyhow::Result<()> {
         Command::Map(a) => service::map(a),
         Command::Query(a) => service::query(a),
         Command::Alignments(a) => service::alignments(a),
+        Command::Model(c) => service::model(c),
         Command::Sim(c) => sim::run(c),
         Command::Frames(c) => robot::frames(c),
         Command::Build(c) => robot::build(c),

@@ -182,8 +182,13 @@ pub struct Near {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct QueryRequest {
-    /// The query feature, D floats.
+    /// The query feature, D floats; empty when `text` is given.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub embedding: Vec<f32>,
+    /// The query as words ("fire extinguisher"), embedded by the service's
+    /// text model; instead of `embedding`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub text: Option<String>,
     /// Results wanted (default 5).
     #[serde(default = "default_k")]
     pub k: usize,

@@ -21,6 +21,8 @@ use cograph_core::wire::api::{
 };
 use tokio::sync::{RwLock, broadcast};
 
+use crate::text::TextEncoder;
+
 pub use codecs::CodecRegistry;
 pub use ingest::DeltaBody;
 
@@ -70,6 +72,8 @@ struct Inner {
     // Set when the server shuts down, so that change streams end and a
     // graceful shutdown does not wait on them forever.
     closing: tokio::sync::watch::Sender<bool>,
+    // The text model, when configured: text queries embed through it.
+    text: Option<Arc<TextEncoder>>,
 }
 
 /// The map service; cheap to clone (one shared state).
@@ -93,6 +97,9 @@ pub enum StartError {
     /// A stored delta does not replay (the database does not match this build).
     #[error("rebuilding the map from the database: {0}")]
     Replay(String),
+    /// The configured text model does not load.
+    #[error("text_model: {0}")]
+    TextModel(#[from] crate::text::TextError),
 }
 
 impl MapService {
@@ -105,6 +112,14 @@ impl MapService {
                 codecs.ids().join(", "),
             ));
         }
+        let text = match &config.text_model {
+            Some(dir) => {
+                let encoder = TextEncoder::load(dir)?;
+                tracing::info!(model = %dir.display(), "text queries enabled");
+                Some(Arc::new(encoder))
+            }
+            None => None,
+        };
         let state = rebuild(&config, &codecs, &store).await?;
         let (changes, _) = broadcast::channel(1024);
         Ok(Self {
@@ -116,6 +131,7 @@ impl MapService {
                 state: RwLock::new(state),
                 changes,
                 closing: tokio::sync::watch::Sender::new(false),
+                text,
             }),
         })
     }
@@ -189,6 +205,47 @@ impl MapService {
         Ok(views::robot_graph(&name, version, g))
     }
 
+    // A text query's embedding, from the text model (off the async threads:
+    // a forward pass takes milliseconds of CPU).
+    async fn embed_text(
+        &self,
+        text: String,
+        with_embedding: bool,
+    ) -> Result<Vec<f32>, ServiceError> {
+        if with_embedding {
+            return Err(ServiceError::invalid(
+                "text_and_embedding",
+                "text",
+                "give text or embedding, not both",
+            ));
+        }
+        let text = text.trim().to_owned();
+        if text.is_empty() || text.len() > 2048 {
+            return Err(ServiceError::invalid(
+                "bad_text",
+                "text",
+                "1 to 2048 bytes of text",
+            ));
+        }
+        let Some(encoder) = self.inner.text.clone() else {
+            return Err(ServiceError::invalid(
+                "no_text_model",
+                "text",
+                "this service has no text model: run `cogctl model fetch` and start the \
+                 server with `--text-model data/model/all-minilm-l6-v2` (or text_model in its config)",
+            ));
+        };
+        tokio::task::spawn_blocking(move || encoder.embed(&text))
+            .await
+            .map_err(|e| ServiceError::Internal(format!("text encoder task: {e}")))?
+            .map_err(|e| ServiceError::Internal(e.to_string()))
+    }
+
+    /// Whether text queries are available.
+    pub fn has_text_model(&self) -> bool {
+        self.inner.text.is_some()
+    }
+
     /// `GET /v1/robots/{robot}/alignments`.
     pub async fn alignment_history(&self, robot: &str) -> Result<AlignmentHistory, ServiceError> {
         let name = RobotName::new(robot)?;
@@ -209,7 +266,10 @@ impl MapService {
     }
 
     /// `POST /v1/query`.
-    pub async fn query(&self, q: QueryRequest) -> Result<QueryResponse, ServiceError> {
+    pub async fn query(&self, mut q: QueryRequest) -> Result<QueryResponse, ServiceError> {
+        if let Some(text) = q.text.take() {
+            q.embedding = self.embed_text(text, !q.embedding.is_empty()).await?;
+        }
         let dim = self.feature_dim();
         if q.embedding.len() != dim {
             return Err(ServiceError::invalid(

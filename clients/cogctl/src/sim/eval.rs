@@ -207,6 +207,7 @@ impl Scene<'_> {
             let answer = client
                 .query(&QueryRequest {
                     embedding: self.table.embedding(q.row).to_vec(),
+                    text: None,
                     k: 5,
                     robot: None,
                     near: None,
