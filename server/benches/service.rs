@@ -140,6 +140,7 @@ async fn main() {
                 k: 5,
                 robot: None,
                 near: None,
+                at: None,
             };
             let t = Instant::now();
             service.query(q).await.unwrap();

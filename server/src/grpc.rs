@@ -209,7 +209,11 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GetGlobalMapRequest>,
     ) -> Result<Response<pb::GlobalMap>, Status> {
-        let m = self.service.map(request.into_inner().features).await;
+        let r = request.into_inner();
+        let m = match &r.at {
+            Some(at) => self.service.map_at(at, r.features).await?,
+            None => self.service.map(r.features).await,
+        };
         Ok(Response::new(pb::GlobalMap {
             edges: pairs(&m.edges),
             nodes: m.nodes.into_iter().map(global_node).collect(),
@@ -242,6 +246,7 @@ impl map_service_server::MapService for GrpcMapService {
             .query(QueryRequest {
                 embedding: q.embedding,
                 text: q.text,
+                at: q.at,
                 k: q.k.map_or(5, |k| k as usize),
                 robot: q.robot,
                 near,

@@ -140,6 +140,8 @@ async fn alignment_history(
 struct MapParams {
     #[serde(default)]
     features: bool,
+    // RFC 3339: the map as it was then.
+    at: Option<String>,
 }
 
 async fn map(
@@ -147,7 +149,11 @@ async fn map(
     params: Result<Query<MapParams>, QueryRejection>,
 ) -> Result<Response, ServiceError> {
     let Query(p) = params.map_err(bad_query)?;
-    Ok(Json(s.map(p.features).await).into_response())
+    let map = match &p.at {
+        Some(at) => s.map_at(at, p.features).await?,
+        None => s.map(p.features).await,
+    };
+    Ok(Json(map).into_response())
 }
 
 async fn query(

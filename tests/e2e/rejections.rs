@@ -203,6 +203,7 @@ async fn each_bad_delta_is_refused_whole_and_changes_nothing() {
             k: 5,
             robot: None,
             near: None,
+            at: None,
         })
         .await
         .unwrap_err();

@@ -15,6 +15,7 @@ fn text_query(text: &str, k: usize) -> QueryRequest {
         k,
         robot: None,
         near: None,
+        at: None,
     }
 }
 

@@ -98,6 +98,7 @@ async fn grpc_uploads_lists_queries_and_streams_changes() {
             k: Some(1),
             robot: None,
             near: None,
+            at: None,
         })
         .await
         .unwrap();
@@ -120,4 +121,68 @@ async fn grpc_uploads_lists_queries_and_streams_changes() {
 
 fn tonic_code_failed_precondition() -> tonic::Code {
     tonic::Code::FailedPrecondition
+}
+
+/// Time travel: the map and a query as they were between two robots' first
+/// deltas, over REST and gRPC; a bad time is a 422 that names `at`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_map_and_queries_answer_as_they_were_at_a_past_time() {
+    let t = table();
+    let s = scene(&t, 12);
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(&dir.path().join("tt.db"), ServiceConfig::default()).await;
+    let c = &server.client;
+    let (a, b) = (&s.robots[0], &s.robots[1]);
+    let before = humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string();
+    tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    c.push_json(a.robot.as_str(), &JsonDelta::from_delta(&a.delta))
+        .await
+        .unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    let between = humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string();
+    tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    c.push_protobuf(b.robot.as_str(), coded_protobuf(&b.delta))
+        .await
+        .unwrap();
+
+    let then = c.map_at(&between, false).await.unwrap();
+    assert_eq!(then.nodes.len(), a.seen.len());
+    assert!(
+        then.nodes
+            .iter()
+            .all(|n| n.members.iter().all(|m| m.robot == "robot_a"))
+    );
+    let now = humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string();
+    assert_eq!(
+        c.map_at(&now, false).await.unwrap(),
+        c.map(false).await.unwrap()
+    );
+    assert!(c.map_at(&before, false).await.unwrap().nodes.is_empty());
+    let err = c.map_at("yesterday", false).await.unwrap_err();
+    assert_eq!(err.status(), Some(422));
+    assert_eq!(err.body().unwrap().error.field.as_deref(), Some("at"));
+
+    // A query then sees only robot_a's nodes.
+    let names = t.name_rows();
+    let o = &s.objects[s.shared_objects()[0]];
+    let q = cograph_core::wire::api::QueryRequest {
+        embedding: t.embedding(names[o.class].unwrap()).to_vec(),
+        text: None,
+        k: 50,
+        robot: None,
+        near: None,
+        at: Some(between.clone()),
+    };
+    let past = c.query(&q).await.unwrap();
+    assert_eq!(past.results.len(), a.seen.len());
+    assert!(
+        past.results
+            .iter()
+            .all(|r| r.members.iter().all(|m| m.robot == "robot_a"))
+    );
+
+    let mut g = server.grpc().await;
+    let m = g.map_at(&between).await.unwrap();
+    assert_eq!(m.nodes.len(), a.seen.len());
+    server.stop().await;
 }

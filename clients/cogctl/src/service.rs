@@ -300,6 +300,7 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
         k: args.k,
         robot: args.robot,
         near: args.near,
+        at: None,
     };
     let rt = runtime()?;
     let mut answer = rt.block_on(client.query(&q));

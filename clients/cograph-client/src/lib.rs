@@ -190,6 +190,15 @@ impl Client {
         Self::answer(self.http.get(url).send().await?).await
     }
 
+    /// The global map as it was at `at` (RFC 3339).
+    pub async fn map_at(&self, at: &str, features: bool) -> Result<MapView, ClientError> {
+        let req = self
+            .http
+            .get(self.url("/v1/map"))
+            .query(&[("features", features.to_string().as_str()), ("at", at)]);
+        Self::answer(req.send().await?).await
+    }
+
     /// The global map, with features when asked.
     pub async fn map(&self, features: bool) -> Result<MapView, ClientError> {
         let req = self
@@ -251,7 +260,7 @@ impl GrpcClient {
     pub async fn map(&mut self, features: bool) -> Result<pb::GlobalMap, ClientError> {
         Ok(self
             .inner
-            .get_global_map(pb::GetGlobalMapRequest { features })
+            .get_global_map(pb::GetGlobalMapRequest { features, at: None })
             .await?
             .into_inner())
     }
@@ -267,6 +276,18 @@ impl GrpcClient {
             .get_robot_graph(pb::GetRobotGraphRequest {
                 robot: robot.into(),
                 version,
+            })
+            .await?
+            .into_inner())
+    }
+
+    /// The global map as it was at `at` (RFC 3339).
+    pub async fn map_at(&mut self, at: &str) -> Result<pb::GlobalMap, ClientError> {
+        Ok(self
+            .inner
+            .get_global_map(pb::GetGlobalMapRequest {
+                features: false,
+                at: Some(at.into()),
             })
             .await?
             .into_inner())

@@ -198,6 +198,10 @@ pub struct QueryRequest {
     /// Only nodes within this ball.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub near: Option<Near>,
+    /// Answer as the map was at this time (RFC 3339), from the stored
+    /// versions and alignment history.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at: Option<String>,
 }
 
 fn default_k() -> usize {

@@ -320,19 +320,52 @@ impl MapService {
             }
             None => None,
         };
-        let s = self.inner.state.read().await;
-        if let Some(r) = &robot
-            && s.team.robot(r).is_none()
-        {
-            return Err(ServiceError::NotFound(format!("robot {r}")));
-        }
-        let hits = s.team.map().query(&MapQuery {
+        let mq = MapQuery {
             embedding: q.embedding,
             k: q.k,
             robot,
             near,
-        });
-        Ok(views::query_response(s.team.map(), &hits))
+        };
+        let rank = |team: &TeamMap| {
+            if let Some(r) = &mq.robot
+                && team.robot(r).is_none()
+            {
+                return Err(ServiceError::NotFound(format!("robot {r}")));
+            }
+            Ok(views::query_response(team.map(), &team.map().query(&mq)))
+        };
+        match q.at.as_deref() {
+            Some(at) => rank(&self.team_at(at).await?),
+            None => rank(&self.inner.state.read().await.team),
+        }
+    }
+
+    /// `GET /v1/map?at=RFC3339`: the global map as it was then.
+    pub async fn map_at(&self, at: &str, features: bool) -> Result<MapView, ServiceError> {
+        Ok(views::map_view(self.team_at(at).await?.map(), features))
+    }
+
+    // The team map as it was at `at` (RFC 3339): the deltas accepted by then,
+    // replayed with the alignment decisions taken when they arrived.
+    async fn team_at(&self, at: &str) -> Result<TeamMap, ServiceError> {
+        let t = humantime::parse_rfc3339_weak(at.trim()).map_err(|e| {
+            ServiceError::invalid(
+                "bad_time",
+                "at",
+                format!("{at:?} is not an RFC 3339 time: {e}"),
+            )
+        })?;
+        let deltas: Vec<_> = self
+            .inner
+            .store
+            .load()
+            .await?
+            .into_iter()
+            .filter(|d| d.received_at <= t)
+            .collect();
+        replay(&self.inner.config, &self.inner.codecs, deltas)
+            .map(|s| s.team)
+            .map_err(|e| ServiceError::Internal(e.to_string()))
     }
 
     /// `GET /v1/info`.
@@ -381,12 +414,22 @@ async fn rebuild(
     codecs: &CodecRegistry,
     store: &Store,
 ) -> Result<State, StartError> {
+    replay(config, codecs, store.load().await?)
+}
+
+// The state that `deltas`, replayed in order with their stored decisions,
+// add up to.
+fn replay(
+    config: &ServiceConfig,
+    codecs: &CodecRegistry,
+    deltas: Vec<crate::store::StoredDelta>,
+) -> Result<State, StartError> {
     let matching = codecs.get(&config.matching_codec).cloned().ok_or_else(|| {
         StartError::UnknownMatchingCodec(config.matching_codec.clone(), String::new())
     })?;
     let mut team = TeamMap::with_matching_codec(config.merge.clone(), matching);
     let mut meta: BTreeMap<RobotName, RobotMeta> = BTreeMap::new();
-    for d in store.load().await? {
+    for d in deltas {
         team.apply(&d.delta, AlignMode::Replay(d.decisions))
             .map_err(|e| {
                 StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq))

@@ -75,6 +75,8 @@ pub struct StoredDelta {
     pub codec: Option<String>,
     /// Decisions taken while it was applied.
     pub decisions: Vec<AlignmentDecision>,
+    /// When it was accepted.
+    pub received_at: std::time::SystemTime,
 }
 
 /// A robot's graph at one version, as stored.
@@ -252,7 +254,7 @@ impl Store {
     /// Every stored delta in the order it was accepted, rebuilt from the
     /// version rows, with the decisions taken while each was applied.
     pub async fn load(&self) -> Result<Vec<StoredDelta>, StoreError> {
-        let deltas = sqlx::query("SELECT ingest_order, robot, seq, codec, heading, bytes FROM deltas ORDER BY ingest_order")
+        let deltas = sqlx::query("SELECT ingest_order, robot, seq, codec, heading, bytes, received_at FROM deltas ORDER BY ingest_order")
             .fetch_all(&self.pool)
             .await?;
         // (robot, version) → index into `out`.
@@ -273,6 +275,11 @@ impl Store {
                 bytes: row.try_get::<i64, _>("bytes")? as u64,
                 codec: row.try_get("codec")?,
                 decisions: Vec::new(),
+                received_at: {
+                    let t: String = row.try_get("received_at")?;
+                    humantime::parse_rfc3339_weak(&t)
+                        .map_err(|_| StoreError::Corrupt(format!("received_at {t:?}")))?
+                },
             });
         }
         let nodes = sqlx::query("SELECT robot, node, from_version, to_version, x, y, z, sx, sy, sz, label, code, feature FROM node_versions ORDER BY robot, from_version, node")

@@ -211,6 +211,7 @@ impl Scene<'_> {
                     k: 5,
                     robot: None,
                     near: None,
+                    at: None,
                 })
                 .await?;
             let centres = answer.results.iter().map(|r| r.position).collect();
