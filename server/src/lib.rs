@@ -8,6 +8,8 @@
 //! - [`rest`]: the axum routes; [`grpc`]: the tonic `cograph.v1.MapService`.
 //! - [`error`]: [`ServiceError`], mapped to HTTP by `rest` and to gRPC by `grpc`.
 //! - [`config`]: [`ServiceConfig`], limits and merge thresholds.
+//! - [`metrics`]: [`metrics::ServiceMetrics`], what `/metrics` reports.
+//! - [`text`]: the text encoder for text queries, and fetching its model.
 //!
 //! [`run`] serves both APIs on listeners the caller binds (tests bind port
 //! 0) until a shutdown future resolves, then closes the database.
@@ -15,6 +17,7 @@
 pub mod config;
 pub mod error;
 pub mod grpc;
+pub mod metrics;
 pub mod rest;
 pub mod service;
 pub mod store;

@@ -29,6 +29,9 @@ struct Args {
     /// default: `data/model/all-minilm-l6-v2` of this source tree when it is there.
     #[arg(long, env = "COGRAPH_TEXT_MODEL")]
     text_model: Option<PathBuf>,
+    /// Log lines as JSON objects (for log collectors) instead of text.
+    #[arg(long, env = "COGRAPH_LOG_JSON")]
+    log_json: bool,
 }
 
 async fn shutdown_signal() {
@@ -55,10 +58,16 @@ async fn shutdown_signal() {
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .init();
     let args = Args::parse();
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+    if args.log_json {
+        tracing_subscriber::fmt()
+            .json()
+            .with_env_filter(filter)
+            .init();
+    } else {
+        tracing_subscriber::fmt().with_env_filter(filter).init();
+    }
     let mut config = match &args.config {
         Some(p) => ServiceConfig::from_file(p)?,
         None => ServiceConfig::default(),

@@ -41,6 +41,7 @@ impl IntoResponse for ServiceError {
 pub fn router(service: MapService) -> Router {
     Router::new()
         .route("/healthz", get(healthz))
+        .route("/metrics", get(metrics))
         .route("/v1/info", get(info))
         .route("/v1/robots", get(robots))
         .route("/v1/robots/{robot}/deltas", post(upload))
@@ -50,6 +51,17 @@ pub fn router(service: MapService) -> Router {
         .route("/v1/query", post(query))
         .fallback(not_found)
         .with_state(service)
+}
+
+async fn metrics(State(s): State<MapService>) -> Response {
+    (
+        [(
+            axum::http::header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        s.metrics().await,
+    )
+        .into_response()
 }
 
 async fn healthz() -> &'static str {

@@ -210,3 +210,78 @@ async fn each_bad_delta_is_refused_whole_and_changes_nothing() {
     assert_eq!(e.status(), Some(422));
     server.stop().await;
 }
+
+/// `/metrics` counts what happened: accepted deltas and bytes per robot,
+/// refusals by reason, alignment decisions by kind, queries, latencies, and
+/// the map's size.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_count_deltas_refusals_alignments_and_queries() {
+    let t = table();
+    let s = scene(&t, 13);
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(&dir.path().join("m.db"), ServiceConfig::default()).await;
+    let c = &server.client;
+    for r in &s.robots {
+        c.push_json(r.robot.as_str(), &JsonDelta::from_delta(&r.delta))
+            .await
+            .unwrap();
+    }
+    // A gap in seq: refused.
+    let mut gap = s.robots[0].delta.clone();
+    gap.seq = 5;
+    let err = c
+        .push_json("robot_a", &JsonDelta::from_delta(&gap))
+        .await
+        .unwrap_err();
+    let reason = err.body().unwrap().error.code.clone();
+    c.query(&cograph_core::wire::api::QueryRequest {
+        embedding: t.embedding(0).to_vec(),
+        text: None,
+        k: 3,
+        robot: None,
+        near: None,
+        at: None,
+    })
+    .await
+    .unwrap();
+    let text = c.metrics().await.unwrap();
+    let has = |line: &str| text.lines().any(|l| l == line);
+    assert!(
+        has("cograph_deltas_accepted_total{robot=\"robot_a\"} 1"),
+        "{text}"
+    );
+    assert!(
+        has("cograph_deltas_accepted_total{robot=\"robot_b\"} 1"),
+        "{text}"
+    );
+    assert!(
+        has(&format!(
+            "cograph_deltas_rejected_total{{reason=\"{reason}\"}} 1"
+        )),
+        "{text}"
+    );
+    assert!(
+        has("cograph_alignment_decisions_total{kind=\"anchor\"} 1"),
+        "{text}"
+    );
+    assert!(
+        has("cograph_alignment_decisions_total{kind=\"recognized\"} 1"),
+        "{text}"
+    );
+    assert!(
+        has("cograph_queries_total{kind=\"embedding\",outcome=\"ok\"} 1"),
+        "{text}"
+    );
+    assert!(has("cograph_ingest_seconds_count 2"), "{text}");
+    assert!(has("cograph_robots{state=\"aligned\"} 2"), "{text}");
+    let nodes = c.map(false).await.unwrap().nodes.len();
+    assert!(has(&format!("cograph_global_nodes {nodes}")), "{text}");
+    let bytes_a = text
+        .lines()
+        .find(|l| l.starts_with("cograph_bytes_received_total{robot=\"robot_a\"}"))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse::<u64>().ok())
+        .unwrap();
+    assert!(bytes_a > 1000);
+    server.stop().await;
+}

@@ -218,6 +218,18 @@ impl Client {
         Self::answer(self.http.get(self.url("/v1/info")).send().await?).await
     }
 
+    /// The Prometheus metrics text of `/metrics`.
+    pub async fn metrics(&self) -> Result<String, ClientError> {
+        let r = self.http.get(self.url("/metrics")).send().await?;
+        let status = r.status().as_u16();
+        let text = r.text().await?;
+        if status == 200 {
+            Ok(text)
+        } else {
+            Err(ClientError::Unexpected { status, text })
+        }
+    }
+
     /// Whether the service answers its health check.
     pub async fn healthy(&self) -> bool {
         matches!(self.http.get(self.url("/healthz")).send().await, Ok(r) if r.status().is_success())

@@ -39,6 +39,21 @@ impl MapService {
         robot: Option<&str>,
         body: DeltaBody<'_>,
     ) -> Result<UploadReceipt, ServiceError> {
+        let started = std::time::Instant::now();
+        let result = self.take_in(robot, body).await;
+        let metrics = &self.inner.metrics;
+        match &result {
+            Ok(r) => metrics.accepted(&r.robot, r.bytes, started.elapsed()),
+            Err(e) => metrics.rejected(e.code()),
+        }
+        result
+    }
+
+    async fn take_in(
+        &self,
+        robot: Option<&str>,
+        body: DeltaBody<'_>,
+    ) -> Result<UploadReceipt, ServiceError> {
         let inner = &self.inner;
         let limit = inner.config.body_limit;
         let bytes = body.len();
@@ -92,6 +107,7 @@ impl MapService {
         state.team.check(&dense)?;
         let (closed, opened) = edge_changes(&state, &dense);
         let outcome = state.team.apply(&dense, AlignMode::Search)?;
+        inner.metrics.decided(&outcome.decisions);
         let receipt = {
             UploadReceipt {
                 robot: dense.robot.to_string(),

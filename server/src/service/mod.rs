@@ -21,6 +21,7 @@ use cograph_core::wire::api::{
 };
 use tokio::sync::{RwLock, broadcast};
 
+use crate::metrics::ServiceMetrics;
 use crate::text::TextEncoder;
 
 pub use codecs::CodecRegistry;
@@ -74,6 +75,7 @@ struct Inner {
     closing: tokio::sync::watch::Sender<bool>,
     // The text model, when configured: text queries embed through it.
     text: Option<Arc<TextEncoder>>,
+    metrics: ServiceMetrics,
 }
 
 /// The map service; cheap to clone (one shared state).
@@ -132,6 +134,7 @@ impl MapService {
                 changes,
                 closing: tokio::sync::watch::Sender::new(false),
                 text,
+                metrics: ServiceMetrics::default(),
             }),
         })
     }
@@ -266,7 +269,35 @@ impl MapService {
     }
 
     /// `POST /v1/query`.
-    pub async fn query(&self, mut q: QueryRequest) -> Result<QueryResponse, ServiceError> {
+    pub async fn query(&self, q: QueryRequest) -> Result<QueryResponse, ServiceError> {
+        let started = std::time::Instant::now();
+        let kind = if q.text.is_some() {
+            "text"
+        } else {
+            "embedding"
+        };
+        let result = self.answer(q).await;
+        let outcome = result.as_ref().map_or_else(|e| e.code(), |_| "ok");
+        self.inner.metrics.queried(kind, outcome, started.elapsed());
+        result
+    }
+
+    /// `GET /metrics`: the Prometheus text exposition.
+    pub async fn metrics(&self) -> String {
+        let (nodes, aligned, pending) = {
+            let s = self.inner.state.read().await;
+            let aligned = s
+                .team
+                .robots()
+                .values()
+                .filter(|r| r.alignment().is_some())
+                .count();
+            (s.team.map().len(), aligned, s.team.robots().len() - aligned)
+        };
+        self.inner.metrics.render(nodes, (aligned, pending))
+    }
+
+    async fn answer(&self, mut q: QueryRequest) -> Result<QueryResponse, ServiceError> {
         if let Some(text) = q.text.take() {
             q.embedding = self.embed_text(text, !q.embedding.is_empty()).await?;
         }
