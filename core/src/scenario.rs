@@ -11,6 +11,7 @@ use crate::graph::{Edge, Feature, GraphDelta, Node, NodeId, RobotName};
 use crate::merge::Transform;
 use crate::simulation::robots::gaussian;
 use crate::table::{Domain, EmbeddingTable, RowKind};
+use crate::vector::distance;
 
 /// What to generate.
 #[derive(Clone, Debug, PartialEq)]
@@ -225,8 +226,4 @@ fn descriptions_by_class(table: &EmbeddingTable) -> Vec<Vec<usize>> {
         }
     }
     out
-}
-
-fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }

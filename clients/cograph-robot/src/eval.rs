@@ -7,6 +7,7 @@ use cograph_core::graph::{Edge, Node, NodeId};
 use serde::{Deserialize, Serialize};
 
 use crate::render::{RenderTruth, Wall};
+use cograph_core::vector::distance;
 
 /// An object counts when it showed in at least this many frames.
 pub const MIN_FRAMES: usize = 5;
@@ -46,10 +47,6 @@ impl BuildScore {
         v.sort_by(f32::total_cmp);
         v.get(v.len() / 2).copied()
     }
-}
-
-fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
-    (0..3).map(|j| (a[j] - b[j]).powi(2)).sum::<f32>().sqrt()
 }
 
 // Whether the segment a–b (world xy) passes through the wall's rectangle.

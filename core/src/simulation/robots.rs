@@ -180,7 +180,7 @@ pub(super) fn explore(
                 }
                 for (x, &(a, pa)) in seen.iter().enumerate() {
                     for &(b, pb) in &seen[x + 1..] {
-                        let d = (0..3).map(|j| (pa[j] - pb[j]).powi(2)).sum::<f32>().sqrt();
+                        let d = crate::vector::distance(pa, pb);
                         if d < config.edge_distance
                             && let Ok(e) = Edge::new(a, b)
                         {

@@ -11,6 +11,7 @@ use super::robots::held_out_rows;
 use crate::graph::{NodeId, RobotName};
 use crate::merge::Transform;
 use crate::table::{EmbeddingTable, RowKind};
+use crate::vector::distance;
 
 /// A found object or a query hit is within this distance (metres) of the
 /// object's true centre; the paper's 0.5 m.
@@ -219,8 +220,4 @@ impl Simulation {
             retrieval,
         }
     }
-}
-
-fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }

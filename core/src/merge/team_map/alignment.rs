@@ -306,11 +306,7 @@ impl TeamMap {
             }
             let target = sum.map(|x| x / n as f32);
             let here = current.apply(node.position);
-            let e: f32 = (0..3)
-                .map(|j| (here[j] - target[j]).powi(2))
-                .sum::<f32>()
-                .sqrt();
-            if e <= self.config.d_merge {
+            if crate::vector::distance(here, target) <= self.config.d_merge {
                 pairs.push((node.position, target));
             }
         }
