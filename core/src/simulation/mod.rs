@@ -16,6 +16,7 @@ pub mod house;
 pub mod robots;
 pub mod score;
 
+use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 pub use house::{House, Layout, Room, SimObject};
@@ -150,5 +151,3 @@ impl Simulation {
         order
     }
 }
-
-use rand::SeedableRng;
