@@ -63,18 +63,7 @@ fn main() {
                     }
                 }
             }
-            let nodes: Vec<MapNodeTruth> = team
-                .map()
-                .nodes()
-                .map(|n| MapNodeTruth {
-                    position: n.position,
-                    members: n
-                        .members
-                        .iter()
-                        .map(|m| (m.robot.clone(), m.node))
-                        .collect(),
-                })
-                .collect();
+            let nodes = MapNodeTruth::of_map(team.map());
             let alignments: Vec<_> = sim
                 .robots
                 .iter()

@@ -35,6 +35,24 @@ pub const ROWS_TSV: &str = include_str!("../../data/embeddings/rows.tsv");
 /// `embeddings.f32` of the shipped embedding table.
 pub const EMBEDDINGS_F32: &[u8] = include_bytes!("../../data/embeddings/embeddings.f32");
 
+/// The shipped table's feature dimension (from `vocab.json`, without
+/// parsing the table's rows and embeddings).
+pub fn feature_dim() -> usize {
+    #[derive(serde::Deserialize)]
+    struct Model {
+        dim: usize,
+    }
+    #[derive(serde::Deserialize)]
+    struct Vocab {
+        model: Model,
+    }
+    // The file is part of the crate and checked by the tests, so it parses.
+    serde_json::from_str::<Vocab>(VOCAB_JSON)
+        .expect("shipped vocab.json has model.dim")
+        .model
+        .dim
+}
+
 /// The shipped embedding table (parsed on each call: callers keep it).
 pub fn table() -> EmbeddingTable {
     // The files are part of the crate and checked by the tests, so they parse.
@@ -68,5 +86,6 @@ mod tests {
         let t = super::table();
         assert_eq!(t.classes.len(), 355);
         assert_eq!(t.embeddings.len(), t.rows.len() * t.dim);
+        assert_eq!(super::feature_dim(), t.dim);
     }
 }

@@ -3,7 +3,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use cograph_core::graph::{Edge, Node, NodeId};
+use cograph_core::graph::{CoGraph, Edge, Node, NodeId};
 use serde::{Deserialize, Serialize};
 
 use crate::render::{RenderTruth, Wall};
@@ -68,6 +68,12 @@ fn crosses(w: &Wall, a: [f32; 2], b: [f32; 2]) -> bool {
         }
     }
     true
+}
+
+/// Scores a robot's graph (as the deltas built it) against `truth`.
+pub fn score_graph(truth: &RenderTruth, graph: &CoGraph, edge_distance: f32) -> BuildScore {
+    let nodes: Vec<Node> = graph.nodes().values().cloned().collect();
+    score(truth, &nodes, graph.edges(), edge_distance)
 }
 
 /// Scores `nodes` and `edges` (robot map frame) against `truth`;

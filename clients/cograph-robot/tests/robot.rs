@@ -5,7 +5,7 @@
 use cograph_core::graph::{CoGraph, GraphDelta, RobotName};
 use cograph_core::shipped;
 use cograph_robot::builder::{BuilderConfig, StreamOptions, stream_deltas};
-use cograph_robot::eval::score;
+use cograph_robot::eval::score_graph;
 use cograph_robot::frames::FrameSet;
 use cograph_robot::render::{RenderConfig, render};
 
@@ -48,13 +48,7 @@ fn rendered_runs_build_into_graphs_that_find_their_objects() {
         .unwrap();
         assert_eq!(stats.deltas, deltas);
         assert!(deltas > 3, "a delta every 16 frames");
-        let nodes: Vec<_> = graph.nodes().values().cloned().collect();
-        let s = score(
-            &truth,
-            &nodes,
-            graph.edges(),
-            BuilderConfig::default().edge_distance,
-        );
+        let s = score_graph(&truth, &graph, BuilderConfig::default().edge_distance);
         assert!(s.eligible >= 15, "seed {seed}: {s:?}");
         assert!(
             s.found * 100 >= s.eligible * 95,

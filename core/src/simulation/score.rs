@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::Simulation;
 use super::robots::held_out_rows;
 use crate::graph::{NodeId, RobotName};
-use crate::merge::Transform;
+use crate::merge::{GlobalMap, Transform};
 use crate::table::{EmbeddingTable, RowKind};
 use crate::vector::distance;
 
@@ -53,6 +53,22 @@ pub struct MapNodeTruth {
     pub position: [f32; 3],
     /// The robot nodes fused into it.
     pub members: Vec<(RobotName, NodeId)>,
+}
+
+impl MapNodeTruth {
+    /// Every node of an in-process global map.
+    pub fn of_map(map: &GlobalMap) -> Vec<Self> {
+        map.nodes()
+            .map(|n| Self {
+                position: n.position,
+                members: n
+                    .members
+                    .iter()
+                    .map(|m| (m.robot.clone(), m.node))
+                    .collect(),
+            })
+            .collect()
+    }
 }
 
 /// One robot's alignment against the truth.

@@ -228,15 +228,5 @@ fn replaying_joined_and_realigned_decisions_rebuilds_the_same_map() {
 }
 
 fn nodes_of(team: &TeamMap) -> Vec<cograph_core::simulation::MapNodeTruth> {
-    team.map()
-        .nodes()
-        .map(|n| cograph_core::simulation::MapNodeTruth {
-            position: n.position,
-            members: n
-                .members
-                .iter()
-                .map(|m| (m.robot.clone(), m.node))
-                .collect(),
-        })
-        .collect()
+    cograph_core::simulation::MapNodeTruth::of_map(team.map())
 }

@@ -49,6 +49,12 @@ pub enum SendError {
     Encode(String),
 }
 
+// What goes over the wire for one delta.
+enum Body {
+    Protobuf(Vec<u8>),
+    Json(JsonDelta),
+}
+
 /// Runs `cogctl agent`.
 pub fn run(a: AgentArgs) -> anyhow::Result<()> {
     let set = open_frames(&a.frames)?;
@@ -69,21 +75,25 @@ pub fn run(a: AgentArgs) -> anyhow::Result<()> {
         &set,
         &options,
         |mut d: GraphDelta| -> Result<(), SendError> {
+            // Encoded once; a retry sends the same body.
             let body = if a.compress {
                 Compressor::new(&codec, CompressionPolicy::default())
                     .compress(&mut d)
                     .map_err(|e| SendError::Encode(e.to_string()))?;
-                Some(encode_delta(&d, &vocabulary).map_err(|e| SendError::Encode(e.to_string()))?)
+                Body::Protobuf(
+                    encode_delta(&d, &vocabulary).map_err(|e| SendError::Encode(e.to_string()))?,
+                )
             } else {
-                None
+                Body::Json(JsonDelta::from_delta(&d))
             };
-            let json = JsonDelta::from_delta(&d);
             let started = Instant::now();
             let mut wait = Duration::from_millis(100);
             loop {
                 let sent = match &body {
-                    Some(b) => rt.block_on(client.push_protobuf(d.robot.as_str(), b.clone())),
-                    None => rt.block_on(client.push_json(d.robot.as_str(), &json)),
+                    Body::Protobuf(bytes) => {
+                        rt.block_on(client.push_protobuf(d.robot.as_str(), bytes.clone()))
+                    }
+                    Body::Json(json) => rt.block_on(client.push_json(d.robot.as_str(), json)),
                 };
                 match sent {
                     Ok(receipt) => {

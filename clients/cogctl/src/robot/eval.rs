@@ -10,7 +10,7 @@ use clap::Args;
 use cograph_core::graph::GraphDelta;
 use cograph_core::shipped;
 use cograph_robot::builder::{BuilderConfig, stream_deltas};
-use cograph_robot::eval::{BuildScore, score};
+use cograph_robot::eval::{BuildScore, score_graph};
 use cograph_robot::frames::FrameSet;
 use cograph_robot::render::render;
 use serde::Serialize;
@@ -80,13 +80,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let mut graph = cograph_core::graph::CoGraph::new(options.robot.clone());
         let stats = stream_deltas(&set, &options, |d: GraphDelta| graph.apply(&d), |_| {})
             .with_context(|| format!("building seed {seed}"))?;
-        let nodes: Vec<_> = graph.nodes().values().cloned().collect();
-        let s = score(
-            &truth,
-            &nodes,
-            graph.edges(),
-            BuilderConfig::default().edge_distance,
-        );
+        let s = score_graph(&truth, &graph, BuilderConfig::default().edge_distance);
         let f = stats.frames.max(1) as f64;
         runs.push(RunScore {
             seed,

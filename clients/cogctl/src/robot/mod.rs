@@ -190,7 +190,7 @@ impl StreamArgs {
             robot: RobotName::new(self.robot.clone())?,
             heading: self.heading,
             every,
-            dim: shipped::table().dim,
+            dim: shipped::feature_dim(),
             labels: shipped::vocabulary().names().to_vec(),
             builder: BuilderConfig::default(),
         })

@@ -95,10 +95,11 @@ impl FrameSet {
         let poses = poses::parse_poses(&text(&dir.join("poses.txt"))?)?;
         let yaml = dir.join("map.yaml");
         let grid = if yaml.exists() {
-            let y = text(&yaml)?;
-            let meta: occupancy::MapYaml = yaml_serde::from_str(&y)
-                .map_err(|e| FrameError::Invalid(format!("map.yaml: {e}")))?;
-            Some(OccupancyGrid::parse(&y, &read(&dir.join(meta.image))?)?)
+            let meta = occupancy::MapYaml::parse(&text(&yaml)?)?;
+            Some(OccupancyGrid::from_meta(
+                &meta,
+                &read(&dir.join(&meta.image))?,
+            )?)
         } else {
             None
         };

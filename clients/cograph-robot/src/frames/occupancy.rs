@@ -24,6 +24,13 @@ pub struct MapYaml {
     pub free_thresh: f32,
 }
 
+impl MapYaml {
+    /// Parses `map.yaml`.
+    pub fn parse(yaml: &str) -> Result<Self, FrameError> {
+        yaml_serde::from_str(yaml).map_err(|e| FrameError::Invalid(format!("map.yaml: {e}")))
+    }
+}
+
 /// Cells occupied or not, in the robot's map frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OccupancyGrid {
@@ -92,8 +99,11 @@ impl OccupancyGrid {
 
     /// Reads `map.yaml` (the text) and its PGM image (the bytes).
     pub fn parse(yaml: &str, pgm: &[u8]) -> Result<Self, FrameError> {
-        let meta: MapYaml = yaml_serde::from_str(yaml)
-            .map_err(|e| FrameError::Invalid(format!("map.yaml: {e}")))?;
+        Self::from_meta(&MapYaml::parse(yaml)?, pgm)
+    }
+
+    /// The grid of an already read `map.yaml` and its PGM image.
+    pub fn from_meta(meta: &MapYaml, pgm: &[u8]) -> Result<Self, FrameError> {
         if !(meta.resolution.is_finite() && meta.resolution > 0.0) || meta.origin[2] != 0.0 {
             return Err(FrameError::Invalid(
                 "map.yaml: resolution must be positive and the origin's yaw 0".into(),
