@@ -4,17 +4,16 @@
 use std::pin::Pin;
 
 use cograph_core::wire::api::{
-    AlignmentState, AlignmentView, MapNodeView, MemberView, Near, QueryRequest,
+    AlignmentState, AlignmentView, MapChange, MapNodeView, MemberView, Near, QueryRequest,
 };
 use cograph_proto::v1 as pb;
 use cograph_proto::v1::map_service_server::{self, MapServiceServer};
-use futures_util::Stream;
+use futures_util::{Stream, StreamExt};
 use prost::Message;
-use tokio::sync::broadcast::error::RecvError;
 use tonic::{Request, Response, Status};
 
 use crate::error::ServiceError;
-use crate::service::{DeltaBody, MapChangeEvent, MapService};
+use crate::service::{DeltaBody, MapService};
 
 /// The gRPC status of each error.
 pub fn status_of(e: &ServiceError) -> tonic::Code {
@@ -95,10 +94,10 @@ fn pairs<T: Into<u64> + Copy>(edges: &[[T; 2]]) -> Vec<pb::NodePair> {
         .collect()
 }
 
-fn change(e: MapChangeEvent, snapshot: bool) -> pb::MapChange {
+fn change(e: MapChange) -> pb::MapChange {
     pb::MapChange {
         sequence: e.sequence,
-        snapshot,
+        snapshot: e.snapshot,
         upserted: e.upserted.into_iter().map(global_node).collect(),
         removed: e.removed,
         added_edges: pairs(&e.added_edges),
@@ -274,30 +273,7 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         _: Request<pb::WatchMapRequest>,
     ) -> Result<Response<Self::WatchMapStream>, Status> {
-        let service = self.service.clone();
-        let (snapshot, rx) = service.watch().await;
-        // State: the receiver, and a snapshot still to send (first, and after
-        // a reader fell behind and missed changes).
-        let stream = futures_util::stream::unfold(
-            (service, rx, Some(snapshot)),
-            |(service, mut rx, pending)| async move {
-                if let Some(s) = pending {
-                    return Some((Ok(change(s, true)), (service, rx, None)));
-                }
-                let next = tokio::select! {
-                    r = rx.recv() => r,
-                    _ = service.closing() => return None,
-                };
-                match next {
-                    Ok(e) => Some((Ok(change(e, false)), (service, rx, None))),
-                    Err(RecvError::Lagged(_)) => {
-                        let (s, rx) = service.watch().await;
-                        Some((Ok(change(s, true)), (service, rx, None)))
-                    }
-                    Err(RecvError::Closed) => None,
-                }
-            },
-        );
+        let stream = self.service.changes().await.map(|c| Ok(change(c)));
         Ok(Response::new(Box::pin(stream)))
     }
 }

@@ -5,11 +5,13 @@
 //! - [`service`]: [`MapService`], the transport-neutral service: ingest,
 //!   reads, queries, the change feed. It owns the [`cograph_core::merge::TeamMap`].
 //! - [`store`]: [`store::Store`], the SQLite database (sqlx, `migrations/`).
-//! - [`rest`]: the axum routes; [`grpc`]: the tonic `cograph.v1.MapService`.
+//! - [`rest`]: the axum routes and their OpenAPI document; [`grpc`]: the
+//!   tonic `cograph.v1.MapService`.
 //! - [`error`]: [`ServiceError`], mapped to HTTP by `rest` and to gRPC by `grpc`.
 //! - [`config`]: [`ServiceConfig`], limits and merge thresholds.
 //! - [`metrics`]: [`metrics::ServiceMetrics`], what `/metrics` reports.
 //! - [`text`]: the text encoder for text queries, and fetching its model.
+//! - [`web`]: the web map at `/`, its files built into the binary.
 //!
 //! [`run`] serves both APIs on listeners the caller binds (tests bind port
 //! 0) until a shutdown future resolves, then closes the database.
@@ -22,6 +24,7 @@ pub mod rest;
 pub mod service;
 pub mod store;
 pub mod text;
+pub mod web;
 
 use std::future::Future;
 use std::path::Path;

@@ -3,6 +3,8 @@
 
 mod alignment_history;
 mod merge;
+mod openapi;
 mod rejections;
 mod text_queries;
 mod versions_and_grpc;
+mod web_map;

@@ -5,8 +5,7 @@
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::QueryRequest;
 use cograph_server::ServiceConfig;
-use cograph_server::text::{default_model_dir, fetch_model};
-use cograph_tests::{TestServer, scene, table};
+use cograph_tests::{TestServer, scene, table, text_model_config};
 
 fn text_query(text: &str, k: usize) -> QueryRequest {
     QueryRequest {
@@ -21,18 +20,10 @@ fn text_query(text: &str, k: usize) -> QueryRequest {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn class_names_in_words_find_their_objects() {
-    let model = tokio::task::spawn_blocking(|| fetch_model(&default_model_dir()))
-        .await
-        .unwrap()
-        .expect("model fetched");
     let t = table();
     let s = scene(&t, 11);
     let dir = tempfile::tempdir().unwrap();
-    let config = ServiceConfig {
-        text_model: Some(model),
-        ..ServiceConfig::default()
-    };
-    let server = TestServer::start(&dir.path().join("t.db"), config).await;
+    let server = TestServer::start(&dir.path().join("t.db"), text_model_config().await).await;
     let c = &server.client;
     for r in &s.robots {
         c.push_json(r.robot.as_str(), &JsonDelta::from_delta(&r.delta))

@@ -7,6 +7,7 @@ use super::{Edge, Feature, GraphError, Node, NodeId, RobotName};
 /// Names the codec that made a delta's codes: its id and the fingerprint of
 /// its weights, so a code is never decoded by a different codec.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CodecTag {
     /// The codec's id, e.g. `minilm-indoor-k3`.
     pub id: String,

@@ -7,6 +7,7 @@ use crate::graph::RobotName;
 /// Thresholds of merging. The paper publishes none; the defaults come from
 /// the measurements in the README ("Choosing the merge thresholds").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct MergeConfig {
     /// τ_sim: feature cosine at or above which a robot node and a global node

@@ -10,6 +10,7 @@ use crate::merge::{GlobalNodeId, MergeConfig};
 
 /// Whether a robot's frame is tied to the global frame yet.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum AlignmentState {
     /// Its nodes are in the global map.
@@ -20,6 +21,7 @@ pub enum AlignmentState {
 
 /// A robot's alignment as the API reports it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct AlignmentView {
     /// Aligned or pending.
     pub state: AlignmentState,
@@ -43,6 +45,7 @@ pub struct AlignmentView {
 
 /// One alignment decision in a robot's history.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct AlignmentRecord {
     /// The robot's graph version when it was decided.
     pub robot_version: u64,
@@ -69,6 +72,7 @@ pub struct AlignmentRecord {
 /// `GET /v1/robots/{robot}/alignments`: every alignment decision about a
 /// robot, oldest first; the last one is in force.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct AlignmentHistory {
     /// The robot.
     pub robot: String,
@@ -78,6 +82,7 @@ pub struct AlignmentHistory {
 
 /// The answer to an accepted delta.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct UploadReceipt {
     /// The robot.
     pub robot: String,
@@ -95,6 +100,7 @@ pub struct UploadReceipt {
 
 /// One robot in `GET /v1/robots`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotSummary {
     /// Name.
     pub robot: String,
@@ -114,6 +120,7 @@ pub struct RobotSummary {
 
 /// `GET /v1/robots`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotList {
     /// Robots by name.
     pub robots: Vec<RobotSummary>,
@@ -121,6 +128,7 @@ pub struct RobotList {
 
 /// `GET /v1/robots/{robot}/graph`: a robot's graph at a version, own frame.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotGraphView {
     /// Name.
     pub robot: String,
@@ -134,6 +142,7 @@ pub struct RobotGraphView {
 
 /// A robot node inside a global node.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct MemberView {
     /// The robot.
     pub robot: String,
@@ -143,6 +152,7 @@ pub struct MemberView {
 
 /// A node of the global map.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct MapNodeView {
     /// Stable id.
     pub id: GlobalNodeId,
@@ -161,6 +171,7 @@ pub struct MapNodeView {
 
 /// `GET /v1/map`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct MapView {
     /// Nodes by id.
     pub nodes: Vec<MapNodeView>,
@@ -168,8 +179,30 @@ pub struct MapView {
     pub edges: Vec<[GlobalNodeId; 2]>,
 }
 
+/// A change to the global map, as `GET /v1/events` and gRPC `WatchMap` send
+/// it. The first one a watcher gets is a snapshot: the whole map.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MapChange {
+    /// 1, 2, 3, ... since the service started; a snapshot carries the
+    /// sequence of the latest change it includes.
+    pub sequence: u64,
+    /// The whole map (after connecting, or after the watcher fell behind):
+    /// nodes not in it are gone.
+    pub snapshot: bool,
+    /// Nodes created or changed, as they are now.
+    pub upserted: Vec<MapNodeView>,
+    /// Nodes removed.
+    pub removed: Vec<GlobalNodeId>,
+    /// Edges that appeared.
+    pub added_edges: Vec<[GlobalNodeId; 2]>,
+    /// Edges that disappeared.
+    pub removed_edges: Vec<[GlobalNodeId; 2]>,
+}
+
 /// A ball to search in.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Near {
     /// Centre, global frame.
@@ -180,6 +213,7 @@ pub struct Near {
 
 /// `POST /v1/query`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct QueryRequest {
     /// The query feature, D floats; empty when `text` is given.
@@ -210,6 +244,7 @@ fn default_k() -> usize {
 
 /// One ranked result.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct QueryResult {
     /// The global node.
     pub node: GlobalNodeId,
@@ -227,6 +262,7 @@ pub struct QueryResult {
 
 /// The answer to a query.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct QueryResponse {
     /// Best first.
     pub results: Vec<QueryResult>,
@@ -234,6 +270,7 @@ pub struct QueryResponse {
 
 /// A codec the service decodes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CodecInfo {
     /// Id.
     pub id: String,
@@ -247,6 +284,7 @@ pub struct CodecInfo {
 
 /// `GET /v1/info`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ServiceInfo {
     /// The server's version.
     pub version: String,
@@ -264,6 +302,7 @@ pub struct ServiceInfo {
 
 /// Every error body: `{"error": {"code", "field", "message"}}`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorBody {
     /// The error.
     pub error: ErrorDetail,
@@ -271,6 +310,7 @@ pub struct ErrorBody {
 
 /// What went wrong.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorDetail {
     /// A stable machine-readable code, e.g. `bad_seq`.
     pub code: String,

@@ -9,6 +9,7 @@ use crate::graph::{CodecTag, Edge, Feature, GraphDelta, GraphError, Node, NodeId
 
 /// A delta as JSON.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct JsonDelta {
     /// The robot; may be left out when the transport names it (a URL, a flag).
@@ -40,6 +41,7 @@ pub struct JsonDelta {
 /// its own copy), or id and fingerprint (a code is then decoded only by
 /// exactly those weights).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(untagged)]
 pub enum JsonCodec {
     /// `"minilm-indoor-k3"`.
@@ -69,6 +71,7 @@ impl JsonCodec {
 /// A node as JSON: exactly one of `feature` (D floats) and `code` (k floats
 /// from the encoder).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct JsonNode {
     /// Unique within the robot.

@@ -8,7 +8,8 @@
 //! the code (k bytes) or, for raw nodes, D int8 bytes plus a 4-byte scale.
 //! Rounding bounds the error at 0.5 cm for positions and 1 cm for sizes.
 //!
-//! [`api`] holds the JSON model of the service's REST bodies.
+//! [`api`] holds the JSON model of the service's REST bodies; [`spark_dsg`]
+//! writes the global map as a Spark-DSG scene graph.
 
 pub mod api;
 mod decode;
@@ -16,6 +17,7 @@ mod encode;
 mod error;
 mod json;
 mod quantize;
+pub mod spark_dsg;
 
 pub use decode::{DecodeLimits, decode_delta};
 pub use encode::encode_delta;

@@ -10,7 +10,9 @@ use cograph_core::wire::api::UploadReceipt;
 use cograph_core::wire::{DecodeLimits, JsonDelta, decode_delta};
 use sha2::{Digest, Sha256};
 
-use super::{MapChangeEvent, MapService, State, views};
+use cograph_core::wire::api::MapChange;
+
+use super::{MapService, State, views};
 use crate::error::ServiceError;
 use crate::store::DeltaWrite;
 
@@ -147,8 +149,9 @@ impl MapService {
         if !outcome.changes.is_empty() {
             state.change_seq += 1;
             let map = state.team.map();
-            let event = MapChangeEvent {
+            let event = MapChange {
                 sequence: state.change_seq,
+                snapshot: false,
                 upserted: outcome
                     .changes
                     .upserted

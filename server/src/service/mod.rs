@@ -4,7 +4,9 @@
 //! - [`codecs`]: the codecs the service decodes.
 //! - [`ingest`]: one delta, from bytes to a stored version.
 //! - [`views`]: the team map rendered as the API's JSON model.
+//! - [`changes`]: the change feed behind gRPC `WatchMap` and `GET /v1/events`.
 
+mod changes;
 pub mod codecs;
 mod ingest;
 pub mod views;
@@ -13,11 +15,11 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use cograph_core::graph::RobotName;
-use cograph_core::merge::{AlignMode, GlobalNodeId, MapQuery, TeamMap};
+use cograph_core::merge::{AlignMode, MapQuery, TeamMap};
 use cograph_core::vocabulary::LabelVocabulary;
 use cograph_core::wire::api::{
-    AlignmentHistory, CodecInfo, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList,
-    ServiceInfo,
+    AlignmentHistory, CodecInfo, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
+    RobotList, ServiceInfo,
 };
 use tokio::sync::{RwLock, broadcast};
 
@@ -30,21 +32,6 @@ pub use ingest::DeltaBody;
 use crate::config::ServiceConfig;
 use crate::error::ServiceError;
 use crate::store::Store;
-
-/// A change to the global map, as sent to watchers.
-#[derive(Clone, Debug, PartialEq)]
-pub struct MapChangeEvent {
-    /// 1, 2, 3, ... since the service started.
-    pub sequence: u64,
-    /// Nodes created or changed, as they are now.
-    pub upserted: Vec<views::MapNode>,
-    /// Nodes removed.
-    pub removed: Vec<GlobalNodeId>,
-    /// Edges that appeared.
-    pub added_edges: Vec<[GlobalNodeId; 2]>,
-    /// Edges that disappeared.
-    pub removed_edges: Vec<[GlobalNodeId; 2]>,
-}
 
 /// Per-robot facts the team map does not keep.
 #[derive(Clone, Debug, Default)]
@@ -69,7 +56,7 @@ struct Inner {
     // Writers hold it across the database write, so deltas apply one at a
     // time in the order they are stored; readers share it.
     state: RwLock<State>,
-    changes: broadcast::Sender<MapChangeEvent>,
+    changes: broadcast::Sender<MapChange>,
     // Set when the server shuts down, so that change streams end and a
     // graceful shutdown does not wait on them forever.
     closing: tokio::sync::watch::Sender<bool>,
@@ -155,12 +142,6 @@ impl MapService {
     /// Ends every change stream (the server is shutting down).
     pub fn begin_shutdown(&self) {
         self.inner.closing.send_replace(true);
-    }
-
-    /// Resolves once [`Self::begin_shutdown`] was called.
-    pub async fn closing(&self) {
-        let mut rx = self.inner.closing.subscribe();
-        let _ = rx.wait_for(|c| *c).await;
     }
 
     /// Closes the database cleanly.
@@ -266,6 +247,19 @@ impl MapService {
     pub async fn map(&self, features: bool) -> MapView {
         let s = self.inner.state.read().await;
         views::map_view(s.team.map(), features)
+    }
+
+    /// `GET /v1/map?format=spark-dsg`: the global map, now or as it was at
+    /// `at`, as a Spark-DSG scene graph (features included).
+    pub async fn spark_dsg(&self, at: Option<&str>) -> Result<serde_json::Value, ServiceError> {
+        let map = match at {
+            Some(at) => self.map_at(at, true).await?,
+            None => self.map(true).await,
+        };
+        Ok(cograph_core::wire::spark_dsg::spark_dsg_json(
+            &map,
+            &self.inner.vocabulary,
+        ))
     }
 
     /// `POST /v1/query`.
@@ -420,22 +414,6 @@ impl MapService {
             thresholds: c.merge.clone(),
             body_limit: c.body_limit,
         }
-    }
-
-    /// The whole map now (as one event) and a receiver of every later change.
-    pub async fn watch(&self) -> (MapChangeEvent, broadcast::Receiver<MapChangeEvent>) {
-        let s = self.inner.state.read().await;
-        // Subscribed under the lock, so no change falls between the two.
-        let rx = self.inner.changes.subscribe();
-        let map = s.team.map();
-        let snapshot = MapChangeEvent {
-            sequence: s.change_seq,
-            upserted: map.nodes().map(|n| views::map_node(n, false)).collect(),
-            removed: Vec::new(),
-            added_edges: map.edges().map(|(a, b)| [a, b]).collect(),
-            removed_edges: Vec::new(),
-        };
-        (snapshot, rx)
     }
 }
 
