@@ -4,6 +4,7 @@
 mod alignment_history;
 mod merge;
 mod openapi;
+mod python_client;
 mod rejections;
 mod text_queries;
 mod versions_and_grpc;

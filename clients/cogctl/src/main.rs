@@ -2,7 +2,7 @@
 //!
 //! - `cogctl codec train|eval|list|info`: feature codecs ([`codec`]).
 //! - `cogctl encode FILE.json`: a JSON delta to the protobuf wire format ([`encode`]).
-//! - `cogctl push|robots|map|query|alignments`: the map service ([`service`]).
+//! - `cogctl push|robots|map|export|query|alignments`: the map service ([`service`]).
 //! - `cogctl sim [eval]`: simulated houses and teams, and their evaluation ([`sim`]).
 //! - `cogctl frames render|build [eval]|agent`: the robot side ([`robot`]).
 
@@ -36,6 +36,9 @@ enum Command {
     Robots(service::ListArgs),
     /// Print the global map.
     Map(service::ListArgs),
+    /// Write the global map to a file: Spark-DSG JSON (for Hydra's tools
+    /// and `spark_dsg`) or cograph's JSON.
+    Export(service::ExportArgs),
     /// Rank the global map's nodes against a class name or an embedding.
     Query(service::QueryArgs),
     /// The text model for text queries (`model fetch`).
@@ -66,6 +69,7 @@ fn main() -> anyhow::Result<()> {
         Command::Push(a) => service::push(a),
         Command::Robots(a) => service::robots(a),
         Command::Map(a) => service::map(a),
+        Command::Export(a) => service::export(a),
         Command::Query(a) => service::query(a),
         Command::Alignments(a) => service::alignments(a),
         Command::Model(c) => service::model(c),

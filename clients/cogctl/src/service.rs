@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use cograph_client::Client;
+use cograph_client::{Client, MapFormat};
 use cograph_core::shipped;
 use cograph_core::wire::api::{AlignmentState, AlignmentView, Near, QueryRequest};
 
@@ -52,6 +52,62 @@ pub struct ListArgs {
     pub json: bool,
     #[command(flatten)]
     pub server: ServerArg,
+}
+
+/// The file formats of `cogctl export`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum ExportFormat {
+    /// Spark-DSG node-link JSON: object-layer nodes with position, box,
+    /// label and feature; edges.
+    SparkDsg,
+    /// cograph's own JSON (`GET /v1/map?features=true`).
+    Json,
+}
+
+/// Options of `cogctl export`.
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    /// The file to write (replaced only once the whole map is in hand).
+    pub file: PathBuf,
+    /// The file format.
+    #[arg(long, value_enum, default_value_t = ExportFormat::SparkDsg)]
+    pub format: ExportFormat,
+    /// The map as it was at this time (RFC 3339) instead of now.
+    #[arg(long)]
+    pub at: Option<String>,
+    #[command(flatten)]
+    pub server: ServerArg,
+}
+
+/// Runs `cogctl export`.
+pub fn export(args: ExportArgs) -> anyhow::Result<()> {
+    let client = Client::new(&args.server.server);
+    let format = match args.format {
+        ExportFormat::SparkDsg => MapFormat::SparkDsg,
+        ExportFormat::Json => MapFormat::Json,
+    };
+    let doc = runtime()?
+        .block_on(client.export(format, args.at.as_deref()))
+        .with_context(|| format!("asking {}", client.base()))?;
+    let count = |key: &str| doc[key].as_array().map_or(0, Vec::len);
+    let (nodes, edges) = (count("nodes"), count("edges"));
+    // Written beside the target and renamed, so a failed export leaves an
+    // earlier file whole.
+    let dir = match args.file.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
+        _ => PathBuf::from("."),
+    };
+    let mut tmp = tempfile::NamedTempFile::new_in(&dir)
+        .with_context(|| format!("creating a file in {}", dir.display()))?;
+    serde_json::to_writer(std::io::BufWriter::new(&mut tmp), &doc)?;
+    tmp.persist(&args.file)
+        .with_context(|| format!("writing {}", args.file.display()))?;
+    println!(
+        "wrote {nodes} nodes and {edges} edges to {} ({})",
+        args.file.display(),
+        format.as_str()
+    );
+    Ok(())
 }
 
 /// Options of `cogctl query`.

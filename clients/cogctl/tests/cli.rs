@@ -162,6 +162,8 @@ fn every_command_has_help() {
         vec!["build", "--help"],
         vec!["build", "eval", "--help"],
         vec!["agent", "--help"],
+        vec!["export", "--help"],
+        vec!["model", "fetch", "--help"],
     ] {
         let out = cogctl(&args);
         assert!(out.status.success());
@@ -222,6 +224,34 @@ fn push_robots_map_and_query_against_a_running_server() {
     let out = cogctl(&["query", "a purple unicorn", "--server", &url]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--embedding"));
+    // Both export formats hold the whole map, features included.
+    let spark = dir.path().join("map.spark.json");
+    let said = run(&["export", spark.to_str().unwrap()]);
+    assert!(said.contains("wrote 10 nodes"), "{said}");
+    let g: serde_json::Value = serde_json::from_slice(&std::fs::read(&spark).unwrap()).unwrap();
+    assert_eq!(g["nodes"].as_array().unwrap().len(), 10);
+    assert_eq!(g["nodes"][0]["attributes"]["type"], "ObjectNodeAttributes");
+    assert_eq!(
+        g["edges"].as_array().unwrap().len(),
+        map["edges"].as_array().unwrap().len()
+    );
+    let plain = dir.path().join("map.json");
+    run(&["export", "--format", "json", plain.to_str().unwrap()]);
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&plain).unwrap()).unwrap();
+    assert_eq!(m["nodes"][0]["feature"].as_array().unwrap().len(), 384);
+    // A bad time is the service's clear error, and no file is written.
+    let never = dir.path().join("never.json");
+    let out = cogctl(&[
+        "export",
+        never.to_str().unwrap(),
+        "--at",
+        "yesterday",
+        "--server",
+        &url,
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("RFC 3339"));
+    assert!(!never.exists());
     rt.block_on(server.stop());
 }
 

@@ -15,6 +15,25 @@ use cograph_proto::v1::map_service_client::MapServiceClient;
 use prost::Message;
 use serde::de::DeserializeOwned;
 
+/// The forms of the global map [`Client::export`] fetches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MapFormat {
+    /// cograph's JSON (`MapView`), features included.
+    Json,
+    /// Spark-DSG node-link JSON, for Hydra's tools and `spark_dsg`.
+    SparkDsg,
+}
+
+impl MapFormat {
+    /// The `format` parameter of `GET /v1/map`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Json => "json",
+            Self::SparkDsg => "spark-dsg",
+        }
+    }
+}
+
 /// Why a call failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
@@ -205,6 +224,21 @@ impl Client {
             .http
             .get(self.url("/v1/map"))
             .query(&[("features", features)]);
+        Self::answer(req.send().await?).await
+    }
+
+    /// The global map (features included), now or as it was at `at`, in
+    /// `format`: a file for other tools.
+    pub async fn export(
+        &self,
+        format: MapFormat,
+        at: Option<&str>,
+    ) -> Result<serde_json::Value, ClientError> {
+        let mut params = vec![("format", format.as_str()), ("features", "true")];
+        if let Some(at) = at {
+            params.push(("at", at));
+        }
+        let req = self.http.get(self.url("/v1/map")).query(&params);
         Self::answer(req.send().await?).await
     }
 

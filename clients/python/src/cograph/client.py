@@ -1,0 +1,159 @@
+"""``Client``: the cograph REST API over httpx."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from typing import Any, Dict, Iterator, List, Optional, Sequence, Union
+
+import httpx
+
+from .models import (
+    AlignmentDecision,
+    Delta,
+    GlobalMap,
+    MapChange,
+    QueryHit,
+    Robot,
+    UploadReceipt,
+)
+
+
+class CographError(Exception):
+    """The service refused a request: ``status`` is the HTTP status, ``code``
+    the service's stable error code (``bad_seq``, ``no_text_model``, ...),
+    ``field`` the offending field when one is to blame."""
+
+    def __init__(self, status: int, code: str, message: str, field: Optional[str] = None):
+        super().__init__(f"{status} {code}: {field + ': ' if field else ''}{message}")
+        self.status = status
+        self.code = code
+        self.message = message
+        self.field = field
+
+
+class Client:
+    """A cograph map service at ``base_url`` (e.g. ``http://127.0.0.1:8080``).
+    Use it as a context manager, or call ``close()``."""
+
+    def __init__(self, base_url: str, timeout: float = 30.0):
+        self._http = httpx.Client(base_url=base_url.rstrip("/"), timeout=timeout)
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Closes the connections."""
+        self._http.close()
+
+    def _answer(self, r: httpx.Response) -> Any:
+        if r.is_success:
+            return r.json()
+        try:
+            e = r.json()["error"]
+            raise CographError(r.status_code, e["code"], e["message"], e.get("field"))
+        except (ValueError, KeyError, TypeError):
+            raise CographError(r.status_code, "unexpected", r.text) from None
+
+    def info(self) -> Dict[str, Any]:
+        """Feature dimension, codecs, merge thresholds, limits (``GET /v1/info``)."""
+        return self._answer(self._http.get("/v1/info"))
+
+    def robots(self) -> List[Robot]:
+        """Every robot the service knows, by name."""
+        return [Robot.from_json(r) for r in self._answer(self._http.get("/v1/robots"))["robots"]]
+
+    def alignments(self, robot: str) -> List[AlignmentDecision]:
+        """Every alignment decision about ``robot``, oldest first."""
+        j = self._answer(self._http.get(f"/v1/robots/{robot}/alignments"))
+        return [AlignmentDecision.from_json(a) for a in j["alignments"]]
+
+    def map(self, features: bool = False, at: Optional[str] = None) -> GlobalMap:
+        """The global map; with ``at`` (RFC 3339), as it was then."""
+        params: Dict[str, str] = {"features": str(features).lower()}
+        if at is not None:
+            params["at"] = at
+        return GlobalMap.from_json(self._answer(self._http.get("/v1/map", params=params)))
+
+    def spark_dsg(self, at: Optional[str] = None) -> Dict[str, Any]:
+        """The global map as Spark-DSG node-link JSON (a dict)."""
+        params = {"format": "spark-dsg"}
+        if at is not None:
+            params["at"] = at
+        return self._answer(self._http.get("/v1/map", params=params))
+
+    def export_spark_dsg(self, path: Union[str, "os.PathLike[str]"], at: Optional[str] = None) -> Dict[str, Any]:
+        """Writes the Spark-DSG JSON to ``path`` (whole or not at all) and returns it;
+        ``spark_dsg.DynamicSceneGraph.load(path)`` reads it."""
+        doc = self.spark_dsg(at)
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(doc, f)
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+        return doc
+
+    def query(
+        self,
+        text: Optional[str] = None,
+        embedding: Optional[Sequence[float]] = None,
+        k: int = 5,
+        robot: Optional[str] = None,
+        near: Optional[Dict[str, Any]] = None,
+        at: Optional[str] = None,
+    ) -> List[QueryHit]:
+        """The ``k`` nodes nearest to words (``text``, embedded by the
+        service's text model) or to an ``embedding`` (D floats), best first;
+        optionally only ``robot``'s, only within ``near`` =
+        ``{"center": [x, y, z], "radius": r}``, or as the map was ``at``."""
+        if (text is None) == (embedding is None):
+            raise ValueError("give exactly one of text and embedding")
+        body: Dict[str, Any] = {"k": k}
+        if text is not None:
+            body["text"] = text
+        if embedding is not None:
+            body["embedding"] = [float(v) for v in embedding]
+        if robot is not None:
+            body["robot"] = robot
+        if near is not None:
+            body["near"] = near
+        if at is not None:
+            body["at"] = at
+        j = self._answer(self._http.post("/v1/query", json=body))
+        return [QueryHit.from_json(h) for h in j["results"]]
+
+    def push(self, robot: str, delta: Union[Delta, Dict[str, Any]]) -> UploadReceipt:
+        """Uploads one delta of ``robot``'s graph (a ``Delta`` or its JSON dict)."""
+        body = delta.to_json() if isinstance(delta, Delta) else delta
+        r = self._http.post(f"/v1/robots/{robot}/deltas", json=body)
+        return UploadReceipt.from_json(self._answer(r))
+
+    def changes(self) -> Iterator[MapChange]:
+        """The live change feed (``GET /v1/events``): a snapshot of the whole
+        map, then every change, until the server stops or the caller stops
+        iterating."""
+        with self._http.stream("GET", "/v1/events", timeout=httpx.Timeout(None, connect=10.0)) as r:
+            if not r.is_success:
+                r.read()
+                self._answer(r)
+            data: List[str] = []
+            event = "message"
+            for line in r.iter_lines():
+                if line == "":
+                    if event == "change" and data:
+                        yield MapChange.from_json(json.loads("\n".join(data)))
+                    data, event = [], "message"
+                elif line.startswith(":"):
+                    continue  # keep-alive comment
+                elif line.startswith("event:"):
+                    event = line[6:].strip()
+                elif line.startswith("data:"):
+                    data.append(line[5:].lstrip(" "))

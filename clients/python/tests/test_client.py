@@ -1,0 +1,93 @@
+"""The Python client against a real server. The e2e test `python_client`
+(tests/e2e/python_client.rs) starts the server with the text model, uploads
+robot_a's graph, and sets:
+
+  COGRAPH_URL         the server's REST base
+  COGRAPH_TEST_LABEL  the label of an object robot_a saw
+"""
+
+import os
+
+import pytest
+
+from cograph import Client, CographError, Delta, Node
+
+URL = os.environ.get("COGRAPH_URL")
+LABEL = os.environ.get("COGRAPH_TEST_LABEL")
+pytestmark = pytest.mark.skipif(not URL, reason="COGRAPH_URL not set: run through the e2e test python_client")
+
+
+@pytest.fixture
+def client():
+    with Client(URL) as c:
+        yield c
+
+
+def test_robots_and_the_map(client):
+    robots = {r.robot: r for r in client.robots()}
+    a = robots["robot_a"]
+    assert a.version == 1 and a.alignment.aligned and a.nodes > 0 and a.bytes_received > 0
+    m = client.map()
+    assert len(m.nodes) == a.nodes
+    assert all(n.robots == ["robot_a"] for n in m.nodes)
+    assert all(n.feature is None for n in m.nodes)
+    ids = {n.id for n in m.nodes}
+    assert all(a in ids and b in ids for a, b in m.edges)
+
+
+def test_a_text_query_finds_the_object(client):
+    hits = client.query(text=LABEL, k=3)
+    assert hits and hits[0].label == LABEL
+    assert hits[0].score >= hits[-1].score
+
+
+def test_an_embedding_query_finds_the_node_it_came_from(client):
+    m = client.map(features=True)
+    target = m.nodes[len(m.nodes) // 2]
+    hits = client.query(embedding=target.feature, k=1)
+    assert hits[0].node == target.id
+
+
+def test_a_pushed_delta_lands_and_errors_carry_the_service_code(client):
+    m = client.map(features=True)
+    seen = m.nodes[0]
+    delta = Delta(
+        seq=1,
+        heading=0.0,
+        nodes=[Node(id=1, position=(0.0, 0.0, 0.5), size=(0.3, 0.3, 0.3), label=seen.label, feature=seen.feature)],
+    )
+    receipt = client.push("py_robot", delta)
+    assert receipt.robot == "py_robot" and receipt.version == 1 and receipt.bytes > 0
+    assert "py_robot" in {r.robot for r in client.robots()}
+    # A gap in the sequence is refused, with the service's reason.
+    with pytest.raises(CographError) as e:
+        client.push("py_robot", Delta(seq=3))
+    assert e.value.status == 409
+    # Input checked on this side too.
+    with pytest.raises(ValueError):
+        client.query(k=3)
+
+
+def test_the_spark_dsg_export_loads_in_spark_dsg(client, tmp_path):
+    import spark_dsg
+    path = tmp_path / "map.json"
+    client.export_spark_dsg(path)
+    g = spark_dsg.DynamicSceneGraph.load(str(path))
+    m = client.map(features=True)
+    assert g.num_nodes() == len(m.nodes)
+    objects = g.get_layer(spark_dsg.DsgLayers.OBJECTS)
+    assert objects.num_nodes() == len(m.nodes)
+    assert objects.num_edges() == len(m.edges)
+    for n in m.nodes:
+        node = g.get_node(spark_dsg.NodeSymbol("O", n.id).value)
+        attrs = node.attributes
+        assert attrs.name == n.label
+        assert attrs.position == pytest.approx(n.position, abs=1e-5)
+        assert list(attrs.bounding_box.dimensions) == pytest.approx(n.size, abs=1e-5)
+        assert list(attrs.semantic_feature.flatten()) == pytest.approx(n.feature, abs=1e-5)
+
+
+def test_the_change_feed_opens_with_a_snapshot(client):
+    first = next(iter(client.changes()))
+    assert first.snapshot
+    assert {n.id for n in first.upserted} == {n.id for n in client.map().nodes}
