@@ -29,6 +29,9 @@ struct Args {
     /// default: `data/model/all-minilm-l6-v2` of this source tree when it is there.
     #[arg(long, env = "COGRAPH_TEXT_MODEL")]
     text_model: Option<PathBuf>,
+    /// Run without a text model even when one is found (text queries answer 422).
+    #[arg(long, conflicts_with = "text_model")]
+    no_text_model: bool,
     /// Log lines as JSON objects (for log collectors) instead of text.
     #[arg(long, env = "COGRAPH_LOG_JSON")]
     log_json: bool,
@@ -75,7 +78,9 @@ async fn main() -> anyhow::Result<()> {
     if args.text_model.is_some() {
         config.text_model = args.text_model.clone();
     }
-    if config.text_model.is_none() {
+    if args.no_text_model {
+        config.text_model = None;
+    } else if config.text_model.is_none() {
         let fetched = cograph_server::text::default_model_dir();
         if fetched.join("model.safetensors").is_file() {
             config.text_model = Some(fetched);

@@ -5,12 +5,14 @@
 //! - `cogctl push|robots|map|export|query|alignments`: the map service ([`service`]).
 //! - `cogctl sim [eval]`: simulated houses and teams, and their evaluation ([`sim`]).
 //! - `cogctl frames render|build [eval]|agent`: the robot side ([`robot`]).
+//! - `cogctl crash-test|load`: drills against the real service ([`stress`]).
 
 mod codec;
 mod encode;
 mod robot;
 mod service;
 mod sim;
+mod stress;
 mod table_dir;
 
 use clap::{Parser, Subcommand};
@@ -59,6 +61,9 @@ enum Command {
     /// Simulate a house and a robot team (delta files and ground truth), or
     /// `sim eval`: score simulated scenes against a real server.
     Sim(sim::SimCommand),
+    /// Kill the server binary with SIGKILL at random moments while robots
+    /// stream, restart it, and check that no acknowledged delta was lost.
+    CrashTest(stress::crash::CrashArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -77,5 +82,6 @@ fn main() -> anyhow::Result<()> {
         Command::Frames(c) => robot::frames(c),
         Command::Build(c) => robot::build(c),
         Command::Agent(a) => robot::agent::run(a),
+        Command::CrashTest(a) => stress::crash::run(a),
     }
 }

@@ -163,6 +163,7 @@ fn every_command_has_help() {
         vec!["build", "eval", "--help"],
         vec!["agent", "--help"],
         vec!["export", "--help"],
+        vec!["crash-test", "--help"],
         vec!["model", "fetch", "--help"],
     ] {
         let out = cogctl(&args);
@@ -598,4 +599,35 @@ fn build_writes_delta_files_that_push_accepts() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("camera.json"));
     rt.block_on(server.stop());
+}
+
+/// The crash drill in CI: 20 SIGKILLs of the real server binary while three
+/// robots stream; nothing acknowledged may be lost (`cogctl crash-test`
+/// with its default 100 kills is the full run).
+#[test]
+fn crash_test_loses_no_acknowledged_delta_over_twenty_kills() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("crash.json");
+    let out = cogctl(&[
+        "crash-test",
+        "--kills",
+        "20",
+        "--deltas",
+        "600",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(r["kills"], 20, "{r}");
+    assert_eq!(r["lost"], 0, "{r}");
+    assert_eq!(r["integrity_failures"], 0, "{r}");
+    assert_eq!(r["graph_mismatches"], 0, "{r}");
+    assert_eq!(r["map_rebuilt_equal"], true, "{r}");
+    assert!(r["acknowledged"].as_u64().unwrap() > 100, "{r}");
 }

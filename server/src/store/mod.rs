@@ -118,6 +118,27 @@ impl Store {
         Ok(Self { pool })
     }
 
+    /// `PRAGMA integrity_check` of the database at `path`, opened on its own
+    /// (the server need not run): `"ok"`, or SQLite's list of problems.
+    pub async fn integrity_check(path: &Path) -> Result<String, StoreError> {
+        let options = SqliteConnectOptions::new()
+            .filename(path)
+            .busy_timeout(Duration::from_secs(5));
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options)
+            .await?;
+        let rows: Vec<(String,)> = sqlx::query_as("PRAGMA integrity_check")
+            .fetch_all(&pool)
+            .await?;
+        pool.close().await;
+        Ok(rows
+            .into_iter()
+            .map(|(line,)| line)
+            .collect::<Vec<_>>()
+            .join("; "))
+    }
+
     /// Closes the pool, checkpointing the WAL.
     pub async fn close(&self) {
         self.pool.close().await;
