@@ -29,6 +29,21 @@ pub struct ServiceConfig {
     pub matching_codec: String,
     /// Merge thresholds.
     pub merge: MergeConfig,
+    /// Check tokens (`Authorization: Bearer`) on every request but health,
+    /// the web page and the API document. The binary turns it on with
+    /// `--auth`, and refuses a non-loopback address without it unless
+    /// told `--insecure`.
+    pub auth: bool,
+    /// Deltas per second one robot may send (a burst of as many is allowed);
+    /// faster ones answer 429 with Retry-After. 0: no limit.
+    pub max_deltas_per_second: u32,
+    /// A REST or gRPC request that takes longer is answered 408 /
+    /// DEADLINE_EXCEEDED (an upload in progress still completes). Change
+    /// feeds are exempt once they have started.
+    pub request_timeout_ms: u64,
+    /// Open connections per API (REST, gRPC) at most; further ones wait in
+    /// the listen queue.
+    pub max_connections: usize,
     /// Folder of the text model (all-MiniLM-L6-v2: config.json,
     /// tokenizer.json, model.safetensors) for text queries; `cogctl model
     /// fetch` makes one. Without it the service runs and text queries
@@ -44,6 +59,10 @@ impl Default for ServiceConfig {
             max_k: 1000,
             matching_codec: cograph_core::shipped::DEFAULT_CODEC.into(),
             merge: MergeConfig::default(),
+            auth: false,
+            max_deltas_per_second: 50,
+            request_timeout_ms: 30_000,
+            max_connections: 1024,
             text_model: None,
         }
     }

@@ -54,6 +54,25 @@ pub enum ServiceError {
     /// A robot, version or node that does not exist.
     #[error("{0} not found")]
     NotFound(String),
+    /// No token, or one the service does not know (or revoked).
+    #[error("unauthenticated: {0}")]
+    Unauthenticated(String),
+    /// A token that may not do this (wrong role or robot).
+    #[error("forbidden: {0}")]
+    Forbidden(String),
+    /// The robot sends deltas faster than the configured rate.
+    #[error("{robot} sends more than {per_second} deltas per second; retry in {retry_after_ms} ms")]
+    RateLimited {
+        /// The robot.
+        robot: String,
+        /// Its allowed rate.
+        per_second: u32,
+        /// When the next delta will be taken.
+        retry_after_ms: u64,
+    },
+    /// The request took longer than the configured timeout.
+    #[error("the request took longer than {0} ms")]
+    Timeout(u64),
     /// The service failed (the database, most likely); nothing was changed.
     #[error("internal error: {0}")]
     Internal(String),
@@ -68,6 +87,10 @@ impl ServiceError {
             Self::TooLarge { .. } => "too_large",
             Self::UnsupportedMedia(_) => "unsupported_media_type",
             Self::NotFound(_) => "not_found",
+            Self::Unauthenticated(_) => "unauthenticated",
+            Self::Forbidden(_) => "forbidden",
+            Self::RateLimited { .. } => "rate_limited",
+            Self::Timeout(_) => "timeout",
             Self::Internal(_) => "internal",
         }
     }
@@ -80,7 +103,12 @@ impl ServiceError {
             | Self::Conflict { field, .. } => Some(field.clone()),
             Self::TooLarge { .. } => Some("body".into()),
             Self::UnsupportedMedia(_) => Some("content-type".into()),
-            Self::NotFound(_) | Self::Internal(_) => None,
+            Self::NotFound(_)
+            | Self::Unauthenticated(_)
+            | Self::Forbidden(_)
+            | Self::RateLimited { .. }
+            | Self::Timeout(_)
+            | Self::Internal(_) => None,
         }
     }
 
@@ -115,6 +143,16 @@ fn reason(message: String, field: &str) -> String {
         .strip_prefix(&format!("{field}: "))
         .map(str::to_owned)
         .unwrap_or(message)
+}
+
+impl From<cograph_core::wire::QueryError> for ServiceError {
+    fn from(e: cograph_core::wire::QueryError) -> Self {
+        Self::Invalid {
+            code: e.code,
+            field: e.field.into(),
+            message: e.message,
+        }
+    }
 }
 
 impl From<GraphError> for ServiceError {

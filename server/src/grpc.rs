@@ -12,6 +12,7 @@ use futures_util::{Stream, StreamExt};
 use prost::Message;
 use tonic::{Request, Response, Status};
 
+use crate::auth::Action;
 use crate::error::ServiceError;
 use crate::service::{DeltaBody, MapService};
 
@@ -24,6 +25,10 @@ pub fn status_of(e: &ServiceError) -> tonic::Code {
         ServiceError::TooLarge { .. } => Code::ResourceExhausted,
         ServiceError::UnsupportedMedia(_) => Code::InvalidArgument,
         ServiceError::NotFound(_) => Code::NotFound,
+        ServiceError::Unauthenticated(_) => Code::Unauthenticated,
+        ServiceError::Forbidden(_) => Code::PermissionDenied,
+        ServiceError::RateLimited { .. } => Code::ResourceExhausted,
+        ServiceError::Timeout(_) => Code::DeadlineExceeded,
         ServiceError::Internal(_) => Code::Internal,
     }
 }
@@ -33,7 +38,14 @@ impl From<ServiceError> for Status {
         // The JSON error body rides along in the details, so gRPC clients get
         // the same code and field as REST clients.
         let details = serde_json::to_vec(&e.body()).unwrap_or_default();
-        Status::with_details(status_of(&e), e.to_string(), details.into())
+        let mut status = Status::with_details(status_of(&e), e.to_string(), details.into());
+        if let ServiceError::RateLimited { retry_after_ms, .. } = &e {
+            let seconds = retry_after_ms.div_ceil(1000).max(1);
+            status
+                .metadata_mut()
+                .insert("retry-after", seconds.to_string().parse().expect("digits"));
+        }
+        status
     }
 }
 
@@ -105,6 +117,26 @@ fn change(e: MapChange) -> pb::MapChange {
     }
 }
 
+// The bearer token in a request's `authorization` metadata.
+fn bearer<T>(request: &Request<T>) -> Option<String> {
+    let value = request.metadata().get("authorization")?.to_str().ok()?;
+    let token = value
+        .strip_prefix("Bearer ")
+        .or_else(|| value.strip_prefix("bearer "))?;
+    Some(token.trim().to_owned())
+}
+
+impl GrpcMapService {
+    // Checks that the request's token may read.
+    async fn read<T>(&self, request: &Request<T>) -> Result<(), Status> {
+        let token = bearer(request);
+        Ok(self
+            .service
+            .authorize(token.as_deref(), Action::Read)
+            .await?)
+    }
+}
+
 type ChangeStream = Pin<Box<dyn Stream<Item = Result<pb::MapChange, Status>> + Send>>;
 
 #[tonic::async_trait]
@@ -113,6 +145,10 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GraphDelta>,
     ) -> Result<Response<pb::UploadReply>, Status> {
+        let token = bearer(&request);
+        self.service
+            .authorize(token.as_deref(), Action::Upload(&request.get_ref().robot))
+            .await?;
         // The core decoder owns every check of the wire form, so hand it the bytes.
         let bytes = request.into_inner().encode_to_vec();
         let r = self
@@ -131,8 +167,9 @@ impl map_service_server::MapService for GrpcMapService {
 
     async fn list_robots(
         &self,
-        _: Request<pb::ListRobotsRequest>,
+        request: Request<pb::ListRobotsRequest>,
     ) -> Result<Response<pb::ListRobotsReply>, Status> {
+        self.read(&request).await?;
         let list = self.service.robots().await;
         Ok(Response::new(pb::ListRobotsReply {
             robots: list
@@ -155,6 +192,7 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GetAlignmentHistoryRequest>,
     ) -> Result<Response<pb::AlignmentHistory>, Status> {
+        self.read(&request).await?;
         let h = self
             .service
             .alignment_history(&request.into_inner().robot)
@@ -183,6 +221,7 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GetRobotGraphRequest>,
     ) -> Result<Response<pb::RobotGraph>, Status> {
+        self.read(&request).await?;
         let q = request.into_inner();
         let g = self.service.robot_graph(&q.robot, q.version).await?;
         Ok(Response::new(pb::RobotGraph {
@@ -208,6 +247,7 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GetGlobalMapRequest>,
     ) -> Result<Response<pb::GlobalMap>, Status> {
+        self.read(&request).await?;
         let r = request.into_inner();
         let m = match &r.at {
             Some(at) => self.service.map_at(at, r.features).await?,
@@ -223,6 +263,7 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::QueryRequest>,
     ) -> Result<Response<pb::QueryReply>, Status> {
+        self.read(&request).await?;
         let q = request.into_inner();
         let near = match q.near {
             None => None,
@@ -271,8 +312,9 @@ impl map_service_server::MapService for GrpcMapService {
 
     async fn watch_map(
         &self,
-        _: Request<pb::WatchMapRequest>,
+        request: Request<pb::WatchMapRequest>,
     ) -> Result<Response<Self::WatchMapStream>, Status> {
+        self.read(&request).await?;
         let stream = self.service.changes().await.map(|c| Ok(change(c)));
         Ok(Response::new(Box::pin(stream)))
     }

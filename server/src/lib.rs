@@ -9,6 +9,8 @@
 //!   tonic `cograph.v1.MapService`.
 //! - [`error`]: [`ServiceError`], mapped to HTTP by `rest` and to gRPC by `grpc`.
 //! - [`config`]: [`ServiceConfig`], limits and merge thresholds.
+//! - [`auth`]: tokens and roles, checked by `MapService::authorize`.
+//! - [`listener`]: [`listener::CappedListener`], the cap on open connections.
 //! - [`metrics`]: [`metrics::ServiceMetrics`], what `/metrics` reports.
 //! - [`text`]: the text encoder for text queries, and fetching its model.
 //! - [`web`]: the web map at `/`, its files built into the binary.
@@ -16,9 +18,11 @@
 //! [`run`] serves both APIs on listeners the caller binds (tests bind port
 //! 0) until a shutdown future resolves, then closes the database.
 
+pub mod auth;
 pub mod config;
 pub mod error;
 pub mod grpc;
+pub mod listener;
 pub mod metrics;
 pub mod rest;
 pub mod service;
@@ -33,7 +37,6 @@ pub use config::ServiceConfig;
 pub use error::ServiceError;
 pub use service::MapService;
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
 
 /// Why the server stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -78,11 +81,20 @@ pub async fn run(
         // An error means the sender is gone, which also means stop.
         let _ = rx.wait_for(|s| *s).await;
     };
-    let rest = axum::serve(http, rest::router(service.clone()))
-        .with_graceful_shutdown(stopped(stop_rx.clone()));
+    let cap = service.config().max_connections;
+    let timeout = std::time::Duration::from_millis(service.config().request_timeout_ms);
+    let rest = axum::serve(
+        listener::CappedListener::new(http, cap),
+        rest::router(service.clone()),
+    )
+    .with_graceful_shutdown(stopped(stop_rx.clone()));
     let grpc = tonic::transport::Server::builder()
+        .timeout(timeout)
         .add_service(grpc::server(service.clone()))
-        .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), stopped(stop_rx));
+        .serve_with_incoming_shutdown(
+            listener::CappedListener::new(grpc, cap).incoming(),
+            stopped(stop_rx),
+        );
     let (r, g) = tokio::join!(rest, grpc);
     service.close().await;
     r.map_err(RunError::Http)?;

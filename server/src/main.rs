@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Parser;
 use cograph_server::ServiceConfig;
+use cograph_server::auth::Exposure;
 use tracing_subscriber::EnvFilter;
 
 /// cograph's map service: robots upload graph deltas over REST or gRPC, SQLite
@@ -32,6 +33,14 @@ struct Args {
     /// Run without a text model even when one is found (text queries answer 422).
     #[arg(long, conflicts_with = "text_model")]
     no_text_model: bool,
+    /// Check tokens on every request (`cogctl token create` makes them).
+    /// Without it the service serves loopback addresses only.
+    #[arg(long, env = "COGRAPH_AUTH")]
+    auth: bool,
+    /// Serve a non-loopback address without auth (anyone who reaches it may
+    /// read and write).
+    #[arg(long, env = "COGRAPH_INSECURE")]
+    insecure: bool,
     /// Log lines as JSON objects (for log collectors) instead of text.
     #[arg(long, env = "COGRAPH_LOG_JSON")]
     log_json: bool,
@@ -90,6 +99,13 @@ async fn main() -> anyhow::Result<()> {
             );
         }
     }
+    let exposure = cograph_server::auth::check_exposure(
+        &[args.http, args.grpc],
+        args.auth || config.auth,
+        args.insecure,
+    )
+    .map_err(anyhow::Error::msg)?;
+    config.auth = exposure == Exposure::Guarded;
     let service = cograph_server::open(&args.db, config)
         .await
         .with_context(|| format!("opening {}", args.db.display()))?;
@@ -99,6 +115,21 @@ async fn main() -> anyhow::Result<()> {
     let grpc = tokio::net::TcpListener::bind(args.grpc)
         .await
         .with_context(|| format!("binding gRPC to {}", args.grpc))?;
+    match exposure {
+        Exposure::Guarded if !service.has_admin_token().await? => tracing::warn!(
+            "auth is on and no admin token exists: make one with `cogctl token create --db {} --role admin`",
+            args.db.display()
+        ),
+        Exposure::Guarded => {
+            tracing::info!("auth on: every request but health and the docs needs a token")
+        }
+        Exposure::OpenOnLoopback => tracing::warn!(
+            "auth off: anyone on this machine may read and write (loopback only; --auth checks tokens)"
+        ),
+        Exposure::OpenOnNetwork => tracing::warn!(
+            "auth off on a network address (--insecure): anyone who reaches it may read and write"
+        ),
+    }
     let robots = service.robots().await.robots.len();
     tracing::info!(
         "cograph-server {}: REST on http://{}, gRPC on {}, database {} ({robots} robots)",

@@ -18,7 +18,7 @@ use axum::response::{IntoResponse, Response};
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
     AlignmentHistory, ErrorBody, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
-    RobotList, ServiceInfo, UploadReceipt,
+    RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
 };
 use futures_util::{Stream, StreamExt};
 use serde::Deserialize;
@@ -27,9 +27,42 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 use utoipa_swagger_ui::SwaggerUi;
 
+use crate::auth::Action;
 use crate::error::ServiceError;
 use crate::service::{DeltaBody, MapService};
 use crate::web;
+
+/// The bearer token of a request: `Authorization: Bearer TOKEN`, or the
+/// `access_token` query parameter for clients that cannot set headers (a
+/// browser's EventSource).
+pub struct BearerToken(pub Option<String>);
+
+impl<S: Send + Sync> axum::extract::FromRequestParts<S> for BearerToken {
+    type Rejection = Infallible;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        _: &S,
+    ) -> Result<Self, Infallible> {
+        let header = parts
+            .headers
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| {
+                v.strip_prefix("Bearer ")
+                    .or_else(|| v.strip_prefix("bearer "))
+            })
+            .map(|t| t.trim().to_owned());
+        let query = || {
+            parts.uri.query().and_then(|q| {
+                q.split('&')
+                    .find_map(|kv| kv.strip_prefix("access_token="))
+                    .map(str::to_owned)
+            })
+        };
+        Ok(Self(header.or_else(query)))
+    }
+}
 
 /// The HTTP status of each error.
 pub fn status_of(e: &ServiceError) -> StatusCode {
@@ -40,6 +73,10 @@ pub fn status_of(e: &ServiceError) -> StatusCode {
         ServiceError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
         ServiceError::UnsupportedMedia(_) => StatusCode::UNSUPPORTED_MEDIA_TYPE,
         ServiceError::NotFound(_) => StatusCode::NOT_FOUND,
+        ServiceError::Unauthenticated(_) => StatusCode::UNAUTHORIZED,
+        ServiceError::Forbidden(_) => StatusCode::FORBIDDEN,
+        ServiceError::RateLimited { .. } => StatusCode::TOO_MANY_REQUESTS,
+        ServiceError::Timeout(_) => StatusCode::REQUEST_TIMEOUT,
         ServiceError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
     }
 }
@@ -49,7 +86,23 @@ impl IntoResponse for ServiceError {
         if let Self::Internal(m) = &self {
             tracing::error!("{m}");
         }
-        (status_of(&self), Json(self.body())).into_response()
+        let mut response = (status_of(&self), Json(self.body())).into_response();
+        let headers = response.headers_mut();
+        match &self {
+            Self::RateLimited { retry_after_ms, .. } => {
+                // Retry-After is whole seconds; round up so a retry then fits.
+                let seconds = retry_after_ms.div_ceil(1000).max(1);
+                headers.insert(header::RETRY_AFTER, seconds.into());
+            }
+            Self::Unauthenticated(_) => {
+                headers.insert(
+                    header::WWW_AUTHENTICATE,
+                    axum::http::HeaderValue::from_static("Bearer"),
+                );
+            }
+            _ => {}
+        }
+        response
     }
 }
 
@@ -59,14 +112,33 @@ impl IntoResponse for ServiceError {
         title = "cograph",
         description = "A map service for robot teams: robots upload graph deltas, the service merges them into one global open-vocabulary scene graph and answers queries."
     ),
+    modifiers(&BearerScheme),
     tags(
         (name = "robots", description = "Uploads and robot graphs"),
+        (name = "tokens", description = "Access tokens (admin)"),
         (name = "map", description = "The global map, its changes and queries"),
         (name = "service", description = "Health, facts and metrics"),
         (name = "web", description = "The web map")
     )
 )]
 struct ApiDoc;
+
+// Declares the bearer scheme, so `/docs` offers to send a token.
+struct BearerScheme;
+
+impl utoipa::Modify for BearerScheme {
+    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        let scheme = HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build();
+        doc.components
+            .get_or_insert_with(Default::default)
+            .add_security_scheme("bearer", SecurityScheme::Http(scheme));
+        doc.security = Some(vec![utoipa::openapi::security::SecurityRequirement::new(
+            "bearer",
+            Vec::<String>::new(),
+        )]);
+    }
+}
 
 /// The routes and the OpenAPI document that describes them.
 pub fn api(service: MapService) -> (Router, utoipa::openapi::OpenApi) {
@@ -83,6 +155,8 @@ pub fn api(service: MapService) -> (Router, utoipa::openapi::OpenApi) {
         .routes(routes!(map))
         .routes(routes!(events))
         .routes(routes!(query))
+        .routes(routes!(create_token, list_tokens))
+        .routes(routes!(revoke_token))
         .routes(routes!(web::page))
         .routes(routes!(web::asset))
         .with_state(service)
@@ -90,12 +164,22 @@ pub fn api(service: MapService) -> (Router, utoipa::openapi::OpenApi) {
     (router, doc)
 }
 
-/// The routes over `service`, with `/openapi.json` and its Swagger UI at `/docs`.
+/// The routes over `service`, with `/openapi.json` and its Swagger UI at
+/// `/docs`, each request bounded by the configured timeout.
 pub fn router(service: MapService) -> Router {
+    let timeout = std::time::Duration::from_millis(service.config().request_timeout_ms);
     let (router, doc) = api(service);
     router
         .merge(SwaggerUi::new("/docs").url("/openapi.json", doc))
         .fallback(not_found)
+        .layer(axum::middleware::from_fn(
+            move |req: axum::extract::Request, next: axum::middleware::Next| async move {
+                match tokio::time::timeout(timeout, next.run(req)).await {
+                    Ok(response) => response,
+                    Err(_) => ServiceError::Timeout(timeout.as_millis() as u64).into_response(),
+                }
+            },
+        ))
 }
 
 /// Liveness.
@@ -109,15 +193,19 @@ async fn healthz() -> &'static str {
 #[utoipa::path(get, path = "/metrics", tag = "service",
     responses((status = 200, description = "Prometheus text exposition format", body = String,
         content_type = "text/plain; version=0.0.4")))]
-async fn metrics(State(s): State<MapService>) -> Response {
-    (
+async fn metrics(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+) -> Result<Response, ServiceError> {
+    s.authorize(token.as_deref(), Action::Read).await?;
+    Ok((
         [(
             header::CONTENT_TYPE,
             "text/plain; version=0.0.4; charset=utf-8",
         )],
         s.metrics().await,
     )
-        .into_response()
+        .into_response())
 }
 
 async fn not_found() -> ServiceError {
@@ -127,15 +215,23 @@ async fn not_found() -> ServiceError {
 /// Feature dimension, codecs, merge thresholds, limits.
 #[utoipa::path(get, path = "/v1/info", tag = "service",
     responses((status = 200, body = ServiceInfo)))]
-async fn info(State(s): State<MapService>) -> Json<ServiceInfo> {
-    Json(s.info())
+async fn info(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+) -> Result<Json<ServiceInfo>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Read).await?;
+    Ok(Json(s.info()))
 }
 
 /// Every robot: version, alignment, nodes, edges, bytes received, codec.
 #[utoipa::path(get, path = "/v1/robots", tag = "robots",
     responses((status = 200, body = RobotList)))]
-async fn robots(State(s): State<MapService>) -> Json<RobotList> {
-    Json(s.robots().await)
+async fn robots(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+) -> Result<Json<RobotList>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Read).await?;
+    Ok(Json(s.robots().await))
 }
 
 /// Upload one delta of a robot's graph, as JSON or protobuf (`cograph.v1.GraphDelta`).
@@ -155,10 +251,13 @@ async fn robots(State(s): State<MapService>) -> Json<RobotList> {
     ))]
 async fn upload(
     State(s): State<MapService>,
+    BearerToken(token): BearerToken,
     Path(robot): Path<String>,
     headers: HeaderMap,
     body: Body,
 ) -> Result<Json<UploadReceipt>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Upload(&robot))
+        .await?;
     let limit = s.config().body_limit;
     let declared = headers
         .get(header::CONTENT_LENGTH)
@@ -215,9 +314,11 @@ fn bad_query(e: QueryRejection) -> ServiceError {
     ))]
 async fn robot_graph(
     State(s): State<MapService>,
+    BearerToken(token): BearerToken,
     Path(robot): Path<String>,
     params: Result<Query<GraphParams>, QueryRejection>,
 ) -> Result<Json<RobotGraphView>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Read).await?;
     let Query(p) = params.map_err(bad_query)?;
     Ok(Json(s.robot_graph(&robot, p.version).await?))
 }
@@ -231,8 +332,10 @@ async fn robot_graph(
     ))]
 async fn alignment_history(
     State(s): State<MapService>,
+    BearerToken(token): BearerToken,
     Path(robot): Path<String>,
 ) -> Result<Json<AlignmentHistory>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Read).await?;
     Ok(Json(s.alignment_history(&robot).await?))
 }
 
@@ -274,8 +377,10 @@ struct MapParams {
     ))]
 async fn map(
     State(s): State<MapService>,
+    BearerToken(token): BearerToken,
     params: Result<Query<MapParams>, QueryRejection>,
 ) -> Result<Response, ServiceError> {
+    s.authorize(token.as_deref(), Action::Read).await?;
     let Query(p) = params.map_err(bad_query)?;
     Ok(match p.format {
         MapFormat::SparkDsg => Json(s.spark_dsg(p.at.as_deref()).await?).into_response(),
@@ -294,13 +399,17 @@ async fn map(
 #[utoipa::path(get, path = "/v1/events", tag = "map",
     responses((status = 200, description = "`event: change`, `data:` a MapChange as JSON",
         body = MapChange, content_type = "text/event-stream")))]
-async fn events(State(s): State<MapService>) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
+async fn events(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Read).await?;
     let stream = s.changes().await.map(|c| {
         // A MapChange is plain data; serialising it cannot fail.
         let data = serde_json::to_string(&c).unwrap_or_default();
         Ok(Event::default().event("change").data(data))
     });
-    Sse::new(stream).keep_alive(KeepAlive::default())
+    Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }
 
 /// Rank the map's nodes against words or an embedding.
@@ -313,18 +422,78 @@ async fn events(State(s): State<MapService>) -> Sse<impl Stream<Item = Result<Ev
     ))]
 async fn query(
     State(s): State<MapService>,
+    BearerToken(token): BearerToken,
     body: Result<Json<QueryRequest>, JsonRejection>,
 ) -> Result<Json<QueryResponse>, ServiceError> {
-    let Json(q) = body.map_err(|e| match e {
+    s.authorize(token.as_deref(), Action::Read).await?;
+    let Json(q) = body.map_err(json_error)?;
+    Ok(Json(s.query(q).await?))
+}
+
+/// Make a token (admin). The answer holds the token, shown this once.
+#[utoipa::path(post, path = "/v1/tokens", tag = "tokens",
+    request_body = TokenRequest,
+    responses(
+        (status = 200, body = TokenCreated),
+        (status = 401, description = "No or unknown token", body = ErrorBody),
+        (status = 403, description = "Not an admin token", body = ErrorBody),
+        (status = 422, description = "A robot token without its robot, or the like", body = ErrorBody)
+    ))]
+async fn create_token(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+    body: Result<Json<TokenRequest>, JsonRejection>,
+) -> Result<Json<TokenCreated>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Admin).await?;
+    let Json(req) = body.map_err(json_error)?;
+    Ok(Json(s.create_token(req).await?))
+}
+
+/// Every token, revoked ones included, without secrets (admin).
+#[utoipa::path(get, path = "/v1/tokens", tag = "tokens",
+    responses(
+        (status = 200, body = TokenList),
+        (status = 401, description = "No or unknown token", body = ErrorBody),
+        (status = 403, description = "Not an admin token", body = ErrorBody)
+    ))]
+async fn list_tokens(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+) -> Result<Json<TokenList>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Admin).await?;
+    Ok(Json(s.list_tokens().await?))
+}
+
+/// Revoke a token (admin): it is refused from now on.
+#[utoipa::path(delete, path = "/v1/tokens/{id}", tag = "tokens",
+    params(("id" = String, Path, description = "The token's public id")),
+    responses(
+        (status = 204, description = "Revoked"),
+        (status = 401, description = "No or unknown token", body = ErrorBody),
+        (status = 403, description = "Not an admin token", body = ErrorBody),
+        (status = 404, description = "No live token of that id", body = ErrorBody)
+    ))]
+async fn revoke_token(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ServiceError> {
+    s.authorize(token.as_deref(), Action::Admin).await?;
+    s.revoke_token(&id).await?;
+    Ok(StatusCode::NO_CONTENT)
+}
+
+// A JSON body the extractor refused: 422 when it parsed but does not fit, else 400.
+fn json_error(e: JsonRejection) -> ServiceError {
+    match e {
         JsonRejection::JsonDataError(_) => {
-            ServiceError::invalid("bad_query", "body", e.body_text())
+            ServiceError::invalid("bad_request", "body", e.body_text())
         }
         _ => ServiceError::Malformed {
             field: "body".into(),
             message: e.body_text(),
         },
-    })?;
-    Ok(Json(s.query(q).await?))
+    }
 }
 
 #[cfg(test)]
@@ -338,9 +507,27 @@ mod tests {
         let code = &source[..tests_start];
         let plain = code.matches(concat!(".route", "(")).count();
         assert_eq!(plain, 0, "a route registered outside OpenApiRouter::routes");
-        let handlers = code.matches("#[utoipa::path(").count();
-        let registered = code.matches(".routes(routes!(").count();
+        let registered: Vec<&str> = code
+            .split(".routes(routes!(")
+            .skip(1)
+            .flat_map(|r| r.split(')').next().unwrap_or("").split(','))
+            .map(str::trim)
+            .collect();
+        // Each documented handler here, by the name of the fn after its attribute.
+        for attr in code.split("#[utoipa::path(").skip(1) {
+            let name = attr
+                .split("async fn ")
+                .nth(1)
+                .and_then(|r| r.split('(').next())
+                .unwrap_or("");
+            assert!(registered.contains(&name), "{name} is not registered");
+        }
         // The two web handlers live in web.rs.
-        assert_eq!(handlers + 2, registered, "every handler registered, once");
+        assert!(registered.contains(&"web::page") && registered.contains(&"web::asset"));
+        assert_eq!(
+            code.matches("#[utoipa::path(").count() + 2,
+            registered.len(),
+            "{registered:?}"
+        );
     }
 }

@@ -18,6 +18,26 @@ const state = {
 
 const $ = (id) => document.getElementById(id);
 
+// With auth on, the page needs a token: open it as /?token=TOKEN once; the
+// token is kept for the tab (sessionStorage) and taken out of the address bar.
+const TOKEN = (() => {
+  const params = new URLSearchParams(location.search);
+  const given = params.get("token");
+  if (given) {
+    sessionStorage.setItem("cograph-token", given);
+    params.delete("token");
+    const rest = params.toString();
+    history.replaceState(null, "", location.pathname + (rest ? `?${rest}` : ""));
+  }
+  return given || sessionStorage.getItem("cograph-token");
+})();
+
+function api(path, options = {}) {
+  const headers = { ...(options.headers || {}) };
+  if (TOKEN) headers.authorization = `Bearer ${TOKEN}`;
+  return fetch(path, { ...options, headers });
+}
+
 function colourOf(robot) {
   if (!state.colours.has(robot)) {
     state.colours.set(robot, PALETTE[state.colours.size % PALETTE.length]);
@@ -129,7 +149,7 @@ function scheduleRobots() {
   robotsTimer = setTimeout(async () => {
     robotsTimer = null;
     try {
-      const r = await fetch("/v1/robots");
+      const r = await api("/v1/robots");
       if (r.ok) renderRobots((await r.json()).robots);
     } catch (_) {
       // The change feed reports the connection state; a missed refresh is redone on the next change.
@@ -178,7 +198,7 @@ async function search(text) {
   error.hidden = true;
   const list = $("results");
   list.replaceChildren();
-  const r = await fetch("/v1/query", {
+  const r = await api("/v1/query", {
     method: "POST",
     headers: { "content-type": "application/json" },
     body: JSON.stringify({ text, k: 5 }),
@@ -226,16 +246,24 @@ function tooltip(event) {
 
 function connect() {
   const status = $("status");
-  const events = new EventSource("/v1/events");
+  // EventSource cannot set headers: the token goes as access_token.
+  const events = new EventSource(TOKEN ? `/v1/events?access_token=${encodeURIComponent(TOKEN)}` : "/v1/events");
   events.addEventListener("open", () => {
     status.dataset.state = "live";
     status.textContent = "live";
   });
   events.addEventListener("change", (e) => apply(JSON.parse(e.data)));
   // EventSource reconnects by itself; the server then sends a fresh snapshot.
-  events.addEventListener("error", () => {
+  events.addEventListener("error", async () => {
     status.dataset.state = events.readyState === EventSource.CLOSED ? "down" : "connecting";
     status.textContent = events.readyState === EventSource.CLOSED ? "disconnected" : "reconnecting…";
+    // A refused token closes the feed for good: say so rather than retry.
+    const probe = await api("/v1/robots").catch(() => null);
+    if (probe && (probe.status === 401 || probe.status === 403)) {
+      events.close();
+      status.dataset.state = "down";
+      status.textContent = "needs a token: open /?token=TOKEN";
+    }
   });
 }
 

@@ -1,6 +1,7 @@
 //! End-to-end: the real server on port 0 with a fresh SQLite file, driven
 //! through the client. One binary, one module per concern.
 
+mod access;
 mod alignment_history;
 mod merge;
 mod openapi;

@@ -54,6 +54,7 @@ async fn every_documented_route_is_served_and_the_docs_page_loads() {
                 "get" if path == "/v1/events" => continue, // a stream; the browser test reads it
                 "get" => http.get(&url),
                 "post" => http.post(&url).json(&serde_json::json!({})),
+                "delete" => http.delete(&url),
                 other => panic!("{other} {path}: not a method the API uses"),
             };
             let r = request.send().await.unwrap();

@@ -5,15 +5,18 @@
 //! - `cogctl push|robots|map|export|query|alignments`: the map service ([`service`]).
 //! - `cogctl sim [eval]`: simulated houses and teams, and their evaluation ([`sim`]).
 //! - `cogctl frames render|build [eval]|agent`: the robot side ([`robot`]).
+//! - `cogctl token create|list|revoke`: access tokens ([`token`]).
 //! - `cogctl crash-test|load`: drills against the real service ([`stress`]).
 
 mod codec;
 mod encode;
+mod local_server;
 mod robot;
 mod service;
 mod sim;
 mod stress;
 mod table_dir;
+mod token;
 
 use clap::{Parser, Subcommand};
 
@@ -61,6 +64,12 @@ enum Command {
     /// Simulate a house and a robot team (delta files and ground truth), or
     /// `sim eval`: score simulated scenes against a real server.
     Sim(sim::SimCommand),
+    /// Sustained load on a service on this machine: N robots at R Hz plus Q
+    /// queries per second for T seconds; errors, throughput and latency.
+    Load(stress::load::LoadArgs),
+    /// Access tokens: create, list, revoke.
+    #[command(subcommand)]
+    Token(token::TokenCommand),
     /// Kill the server binary with SIGKILL at random moments while robots
     /// stream, restart it, and check that no acknowledged delta was lost.
     CrashTest(stress::crash::CrashArgs),
@@ -83,5 +92,7 @@ fn main() -> anyhow::Result<()> {
         Command::Build(c) => robot::build(c),
         Command::Agent(a) => robot::agent::run(a),
         Command::CrashTest(a) => stress::crash::run(a),
+        Command::Token(c) => token::run(c),
+        Command::Load(a) => stress::load::run(a),
     }
 }

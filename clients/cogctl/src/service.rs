@@ -17,6 +17,16 @@ pub struct ServerArg {
     /// The service's REST address.
     #[arg(long, env = "COGRAPH_URL", default_value = "http://127.0.0.1:8080")]
     pub server: String,
+    /// Access token, when the service checks them (`cogctl token create`).
+    #[arg(long, env = "COGRAPH_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+}
+
+impl ServerArg {
+    /// A client of the service, sending the token.
+    pub fn client(&self) -> anyhow::Result<Client> {
+        Client::with_token(&self.server, self.token.as_deref()).context("--token")
+    }
 }
 
 /// Options of `cogctl push`.
@@ -81,7 +91,7 @@ pub struct ExportArgs {
 
 /// Runs `cogctl export`.
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
-    let client = Client::new(&args.server.server);
+    let client = args.server.client()?;
     let format = match args.format {
         ExportFormat::SparkDsg => MapFormat::SparkDsg,
         ExportFormat::Json => MapFormat::Json,
@@ -150,7 +160,7 @@ pub struct AlignmentsArgs {
 
 /// Runs `cogctl alignments`.
 pub fn alignments(args: AlignmentsArgs) -> anyhow::Result<()> {
-    let client = Client::new(&args.server.server);
+    let client = args.server.client()?;
     let h = runtime()?
         .block_on(client.alignments(&args.robot))
         .with_context(|| format!("asking {}", client.base()))?;
@@ -227,7 +237,7 @@ fn alignment(a: &AlignmentView) -> String {
 
 /// Runs `cogctl push`.
 pub fn push(args: PushArgs) -> anyhow::Result<()> {
-    let client = Client::new(&args.server.server);
+    let client = args.server.client()?;
     let rt = runtime()?;
     for file in &args.files {
         let receipt = if args.compress {
@@ -264,7 +274,7 @@ pub fn push(args: PushArgs) -> anyhow::Result<()> {
 
 /// Runs `cogctl robots`.
 pub fn robots(args: ListArgs) -> anyhow::Result<()> {
-    let client = Client::new(&args.server.server);
+    let client = args.server.client()?;
     let list = runtime()?
         .block_on(client.robots())
         .with_context(|| format!("asking {}", client.base()))?;
@@ -292,7 +302,7 @@ pub fn robots(args: ListArgs) -> anyhow::Result<()> {
 
 /// Runs `cogctl map`.
 pub fn map(args: ListArgs) -> anyhow::Result<()> {
-    let client = Client::new(&args.server.server);
+    let client = args.server.client()?;
     let map = runtime()?
         .block_on(client.map(false))
         .with_context(|| format!("asking {}", client.base()))?;
@@ -349,7 +359,7 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
         (Some(t), None) => (Vec::new(), Some(t.clone())),
         (None, None) => bail!("give the text to look for, or --embedding FILE.json"),
     };
-    let client = Client::new(&args.server.server);
+    let client = args.server.client()?;
     let mut q = QueryRequest {
         embedding,
         text,

@@ -164,6 +164,10 @@ fn every_command_has_help() {
         vec!["agent", "--help"],
         vec!["export", "--help"],
         vec!["crash-test", "--help"],
+        vec!["load", "--help"],
+        vec!["token", "create", "--help"],
+        vec!["token", "list", "--help"],
+        vec!["token", "revoke", "--help"],
         vec!["model", "fetch", "--help"],
     ] {
         let out = cogctl(&args);
@@ -630,4 +634,94 @@ fn crash_test_loses_no_acknowledged_delta_over_twenty_kills() {
     assert_eq!(r["graph_mismatches"], 0, "{r}");
     assert_eq!(r["map_rebuilt_equal"], true, "{r}");
     assert!(r["acknowledged"].as_u64().unwrap() > 100, "{r}");
+}
+
+/// A short sustained-load run in CI: zero errors (times are the benchmark's
+/// business, not a test's); and the loopback rule.
+#[test]
+fn a_short_load_run_has_no_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("load.json");
+    let out = cogctl(&[
+        "load",
+        "--robots",
+        "4",
+        "--rate",
+        "5",
+        "--qps",
+        "10",
+        "--seconds",
+        "3",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(r["ingest"]["errors"], 0, "{r}");
+    assert_eq!(r["query"]["errors"], 0, "{r}");
+    assert!(r["ingest"]["ok"].as_u64().unwrap() >= 4 * 5, "{r}");
+    assert!(r["query"]["ok"].as_u64().unwrap() >= 10, "{r}");
+    assert!(r["map_nodes"].as_u64().unwrap() > 0, "{r}");
+    let out = cogctl(&["load", "--server", "http://10.1.2.3:8080", "--seconds", "1"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("loopback"));
+}
+
+/// `cogctl token`: the first admin token straight into the database, then
+/// a robot token through the service with it, listed and revoked.
+#[test]
+fn tokens_are_made_listed_and_revoked_from_the_cli() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    let server = rt.block_on(cograph_tests::TestServer::start(
+        &db,
+        cograph_server::ServiceConfig {
+            auth: true,
+            ..Default::default()
+        },
+    ));
+    let url = server.http_url.clone();
+    let ok = |out: Output| {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap().trim().to_owned()
+    };
+    let db_arg = db.to_str().unwrap();
+    let admin = ok(cogctl(&[
+        "token", "create", "--role", "admin", "--db", db_arg,
+    ]));
+    assert!(admin.starts_with("cg_"));
+    let robot = ok(cogctl(&[
+        "token", "create", "--role", "robot", "--robot", "robot_a", "--server", &url, "--token",
+        &admin,
+    ]));
+    // The robot token reads; it cannot list tokens.
+    ok(cogctl(&["robots", "--server", &url, "--token", &robot]));
+    let out = cogctl(&["token", "list", "--server", &url, "--token", &robot]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("403"));
+    let listed: serde_json::Value = serde_json::from_str(&ok(cogctl(&[
+        "token", "list", "--json", "--server", &url, "--token", &admin,
+    ])))
+    .unwrap();
+    assert_eq!(listed.as_array().unwrap().len(), 2);
+    let id = robot.split('_').nth(1).unwrap();
+    ok(cogctl(&[
+        "token", "revoke", id, "--server", &url, "--token", &admin,
+    ]));
+    let out = cogctl(&["robots", "--server", &url, "--token", &robot]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("401"));
+    // Without a token at all: refused, with the reason.
+    let out = cogctl(&["robots", "--server", &url]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no token"));
+    rt.block_on(server.stop());
 }

@@ -8,7 +8,7 @@
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
     AlignmentHistory, ErrorBody, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList,
-    ServiceInfo, UploadReceipt,
+    ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
 };
 use cograph_proto::v1 as pb;
 use cograph_proto::v1::map_service_client::MapServiceClient;
@@ -56,6 +56,9 @@ pub enum ClientError {
         /// The body.
         text: String,
     },
+    /// The token has characters a header cannot carry.
+    #[error("the token is not a valid header value")]
+    BadToken,
     /// A gRPC call failed.
     #[error("grpc: {0}")]
     Grpc(#[from] tonic::Status),
@@ -92,7 +95,7 @@ impl ClientError {
                     | tonic::Code::DeadlineExceeded
             ),
             Self::Connect(_) => true,
-            Self::Protobuf(_) => false,
+            Self::Protobuf(_) | Self::BadToken => false,
         }
     }
 
@@ -119,6 +122,25 @@ impl Client {
             http: reqwest::Client::new(),
             base: base.into().trim_end_matches('/').to_owned(),
         }
+    }
+
+    /// A client that sends `token` (when given) as `Authorization: Bearer`.
+    pub fn with_token(base: impl Into<String>, token: Option<&str>) -> Result<Self, ClientError> {
+        let mut headers = reqwest::header::HeaderMap::new();
+        if let Some(t) = token {
+            let mut value: reqwest::header::HeaderValue = format!("Bearer {t}")
+                .parse()
+                .map_err(|_| ClientError::BadToken)?;
+            value.set_sensitive(true);
+            headers.insert(reqwest::header::AUTHORIZATION, value);
+        }
+        let http = reqwest::Client::builder()
+            .default_headers(headers)
+            .build()?;
+        Ok(Self {
+            http,
+            base: base.into().trim_end_matches('/').to_owned(),
+        })
     }
 
     /// The service's address.
@@ -242,6 +264,36 @@ impl Client {
         Self::answer(req.send().await?).await
     }
 
+    /// Makes a token (an admin token's call); the answer holds its secret.
+    pub async fn create_token(&self, req: &TokenRequest) -> Result<TokenCreated, ClientError> {
+        Self::answer(
+            self.http
+                .post(self.url("/v1/tokens"))
+                .json(req)
+                .send()
+                .await?,
+        )
+        .await
+    }
+
+    /// Every token, without secrets (admin).
+    pub async fn tokens(&self) -> Result<TokenList, ClientError> {
+        Self::answer(self.http.get(self.url("/v1/tokens")).send().await?).await
+    }
+
+    /// Revokes token `id` (admin).
+    pub async fn revoke_token(&self, id: &str) -> Result<(), ClientError> {
+        let r = self
+            .http
+            .delete(self.url(&format!("/v1/tokens/{id}")))
+            .send()
+            .await?;
+        if r.status().is_success() {
+            return Ok(());
+        }
+        Self::answer::<serde_json::Value>(r).await.map(|_| ())
+    }
+
     /// A ranked query.
     pub async fn query(&self, q: &QueryRequest) -> Result<QueryResponse, ClientError> {
         Self::answer(self.http.post(self.url("/v1/query")).json(q).send().await?).await
@@ -270,20 +322,51 @@ impl Client {
     }
 }
 
+/// Puts the bearer token, if any, in every gRPC request's metadata.
+#[derive(Clone, Debug)]
+struct BearerInterceptor(Option<tonic::metadata::AsciiMetadataValue>);
+
+impl tonic::service::Interceptor for BearerInterceptor {
+    fn call(
+        &mut self,
+        mut request: tonic::Request<()>,
+    ) -> Result<tonic::Request<()>, tonic::Status> {
+        if let Some(v) = &self.0 {
+            request.metadata_mut().insert("authorization", v.clone());
+        }
+        Ok(request)
+    }
+}
+
+type GrpcChannel =
+    tonic::service::interceptor::InterceptedService<tonic::transport::Channel, BearerInterceptor>;
+
 /// A gRPC client of one service.
 #[derive(Clone, Debug)]
 pub struct GrpcClient {
-    inner: MapServiceClient<tonic::transport::Channel>,
+    inner: MapServiceClient<GrpcChannel>,
 }
 
 impl GrpcClient {
     /// Connects to `url` (`http://127.0.0.1:50051`).
     pub async fn connect(url: impl Into<String>) -> Result<Self, ClientError> {
+        Self::connect_with_token(url, None).await
+    }
+
+    /// Connects to `url`, sending `token` (when given) with every call.
+    pub async fn connect_with_token(
+        url: impl Into<String>,
+        token: Option<&str>,
+    ) -> Result<Self, ClientError> {
+        let token = token
+            .map(|t| format!("Bearer {t}").parse())
+            .transpose()
+            .map_err(|_| ClientError::BadToken)?;
         let channel = tonic::transport::Endpoint::from_shared(url.into())?
             .connect()
             .await?;
         Ok(Self {
-            inner: MapServiceClient::new(channel),
+            inner: MapServiceClient::with_interceptor(channel, BearerInterceptor(token)),
         })
     }
 

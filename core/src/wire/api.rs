@@ -319,3 +319,96 @@ pub struct ErrorDetail {
     /// A sentence for people.
     pub message: String,
 }
+
+/// What a token may do.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Uploads for one robot, and reads.
+    Robot,
+    /// Reads and queries.
+    Operator,
+    /// Everything, and tokens.
+    Admin,
+}
+
+impl Role {
+    /// The role's name, as stored and shown.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Robot => "robot",
+            Self::Operator => "operator",
+            Self::Admin => "admin",
+        }
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Role {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "robot" => Ok(Self::Robot),
+            "operator" => Ok(Self::Operator),
+            "admin" => Ok(Self::Admin),
+            other => Err(format!("{other:?} is not a role (robot, operator, admin)")),
+        }
+    }
+}
+
+/// `POST /v1/tokens`: a token to make.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct TokenRequest {
+    /// Its role.
+    pub role: Role,
+    /// For a `robot` token (required there, refused elsewhere): its robot.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
+    /// What it is for, for people.
+    #[serde(default)]
+    pub label: String,
+}
+
+/// A token as listed: never its secret.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct TokenView {
+    /// Public id (the `<id>` of `cg_<id>_<secret>`), for revoking.
+    pub id: String,
+    /// Its role.
+    pub role: Role,
+    /// For a robot token, its robot.
+    pub robot: Option<String>,
+    /// What it is for.
+    pub label: String,
+    /// When it was made (RFC 3339).
+    pub created_at: String,
+    /// When it was revoked, if it was.
+    pub revoked_at: Option<String>,
+}
+
+/// The answer to `POST /v1/tokens`: the token, shown this once.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct TokenCreated {
+    /// The token to send as `Authorization: Bearer TOKEN`; not stored.
+    pub token: String,
+    /// What is stored about it.
+    pub info: TokenView,
+}
+
+/// `GET /v1/tokens`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct TokenList {
+    /// Oldest first.
+    pub tokens: Vec<TokenView>,
+}

@@ -17,6 +17,7 @@ mod encode;
 mod error;
 mod json;
 mod quantize;
+mod query;
 pub mod spark_dsg;
 
 pub use decode::{DecodeLimits, decode_delta};
@@ -24,3 +25,4 @@ pub use encode::encode_delta;
 pub use error::WireError;
 pub use json::{JsonCodec, JsonDelta, JsonNode, shipped_fingerprint};
 pub use quantize::{MAX_COORDINATE_M, MAX_SIZE_M, POSITION_STEP_M, SIZE_STEP_M};
+pub use query::{QueryError, map_query};

@@ -77,7 +77,27 @@ impl MapService {
             serde_json::to_vec(&delta).map_err(|e| ServiceError::Internal(e.to_string()))?,
         )
         .into();
+        self.spend_rate(&delta.robot)?;
+        // From here the delta is applied to the map and stored as one step.
+        // It runs as its own task, so a request dropped half-way (the client
+        // hung up, a timeout) cannot leave the map and the database apart.
+        let this = self.clone();
+        self.inner
+            .ingests
+            .spawn(async move { this.commit(delta, hash, bytes).await })
+            .await
+            .map_err(|e| ServiceError::Internal(format!("ingest task: {e}")))?
+    }
 
+    // Checks `delta` against the robot's history, applies it to the team map
+    // and stores it, under the write lock.
+    async fn commit(
+        &self,
+        delta: GraphDelta,
+        hash: [u8; 32],
+        bytes: usize,
+    ) -> Result<UploadReceipt, ServiceError> {
+        let inner = &self.inner;
         let mut state = inner.state.write().await;
         let last = state
             .team

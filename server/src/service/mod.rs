@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use cograph_core::graph::RobotName;
-use cograph_core::merge::{AlignMode, MapQuery, TeamMap};
+use cograph_core::merge::{AlignMode, TeamMap};
 use cograph_core::vocabulary::LabelVocabulary;
 use cograph_core::wire::api::{
     AlignmentHistory, CodecInfo, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
@@ -62,6 +62,11 @@ struct Inner {
     closing: tokio::sync::watch::Sender<bool>,
     // The text model, when configured: text queries embed through it.
     text: Option<Arc<TextEncoder>>,
+    // The ingest tasks in flight: closing waits for them, so a delta that
+    // started is stored (or refused) before the database closes.
+    ingests: tokio_util::task::TaskTracker,
+    // Deltas per second per robot; None when unlimited.
+    rate: Option<governor::DefaultKeyedRateLimiter<RobotName>>,
     metrics: ServiceMetrics,
 }
 
@@ -111,6 +116,8 @@ impl MapService {
         };
         let state = rebuild(&config, &codecs, &store).await?;
         let (changes, _) = broadcast::channel(1024);
+        let rate = std::num::NonZeroU32::new(config.max_deltas_per_second)
+            .map(|n| governor::RateLimiter::keyed(governor::Quota::per_second(n)));
         Ok(Self {
             inner: Arc::new(Inner {
                 config,
@@ -121,8 +128,31 @@ impl MapService {
                 changes,
                 closing: tokio::sync::watch::Sender::new(false),
                 text,
+                rate,
+                ingests: tokio_util::task::TaskTracker::new(),
                 metrics: ServiceMetrics::default(),
             }),
+        })
+    }
+
+    /// The database.
+    pub(crate) fn store(&self) -> &Store {
+        &self.inner.store
+    }
+
+    /// Takes one delta of `robot` from its rate budget, or says when the next fits.
+    pub(crate) fn spend_rate(&self, robot: &RobotName) -> Result<(), ServiceError> {
+        let Some(limiter) = &self.inner.rate else {
+            return Ok(());
+        };
+        limiter.check_key(robot).map_err(|not_until| {
+            use governor::clock::Clock;
+            let wait = not_until.wait_time_from(governor::clock::DefaultClock::default().now());
+            ServiceError::RateLimited {
+                robot: robot.to_string(),
+                per_second: self.inner.config.max_deltas_per_second,
+                retry_after_ms: wait.as_millis().max(1) as u64,
+            }
         })
     }
 
@@ -144,8 +174,10 @@ impl MapService {
         self.inner.closing.send_replace(true);
     }
 
-    /// Closes the database cleanly.
+    /// Waits for the deltas in flight, then closes the database cleanly.
     pub async fn close(&self) {
+        self.inner.ingests.close();
+        self.inner.ingests.wait().await;
         self.inner.store.close().await;
     }
 
@@ -295,62 +327,7 @@ impl MapService {
         if let Some(text) = q.text.take() {
             q.embedding = self.embed_text(text, !q.embedding.is_empty()).await?;
         }
-        let dim = self.feature_dim();
-        if q.embedding.len() != dim {
-            return Err(ServiceError::invalid(
-                "embedding_dimension",
-                "embedding",
-                format!(
-                    "{} numbers, the service's features have {dim}",
-                    q.embedding.len()
-                ),
-            ));
-        }
-        if !q.embedding.iter().all(|x| x.is_finite()) {
-            return Err(ServiceError::invalid(
-                "not_finite",
-                "embedding",
-                "NaN or infinite number",
-            ));
-        }
-        if q.embedding.iter().all(|&x| x == 0.0) {
-            return Err(ServiceError::invalid(
-                "zero_feature",
-                "embedding",
-                "zero norm",
-            ));
-        }
-        if q.k == 0 || q.k > self.inner.config.max_k {
-            return Err(ServiceError::invalid(
-                "bad_k",
-                "k",
-                format!("{} is not between 1 and {}", q.k, self.inner.config.max_k),
-            ));
-        }
-        let robot = q.robot.as_deref().map(RobotName::new).transpose()?;
-        let near = match &q.near {
-            Some(n)
-                if n.center.iter().all(|x| x.is_finite())
-                    && n.radius.is_finite()
-                    && n.radius >= 0.0 =>
-            {
-                Some((n.center, n.radius))
-            }
-            Some(_) => {
-                return Err(ServiceError::invalid(
-                    "bad_near",
-                    "near",
-                    "center must be finite and radius finite and not negative",
-                ));
-            }
-            None => None,
-        };
-        let mq = MapQuery {
-            embedding: q.embedding,
-            k: q.k,
-            robot,
-            near,
-        };
+        let mq = cograph_core::wire::map_query(&q, self.feature_dim(), self.inner.config.max_k)?;
         let rank = |team: &TeamMap| {
             if let Some(r) = &mq.robot
                 && team.robot(r).is_none()

@@ -6,6 +6,7 @@
 //! open.
 
 mod rows;
+mod tokens;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -94,7 +95,7 @@ pub struct Store {
     pool: SqlitePool,
 }
 
-fn now() -> String {
+pub(crate) fn now() -> String {
     humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()
 }
 

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use cograph_client::{Client, ClientError};
+use cograph_client::ClientError;
 use cograph_core::codec::{CompressionPolicy, Compressor};
 use cograph_core::graph::GraphDelta;
 use cograph_core::shipped;
@@ -33,9 +33,8 @@ pub struct AgentArgs {
     /// Stop retrying a delta after this many seconds (default: never).
     #[arg(long)]
     give_up_after: Option<f64>,
-    /// The service's REST address.
-    #[arg(long, env = "COGRAPH_URL", default_value = "http://127.0.0.1:8080")]
-    server: String,
+    #[command(flatten)]
+    server: crate::service::ServerArg,
 }
 
 /// Why a delta was not delivered.
@@ -59,7 +58,7 @@ enum Body {
 pub fn run(a: AgentArgs) -> anyhow::Result<()> {
     let set = open_frames(&a.frames)?;
     let options = a.stream.options(&set)?;
-    let client = Client::new(&a.server);
+    let client = a.server.client()?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

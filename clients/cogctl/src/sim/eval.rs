@@ -22,6 +22,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use super::SceneArgs;
+use crate::local_server::LocalServer;
 
 /// Options of `cogctl sim eval`.
 #[derive(Args, Debug)]
@@ -136,19 +137,9 @@ impl Scene<'_> {
     // A fresh server on loopback with a fresh database; every delta in the
     // team's order; then the robots, the map and every query, scored.
     async fn run(&self, seed: u64, variant: Variant) -> anyhow::Result<Run> {
-        let dir = tempfile::tempdir().context("a temporary folder for the database")?;
-        let service =
-            cograph_server::open(&dir.path().join("sim.sqlite"), Default::default()).await?;
-        let http = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
-        let grpc = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
-        let client = Client::new(format!("http://{}", http.local_addr()?));
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let server = tokio::spawn(cograph_server::run(service, http, grpc, async {
-            let _ = stopped.await;
-        }));
-        let result = self.stream_and_score(&client, seed, variant).await;
-        let _ = stop.send(());
-        server.await.context("the server task")??;
+        let server = LocalServer::start(Default::default()).await?;
+        let result = self.stream_and_score(&server.client, seed, variant).await;
+        server.stop().await?;
         result
     }
 

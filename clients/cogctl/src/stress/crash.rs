@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Args;
-use cograph_client::Client;
+use cograph_client::{Client, ClientError};
 use cograph_core::graph::CoGraph;
 use cograph_core::wire::api::RobotGraphView;
 use cograph_server::store::Store;
@@ -319,8 +319,18 @@ async fn stream(
     up: &AtomicBool,
 ) -> Option<String> {
     for seq in seqs {
-        let body = robot.bodies[seq as usize - 1].clone();
-        match client.push_protobuf(robot.robot.as_str(), body).await {
+        let body = &robot.bodies[seq as usize - 1];
+        let mut answer = client
+            .push_protobuf(robot.robot.as_str(), body.clone())
+            .await;
+        // Over the robot's rate: wait as a robot would, and send it again.
+        while matches!(answer, Err(ClientError::Api { status: 429, .. })) {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            answer = client
+                .push_protobuf(robot.robot.as_str(), body.clone())
+                .await;
+        }
+        match answer {
             Ok(receipt) if receipt.version == seq => {
                 acks.last[r].store(seq, Ordering::SeqCst);
                 acks.answered.fetch_add(1, Ordering::SeqCst);

@@ -4,4 +4,5 @@
 //! send the streams of [`workload`].
 
 pub mod crash;
+pub mod load;
 pub mod workload;

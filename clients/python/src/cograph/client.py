@@ -34,11 +34,14 @@ class CographError(Exception):
 
 
 class Client:
-    """A cograph map service at ``base_url`` (e.g. ``http://127.0.0.1:8080``).
+    """A cograph map service at ``base_url`` (e.g. ``http://127.0.0.1:8080``),
+    with a ``token`` when the service checks them (default: ``$COGRAPH_TOKEN``).
     Use it as a context manager, or call ``close()``."""
 
-    def __init__(self, base_url: str, timeout: float = 30.0):
-        self._http = httpx.Client(base_url=base_url.rstrip("/"), timeout=timeout)
+    def __init__(self, base_url: str, token: Optional[str] = None, timeout: float = 30.0):
+        token = token if token is not None else os.environ.get("COGRAPH_TOKEN")
+        headers = {"authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(base_url=base_url.rstrip("/"), timeout=timeout, headers=headers)
 
     def __enter__(self) -> "Client":
         return self

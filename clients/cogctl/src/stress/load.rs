@@ -1,0 +1,342 @@
+//! `cogctl load`: a team's sustained traffic. N robots each send a coded
+//! delta of `--nodes` nodes at R Hz, while operators ask Q queries a second,
+//! for T seconds; it reports errors, throughput, and p50/p99 latency of
+//! ingest and query. Loopback only, bounded in size and time, and it stops
+//! by itself: a drill, not a weapon. By default it starts its own server in
+//! this process on a fresh database.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use cograph_client::Client;
+use cograph_core::shipped;
+use cograph_core::wire::api::QueryRequest;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use tokio::sync::Mutex;
+
+use super::workload::workload;
+use crate::local_server::LocalServer;
+
+/// Most robots, Hz, queries per second and seconds `cogctl load` takes.
+const MAX_ROBOTS: usize = 256;
+const MAX_RATE: f64 = 100.0;
+const MAX_QPS: f64 = 2000.0;
+const MAX_SECONDS: f64 = 600.0;
+
+/// Options of `cogctl load`.
+#[derive(Args, Debug)]
+pub struct LoadArgs {
+    /// Robots streaming at once (at most 256).
+    #[arg(long, default_value_t = 16)]
+    pub robots: usize,
+    /// Deltas per second per robot (at most 100).
+    #[arg(long, default_value_t = 10.0)]
+    pub rate: f64,
+    /// Nodes per delta.
+    #[arg(long, default_value_t = 50)]
+    pub nodes: usize,
+    /// Queries per second, all robots' maps together (at most 2000; 0 for none).
+    #[arg(long, default_value_t = 50.0)]
+    pub qps: f64,
+    /// How long, in seconds (at most 600).
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// A running service to load (loopback only; default: a fresh one in this process).
+    #[arg(long)]
+    pub server: Option<String>,
+    /// Access token for --server.
+    #[arg(long, env = "COGRAPH_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    /// Seed of the house and the queries.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Also write the report as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Latency and outcome of one kind of request.
+#[derive(Debug, Default, Serialize)]
+pub struct Side {
+    /// Requests sent.
+    pub sent: usize,
+    /// Answered 2xx.
+    pub ok: usize,
+    /// Anything else (the first few are in `first_errors`).
+    pub errors: usize,
+    /// Answered 2xx per second of the run.
+    pub per_second: f64,
+    /// Median latency, ms.
+    pub p50_ms: f64,
+    /// 99th percentile latency, ms.
+    pub p99_ms: f64,
+    /// Slowest, ms.
+    pub max_ms: f64,
+    /// Up to five error messages.
+    pub first_errors: Vec<String>,
+}
+
+/// What `cogctl load` measured.
+#[derive(Debug, Serialize)]
+pub struct LoadReport {
+    /// Robots.
+    pub robots: usize,
+    /// Hz per robot.
+    pub rate: f64,
+    /// Nodes per delta.
+    pub nodes: usize,
+    /// Queries per second asked for.
+    pub qps: f64,
+    /// Seconds the run lasted.
+    pub seconds: f64,
+    /// Uploads.
+    pub ingest: Side,
+    /// Queries.
+    pub query: Side,
+    /// Global nodes at the end.
+    pub map_nodes: usize,
+}
+
+#[derive(Default)]
+struct Samples {
+    ms: Vec<f64>,
+    errors: Vec<String>,
+}
+
+impl Samples {
+    fn record<T, E: std::fmt::Display>(&mut self, started: Instant, r: Result<T, E>) {
+        match r {
+            Ok(_) => self.ms.push(started.elapsed().as_secs_f64() * 1e3),
+            Err(e) => self.errors.push(e.to_string()),
+        }
+    }
+
+    fn side(mut self, seconds: f64) -> Side {
+        self.ms.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            if self.ms.is_empty() {
+                return 0.0;
+            }
+            let i = ((self.ms.len() as f64 * q).ceil() as usize).clamp(1, self.ms.len()) - 1;
+            self.ms[i]
+        };
+        Side {
+            sent: self.ms.len() + self.errors.len(),
+            ok: self.ms.len(),
+            errors: self.errors.len(),
+            per_second: self.ms.len() as f64 / seconds,
+            p50_ms: at(0.50),
+            p99_ms: at(0.99),
+            max_ms: self.ms.last().copied().unwrap_or(0.0),
+            first_errors: self.errors.into_iter().take(5).collect(),
+        }
+    }
+}
+
+fn check(args: &LoadArgs) -> anyhow::Result<()> {
+    if args.robots == 0 || args.robots > MAX_ROBOTS {
+        bail!("--robots: 1 to {MAX_ROBOTS}");
+    }
+    if !(args.rate > 0.0 && args.rate <= MAX_RATE) {
+        bail!("--rate: above 0, at most {MAX_RATE}");
+    }
+    if !(0.0..=MAX_QPS).contains(&args.qps) {
+        bail!("--qps: 0 to {MAX_QPS}");
+    }
+    if !(args.seconds > 0.0 && args.seconds <= MAX_SECONDS) {
+        bail!("--seconds: above 0, at most {MAX_SECONDS}");
+    }
+    if args.nodes == 0 || args.nodes > 1000 {
+        bail!("--nodes: 1 to 1000");
+    }
+    if let Some(url) = &args.server {
+        let host = url
+            .split("://")
+            .nth(1)
+            .unwrap_or(url)
+            .split('/')
+            .next()
+            .unwrap_or("");
+        let host = host.rsplit_once(':').map_or(host, |(h, _)| h);
+        if !matches!(host, "127.0.0.1" | "localhost" | "[::1]" | "::1") {
+            bail!("--server {url}: cogctl load only loads a service on this machine (loopback)");
+        }
+    }
+    Ok(())
+}
+
+/// Runs `cogctl load`.
+pub fn run(args: LoadArgs) -> anyhow::Result<()> {
+    check(&args)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let report = runtime.block_on(load(&args))?;
+    println!("{}", render(&report));
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_vec_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn render(r: &LoadReport) -> String {
+    let line = |name: &str, s: &Side| {
+        format!(
+            "| {name} | {} | {} | {} | {:.1}/s | {:.1} ms | {:.1} ms | {:.1} ms |",
+            s.sent, s.ok, s.errors, s.per_second, s.p50_ms, s.p99_ms, s.max_ms
+        )
+    };
+    format!(
+        "{} robots at {} Hz ({}-node coded deltas) and {} queries/s for {:.0} s; {} global nodes at the end\n\
+         | | sent | ok | errors | throughput | p50 | p99 | max |\n|---|---|---|---|---|---|---|---|\n{}\n{}",
+        r.robots,
+        r.rate,
+        r.nodes,
+        r.qps,
+        r.seconds,
+        r.map_nodes,
+        line("ingest", &r.ingest),
+        line("query", &r.query)
+    )
+}
+
+async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
+    let per_robot = (args.rate * args.seconds).ceil() as usize + 1;
+    eprintln!(
+        "preparing {} robots x {per_robot} deltas of {} nodes...",
+        args.robots, args.nodes
+    );
+    let work = Arc::new(workload(args.robots, per_robot, args.nodes, args.seed)?);
+    let local = match &args.server {
+        Some(_) => None,
+        None => Some(LocalServer::start(Default::default()).await?),
+    };
+    let client = match (&args.server, &local) {
+        (Some(url), _) => Client::with_token(url.as_str(), args.token.as_deref())?,
+        (None, Some(l)) => l.client.clone(),
+        (None, None) => unreachable!("a local server is started when no --server is given"),
+    };
+    let ingest = Arc::new(Mutex::new(Samples::default()));
+    let queries = Arc::new(Mutex::new(Samples::default()));
+    let duration = Duration::from_secs_f64(args.seconds);
+    let started = Instant::now();
+    let bar = indicatif::ProgressBar::new(args.seconds.ceil() as u64).with_style(
+        indicatif::ProgressStyle::with_template("load {bar:30} {pos}/{len} s {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+
+    // Each robot: one delta every 1/R s, in order (a robot waits for its
+    // answer before the next, as the agent does).
+    let mut tasks = Vec::new();
+    for r in 0..args.robots {
+        let (client, work, ingest) = (client.clone(), work.clone(), ingest.clone());
+        let period = Duration::from_secs_f64(1.0 / args.rate);
+        tasks.push(tokio::spawn(async move {
+            let robot = &work.robots[r];
+            let mut tick = tokio::time::interval(period);
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            for body in &robot.bodies {
+                tick.tick().await;
+                if started.elapsed() >= duration {
+                    break;
+                }
+                let t = Instant::now();
+                let r = client
+                    .push_protobuf(robot.robot.as_str(), body.clone())
+                    .await;
+                ingest.lock().await.record(t, r);
+            }
+        }));
+    }
+    // Queries: open loop, each on its own task, so a slow answer does not
+    // hold back the next question.
+    if args.qps > 0.0 {
+        let table = shipped::table();
+        let (client, queries) = (client.clone(), queries.clone());
+        let period = Duration::from_secs_f64(1.0 / args.qps);
+        let seed = args.seed;
+        tasks.push(tokio::spawn(async move {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e3779b9);
+            let mut tick = tokio::time::interval(period);
+            let mut asked = Vec::new();
+            while started.elapsed() < duration {
+                tick.tick().await;
+                let row = rng.random_range(0..table.rows.len());
+                let q = QueryRequest {
+                    embedding: table.embedding(row).to_vec(),
+                    text: None,
+                    k: 5,
+                    robot: None,
+                    near: None,
+                    at: None,
+                };
+                let (client, queries) = (client.clone(), queries.clone());
+                asked.push(tokio::spawn(async move {
+                    let t = Instant::now();
+                    let r = client.query(&q).await;
+                    queries.lock().await.record(t, r);
+                }));
+            }
+            for a in asked {
+                let _ = a.await;
+            }
+        }));
+    }
+    while started.elapsed() < duration {
+        tokio::time::sleep(
+            Duration::from_millis(250).min(duration.saturating_sub(started.elapsed())),
+        )
+        .await;
+        bar.set_position(started.elapsed().as_secs());
+        let (i, q) = (ingest.lock().await, queries.lock().await);
+        bar.set_message(format!(
+            "{} deltas, {} queries, {} errors",
+            i.ms.len(),
+            q.ms.len(),
+            i.errors.len() + q.errors.len()
+        ));
+    }
+    for t in tasks {
+        t.await.context("a load task")?;
+    }
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    let map_nodes = client.map(false).await?.nodes.len();
+    if let Some(l) = local {
+        l.stop().await?;
+    }
+    let take = |m: Arc<Mutex<Samples>>| async move { std::mem::take(&mut *m.lock().await) };
+    Ok(LoadReport {
+        robots: args.robots,
+        rate: args.rate,
+        nodes: args.nodes,
+        qps: args.qps,
+        seconds,
+        ingest: take(ingest).await.side(seconds),
+        query: take(queries).await.side(seconds),
+        map_nodes,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_are_taken_from_the_sorted_samples() {
+        let s = Samples {
+            ms: (1..=100).rev().map(f64::from).collect(),
+            errors: vec!["x".into()],
+        };
+        let side = s.side(10.0);
+        assert_eq!((side.sent, side.ok, side.errors), (101, 100, 1));
+        assert_eq!((side.p50_ms, side.p99_ms, side.max_ms), (50.0, 99.0, 100.0));
+        assert_eq!(side.per_second, 10.0);
+    }
+}

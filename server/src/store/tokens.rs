@@ -1,0 +1,104 @@
+//! The `tokens` table: what [`crate::auth`] checks.
+
+use cograph_core::wire::api::{Role, TokenView};
+use sqlx::Row;
+
+use super::{Store, StoreError, now};
+use crate::auth::{IssuedToken, Principal};
+
+impl Store {
+    /// Stores a new token's hash with its role, robot and label.
+    pub async fn create_token(
+        &self,
+        issued: &IssuedToken,
+        role: Role,
+        robot: Option<&str>,
+        label: &str,
+    ) -> Result<TokenView, StoreError> {
+        let created_at = now();
+        sqlx::query(
+            "INSERT INTO tokens (id, hash, role, robot, label, created_at) VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&issued.id)
+        .bind(&issued.hash)
+        .bind(role.as_str())
+        .bind(robot)
+        .bind(label)
+        .bind(&created_at)
+        .execute(&self.pool)
+        .await?;
+        Ok(TokenView {
+            id: issued.id.clone(),
+            role,
+            robot: robot.map(Into::into),
+            label: label.into(),
+            created_at,
+            revoked_at: None,
+        })
+    }
+
+    /// Every token, revoked ones included, oldest first.
+    pub async fn list_tokens(&self) -> Result<Vec<TokenView>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT id, role, robot, label, created_at, revoked_at FROM tokens ORDER BY created_at, id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(TokenView {
+                    id: r.try_get("id")?,
+                    role: role(&r.try_get::<String, _>("role")?)?,
+                    robot: r.try_get("robot")?,
+                    label: r.try_get("label")?,
+                    created_at: r.try_get("created_at")?,
+                    revoked_at: r.try_get("revoked_at")?,
+                })
+            })
+            .collect()
+    }
+
+    /// Revokes token `id`; false when there is no live token of that id.
+    pub async fn revoke_token(&self, id: &str) -> Result<bool, StoreError> {
+        let done =
+            sqlx::query("UPDATE tokens SET revoked_at = ? WHERE id = ? AND revoked_at IS NULL")
+                .bind(now())
+                .bind(id)
+                .execute(&self.pool)
+                .await?;
+        Ok(done.rows_affected() == 1)
+    }
+
+    /// The live token whose hash is `hash`.
+    pub async fn find_token(&self, hash: &str) -> Result<Option<Principal>, StoreError> {
+        let row =
+            sqlx::query("SELECT id, role, robot FROM tokens WHERE hash = ? AND revoked_at IS NULL")
+                .bind(hash)
+                .fetch_optional(&self.pool)
+                .await?;
+        row.map(|r| {
+            Ok(Principal {
+                token_id: r.try_get("id")?,
+                role: role(&r.try_get::<String, _>("role")?)?,
+                robot: r.try_get("robot")?,
+            })
+        })
+        .transpose()
+    }
+
+    /// Whether any live admin token exists (the server says how to make one
+    /// when not).
+    pub async fn has_admin_token(&self) -> Result<bool, StoreError> {
+        let n: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM tokens WHERE role = 'admin' AND revoked_at IS NULL",
+        )
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(n > 0)
+    }
+}
+
+fn role(s: &str) -> Result<Role, StoreError> {
+    s.parse()
+        .map_err(|_| StoreError::Corrupt(format!("token role {s:?}")))
+}

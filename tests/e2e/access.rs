@@ -1,0 +1,239 @@
+//! Access and limits: with auth on, 401 without a good token, 403 for the
+//! wrong role or robot, over REST and gRPC; tokens made and revoked through
+//! the API; deltas over a robot's rate answered 429 with Retry-After; an
+//! upload cut off by the request timeout still lands whole.
+
+use cograph_client::{Client, GrpcClient};
+use cograph_core::wire::JsonDelta;
+use cograph_core::wire::api::{Role, TokenRequest};
+use cograph_server::ServiceConfig;
+use cograph_server::store::Store;
+use cograph_tests::{TestServer, coded_protobuf, scene, table};
+use reqwest::StatusCode;
+
+fn token_request(role: Role, robot: Option<&str>) -> TokenRequest {
+    TokenRequest {
+        role,
+        robot: robot.map(Into::into),
+        label: "e2e".into(),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tokens_guard_every_route_by_role_and_robot() {
+    let t = table();
+    let s = scene(&t, 31);
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("a.db");
+    let config = ServiceConfig {
+        auth: true,
+        ..ServiceConfig::default()
+    };
+    let server = TestServer::start(&db, config).await;
+    // The first admin token goes straight into the database, as
+    // `cogctl token create --db` does, while the server runs.
+    let store = Store::open(&db).await.unwrap();
+    let admin = cograph_server::auth::create_token(&store, token_request(Role::Admin, None))
+        .await
+        .unwrap()
+        .token;
+    store.close().await;
+
+    let url = &server.http_url;
+    let http = reqwest::Client::new();
+    // Health and the API document are open; data is not.
+    assert_eq!(
+        http.get(format!("{url}/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        StatusCode::OK
+    );
+    assert_eq!(
+        http.get(format!("{url}/openapi.json"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        StatusCode::OK
+    );
+    let r = http.get(format!("{url}/v1/robots")).send().await.unwrap();
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+    assert_eq!(r.headers()["www-authenticate"], "Bearer");
+    let r = http
+        .get(format!("{url}/v1/map"))
+        .bearer_auth("cg_00000000_nope")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+
+    let admin_client = Client::with_token(url.clone(), Some(&admin)).unwrap();
+    let robot_a = admin_client
+        .create_token(&token_request(Role::Robot, Some("robot_a")))
+        .await
+        .unwrap();
+    let operator = admin_client
+        .create_token(&token_request(Role::Operator, None))
+        .await
+        .unwrap();
+    // A robot token must name its robot.
+    let err = admin_client
+        .create_token(&token_request(Role::Robot, None))
+        .await
+        .unwrap_err();
+    assert_eq!(err.body().unwrap().error.code, "missing_robot");
+
+    let as_a = Client::with_token(url.clone(), Some(&robot_a.token)).unwrap();
+    let as_operator = Client::with_token(url.clone(), Some(&operator.token)).unwrap();
+    let [a, b] = [&s.robots[0], &s.robots[1]];
+    as_a.push_json("robot_a", &JsonDelta::from_delta(&a.delta))
+        .await
+        .unwrap();
+    // Not its robot, not its role.
+    let err = as_a
+        .push_json("robot_b", &JsonDelta::from_delta(&b.delta))
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(err, cograph_client::ClientError::Api { status: 403, .. }),
+        "{err}"
+    );
+    let err = as_operator
+        .push_json("robot_b", &JsonDelta::from_delta(&b.delta))
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(err, cograph_client::ClientError::Api { status: 403, .. }),
+        "{err}"
+    );
+    assert!(matches!(
+        as_a.tokens().await.unwrap_err(),
+        cograph_client::ClientError::Api { status: 403, .. }
+    ));
+    // Both read.
+    assert_eq!(as_a.robots().await.unwrap().robots.len(), 1);
+    assert_eq!(
+        as_operator.map(false).await.unwrap().nodes.len(),
+        a.delta.nodes.len()
+    );
+    let listed = admin_client.tokens().await.unwrap().tokens;
+    assert_eq!(listed.len(), 3);
+    assert!(
+        listed
+            .iter()
+            .all(|t| !t.id.is_empty() && t.revoked_at.is_none())
+    );
+
+    // gRPC: the same rules through metadata.
+    let mut anonymous = server.grpc().await;
+    let status = match anonymous.robots().await.unwrap_err() {
+        cograph_client::ClientError::Grpc(s) => s,
+        other => panic!("{other}"),
+    };
+    assert_eq!(status.code(), tonic::Code::Unauthenticated);
+    let mut grpc_a = GrpcClient::connect_with_token(server.grpc_url.clone(), Some(&robot_a.token))
+        .await
+        .unwrap();
+    assert_eq!(grpc_a.robots().await.unwrap().robots.len(), 1);
+    let status = match grpc_a.upload(&coded_protobuf(&b.delta)).await.unwrap_err() {
+        cograph_client::ClientError::Grpc(s) => s,
+        other => panic!("{other}"),
+    };
+    assert_eq!(status.code(), tonic::Code::PermissionDenied);
+
+    // Revoked: refused from the next request on.
+    admin_client.revoke_token(&robot_a.info.id).await.unwrap();
+    let err = as_a.robots().await.unwrap_err();
+    assert!(
+        matches!(err, cograph_client::ClientError::Api { status: 401, .. }),
+        "{err}"
+    );
+    assert!(admin_client.revoke_token(&robot_a.info.id).await.is_err());
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_over_its_rate_gets_429_with_retry_after() {
+    let t = table();
+    let s = scene(&t, 32);
+    let dir = tempfile::tempdir().unwrap();
+    let config = ServiceConfig {
+        max_deltas_per_second: 2,
+        ..ServiceConfig::default()
+    };
+    let server = TestServer::start(&dir.path().join("r.db"), config).await;
+    let a = &s.robots[0];
+    let http = reqwest::Client::new();
+    let url = format!("{}/v1/robots/robot_a/deltas", server.http_url);
+    let mut statuses = Vec::new();
+    let mut retry_after = None;
+    // Retries of seq 1 are answered from the store, so each costs budget
+    // without changing anything: the third in a burst of two is refused.
+    for _ in 0..3 {
+        let r = http
+            .post(&url)
+            .json(&JsonDelta::from_delta(&a.delta))
+            .send()
+            .await
+            .unwrap();
+        statuses.push(r.status());
+        if r.status() == StatusCode::TOO_MANY_REQUESTS {
+            retry_after = r.headers().get("retry-after").cloned();
+            let body: serde_json::Value = r.json().await.unwrap();
+            assert_eq!(body["error"]["code"], "rate_limited");
+        }
+    }
+    assert_eq!(statuses[..2], [StatusCode::OK, StatusCode::OK]);
+    assert_eq!(statuses[2], StatusCode::TOO_MANY_REQUESTS);
+    let wait: u64 = retry_after.unwrap().to_str().unwrap().parse().unwrap();
+    assert!((1..=2).contains(&wait));
+    // Other robots have their own budget; the robot's refills.
+    let b = &s.robots[1];
+    let ok = server
+        .client
+        .push_json("robot_b", &JsonDelta::from_delta(&b.delta))
+        .await;
+    assert!(ok.is_ok());
+    tokio::time::sleep(std::time::Duration::from_millis(600)).await;
+    let again = http
+        .post(&url)
+        .json(&JsonDelta::from_delta(&a.delta))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(again.status(), StatusCode::OK);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_upload_cut_off_by_the_timeout_still_lands_whole() {
+    let t = table();
+    let s = scene(&t, 33);
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    let config = ServiceConfig {
+        // Shorter than a durable commit: every upload times out.
+        request_timeout_ms: 1,
+        ..ServiceConfig::default()
+    };
+    let server = TestServer::start(&db, config).await;
+    let a = &s.robots[0];
+    let r = reqwest::Client::new()
+        .post(format!("{}/v1/robots/robot_a/deltas", server.http_url))
+        .json(&JsonDelta::from_delta(&a.delta))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::REQUEST_TIMEOUT);
+    let body: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "timeout");
+    // The request stopped waiting; the delta did not stop half-way.
+    server.stop().await;
+    let store = Store::open(&db).await.unwrap();
+    let stored = store.load().await.unwrap();
+    store.close().await;
+    assert_eq!(stored.len(), 1);
+    assert_eq!(stored[0].delta.nodes.len(), a.delta.nodes.len());
+}
