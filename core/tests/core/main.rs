@@ -3,6 +3,7 @@
 mod alignment;
 mod codec;
 mod fixtures;
+mod hostile_input;
 mod merge;
 mod properties;
 mod retrieval_guard;
