@@ -1,4 +1,6 @@
 # docker compose -f docker/compose.yaml up
+# Tokens are checked (COGRAPH_AUTH in the image); make the first admin token with
+#   docker compose -f docker/compose.yaml exec cograph cogctl token create --db /var/lib/cograph/cograph.db --role admin
 services:
   cograph:
     build:

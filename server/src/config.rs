@@ -29,6 +29,10 @@ pub struct ServiceConfig {
     pub matching_codec: String,
     /// Merge thresholds.
     pub merge: MergeConfig,
+    /// `full` (default): a delta answered 2xx survives a power cut; `normal`:
+    /// it survives the process being killed, and a power cut may lose the
+    /// last ones (see `store::Durability`).
+    pub durability: crate::store::Durability,
     /// Check tokens (`Authorization: Bearer`) on every request but health,
     /// the web page and the API document. The binary turns it on with
     /// `--auth`, and refuses a non-loopback address without it unless
@@ -59,6 +63,7 @@ impl Default for ServiceConfig {
             max_k: 1000,
             matching_codec: cograph_core::shipped::DEFAULT_CODEC.into(),
             merge: MergeConfig::default(),
+            durability: crate::store::Durability::Full,
             auth: false,
             max_deltas_per_second: 50,
             request_timeout_ms: 30_000,

@@ -9,12 +9,73 @@ use cograph_core::merge::AlignMode;
 use cograph_core::wire::api::UploadReceipt;
 use cograph_core::wire::{DecodeLimits, JsonDelta, decode_delta};
 use sha2::{Digest, Sha256};
+use std::sync::atomic::Ordering;
+
+use tokio::sync::{mpsc, oneshot};
 
 use cograph_core::wire::api::MapChange;
 
 use super::{MapService, State, views};
 use crate::error::ServiceError;
 use crate::store::DeltaWrite;
+
+/// Most deltas stored in one transaction.
+const MAX_BATCH: usize = 64;
+
+/// A parsed delta waiting for the writer; its answer goes back on `reply`.
+pub(super) struct Job {
+    delta: GraphDelta,
+    hash: [u8; 32],
+    bytes: usize,
+    reply: Reply,
+}
+
+type Reply = oneshot::Sender<Result<UploadReceipt, ServiceError>>;
+
+/// Applied deltas on their way to the committer.
+struct Batch {
+    // The map's generation they were applied to.
+    generation: u64,
+    prepared: Vec<(Prepared, Reply)>,
+}
+
+/// What one job came to before the commit.
+enum Step {
+    /// A retry of a stored delta: its stored answer.
+    Answered(UploadReceipt),
+    /// Applied to the map, to be stored.
+    Prepared(Box<Prepared>),
+}
+
+/// A delta applied to the team map, waiting for the batch's commit.
+struct Prepared {
+    dense: GraphDelta,
+    codes: Vec<Option<Vec<i8>>>,
+    hash: [u8; 32],
+    bytes: usize,
+    receipt: UploadReceipt,
+    receipt_json: String,
+    closed: Vec<Edge>,
+    opened: Vec<Edge>,
+    decisions: Vec<cograph_core::merge::AlignmentDecision>,
+    // The change to announce once stored (numbered then).
+    event: Option<MapChange>,
+}
+
+impl Prepared {
+    fn write(&self) -> DeltaWrite<'_> {
+        DeltaWrite {
+            delta: &self.dense,
+            codes: &self.codes,
+            content_hash: self.hash,
+            bytes: self.bytes,
+            receipt: self.receipt_json.clone(),
+            closed_edges: &self.closed,
+            opened_edges: &self.opened,
+            decisions: &self.decisions,
+        }
+    }
+}
 
 /// A delta as it arrives.
 #[derive(Clone, Copy, Debug)]
@@ -81,31 +142,207 @@ impl MapService {
         // From here the delta is applied to the map and stored as one step.
         // It runs as its own task, so a request dropped half-way (the client
         // hung up, a timeout) cannot leave the map and the database apart.
-        let this = self.clone();
-        self.inner
-            .ingests
-            .spawn(async move { this.commit(delta, hash, bytes).await })
+        let (reply, answer) = oneshot::channel();
+        let jobs = self
+            .inner
+            .jobs
+            .lock()
+            .ok()
+            .and_then(|j| j.clone())
+            .ok_or_else(|| ServiceError::Internal("the service is shutting down".into()))?;
+        // The writer owns the delta from here: a request dropped half-way
+        // (the client hung up, a timeout) cannot stop it half-applied.
+        jobs.send(Job {
+            delta,
+            hash,
+            bytes,
+            reply,
+        })
+        .await
+        .map_err(|_| ServiceError::Internal("the service is shutting down".into()))?;
+        answer
             .await
-            .map_err(|e| ServiceError::Internal(format!("ingest task: {e}")))?
+            .map_err(|_| ServiceError::Internal("the writer stopped".into()))?
     }
 
-    // Checks `delta` against the robot's history, applies it to the team map
-    // and stores it, under the write lock.
-    async fn commit(
+    /// The writer, in two stages that run at once: this task takes the
+    /// deltas waiting and applies them to the team map in order, while the
+    /// committer ([`Self::commit_loop`]) stores the batch before in one
+    /// transaction (one fsync for the batch: group commit), then answers
+    /// each delta and announces the changes. Runs until the job channel
+    /// closes, then waits for the committer to finish.
+    pub(super) async fn write_loop(self, mut jobs: mpsc::Receiver<Job>) {
+        // Two batches in flight at most: one being stored, one waiting.
+        let (to_commit, batches) = mpsc::channel(1);
+        let committer = tokio::spawn(self.clone().commit_loop(batches));
+        while let Some(first) = jobs.recv().await {
+            let mut batch = vec![first];
+            while batch.len() < MAX_BATCH {
+                match jobs.try_recv() {
+                    Ok(j) => batch.push(j),
+                    Err(_) => break,
+                }
+            }
+            if let Some(b) = self.apply_batch(batch).await
+                && to_commit.send(b).await.is_err()
+            {
+                break;
+            }
+        }
+        drop(to_commit);
+        if let Err(e) = committer.await {
+            tracing::error!("the committer failed: {e}");
+        }
+    }
+
+    // Applies a batch to the team map; what must be stored, tagged with the
+    // map's generation.
+    async fn apply_batch(&self, batch: Vec<Job>) -> Option<Batch> {
+        let inner = &self.inner;
+        let waited = std::time::Instant::now();
+        let mut state = inner.state.write().await;
+        let started = std::time::Instant::now();
+        let generation = inner.generation.load(Ordering::SeqCst);
+        let mut prepared = Vec::with_capacity(batch.len());
+        for job in batch {
+            match self
+                .prepare(&mut state, job.delta, job.hash, job.bytes)
+                .await
+            {
+                Ok(Step::Answered(receipt)) => {
+                    let _ = job.reply.send(Ok(receipt));
+                }
+                Ok(Step::Prepared(p)) => {
+                    if let Ok(mut pending) = inner.pending.lock() {
+                        pending.insert(
+                            (p.dense.robot.clone(), p.dense.seq),
+                            (p.hash, p.receipt_json.clone()),
+                        );
+                    }
+                    prepared.push((*p, job.reply));
+                }
+                Err(e) => {
+                    let _ = job.reply.send(Err(e));
+                }
+            }
+        }
+        tracing::debug!(
+            deltas = prepared.len(),
+            lock_ms = (started - waited).as_secs_f64() * 1e3,
+            apply_ms = started.elapsed().as_secs_f64() * 1e3,
+            "applied"
+        );
+        (!prepared.is_empty()).then_some(Batch {
+            generation,
+            prepared,
+        })
+    }
+
+    // The committer: stores each applied batch, then answers and announces.
+    async fn commit_loop(self, mut batches: mpsc::Receiver<Batch>) {
+        while let Some(batch) = batches.recv().await {
+            self.commit_batch(batch).await;
+        }
+    }
+
+    async fn commit_batch(&self, batch: Batch) {
+        let inner = &self.inner;
+        let Batch {
+            generation,
+            prepared,
+        } = batch;
+        // Applied on top of a batch that failed to store (and so was undone
+        // by a rebuild): it must not be stored either.
+        let stale = generation != inner.generation.load(Ordering::SeqCst);
+        let started = std::time::Instant::now();
+        let stored = if stale {
+            Err(ServiceError::Internal(
+                "an earlier delta failed to store; send this one again".into(),
+            ))
+        } else {
+            let writes: Vec<DeltaWrite<'_>> = prepared.iter().map(|(p, _)| p.write()).collect();
+            inner
+                .store
+                .write_batch(&writes)
+                .await
+                .map_err(ServiceError::from)
+        };
+        tracing::debug!(
+            deltas = prepared.len(),
+            write_ms = started.elapsed().as_secs_f64() * 1e3,
+            "stored"
+        );
+        let mut state = inner.state.write().await;
+        if let Ok(mut pending) = inner.pending.lock() {
+            for (p, _) in &prepared {
+                pending.remove(&(p.dense.robot.clone(), p.dense.seq));
+            }
+        }
+        if let Err(e) = stored {
+            if !stale {
+                // The map holds this batch (and maybe the next): rebuild it
+                // from what is stored, and retire the batches applied since.
+                match super::rebuild(&inner.config, &inner.codecs, &inner.store).await {
+                    Ok(fresh) => *state = fresh,
+                    Err(r) => tracing::error!("rebuilding after a failed write: {r}"),
+                }
+                inner.generation.fetch_add(1, Ordering::SeqCst);
+            }
+            for (_, reply) in prepared {
+                let _ = reply.send(Err(e.clone()));
+            }
+            return;
+        }
+        for (p, reply) in prepared {
+            let meta = state.meta.entry(p.dense.robot.clone()).or_default();
+            meta.bytes_received += p.bytes as u64;
+            if let Some(c) = &p.dense.codec {
+                meta.codec = Some(c.id.clone());
+            }
+            if let Some(mut event) = p.event {
+                state.change_seq += 1;
+                event.sequence = state.change_seq;
+                // No watcher is not an error.
+                let _ = inner.changes.send(event);
+            }
+            let _ = reply.send(Ok(p.receipt));
+        }
+    }
+
+    // Checks `delta` against the robot's history (including the deltas
+    // applied but not yet stored) and applies it to the team map.
+    async fn prepare(
         &self,
+        state: &mut State,
         delta: GraphDelta,
         hash: [u8; 32],
         bytes: usize,
-    ) -> Result<UploadReceipt, ServiceError> {
+    ) -> Result<Step, ServiceError> {
         let inner = &self.inner;
-        let mut state = inner.state.write().await;
         let last = state
             .team
             .robot(&delta.robot)
             .map_or(0, |r| r.graph().version());
         if delta.seq >= 1 && delta.seq <= last {
-            return match inner.store.receipt(&delta.robot, delta.seq).await? {
+            let in_flight = inner
+                .pending
+                .lock()
+                .ok()
+                .and_then(|p| p.get(&(delta.robot.clone(), delta.seq)).cloned());
+            // Not answered before it is stored: the first copy may yet fail.
+            if in_flight.as_ref().is_some_and(|(h, _)| *h == hash) {
+                return Err(ServiceError::Internal(format!(
+                    "seq {} is being stored; send it again in a moment",
+                    delta.seq
+                )));
+            }
+            let stored = match in_flight {
+                Some(r) => Some(r),
+                None => inner.store.receipt(&delta.robot, delta.seq).await?,
+            };
+            return match stored {
                 Some((h, receipt)) if h == hash => serde_json::from_str(&receipt)
+                    .map(Step::Answered)
                     .map_err(|e| ServiceError::Internal(format!("stored receipt: {e}"))),
                 _ => Err(ServiceError::Conflict {
                     code: "seq_conflict",
@@ -127,50 +364,25 @@ impl MapService {
         }
         let (dense, codes) = self.decode(&delta)?;
         state.team.check(&dense)?;
-        let (closed, opened) = edge_changes(&state, &dense);
+        let (closed, opened) = edge_changes(state, &dense);
         let outcome = state.team.apply(&dense, AlignMode::Search)?;
         inner.metrics.decided(&outcome.decisions);
-        let receipt = {
-            UploadReceipt {
-                robot: dense.robot.to_string(),
-                version: outcome.version,
-                alignment: views::alignment_view(&state.team, &dense.robot)
-                    .ok_or_else(|| ServiceError::Internal("robot missing after apply".into()))?,
-                global_nodes_created: outcome.created,
-                global_nodes_merged: outcome.merged,
-                bytes,
-            }
+        let receipt = UploadReceipt {
+            robot: dense.robot.to_string(),
+            version: outcome.version,
+            alignment: views::alignment_view(&state.team, &dense.robot)
+                .ok_or_else(|| ServiceError::Internal("robot missing after apply".into()))?,
+            global_nodes_created: outcome.created,
+            global_nodes_merged: outcome.merged,
+            bytes,
         };
         let receipt_json =
             serde_json::to_string(&receipt).map_err(|e| ServiceError::Internal(e.to_string()))?;
-        let write = DeltaWrite {
-            delta: &dense,
-            codes: &codes,
-            content_hash: hash,
-            bytes,
-            receipt: receipt_json,
-            closed_edges: &closed,
-            opened_edges: &opened,
-            decisions: &outcome.decisions,
-        };
-        if let Err(e) = inner.store.write(&write).await {
-            // The map already holds the delta: rebuild it from what is stored.
-            match super::rebuild(&inner.config, &inner.codecs, &inner.store).await {
-                Ok(fresh) => *state = fresh,
-                Err(r) => tracing::error!("rebuilding after a failed write: {r}"),
-            }
-            return Err(e.into());
-        }
-        let meta = state.meta.entry(dense.robot.clone()).or_default();
-        meta.bytes_received += bytes as u64;
-        if let Some(c) = &dense.codec {
-            meta.codec = Some(c.id.clone());
-        }
-        if !outcome.changes.is_empty() {
-            state.change_seq += 1;
+        let event = (!outcome.changes.is_empty()).then(|| {
             let map = state.team.map();
-            let event = MapChange {
-                sequence: state.change_seq,
+            MapChange {
+                // Numbered when it is sent, after the commit.
+                sequence: 0,
                 snapshot: false,
                 upserted: outcome
                     .changes
@@ -192,11 +404,20 @@ impl MapService {
                     .iter()
                     .map(|&(a, b)| [a, b])
                     .collect(),
-            };
-            // No watcher is not an error.
-            let _ = inner.changes.send(event);
-        }
-        Ok(receipt)
+            }
+        });
+        Ok(Step::Prepared(Box::new(Prepared {
+            dense,
+            codes,
+            hash,
+            bytes,
+            receipt,
+            receipt_json,
+            closed,
+            opened,
+            decisions: outcome.decisions,
+            event,
+        })))
     }
 
     fn parse(

@@ -33,6 +33,9 @@ use crate::config::ServiceConfig;
 use crate::error::ServiceError;
 use crate::store::Store;
 
+/// A delta applied but not yet stored: its content hash and its answer (JSON).
+type InFlight = ([u8; 32], String);
+
 /// Per-robot facts the team map does not keep.
 #[derive(Clone, Debug, Default)]
 struct RobotMeta {
@@ -62,9 +65,18 @@ struct Inner {
     closing: tokio::sync::watch::Sender<bool>,
     // The text model, when configured: text queries embed through it.
     text: Option<Arc<TextEncoder>>,
-    // The ingest tasks in flight: closing waits for them, so a delta that
-    // started is stored (or refused) before the database closes.
-    ingests: tokio_util::task::TaskTracker,
+    // Deltas to the writer (ingest::write_loop), the one task that changes
+    // the map; None once closing began, so no new delta is taken.
+    jobs: std::sync::Mutex<Option<tokio::sync::mpsc::Sender<ingest::Job>>>,
+    // Deltas applied to the map and not yet stored, by (robot, seq): their
+    // hash and answer, so a retry meanwhile is recognised.
+    pending: std::sync::Mutex<BTreeMap<(RobotName, u64), InFlight>>,
+    // Bumped when a failed write made the map be rebuilt: batches applied
+    // before that are not stored.
+    generation: std::sync::atomic::AtomicU64,
+    // The writer, awaited on close: every delta it took is stored (or
+    // refused) before the database closes.
+    writer: std::sync::Mutex<Option<tokio::task::JoinHandle<()>>>,
     // Deltas per second per robot; None when unlimited.
     rate: Option<governor::DefaultKeyedRateLimiter<RobotName>>,
     metrics: ServiceMetrics,
@@ -116,9 +128,10 @@ impl MapService {
         };
         let state = rebuild(&config, &codecs, &store).await?;
         let (changes, _) = broadcast::channel(1024);
+        let (jobs, queue) = tokio::sync::mpsc::channel(1024);
         let rate = std::num::NonZeroU32::new(config.max_deltas_per_second)
             .map(|n| governor::RateLimiter::keyed(governor::Quota::per_second(n)));
-        Ok(Self {
+        let service = Self {
             inner: Arc::new(Inner {
                 config,
                 codecs,
@@ -129,10 +142,18 @@ impl MapService {
                 closing: tokio::sync::watch::Sender::new(false),
                 text,
                 rate,
-                ingests: tokio_util::task::TaskTracker::new(),
+                jobs: std::sync::Mutex::new(Some(jobs)),
+                writer: std::sync::Mutex::new(None),
+                pending: std::sync::Mutex::new(BTreeMap::new()),
+                generation: std::sync::atomic::AtomicU64::new(0),
                 metrics: ServiceMetrics::default(),
             }),
-        })
+        };
+        let writer = tokio::spawn(service.clone().write_loop(queue));
+        if let Ok(mut w) = service.inner.writer.lock() {
+            *w = Some(writer);
+        }
+        Ok(service)
     }
 
     /// The database.
@@ -174,10 +195,17 @@ impl MapService {
         self.inner.closing.send_replace(true);
     }
 
-    /// Waits for the deltas in flight, then closes the database cleanly.
+    /// Takes no more deltas, waits for the ones in flight, then closes the
+    /// database cleanly.
     pub async fn close(&self) {
-        self.inner.ingests.close();
-        self.inner.ingests.wait().await;
+        // Dropping the sender ends the writer once the queue is empty.
+        drop(self.inner.jobs.lock().ok().and_then(|mut j| j.take()));
+        let writer = self.inner.writer.lock().ok().and_then(|mut w| w.take());
+        if let Some(w) = writer
+            && let Err(e) = w.await
+        {
+            tracing::error!("the writer failed: {e}");
+        }
         self.inner.store.close().await;
     }
 
@@ -394,6 +422,42 @@ impl MapService {
     }
 }
 
+// Decodes the codes of a stored delta's coded nodes with its codec, as they
+// were decoded when it arrived.
+fn decode_stored(
+    codecs: &CodecRegistry,
+    d: &mut crate::store::StoredDelta,
+) -> Result<(), StartError> {
+    use cograph_core::graph::Feature;
+    let coded: Vec<usize> = (0..d.delta.nodes.len())
+        .filter(|&i| matches!(d.delta.nodes[i].feature, Feature::Code(_)))
+        .collect();
+    if coded.is_empty() {
+        return Ok(());
+    }
+    let what = || format!("{} seq {}", d.delta.robot, d.delta.seq);
+    let codec = d
+        .codec
+        .as_deref()
+        .and_then(|id| codecs.get(id))
+        .ok_or_else(|| StartError::Replay(format!("{}: coded nodes and no known codec", what())))?;
+    let flat: Vec<i8> = coded
+        .iter()
+        .flat_map(|&i| match &d.delta.nodes[i].feature {
+            Feature::Code(c) => c.clone(),
+            Feature::Dense(_) => Vec::new(),
+        })
+        .collect();
+    let decoded = codec
+        .decode_batch(codec.tag(), &flat, coded.len())
+        .map_err(|e| StartError::Replay(format!("{}: {e}", what())))?;
+    let dim = codec.dim();
+    for (k, &i) in coded.iter().enumerate() {
+        d.delta.nodes[i].feature = Feature::Dense(decoded[k * dim..(k + 1) * dim].to_vec());
+    }
+    Ok(())
+}
+
 // Replays every stored delta with its stored decisions.
 async fn rebuild(
     config: &ServiceConfig,
@@ -415,7 +479,8 @@ fn replay(
     })?;
     let mut team = TeamMap::with_matching_codec(config.merge.clone(), matching);
     let mut meta: BTreeMap<RobotName, RobotMeta> = BTreeMap::new();
-    for d in deltas {
+    for mut d in deltas {
+        decode_stored(codecs, &mut d)?;
         team.apply(&d.delta, AlignMode::Replay(d.decisions))
             .map_err(|e| {
                 StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq))

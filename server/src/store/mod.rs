@@ -14,10 +14,10 @@ use std::time::Duration;
 
 use cograph_core::graph::{Edge, Feature, GraphDelta, Node, NodeId, RobotName};
 use cograph_core::merge::AlignmentDecision;
-use sqlx::Row;
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
 };
+use sqlx::{QueryBuilder, Row, Sqlite};
 
 pub use rows::{StoredNode, feature_from_blob};
 
@@ -65,7 +65,9 @@ pub struct DeltaWrite<'a> {
     pub decisions: &'a [AlignmentDecision],
 }
 
-/// A delta read back for a rebuild, with the decisions taken when it arrived.
+/// A delta read back for a rebuild, with the decisions taken when it
+/// arrived. Nodes that came coded hold their code (`Feature::Code`): the
+/// caller decodes them with the delta's codec.
 #[derive(Debug)]
 pub struct StoredDelta {
     /// The delta, dense features.
@@ -89,6 +91,26 @@ pub struct StoredGraph {
     pub edges: Vec<(NodeId, NodeId)>,
 }
 
+/// How hard a commit holds on: SQLite's `synchronous` setting, in WAL mode.
+/// Both survive the process being killed at any moment (the WAL is in the
+/// OS's page cache); they differ when the machine loses power.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Durability {
+    /// `synchronous = FULL`: the WAL is synced at every commit, so a delta
+    /// answered 2xx survives a power cut too. One fsync per delta.
+    #[default]
+    Full,
+    /// `synchronous = NORMAL`: the WAL is synced only at checkpoints, so a
+    /// power cut may lose the last deltas answered before it (never corrupt
+    /// the database, never half a delta).
+    Normal,
+}
+
+/// Rows per multi-row statement: 12 columns each stays far under SQLite's
+/// 32766 bound variables.
+const ROWS_PER_STATEMENT: usize = 500;
+
 /// The SQLite database.
 #[derive(Clone, Debug)]
 pub struct Store {
@@ -100,15 +122,27 @@ pub(crate) fn now() -> String {
 }
 
 impl Store {
-    /// Opens (creating if missing) the database at `path` and migrates it.
-    ///
-    /// WAL with `synchronous = FULL`: a delta that was answered is on disk.
+    /// Opens (creating if missing) the database at `path` and migrates it,
+    /// with [`Durability::Full`].
     pub async fn open(path: &Path) -> Result<Self, StoreError> {
+        Self::open_with(path, Durability::Full).await
+    }
+
+    /// Opens the database at `path` with `durability`.
+    pub async fn open_with(path: &Path, durability: Durability) -> Result<Self, StoreError> {
+        let synchronous = match durability {
+            Durability::Full => SqliteSynchronous::Full,
+            Durability::Normal => SqliteSynchronous::Normal,
+        };
         let options = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Full)
+            .synchronous(synchronous)
+            // Every delta adds whole pages of feature blobs: a small page
+            // cache made each insert re-read B-tree pages from the OS.
+            .pragma("cache_size", "-65536")
+            .pragma("mmap_size", "268435456")
             .busy_timeout(Duration::from_secs(5))
             .foreign_keys(true);
         let pool = SqlitePoolOptions::new()
@@ -165,17 +199,30 @@ impl Store {
         Ok(Some((hash, row.try_get("receipt")?)))
     }
 
-    /// Writes one accepted delta, its graph rows and its decisions in one transaction.
-    pub async fn write(&self, w: &DeltaWrite<'_>) -> Result<(), StoreError> {
+    /// Stores `writes` in one transaction, in order: all or none. One
+    /// commit (and, with `Durability::Full`, one fsync) for the whole batch.
+    pub async fn write_batch(&self, writes: &[DeltaWrite<'_>]) -> Result<(), StoreError> {
+        let at = now();
+        let mut tx = self.pool.begin().await?;
+        for w in writes {
+            Self::write_one(&mut tx, w, &at).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    async fn write_one(
+        tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+        w: &DeltaWrite<'_>,
+        at: &str,
+    ) -> Result<(), StoreError> {
         let d = w.delta;
         let robot = d.robot.as_str();
         let v = d.seq as i64;
-        let at = now();
-        let mut tx = self.pool.begin().await?;
         sqlx::query("INSERT OR IGNORE INTO robots (name, created_at) VALUES (?, ?)")
             .bind(robot)
-            .bind(&at)
-            .execute(&mut *tx)
+            .bind(at)
+            .execute(&mut **tx)
             .await?;
         let order: i64 = sqlx::query(
             "INSERT INTO deltas (robot, seq, content_hash, codec, heading, bytes, receipt, received_at)
@@ -188,19 +235,32 @@ impl Store {
         .bind(d.heading.map(f64::from))
         .bind(w.bytes as i64)
         .bind(&w.receipt)
-        .bind(&at)
-        .fetch_one(&mut *tx)
+        .bind(at)
+        .fetch_one(&mut **tx)
         .await?
         .try_get(0)?;
-        let close_node = "UPDATE node_versions SET to_version = ? WHERE robot = ? AND node = ? AND to_version IS NULL";
-        for id in d.removed_nodes.iter().chain(d.nodes.iter().map(|n| &n.id)) {
-            sqlx::query(close_node)
-                .bind(v)
-                .bind(robot)
-                .bind(*id as i64)
-                .execute(&mut *tx)
-                .await?;
+        // Rows go in a few statements per delta, not one per node: each
+        // statement is a round trip to SQLite's thread.
+        let touched: Vec<i64> = d
+            .removed_nodes
+            .iter()
+            .chain(d.nodes.iter().map(|n| &n.id))
+            .map(|&id| id as i64)
+            .collect();
+        for chunk in touched.chunks(ROWS_PER_STATEMENT) {
+            let mut q = QueryBuilder::<Sqlite>::new("UPDATE node_versions SET to_version = ");
+            q.push_bind(v)
+                .push(" WHERE robot = ")
+                .push_bind(robot)
+                .push(" AND to_version IS NULL AND node IN (");
+            let mut ids = q.separated(", ");
+            for id in chunk {
+                ids.push_bind(*id);
+            }
+            q.push(")");
+            q.build().execute(&mut **tx).await?;
         }
+        let mut rows = Vec::with_capacity(d.nodes.len());
         for (n, code) in d.nodes.iter().zip(w.codes) {
             let Feature::Dense(f) = &n.feature else {
                 return Err(StoreError::Corrupt(format!(
@@ -208,44 +268,66 @@ impl Store {
                     n.id
                 )));
             };
-            sqlx::query(
-                "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            )
-            .bind(robot)
-            .bind(n.id as i64)
-            .bind(v)
-            .bind(n.position[0] as f64)
-            .bind(n.position[1] as f64)
-            .bind(n.position[2] as f64)
-            .bind(n.size[0] as f64)
-            .bind(n.size[1] as f64)
-            .bind(n.size[2] as f64)
-            .bind(&n.label)
-            .bind(code.as_ref().map(|c| c.iter().map(|&b| b as u8).collect::<Vec<u8>>()))
-            .bind(rows::feature_blob(f))
-            .execute(&mut *tx)
-            .await?;
+            let code = code
+                .as_ref()
+                .map(|c| c.iter().map(|&b| b as u8).collect::<Vec<u8>>());
+            // A coded node's feature is its code decoded: the code alone is
+            // kept (3 bytes, not 1.5 KB), and decoded again on replay.
+            let feature = match &code {
+                Some(_) => Vec::new(),
+                None => rows::feature_blob(f),
+            };
+            rows.push((n, code, feature));
         }
-        for e in w.closed_edges {
-            sqlx::query("UPDATE edge_versions SET to_version = ? WHERE robot = ? AND a = ? AND b = ? AND to_version IS NULL")
-                .bind(v)
-                .bind(robot)
-                .bind(e.low() as i64)
-                .bind(e.high() as i64)
-                .execute(&mut *tx)
-                .await?;
+        for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+            let mut q = QueryBuilder::<Sqlite>::new(
+                "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature) ",
+            );
+            q.push_values(chunk, |mut b, (n, code, feature)| {
+                b.push_bind(robot)
+                    .push_bind(n.id as i64)
+                    .push_bind(v)
+                    .push_bind(n.position[0] as f64)
+                    .push_bind(n.position[1] as f64)
+                    .push_bind(n.position[2] as f64)
+                    .push_bind(n.size[0] as f64)
+                    .push_bind(n.size[1] as f64)
+                    .push_bind(n.size[2] as f64)
+                    .push_bind(n.label.as_str())
+                    .push_bind(code.as_deref())
+                    .push_bind(feature.as_slice());
+            });
+            q.build().execute(&mut **tx).await?;
         }
-        for e in w.opened_edges {
-            sqlx::query(
-                "INSERT INTO edge_versions (robot, a, b, from_version) VALUES (?, ?, ?, ?)",
-            )
-            .bind(robot)
-            .bind(e.low() as i64)
-            .bind(e.high() as i64)
-            .bind(v)
-            .execute(&mut *tx)
-            .await?;
+        for chunk in w.closed_edges.chunks(ROWS_PER_STATEMENT) {
+            let mut q = QueryBuilder::<Sqlite>::new("UPDATE edge_versions SET to_version = ");
+            q.push_bind(v)
+                .push(" WHERE robot = ")
+                .push_bind(robot)
+                .push(" AND to_version IS NULL AND (a, b) IN (VALUES ");
+            let mut pairs = q.separated(", ");
+            for e in chunk {
+                pairs
+                    .push("(")
+                    .push_bind_unseparated(e.low() as i64)
+                    .push_unseparated(", ")
+                    .push_bind_unseparated(e.high() as i64)
+                    .push_unseparated(")");
+            }
+            q.push(")");
+            q.build().execute(&mut **tx).await?;
+        }
+        for chunk in w.opened_edges.chunks(ROWS_PER_STATEMENT) {
+            let mut q = QueryBuilder::<Sqlite>::new(
+                "INSERT INTO edge_versions (robot, a, b, from_version) ",
+            );
+            q.push_values(chunk, |mut b, e| {
+                b.push_bind(robot)
+                    .push_bind(e.low() as i64)
+                    .push_bind(e.high() as i64)
+                    .push_bind(v);
+            });
+            q.build().execute(&mut **tx).await?;
         }
         for dec in w.decisions {
             let t = dec.alignment.transform;
@@ -265,11 +347,10 @@ impl Store {
             .bind(dec.alignment.runner_up as i64)
             .bind(dec.kind.as_str())
             .bind(dec.via.as_ref().map(|v| v.as_str()))
-            .bind(&at)
-            .execute(&mut *tx)
+            .bind(at)
+            .execute(&mut **tx)
             .await?;
         }
-        tx.commit().await?;
         Ok(())
     }
 
@@ -319,12 +400,16 @@ impl Store {
             let Some(&i) = at.get(&(robot, from)) else {
                 return Err(StoreError::Corrupt("node row of an unknown delta".into()));
             };
+            let feature = match n.code {
+                Some(code) if n.feature.is_empty() => Feature::Code(code),
+                _ => Feature::Dense(n.feature),
+            };
             out[i].delta.nodes.push(Node {
                 id: n.id,
                 position: n.position,
                 size: n.size,
                 label: n.label,
-                feature: Feature::Dense(n.feature),
+                feature,
             });
         }
         for (key, ids) in ended {

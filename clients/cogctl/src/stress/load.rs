@@ -14,6 +14,7 @@ use clap::Args;
 use cograph_client::Client;
 use cograph_core::shipped;
 use cograph_core::wire::api::QueryRequest;
+use cograph_server::store::Durability;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -52,6 +53,10 @@ pub struct LoadArgs {
     /// Access token for --server.
     #[arg(long, env = "COGRAPH_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    /// Durability of the in-process server's database: full (fsync per
+    /// delta) or normal (see the README's Security and durability).
+    #[arg(long, default_value = "full", value_parser = ["full", "normal"])]
+    pub durability: String,
     /// Seed of the house and the queries.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -215,7 +220,17 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     let work = Arc::new(workload(args.robots, per_robot, args.nodes, args.seed)?);
     let local = match &args.server {
         Some(_) => None,
-        None => Some(LocalServer::start(Default::default()).await?),
+        None => {
+            let durability = match args.durability.as_str() {
+                "normal" => Durability::Normal,
+                _ => Durability::Full,
+            };
+            let config = cograph_server::ServiceConfig {
+                durability,
+                ..Default::default()
+            };
+            Some(LocalServer::start(config).await?)
+        }
     };
     let client = match (&args.server, &local) {
         (Some(url), _) => Client::with_token(url.as_str(), args.token.as_deref())?,
@@ -237,9 +252,11 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     for r in 0..args.robots {
         let (client, work, ingest) = (client.clone(), work.clone(), ingest.clone());
         let period = Duration::from_secs_f64(1.0 / args.rate);
+        // Robots are not phase-locked: each starts its own fraction of a period late.
+        let phase = period.mul_f64(r as f64 / args.robots as f64);
         tasks.push(tokio::spawn(async move {
             let robot = &work.robots[r];
-            let mut tick = tokio::time::interval(period);
+            let mut tick = tokio::time::interval_at(tokio::time::Instant::now() + phase, period);
             tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             for body in &robot.bodies {
                 tick.tick().await;
