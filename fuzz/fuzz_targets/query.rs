@@ -32,7 +32,8 @@ fn team() -> &'static TeamMap {
             .expect("shipped")
             .expect("loads");
         let mut team = TeamMap::with_matching_codec(MergeConfig::default(), codec);
-        team.apply(&d, AlignMode::Search).expect("a valid delta applies");
+        team.apply(&d, AlignMode::Search)
+            .expect("a valid delta applies");
         team
     })
 }
