@@ -57,6 +57,15 @@ impl Principal {
     }
 }
 
+/// The token of an `Authorization` header value (`Bearer TOKEN`), for both
+/// transports.
+pub fn bearer(header: &str) -> Option<&str> {
+    header
+        .strip_prefix("Bearer ")
+        .or_else(|| header.strip_prefix("bearer "))
+        .map(str::trim)
+}
+
 /// A new token: the secret, shown once, and what is stored of it.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct IssuedToken {

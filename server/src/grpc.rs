@@ -120,10 +120,7 @@ fn change(e: MapChange) -> pb::MapChange {
 // The bearer token in a request's `authorization` metadata.
 fn bearer<T>(request: &Request<T>) -> Option<String> {
     let value = request.metadata().get("authorization")?.to_str().ok()?;
-    let token = value
-        .strip_prefix("Bearer ")
-        .or_else(|| value.strip_prefix("bearer "))?;
-    Some(token.trim().to_owned())
+    crate::auth::bearer(value).map(str::to_owned)
 }
 
 impl GrpcMapService {

@@ -48,11 +48,8 @@ impl<S: Send + Sync> axum::extract::FromRequestParts<S> for BearerToken {
             .headers
             .get(header::AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
-            .and_then(|v| {
-                v.strip_prefix("Bearer ")
-                    .or_else(|| v.strip_prefix("bearer "))
-            })
-            .map(|t| t.trim().to_owned());
+            .and_then(crate::auth::bearer)
+            .map(str::to_owned);
         let query = || {
             parts.uri.query().and_then(|q| {
                 q.split('&')

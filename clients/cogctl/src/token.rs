@@ -70,10 +70,7 @@ pub struct RevokeArgs {
 
 /// Runs `cogctl token ...`.
 pub fn run(command: TokenCommand) -> anyhow::Result<()> {
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
-    runtime.block_on(async {
+    crate::service::runtime()?.block_on(async {
         match command {
             TokenCommand::Create(a) => create(a).await,
             TokenCommand::List(a) => list(a).await,

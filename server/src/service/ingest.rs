@@ -506,25 +506,11 @@ impl MapService {
         let dim = self.feature_dim();
         delta.validate(Some(dim), codec.map(|c| c.code_len()))?;
         let mut dense = delta.clone();
-        let mut codes = Vec::with_capacity(delta.nodes.len());
-        let coded: Vec<usize> = (0..delta.nodes.len())
-            .filter(|&i| matches!(delta.nodes[i].feature, Feature::Code(_)))
-            .collect();
-        if let (Some(c), false) = (codec, coded.is_empty()) {
-            let flat: Vec<i8> = coded
-                .iter()
-                .flat_map(|&i| match &delta.nodes[i].feature {
-                    Feature::Code(code) => code.clone(),
-                    Feature::Dense(_) => Vec::new(),
-                })
-                .collect();
-            let decoded = c
-                .decode_batch(c.tag(), &flat, coded.len())
+        if let Some(c) = codec {
+            super::codecs::decode_nodes(c, &mut dense)
                 .map_err(|e| ServiceError::invalid("bad_code", "codec", e.to_string()))?;
-            for (k, &i) in coded.iter().enumerate() {
-                dense.nodes[i].feature = Feature::Dense(decoded[k * dim..(k + 1) * dim].to_vec());
-            }
         }
+        let mut codes = Vec::with_capacity(delta.nodes.len());
         for n in &delta.nodes {
             codes.push(match &n.feature {
                 Feature::Code(c) => Some(c.clone()),

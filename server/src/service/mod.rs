@@ -428,34 +428,22 @@ fn decode_stored(
     codecs: &CodecRegistry,
     d: &mut crate::store::StoredDelta,
 ) -> Result<(), StartError> {
-    use cograph_core::graph::Feature;
-    let coded: Vec<usize> = (0..d.delta.nodes.len())
-        .filter(|&i| matches!(d.delta.nodes[i].feature, Feature::Code(_)))
-        .collect();
-    if coded.is_empty() {
+    let coded = d
+        .delta
+        .nodes
+        .iter()
+        .any(|n| matches!(n.feature, cograph_core::graph::Feature::Code(_)));
+    if !coded {
         return Ok(());
     }
-    let what = || format!("{} seq {}", d.delta.robot, d.delta.seq);
+    let what = format!("{} seq {}", d.delta.robot, d.delta.seq);
     let codec = d
         .codec
         .as_deref()
         .and_then(|id| codecs.get(id))
-        .ok_or_else(|| StartError::Replay(format!("{}: coded nodes and no known codec", what())))?;
-    let flat: Vec<i8> = coded
-        .iter()
-        .flat_map(|&i| match &d.delta.nodes[i].feature {
-            Feature::Code(c) => c.clone(),
-            Feature::Dense(_) => Vec::new(),
-        })
-        .collect();
-    let decoded = codec
-        .decode_batch(codec.tag(), &flat, coded.len())
-        .map_err(|e| StartError::Replay(format!("{}: {e}", what())))?;
-    let dim = codec.dim();
-    for (k, &i) in coded.iter().enumerate() {
-        d.delta.nodes[i].feature = Feature::Dense(decoded[k * dim..(k + 1) * dim].to_vec());
-    }
-    Ok(())
+        .ok_or_else(|| StartError::Replay(format!("{what}: coded nodes and no known codec")))?;
+    codecs::decode_nodes(codec, &mut d.delta)
+        .map_err(|e| StartError::Replay(format!("{what}: {e}")))
 }
 
 // Replays every stored delta with its stored decisions.

@@ -102,7 +102,8 @@ impl RunArgs {
     }
 }
 
-fn bar(len: usize, what: &str) -> anyhow::Result<ProgressBar> {
+/// A progress bar over `len` steps of `what`.
+pub(crate) fn bar(len: usize, what: &str) -> anyhow::Result<ProgressBar> {
     Ok(ProgressBar::new(len as u64).with_style(
         ProgressStyle::with_template(&format!(
             "{{bar:30}} {{pos}}/{{len}} {what}  {{elapsed}} {{msg}}"

@@ -230,10 +230,7 @@ pub fn crash_test(args: &CrashArgs) -> anyhow::Result<CrashReport> {
         .worker_threads(2)
         .enable_all()
         .build()?;
-    let bar = indicatif::ProgressBar::new(args.kills as u64).with_style(
-        indicatif::ProgressStyle::with_template("kills {bar:30} {pos}/{len} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = crate::robot::bar(args.kills, "kills")?;
     let started = Instant::now();
     let mut report = runtime.block_on(drill(args, &server, work, &bar))?;
     bar.finish_and_clear();

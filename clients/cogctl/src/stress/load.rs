@@ -241,10 +241,7 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     let queries = Arc::new(Mutex::new(Samples::default()));
     let duration = Duration::from_secs_f64(args.seconds);
     let started = Instant::now();
-    let bar = indicatif::ProgressBar::new(args.seconds.ceil() as u64).with_style(
-        indicatif::ProgressStyle::with_template("load {bar:30} {pos}/{len} s {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = crate::robot::bar(args.seconds.ceil() as usize, "s")?;
 
     // Each robot: one delta every 1/R s, in order (a robot waits for its
     // answer before the next, as the agent does).
