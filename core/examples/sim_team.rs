@@ -2,18 +2,35 @@
 //! prints each scene's scores: a quick loop for tuning the merge. The
 //! measured evaluation is `cogctl sim eval`, against a real server.
 //!
-//! `cargo run --release -p cograph-core --example sim_team -- SEEDS [unknown] [symmetric] [ROBOTS]`
+//! `cargo run --release -p cograph-core --example sim_team -- SEEDS [unknown]
+//! [layout=house|symmetric|twins|grid] [order=interleaved|…] [drift=X] [noise=X] [ROBOTS]`
 
-use cograph_core::graph::Feature;
+use cograph_core::graph::{Feature, RobotName};
 use cograph_core::merge::{AlignMode, MapQuery, MergeConfig, TeamMap};
 use cograph_core::shipped;
-use cograph_core::simulation::{Layout, MapNodeTruth, SimConfig, Simulation};
+use cograph_core::simulation::{Layout, MapNodeTruth, Order, SimConfig, Simulation};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let seeds: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(10);
     let unknown = args.iter().any(|a| a == "unknown");
-    let symmetric = args.iter().any(|a| a == "symmetric");
+    let value = |key: &str| {
+        args.iter()
+            .find_map(|a| a.strip_prefix(key).map(str::to_owned))
+    };
+    let layout = match value("layout=").as_deref() {
+        Some("symmetric") => Layout::Symmetric,
+        Some("twins") => Layout::Twins,
+        Some("grid") => Layout::Grid,
+        _ => Layout::House,
+    };
+    let order = value("order=")
+        .and_then(|o| Order::ALL.into_iter().find(|x| x.as_str() == o))
+        .unwrap_or_default();
+    let drift: f32 = value("drift=").and_then(|x| x.parse().ok()).unwrap_or(0.0);
+    let noise: f32 = value("noise=")
+        .and_then(|x| x.parse().ok())
+        .unwrap_or(SimConfig::default().noise);
     let robots: usize = args
         .get(1..)
         .into_iter()
@@ -37,17 +54,21 @@ fn main() {
                     seed,
                     robots,
                     heading_known: !unknown,
-                    layout: if symmetric {
-                        Layout::Symmetric
-                    } else {
-                        Layout::House
-                    },
+                    layout,
+                    drift,
+                    noise,
                     ..SimConfig::default()
                 },
             );
-            let mut team = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
-            for (r, k) in sim.upload_order() {
-                let mut d = sim.robots[r].deltas[k].clone();
+            let config = MergeConfig {
+                reference_robot: Some(sim.robots[0].robot.clone()),
+                ..MergeConfig::default()
+            };
+            let mut team = TeamMap::with_matching_codec(config, codec.clone());
+            // Deltas during which each robot was aligned more than 1 m off.
+            let mut transient = vec![0usize; sim.robots.len()];
+            for (_, d) in sim.arrivals(order) {
+                let mut d = d;
                 if coded {
                     for n in &mut d.nodes {
                         if let Feature::Dense(f) = &n.feature {
@@ -60,6 +81,16 @@ fn main() {
                 if std::env::var("SIM_DEBUG").is_ok() {
                     for dec in &out.decisions {
                         println!("  delta {}#{}: {:?}", d.robot, d.seq, dec);
+                    }
+                }
+                for (r, robot) in sim.robots.iter().enumerate() {
+                    let Some(a) = team.robot(&robot.robot).and_then(|s| s.alignment()) else {
+                        continue;
+                    };
+                    let want = sim.true_alignment(r);
+                    let p = [0.0, 0.0, 0.0];
+                    if cograph_core::vector::distance(a.transform.apply(p), want.apply(p)) > 1.0 {
+                        transient[r] += 1;
                     }
                 }
             }
@@ -115,11 +146,14 @@ fn main() {
                     _ => {
                         pending += 1;
                         let st = team
-                            .robot(&cograph_core::graph::RobotName::new(a.robot.clone()).unwrap())
+                            .robot(&RobotName::new(a.robot.clone()).unwrap())
                             .unwrap();
                         line += &format!("  {} pending {:?}", a.robot, st.last_attempt());
                     }
                 }
+            }
+            if transient.iter().any(|&t| t > 0) {
+                line += &format!("  wrong-for-deltas {transient:?}");
             }
             println!("{line}");
         }

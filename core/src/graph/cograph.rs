@@ -11,6 +11,7 @@ pub struct CoGraph {
     version: u64,
     nodes: BTreeMap<NodeId, Node>,
     edges: BTreeSet<Edge>,
+    explored: BTreeSet<[i32; 2]>,
 }
 
 impl CoGraph {
@@ -21,6 +22,7 @@ impl CoGraph {
             version: 0,
             nodes: BTreeMap::new(),
             edges: BTreeSet::new(),
+            explored: BTreeSet::new(),
         }
     }
 
@@ -44,6 +46,11 @@ impl CoGraph {
         &self.edges
     }
 
+    /// Cells the robot said it observed ([`GraphDelta::explored`]), so far.
+    pub fn explored(&self) -> &BTreeSet<[i32; 2]> {
+        &self.explored
+    }
+
     /// Applies `delta` whole or not at all: on error the graph is unchanged.
     ///
     /// Order within a delta: removed edges, removed nodes (with the edges that
@@ -62,6 +69,7 @@ impl CoGraph {
             self.nodes.insert(n.id, n.clone());
         }
         self.edges.extend(delta.added_edges.iter().copied());
+        self.explored.extend(delta.explored.iter().copied());
         self.version = delta.seq;
         Ok(())
     }

@@ -35,6 +35,25 @@ pub struct GraphDelta {
     pub added_edges: Vec<Edge>,
     /// Edges removed.
     pub removed_edges: Vec<Edge>,
+    /// Cells of the robot's frame newly observed, free or occupied: squares
+    /// of [`EXPLORED_CELL_M`] in xy, cell `[i, j]` covering
+    /// `[i, i + 1) × [j, j + 1)` cells. Optional: without it the service
+    /// takes what the robot observed from its nodes. It is what negative
+    /// evidence reads ("this robot looked there and saw no such object").
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub explored: Vec<[i32; 2]>,
+}
+
+/// Side (metres) of an explored cell ([`GraphDelta::explored`]).
+pub const EXPLORED_CELL_M: f32 = 1.0;
+
+/// Largest |cell index| of an explored cell: 100 km from the robot's origin.
+pub const MAX_CELL_INDEX: i32 = 100_000;
+
+/// The explored cell that holds point `p` (robot frame).
+pub fn explored_cell(p: [f32; 3]) -> [i32; 2] {
+    let c = |x: f32| (x / EXPLORED_CELL_M).floor().clamp(-1e9, 1e9) as i32;
+    [c(p[0]), c(p[1])]
 }
 
 impl GraphDelta {
@@ -49,6 +68,7 @@ impl GraphDelta {
             removed_nodes: Vec::new(),
             added_edges: Vec::new(),
             removed_edges: Vec::new(),
+            explored: Vec::new(),
         }
     }
 
@@ -58,6 +78,13 @@ impl GraphDelta {
     pub fn validate(&self, dim: Option<usize>, code_len: Option<usize>) -> Result<(), GraphError> {
         if self.heading.is_some_and(|h| !h.is_finite()) {
             return Err(GraphError::HeadingNotFinite);
+        }
+        if let Some(&cell) = self
+            .explored
+            .iter()
+            .find(|c| c.iter().any(|x| x.abs() > MAX_CELL_INDEX))
+        {
+            return Err(GraphError::ExploredCell(cell));
         }
         let mut seen = HashSet::with_capacity(self.nodes.len());
         for node in &self.nodes {

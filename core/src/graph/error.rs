@@ -26,6 +26,9 @@ pub enum GraphError {
     /// The heading is NaN or infinite.
     #[error("heading: NaN or infinite")]
     HeadingNotFinite,
+    /// An explored cell lies farther than 100 km from the robot's origin.
+    #[error("explored: cell {0:?} is more than 100000 cells from the origin")]
+    ExploredCell([i32; 2]),
     /// A box size is negative.
     #[error("nodes[{0}].size: negative")]
     NegativeSize(NodeId),
@@ -99,6 +102,7 @@ impl GraphError {
             Self::BadSeq { .. } => "seq".into(),
             Self::NotFinite { node, field } => format!("nodes[{node}].{field}"),
             Self::HeadingNotFinite => "heading".into(),
+            Self::ExploredCell(_) => "explored".into(),
             Self::NegativeSize(n) => format!("nodes[{n}].size"),
             Self::LabelTooLong { node, .. } => format!("nodes[{node}].label"),
             Self::FeatureDimension { node, .. } | Self::ZeroFeature(node) => {
@@ -121,6 +125,7 @@ impl GraphError {
             Self::WrongRobot { .. } => "wrong_robot",
             Self::BadSeq { .. } => "bad_seq",
             Self::NotFinite { .. } | Self::HeadingNotFinite => "not_finite",
+            Self::ExploredCell(_) => "explored_cell_out_of_range",
             Self::NegativeSize(_) => "negative_size",
             Self::LabelTooLong { .. } => "label_too_long",
             Self::FeatureDimension { .. } => "feature_dimension",

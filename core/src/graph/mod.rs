@@ -9,7 +9,7 @@ mod node;
 mod robot;
 
 pub use cograph::CoGraph;
-pub use delta::{CodecTag, GraphDelta};
+pub use delta::{CodecTag, EXPLORED_CELL_M, GraphDelta, MAX_CELL_INDEX, explored_cell};
 pub use edge::Edge;
 pub use error::GraphError;
 pub use node::{Feature, MAX_LABEL_BYTES, Node, NodeId};

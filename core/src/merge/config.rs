@@ -43,9 +43,24 @@ pub struct MergeConfig {
     /// Least distance (metres) between the two source nodes of a yaw
     /// proposal: closer pairs fix the direction too loosely.
     pub min_baseline: f32,
-    /// An aligned robot is re-fused when a re-estimate moves one of its
-    /// matched nodes by more than this (metres).
+    /// An aligned robot is re-fused when the transform its current evidence
+    /// gives moves one of its nodes by more than this (metres) from where
+    /// its alignment puts it; smaller moves keep the alignment (and the
+    /// global ids), so the final alignments agree with the batch ones
+    /// within this distance whatever the arrival order.
     pub realign_distance: f32,
+    /// A hypothesis is contradicted, and out of the vote, when it puts at
+    /// least this many nodes where the other robot observed and mapped
+    /// something else (or nothing) ...
+    pub contradiction_min: usize,
+    /// ... and at least this share of its inliers: a few contradictions are
+    /// what missed and false detections make under the right hypothesis too.
+    pub contradiction_ratio: f32,
+    /// A robot has observed a point when one of its nodes is within this
+    /// distance (metres): its explored footprint, derived from its nodes.
+    /// Another robot's node put there with no same object within d_merge is
+    /// contradicted by it.
+    pub free_space_radius: f32,
     /// Most matches kept per robot node for the vote (the best by cosine), so
     /// a room of look-alike chairs does not make the vote quadratic in the map.
     pub max_matches_per_node: usize,
@@ -71,7 +86,10 @@ impl Default for MergeConfig {
             min_ratio: 1.5,
             max_seed_pairs: 60,
             min_baseline: 1.0,
-            realign_distance: 0.03,
+            realign_distance: 0.02,
+            contradiction_min: 3,
+            contradiction_ratio: 0.5,
+            free_space_radius: 1.0,
             max_matches_per_node: 4,
             probe_labels: 4,
             reference_robot: None,

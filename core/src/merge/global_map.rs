@@ -1,6 +1,6 @@
 //! [`GlobalMap`]: the nodes fused from every aligned robot, in the global frame.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
 use rstar::RTree;
 use rstar::primitives::GeomWithData;
@@ -66,9 +66,6 @@ pub struct GlobalMap {
     // compare), bucketed by label, each bucket one matrix, so a batch of
     // robot nodes meets the buckets it can match in matrix products.
     matching: MatchIndex,
-    // Nodes created, changed or removed since the last `take_touched`: what
-    // cached place-recognition matches must look at again.
-    touched: BTreeSet<GlobalNodeId>,
 }
 
 /// A ranked query over the global map.
@@ -112,11 +109,6 @@ impl GlobalMap {
     /// The index of matching features (for batched comparisons).
     pub fn matching_index(&self) -> &MatchIndex {
         &self.matching
-    }
-
-    /// Ids of the nodes created, changed or removed since the last call.
-    pub(crate) fn take_touched(&mut self) -> BTreeSet<GlobalNodeId> {
-        std::mem::take(&mut self.touched)
     }
 
     /// Number of nodes.
@@ -201,7 +193,6 @@ impl GlobalMap {
         self.next_id += 1;
         node.id = id;
         self.matching.upsert(id, &node.label, match_feature);
-        self.touched.insert(id);
         self.index.insert(Point::new(node.position, id));
         self.nodes.insert(id, node);
         id
@@ -226,7 +217,6 @@ impl GlobalMap {
             return;
         };
         self.matching.upsert(id, &label, match_feature);
-        self.touched.insert(id);
         if n.position != position {
             self.index.remove(&Point::new(n.position, id));
             self.index.insert(Point::new(position, id));
@@ -242,7 +232,6 @@ impl GlobalMap {
         let n = self.nodes.remove(&id)?;
         self.index.remove(&Point::new(n.position, id));
         self.matching.remove(id);
-        self.touched.insert(id);
         Some(n)
     }
 

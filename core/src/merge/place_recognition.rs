@@ -38,7 +38,7 @@ pub struct Hypothesis {
 }
 
 /// What one recognition attempt found.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Recognition {
     /// Candidate correspondences considered.
     pub matched_pairs: usize,
@@ -48,25 +48,44 @@ pub struct Recognition {
     pub runner_up: usize,
     /// Whether yaw was estimated (no heading) rather than given.
     pub free_yaw: bool,
+    /// Mutually contradicting hypotheses, refined, most inliers first
+    /// (`best` is the first, the runner-up the second): what negative
+    /// evidence may rule out.
+    pub hypotheses: Vec<Hypothesis>,
 }
 
 impl Recognition {
     /// The best hypothesis, when it has the inliers `config` asks for and
-    /// wins clearly over the runner-up.
+    /// wins clearly over the runner-up ([`wins_clearly`]).
     pub fn accepted(&self, config: &MergeConfig) -> Option<Hypothesis> {
-        let need = if self.free_yaw {
-            config.n_inlier_free_yaw
-        } else {
-            config.n_inlier
-        };
         self.best.filter(|h| {
             self.matched_pairs >= config.n_match
-                && h.inliers >= need
-                && h.inliers >= self.runner_up + config.min_margin
-                && h.inliers as f32 >= config.min_ratio * self.runner_up as f32
+                && wins_clearly(config, self.free_yaw, h.inliers, self.runner_up)
         })
     }
 }
+
+/// The acceptance rule, one definition for a first alignment and for every
+/// re-verification: enough inliers, at least `min_margin` more than the
+/// runner-up's and `min_ratio` times as many.
+pub fn wins_clearly(
+    config: &MergeConfig,
+    free_yaw: bool,
+    inliers: usize,
+    runner_up: usize,
+) -> bool {
+    let need = if free_yaw {
+        config.n_inlier_free_yaw
+    } else {
+        config.n_inlier
+    };
+    inliers >= need
+        && inliers >= runner_up + config.min_margin
+        && inliers as f32 >= config.min_ratio * runner_up as f32
+}
+
+// Hypotheses kept for re-ranking by negative evidence.
+const MAX_HYPOTHESES: usize = 6;
 
 /// Votes on where a robot's frame sits, from candidate correspondences.
 #[derive(Clone, Copy, Debug)]
@@ -144,6 +163,28 @@ impl Pairs {
         kept
     }
 
+    // Least squares over the inliers, then count again, twice.
+    fn refine(
+        &self,
+        mut t: Transform,
+        mut inliers: Vec<usize>,
+        yaw: Option<f32>,
+        radius: f32,
+    ) -> (Transform, Vec<usize>) {
+        for _ in 0..2 {
+            let Some(refined) = self.fit(&inliers, yaw) else {
+                break;
+            };
+            let again = self.inliers(&refined, radius);
+            if again.len() < inliers.len() {
+                break;
+            }
+            t = refined;
+            inliers = again;
+        }
+        (t, inliers)
+    }
+
     fn fit(&self, inliers: &[usize], yaw: Option<f32>) -> Option<Transform> {
         let pts: Vec<_> = inliers
             .iter()
@@ -169,6 +210,7 @@ impl<'a> PlaceRecognizer<'a> {
             best: None,
             runner_up: 0,
             free_yaw: yaw.is_none(),
+            hypotheses: Vec::new(),
         };
         if matched_pairs < self.config.n_match.max(1) {
             return out;
@@ -179,8 +221,8 @@ impl<'a> PlaceRecognizer<'a> {
             None => self.rigid_proposals(&pairs),
         };
         let d = self.config.vote_radius;
-        // Every proposal with its inliers; the best by count, then by order.
-        let scored: Vec<(Transform, Vec<usize>)> = proposals
+        // Every proposal with its inliers, most inliers first (then by order).
+        let mut scored: Vec<(Transform, Vec<usize>)> = proposals
             .into_iter()
             .map(|t| {
                 let inl = pairs.inliers(&t, d);
@@ -188,47 +230,31 @@ impl<'a> PlaceRecognizer<'a> {
             })
             .filter(|(_, inl)| !inl.is_empty())
             .collect();
-        let Some(winner) = scored
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.1.len().cmp(&b.1.1.len()).then(b.0.cmp(&a.0)))
-            .map(|(i, _)| i)
-        else {
-            return out;
-        };
-        let (mut t, mut inliers) = scored[winner].clone();
-        // Least squares over the inliers, then count again, twice.
-        for _ in 0..2 {
-            let Some(refined) = pairs.fit(&inliers, yaw) else {
-                break;
-            };
-            let again = pairs.inliers(&refined, d);
-            if again.len() < inliers.len() {
+        scored.sort_by_key(|s| std::cmp::Reverse(s.1.len()));
+        // Greedy: a proposal becomes a hypothesis when it contradicts every
+        // one kept so far (the first is the winner, the next its runner-up).
+        let mut kept: Vec<(Transform, Vec<[f32; 3]>)> = Vec::new();
+        for (t, inl) in &scored {
+            if kept.len() == MAX_HYPOTHESES {
                 break;
             }
-            t = refined;
-            inliers = again;
+            if !kept.iter().all(|(k, pts)| contradicts(k, pts, t, d)) {
+                continue;
+            }
+            let (t, inl) = pairs.refine(*t, inl.clone(), yaw, d);
+            // Refinement can pull a variant onto a kept hypothesis.
+            if !kept.iter().all(|(k, pts)| contradicts(k, pts, &t, d)) {
+                continue;
+            }
+            let points = inl.iter().map(|&k| pairs.list[k].local).collect();
+            out.hypotheses.push(Hypothesis {
+                transform: t,
+                inliers: inl.len(),
+            });
+            kept.push((t, points));
         }
-        // The runner-up: the strongest proposal that puts fewer than half of
-        // the winner's inlier nodes where the winner does.
-        let points: Vec<[f32; 3]> = inliers.iter().map(|&k| pairs.list[k].local).collect();
-        let contradicts = |other: &Transform| {
-            let agree = points
-                .iter()
-                .filter(|&&p| t.disagreement(other, [p]) <= d)
-                .count();
-            2 * agree < points.len()
-        };
-        out.runner_up = scored
-            .iter()
-            .filter(|(o, _)| contradicts(o))
-            .map(|(_, inl)| inl.len())
-            .max()
-            .unwrap_or(0);
-        out.best = Some(Hypothesis {
-            transform: t,
-            inliers: inliers.len(),
-        });
+        out.best = out.hypotheses.first().copied();
+        out.runner_up = out.hypotheses.get(1).map_or(0, |h| h.inliers);
         out
     }
 
@@ -263,6 +289,16 @@ impl<'a> PlaceRecognizer<'a> {
         }
         out
     }
+}
+
+// Whether `other` puts fewer than half of `t`'s inlier nodes (`points`, in
+// the source frame) where `t` puts them: a different place, not a variant.
+fn contradicts(t: &Transform, points: &[[f32; 3]], other: &Transform, radius: f32) -> bool {
+    let agree = points
+        .iter()
+        .filter(|&&p| t.disagreement(other, [p]) <= radius)
+        .count();
+    2 * agree < points.len()
 }
 
 // With yaw known, each correspondence proposes the translation that puts its

@@ -20,6 +20,27 @@ pub enum Layout {
     /// room 0, and room 2 is a row of identical chairs. Robot 0 explores all
     /// three; robot 1 sees only room 1, then part of the chair row.
     Symmetric,
+    /// Twin rooms (room 1 a copy of room 0) and a small neighbour room next
+    /// to room 1 only. Robot 0 explores the twins; robot 1 the neighbour,
+    /// then room 1: only negative evidence (its neighbour room would land
+    /// inside room 0's twin) tells which twin it saw.
+    Twins,
+    /// A furnished house whose last room of robot 0's route is a classroom:
+    /// a grid of identical desks, each with its chair. Shifted by one
+    /// column the grid still matches itself.
+    Grid,
+}
+
+impl Layout {
+    /// The name on the command line and in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::House => "house",
+            Self::Symmetric => "symmetric",
+            Self::Twins => "twins",
+            Self::Grid => "grid",
+        }
+    }
 }
 
 /// One room.
@@ -70,6 +91,13 @@ impl House {
         match config.layout {
             Layout::House => Self::furnished(table, config, rng),
             Layout::Symmetric => Self::symmetric(table, config, rng),
+            Layout::Twins => Self::twins(table, config, rng),
+            Layout::Grid => {
+                let mut house = Self::furnished(table, config, rng);
+                let room = config.rooms_per_robot.max(1) - 1;
+                house.classroom(table, config, room.min(house.rooms.len() - 1));
+                house
+            }
         }
     }
 
@@ -113,7 +141,8 @@ impl House {
         house
     }
 
-    fn symmetric(table: &EmbeddingTable, config: &SimConfig, rng: &mut impl RngCore) -> Self {
+    // A furnished room and its twin, shifted by one room along x.
+    fn twin_rooms(table: &EmbeddingTable, config: &SimConfig, rng: &mut impl RngCore) -> Self {
         let mut house = Self {
             rooms: Vec::new(),
             objects: Vec::new(),
@@ -127,7 +156,6 @@ impl House {
                 house.place(table, class, first, p, random_size(rng));
             }
         }
-        // The twin: every object again, shifted by one room.
         let twin = house.add_room(config, category);
         let dx = config.room_size[0];
         let originals: Vec<SimObject> = house.objects.clone();
@@ -135,6 +163,53 @@ impl House {
             let p = [o.position[0] + dx, o.position[1], o.position[2]];
             house.place(table, o.class, twin, p, o.size);
         }
+        house
+    }
+
+    fn twins(table: &EmbeddingTable, config: &SimConfig, rng: &mut impl RngCore) -> Self {
+        let mut house = Self::twin_rooms(table, config, rng);
+        let twin_category = house.rooms[0].category.clone();
+        let others: Vec<&str> = ROOM_CATEGORIES
+            .iter()
+            .copied()
+            .filter(|c| *c != twin_category)
+            .collect();
+        let category = others[rng.random_range(0..others.len())];
+        let room = house.add_room(config, category);
+        let mut pool = classes_of(table, category);
+        pool.shuffle(rng);
+        // Few objects: its inliers alone would not out-vote the wrong twin.
+        for class in pool.into_iter().take(3) {
+            if let Some(p) = house.free_spot(room, rng) {
+                house.place(table, class, room, p, random_size(rng));
+            }
+        }
+        house
+    }
+
+    // Room `room` refurnished as a classroom: 2 rows of 4 desks 1.2 m apart,
+    // a chair in front of each.
+    fn classroom(&mut self, table: &EmbeddingTable, config: &SimConfig, room: usize) {
+        self.objects.retain(|o| o.room != room);
+        let class = |name: &str| table.classes.iter().position(|c| c.name == name);
+        let (Some(desk), Some(chair)) = (class("desk"), class("chair")) else {
+            return;
+        };
+        let origin = self.rooms[room].origin;
+        let [w, h] = config.room_size;
+        for row in 0..2 {
+            for col in 0..4 {
+                let x = origin[0] + w / 2.0 + (col as f32 - 1.5) * 1.2;
+                let y = origin[1] + h / 2.0 + (row as f32 - 0.5) * 1.6;
+                self.place(table, desk, room, [x, y, 0.4], [1.0, 0.5, 0.75]);
+                self.place(table, chair, room, [x, y - 0.6, 0.45], [0.45, 0.45, 0.9]);
+            }
+        }
+        self.objects.sort_by_key(|o| o.room);
+    }
+
+    fn symmetric(table: &EmbeddingTable, config: &SimConfig, rng: &mut impl RngCore) -> Self {
+        let mut house = Self::twin_rooms(table, config, rng);
         // A row of identical chairs along x, nothing else.
         let row = house.add_room(config, "office");
         let chair = table

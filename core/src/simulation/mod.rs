@@ -12,6 +12,7 @@
 //!
 //! Everything is a pure function of the table and a [`SimConfig`] (seeded).
 
+pub mod arrival;
 pub mod house;
 pub mod robots;
 pub mod score;
@@ -19,9 +20,13 @@ pub mod score;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
+pub use arrival::Order;
 pub use house::{House, Layout, Room, SimObject};
 pub use robots::{Observed, SimRobot};
-pub use score::{AlignmentError, MapNodeTruth, QueryKind, SceneScore, SimQuery};
+pub use score::{
+    AlignmentError, MapNodeTruth, QueryKind, SceneScore, SimQuery, WRONG_TRANSLATION_M,
+    WRONG_YAW_DEGREES,
+};
 
 use crate::merge::Transform;
 use crate::table::EmbeddingTable;
@@ -61,6 +66,9 @@ pub struct SimConfig {
     pub confusion_rate: f32,
     /// Objects of one room closer than this are joined by an edge.
     pub edge_distance: f32,
+    /// Odometry drift: a point d metres from where a robot started is seen
+    /// rotated by drift·d radians and scaled by 1 + drift·d.
+    pub drift: f32,
 }
 
 impl Default for SimConfig {
@@ -80,6 +88,7 @@ impl Default for SimConfig {
             false_rate: 0.3,
             confusion_rate: 0.05,
             edge_distance: 2.5,
+            drift: 0.0,
         }
     }
 }
@@ -122,32 +131,5 @@ impl Simulation {
             .frame
             .inverse()
             .apply(self.house.objects[i].position)
-    }
-
-    /// Every robot's deltas, as (robot, delta index), in the order a team
-    /// would send them: round robin, robot 0 first, so robots explore at the
-    /// same time and meet only as their chains of rooms reach each other.
-    /// In the symmetric layout robot 0 sends its whole house first: the
-    /// test there is a map that already holds both twins (against a map
-    /// that holds one, the twin is the right answer on the evidence).
-    pub fn upload_order(&self) -> Vec<(usize, usize)> {
-        let first: Vec<(usize, usize)> = match self.config.layout {
-            Layout::Symmetric => (0..self.robots[0].deltas.len()).map(|k| (0, k)).collect(),
-            Layout::House => Vec::new(),
-        };
-        let most = self
-            .robots
-            .iter()
-            .map(|r| r.deltas.len())
-            .max()
-            .unwrap_or(0);
-        let rest = (0..most).flat_map(|k| {
-            (0..self.robots.len())
-                .filter(move |&r| k < self.robots[r].deltas.len())
-                .map(move |r| (r, k))
-        });
-        let mut order = first.clone();
-        order.extend(rest.filter(|x| !first.contains(x)));
-        order
     }
 }

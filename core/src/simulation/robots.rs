@@ -81,7 +81,9 @@ pub fn route(config: &SimConfig, house: &House, r: usize) -> Vec<(usize, usize)>
     match config.layout {
         Layout::Symmetric if r == 0 => (0..house.rooms.len()).map(|i| (i, 0)).collect(),
         Layout::Symmetric => vec![(1, 0), (2, 1)],
-        Layout::House => {
+        Layout::Twins if r == 0 => vec![(0, 0), (1, 0)],
+        Layout::Twins => vec![(2, 0), (1, 0)],
+        Layout::House | Layout::Grid => {
             let span = config.rooms_per_robot.max(1);
             let step = span - config.overlap_rooms.min(span - 1);
             let mut rooms: Vec<(usize, usize)> = (r * step..r * step + span)
@@ -104,8 +106,8 @@ pub(super) fn explore(
     rng: &mut impl RngCore,
 ) -> Vec<SimRobot> {
     let n = match config.layout {
-        Layout::Symmetric => 2,
-        Layout::House => config.robots.max(2),
+        Layout::Symmetric | Layout::Twins => 2,
+        Layout::House | Layout::Grid => config.robots.max(2),
     };
     (0..n)
         .map(|r| {
@@ -127,8 +129,7 @@ pub(super) fn explore(
                     0.0,
                 ],
             };
-            let robot = RobotName::new(format!("robot_{}", (b'a' + r as u8) as char))
-                .expect("robot_<letter> is a valid name");
+            let robot = robot_name(r);
             let mut sim = SimRobot {
                 robot,
                 frame,
@@ -151,6 +152,15 @@ pub(super) fn explore(
                         delta.removed_nodes.push(id);
                     }
                 }
+                // A robot that saw part of a room (the partial chair row)
+                // claims only the part from its first object on.
+                let seen_from = house
+                    .objects_in(room)
+                    .nth(skip)
+                    .filter(|_| skip > 0)
+                    .map(|i| house.objects[i].position[0] - 0.45);
+                delta.explored =
+                    explored_cells(&house.rooms[room], seen_from, &frame, config.drift);
                 let mut seen: Vec<(NodeId, [f32; 3])> = Vec::new();
                 let detections = detect(table, config, house, room, skip, rng);
                 for (object, class, world, size) in detections {
@@ -171,7 +181,7 @@ pub(super) fn explore(
                     };
                     delta.nodes.push(Node {
                         id,
-                        position: frame.inverse().apply(world),
+                        position: drifted(frame.inverse().apply(world), config.drift),
                         size,
                         label,
                         feature: Feature::Dense(table.embedding(row).to_vec()),
@@ -236,6 +246,75 @@ fn detect(
         out.push((None, class, p, [0.3, 0.3, 0.3]));
     }
     out
+}
+
+/// Robot `r`'s name: `robot_a` … `robot_z`, then `robot_26`, `robot_27`, …
+pub fn robot_name(r: usize) -> RobotName {
+    let name = match u8::try_from(r) {
+        Ok(k) if k < 26 => format!("robot_{}", (b'a' + k) as char),
+        _ => format!("robot_{r}"),
+    };
+    RobotName::new(name).expect("robot_<letter or number> is a valid name")
+}
+
+// The cells (robot frame) a robot observes entirely in `room` (from world x
+// `from_x` on, when it saw only part of it): those whose four corners all
+// lie inside the room (a cell reaching through a wall would
+// claim part of a room the robot never entered). Candidates come from a
+// 0.5 m lattice over the room; corners are checked in the world frame.
+fn explored_cells(
+    room: &super::Room,
+    from_x: Option<f32>,
+    frame: &Transform,
+    drift: f32,
+) -> Vec<[i32; 2]> {
+    use crate::graph::EXPLORED_CELL_M as C;
+    let x0 = from_x.unwrap_or(room.origin[0]).max(room.origin[0]);
+    let inside = |p: [f32; 3]| {
+        (x0..=room.origin[0] + room.size[0]).contains(&p[0])
+            && (room.origin[1]..=room.origin[1] + room.size[1]).contains(&p[1])
+    };
+    let mut cells = Vec::new();
+    let (nx, ny) = (
+        (room.size[0] / 0.5).floor() as usize,
+        (room.size[1] / 0.5).floor() as usize,
+    );
+    for i in 0..=nx {
+        for j in 0..=ny {
+            let world = [
+                room.origin[0] + 0.5 * i as f32,
+                room.origin[1] + 0.5 * j as f32,
+                0.0,
+            ];
+            let cell = crate::graph::explored_cell(drifted(frame.inverse().apply(world), drift));
+            let corners = [[0, 0], [1, 0], [0, 1], [1, 1]].map(|[a, b]| {
+                let local = [(cell[0] + a) as f32 * C, (cell[1] + b) as f32 * C, 0.0];
+                frame.apply(local)
+            });
+            if corners.iter().all(|&c| inside(c)) {
+                cells.push(cell);
+            }
+        }
+    }
+    cells.sort_unstable();
+    cells.dedup();
+    cells
+}
+
+// Odometry drift: a point `d` metres (in xy) from where the robot started is
+// seen rotated by `drift·d` radians and scaled by `1 + drift·d`.
+fn drifted(p: [f32; 3], drift: f32) -> [f32; 3] {
+    if drift == 0.0 {
+        return p;
+    }
+    let d = p[0].hypot(p[1]);
+    let (sin, cos) = (drift * d).sin_cos();
+    let k = 1.0 + drift * d;
+    [
+        k * (cos * p[0] - sin * p[1]),
+        k * (sin * p[0] + cos * p[1]),
+        p[2],
+    ]
 }
 
 /// A standard normal sample (Box–Muller; rand_distr would be one more

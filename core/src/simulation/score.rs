@@ -71,6 +71,11 @@ impl MapNodeTruth {
     }
 }
 
+/// An alignment whose translation is off by more than this (metres) is wrong.
+pub const WRONG_TRANSLATION_M: f32 = 1.0;
+/// ... or whose yaw is off by more than this (degrees).
+pub const WRONG_YAW_DEGREES: f32 = 10.0;
+
 /// One robot's alignment against the truth.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AlignmentError {
@@ -82,6 +87,64 @@ pub struct AlignmentError {
     pub translation: Option<f32>,
     /// |yaw − yaw_true| (degrees), when aligned.
     pub yaw_degrees: Option<f32>,
+}
+
+impl AlignmentError {
+    /// Aligned, and off by more than [`WRONG_TRANSLATION_M`] or [`WRONG_YAW_DEGREES`].
+    pub fn is_wrong(&self) -> bool {
+        self.translation.is_some_and(|t| t > WRONG_TRANSLATION_M)
+            || self.yaw_degrees.is_some_and(|y| y > WRONG_YAW_DEGREES)
+    }
+}
+
+impl Simulation {
+    /// Robot `r`'s alignment (`None`: pending) against the truth. The
+    /// translation error is measured where the robot's map is: how far the
+    /// alignment puts the centre of its objects from their true centre (so
+    /// odometry drift, which bends the map, does not count at the frame's
+    /// origin, far from anything the robot saw).
+    pub fn alignment_error(&self, r: usize, got: Option<Transform>) -> AlignmentError {
+        let want = self.true_alignment(r);
+        let (local, world) = self.object_centres(r);
+        AlignmentError {
+            robot: self.robots[r].robot.to_string(),
+            aligned: got.is_some(),
+            translation: got.map(|t| distance(t.apply(local), world)),
+            yaw_degrees: got.map(|t| {
+                crate::merge::transform::wrap_angle(t.yaw - want.yaw)
+                    .abs()
+                    .to_degrees()
+            }),
+        }
+    }
+}
+
+impl Simulation {
+    // The mean centre of robot `r`'s true detections in its own frame (as
+    // it sent them) and in the global frame (the truth).
+    fn object_centres(&self, r: usize) -> ([f32; 3], [f32; 3]) {
+        let robot = &self.robots[r];
+        let nodes = self.final_delta(r).nodes;
+        let mut local = [0.0f32; 3];
+        let mut world = [0.0f32; 3];
+        let mut n = 0.0f32;
+        for o in &robot.observed {
+            let (Some(object), Some(node)) = (o.object, nodes.iter().find(|x| x.id == o.node))
+            else {
+                continue;
+            };
+            let g = self.global_position(object);
+            for j in 0..3 {
+                local[j] += node.position[j];
+                world[j] += g[j];
+            }
+            n += 1.0;
+        }
+        if n == 0.0 {
+            return ([0.0; 3], self.true_alignment(r).translation);
+        }
+        (local.map(|x| x / n), world.map(|x| x / n))
+    }
 }
 
 /// A scene's scores.
@@ -205,20 +268,7 @@ impl Simulation {
         }
         let duplicates = per_object.values().map(|c| c.saturating_sub(1)).sum();
         let alignments = (1..self.robots.len())
-            .map(|r| {
-                let got = alignments.get(r).copied().flatten();
-                let want = self.true_alignment(r);
-                AlignmentError {
-                    robot: self.robots[r].robot.to_string(),
-                    aligned: got.is_some(),
-                    translation: got.map(|t| distance(t.translation, want.translation)),
-                    yaw_degrees: got.map(|t| {
-                        crate::merge::transform::wrap_angle(t.yaw - want.yaw)
-                            .abs()
-                            .to_degrees()
-                    }),
-                }
-            })
+            .map(|r| self.alignment_error(r, alignments.get(r).copied().flatten()))
             .collect();
         let mut retrieval: BTreeMap<QueryKind, (usize, usize, usize)> = BTreeMap::new();
         for (q, results) in queries {

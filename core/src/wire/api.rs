@@ -33,14 +33,24 @@ pub struct AlignmentView {
     pub matched_pairs: usize,
     /// Matches that agree with it.
     pub inliers: usize,
-    /// Inliers of the best contradicting hypothesis: the margin the winner
-    /// had (or, while pending, why the best one was not enough).
+    /// Inliers of the best contradicting hypothesis that negative evidence
+    /// did not rule out: the margin the winner had (or, while pending, why
+    /// the best one was not enough).
     #[serde(default)]
     pub runner_up: usize,
+    /// Nodes of either robot that the transform puts where the other robot
+    /// observed and mapped something else (negative evidence against it; a
+    /// few, as missed and false detections make).
+    #[serde(default)]
+    pub conflicts: usize,
     /// While pending: the pending robots it is grouped with, which join
     /// the map together with it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub pending_group: Vec<String>,
+    /// The kind of the latest decision about it (see `AlignmentRecord`):
+    /// `withdrawn` while it is pending again after one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_decision: Option<String>,
 }
 
 /// One alignment decision in a robot's history.
@@ -49,10 +59,12 @@ pub struct AlignmentView {
 pub struct AlignmentRecord {
     /// The robot's graph version when it was decided.
     pub robot_version: u64,
-    /// `anchor`, `recognized`, `joined` (through a pending group) or
-    /// `realigned` (re-estimated from more matches).
+    /// `anchor`, `recognized`, `joined` (through a pending group),
+    /// `realigned` (re-estimated from its current evidence) or `withdrawn`
+    /// (no longer wins clearly: off the map, pending again).
     pub kind: String,
-    /// For `joined`: the robot it joined through.
+    /// For `recognized` and `joined`: the robot whose graph the link that
+    /// placed it goes to.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub via: Option<String>,
     /// Rotation about z, radians.
@@ -63,8 +75,11 @@ pub struct AlignmentRecord {
     pub matched_pairs: usize,
     /// Matches that agree with it.
     pub inliers: usize,
-    /// Inliers of the best contradicting hypothesis.
+    /// Inliers of the best contradicting hypothesis not ruled out.
     pub runner_up: usize,
+    /// Contradictions against it (negative evidence).
+    #[serde(default)]
+    pub conflicts: usize,
     /// When (RFC 3339).
     pub decided_at: String,
 }

@@ -16,6 +16,8 @@ pub struct DecodeLimits {
     pub max_edges: usize,
     /// Labels outside the vocabulary per delta.
     pub max_extra_labels: usize,
+    /// Explored cells per delta.
+    pub max_explored: usize,
 }
 
 impl Default for DecodeLimits {
@@ -24,6 +26,7 @@ impl Default for DecodeLimits {
             max_nodes: 100_000,
             max_edges: 1_000_000,
             max_extra_labels: 10_000,
+            max_explored: 1_000_000,
         }
     }
 }
@@ -57,6 +60,19 @@ pub fn decode_delta(
         .map(|e| e.as_ref().map_or(0, |e| e.low_deltas.len()))
         .sum();
     check_limit("edges", n_edges, limits.max_edges)?;
+    check_limit(
+        "explored_cells",
+        msg.explored_cells.len() / 2,
+        limits.max_explored,
+    )?;
+    if msg.explored_cells.len() % 2 != 0 {
+        return Err(WireError::ColumnLength {
+            column: "explored_cells",
+            got: msg.explored_cells.len(),
+            nodes: 0,
+            expected: msg.explored_cells.len() + 1,
+        });
+    }
     for l in &msg.extra_labels {
         if l.len() > crate::graph::MAX_LABEL_BYTES {
             return Err(WireError::TooLarge {
@@ -93,6 +109,11 @@ pub fn decode_delta(
         removed_nodes: undelta_ids(&msg.removed_nodes, "removed_nodes")?,
         added_edges: read_edges(msg.added_edges.as_ref(), "added_edges")?,
         removed_edges: read_edges(msg.removed_edges.as_ref(), "removed_edges")?,
+        explored: msg
+            .explored_cells
+            .chunks_exact(2)
+            .map(|c| [c[0], c[1]])
+            .collect(),
     };
     delta.validate(None, None)?;
     Ok(delta)

@@ -44,6 +44,12 @@ pub fn encode_delta(
         }),
         added_edges: edge_list(&delta.added_edges),
         removed_edges: edge_list(&delta.removed_edges),
+        explored_cells: {
+            let mut cells = delta.explored.clone();
+            cells.sort_unstable();
+            cells.dedup();
+            cells.into_iter().flatten().collect()
+        },
     };
     Ok(msg.encode_to_vec())
 }

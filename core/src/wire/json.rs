@@ -1,6 +1,7 @@
 //! The JSON form of a delta, as robots and `cogctl encode` write it:
 //! `{"seq", "heading"?, "codec"?, "nodes": [{"id", "position", "size",
-//! "label", "feature" | "code"}], "edges", "removed_nodes", "removed_edges"}`.
+//! "label", "feature" | "code"}], "edges", "removed_nodes", "removed_edges",
+//! "explored"?}`.
 
 use serde::{Deserialize, Serialize};
 
@@ -35,6 +36,10 @@ pub struct JsonDelta {
     /// Edges removed, as `[a, b]`.
     #[serde(default)]
     pub removed_edges: Vec<[NodeId; 2]>,
+    /// Cells newly observed, as `[i, j]` (1 m squares of the robot's frame;
+    /// see `GraphDelta::explored`). Optional.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub explored: Vec<[i32; 2]>,
 }
 
 /// The codec as JSON: its id alone (the receiver knows the fingerprint of
@@ -124,6 +129,7 @@ impl JsonDelta {
             edges: delta.added_edges.iter().map(pair).collect(),
             removed_nodes: delta.removed_nodes.clone(),
             removed_edges: delta.removed_edges.iter().map(pair).collect(),
+            explored: delta.explored.clone(),
         }
     }
 
@@ -214,6 +220,7 @@ impl JsonDelta {
             removed_nodes: self.removed_nodes,
             added_edges: edges(self.edges)?,
             removed_edges: edges(self.removed_edges)?,
+            explored: self.explored,
         };
         delta.validate(None, None)?;
         Ok(delta)

@@ -6,7 +6,7 @@ use cograph_core::graph::RobotName;
 use cograph_core::merge::{
     AlignMode, Alignment, AlignmentDecision, AlignmentKind, MergeConfig, TeamMap, Transform,
 };
-use cograph_core::simulation::{Layout, SimConfig, Simulation};
+use cograph_core::simulation::{Layout, Order, SimConfig, Simulation};
 
 use crate::fixtures::{default_codec, table};
 
@@ -14,19 +14,25 @@ fn team() -> TeamMap {
     TeamMap::with_matching_codec(MergeConfig::default(), default_codec())
 }
 
+// With robot_a as the reference, as the simulator's truth is in its frame
+// (orders where it is not the first to arrive).
+fn team_of(sim: &Simulation) -> TeamMap {
+    let config = MergeConfig {
+        reference_robot: Some(sim.robots[0].robot.clone()),
+        ..MergeConfig::default()
+    };
+    TeamMap::with_matching_codec(config, default_codec())
+}
+
 fn simulate(config: SimConfig) -> Simulation {
     Simulation::generate(&table(), &config)
 }
 
-// Streams every delta in the simulation's order; returns the decisions.
+// Streams every delta in the interleaved order; returns the decisions.
 fn stream(team: &mut TeamMap, sim: &Simulation) -> Vec<Vec<AlignmentDecision>> {
-    sim.upload_order()
+    sim.arrivals(Order::Interleaved)
         .into_iter()
-        .map(|(r, k)| {
-            team.apply(&sim.robots[r].deltas[k], AlignMode::Search)
-                .unwrap()
-                .decisions
-        })
+        .map(|(_, d)| team.apply(&d, AlignMode::Search).unwrap().decisions)
         .collect()
 }
 
@@ -77,21 +83,26 @@ fn twin_rooms_and_a_chair_row_never_align_wrong() {
             });
             let mut team = team();
             let b = &sim.robots[1];
-            for (r, k) in sim.upload_order() {
-                team.apply(&sim.robots[r].deltas[k], AlignMode::Search)
-                    .unwrap();
-                // Seeing only the twin room, robot_b cannot tell which twin.
-                if r == 1 && k == 0 {
-                    let state = team.robot(&b.robot).unwrap();
-                    assert!(
-                        state.alignment().is_none(),
-                        "seed {seed}: aligned on a twin"
-                    );
-                    let (matches, best, runner_up) = state.last_attempt();
-                    assert!(
-                        matches > 0 && best > 0 && runner_up + 2 > best,
-                        "{best} vs {runner_up}"
-                    );
+            // robot_a's whole house first: the map holds both twins.
+            let mut order = vec![(0, sim.final_delta(0))];
+            order.extend(b.deltas.iter().map(|d| (1, d.clone())));
+            for (r, d) in order {
+                team.apply(&d, AlignMode::Search).unwrap();
+                // Seeing only the twin room, robot_b can tell the twins apart
+                // only by what robot_a missed in one of them: pending, or
+                // the right twin, never the other.
+                if r == 1 && d.seq == 1 {
+                    if let Some((t, _)) = error(&team, &sim, 1) {
+                        assert!(t < 1.0, "seed {seed}: aligned {t} m off on its twin");
+                    } else {
+                        // The runner-up (the other twin) keeps it from winning clearly.
+                        let (matches, best, runner_up) =
+                            team.robot(&b.robot).unwrap().last_attempt();
+                        assert!(
+                            matches > 0 && best > 0 && runner_up > 0,
+                            "{best} vs {runner_up}"
+                        );
+                    }
                 }
             }
             if let Some((t, _)) = error(&team, &sim, 1) {
@@ -151,9 +162,8 @@ fn a_robot_aligned_off_is_re_estimated_and_re_fused_without_duplicates() {
     };
     let mut team = team();
     let mut realigned = Vec::new();
-    for (r, k) in sim.upload_order() {
-        let d = &sim.robots[r].deltas[k];
-        let mode = if r == 1 && k == 0 {
+    for (r, d) in sim.arrivals(Order::Interleaved) {
+        let mode = if r == 1 && d.seq == 1 {
             AlignMode::Replay(vec![AlignmentDecision {
                 robot: b.robot.clone(),
                 robot_version: 1,
@@ -162,6 +172,7 @@ fn a_robot_aligned_off_is_re_estimated_and_re_fused_without_duplicates() {
                     matched_pairs: 0,
                     inliers: 0,
                     runner_up: 0,
+                    conflicts: 0,
                 },
                 kind: AlignmentKind::Recognized,
                 via: None,
@@ -169,14 +180,16 @@ fn a_robot_aligned_off_is_re_estimated_and_re_fused_without_duplicates() {
         } else {
             AlignMode::Search
         };
-        let out = team.apply(d, mode).unwrap();
+        let out = team.apply(&d, mode).unwrap();
         realigned.extend(
             out.decisions
                 .into_iter()
-                .filter(|d| d.kind == AlignmentKind::Realigned),
+                .filter(|d| matches!(d.kind, AlignmentKind::Realigned | AlignmentKind::Withdrawn)),
         );
     }
-    assert!(!realigned.is_empty(), "never re-estimated");
+    // The stored alignment had no evidence behind it: it was withdrawn (or
+    // moved) until the rooms they share gave the right one.
+    assert!(!realigned.is_empty(), "never corrected");
     let (t, _) = error(&team, &sim, 1).unwrap();
     assert!(t <= 0.05, "still {t} m off");
     let score = sim.score(&nodes_of(&team), &[], &[]);
@@ -206,10 +219,9 @@ fn replaying_joined_and_realigned_decisions_rebuilds_the_same_map() {
         ..MergeConfig::default()
     };
     let mut replayed = TeamMap::with_matching_codec(never, default_codec());
-    for ((r, k), d) in sim.upload_order().into_iter().zip(decisions) {
+    for ((_, mut delta), d) in sim.arrivals(Order::Interleaved).into_iter().zip(decisions) {
         // Node order within a delta must not matter (a stored delta comes
         // back in id order, the wire groups coded and raw nodes).
-        let mut delta = sim.robots[r].deltas[k].clone();
         delta.nodes.reverse();
         replayed.apply(&delta, AlignMode::Replay(d)).unwrap();
     }
@@ -229,4 +241,114 @@ fn replaying_joined_and_realigned_decisions_rebuilds_the_same_map() {
 
 fn nodes_of(team: &TeamMap) -> Vec<cograph_core::simulation::MapNodeTruth> {
     cograph_core::simulation::MapNodeTruth::of_map(team.map())
+}
+
+#[test]
+fn a_twin_with_a_room_that_fits_only_next_to_one_aligns_to_the_right_twin() {
+    // Negative evidence decides: its neighbour room would land inside the
+    // other twin, which robot_a mapped with different objects.
+    for order in [Order::Interleaved, Order::ReferenceLate] {
+        let mut right = 0;
+        for seed in 1..=10 {
+            let sim = simulate(SimConfig {
+                seed,
+                layout: Layout::Twins,
+                ..SimConfig::default()
+            });
+            let mut team = team_of(&sim);
+            for (_, d) in sim.arrivals(order) {
+                team.apply(&d, AlignMode::Search).unwrap();
+            }
+            if let Some((t, _)) = error(&team, &sim, 1) {
+                assert!(t < 0.2, "{order:?} seed {seed}: {t} m off");
+                right += 1;
+            }
+        }
+        assert!(
+            right >= 8,
+            "{order:?}: {right} of 10 aligned to the right twin"
+        );
+    }
+}
+
+#[test]
+fn a_wrong_twin_taken_on_partial_evidence_is_withdrawn_and_replays_the_same() {
+    // Interleaved, robot_b sees its twin room while robot_a has mapped only
+    // the other twin: aligned wrong on that evidence, withdrawn as soon as
+    // robot_a maps the room that contradicts it.
+    let mut withdrawn = 0;
+    for seed in 1..=3 {
+        let sim = simulate(SimConfig {
+            seed,
+            layout: Layout::Symmetric,
+            ..SimConfig::default()
+        });
+        let mut live = team();
+        let arrivals = sim.arrivals(Order::Interleaved);
+        let mut decisions = Vec::new();
+        let mut wrong_for = 0;
+        for (_, d) in &arrivals {
+            let out = live.apply(d, AlignMode::Search).unwrap();
+            withdrawn += out
+                .decisions
+                .iter()
+                .filter(|x| x.kind == AlignmentKind::Withdrawn)
+                .count();
+            decisions.push(out.decisions);
+            if error(&live, &sim, 1).is_some_and(|(t, _)| t > 1.0) {
+                wrong_for += 1;
+            }
+        }
+        assert!(wrong_for <= 2, "seed {seed}: wrong for {wrong_for} deltas");
+        if let Some((t, _)) = error(&live, &sim, 1) {
+            assert!(t < 1.0, "seed {seed}: ends {t} m off");
+        }
+        // Replay, withdrawals included, rebuilds the same map, ids included.
+        let mut replayed = team();
+        for ((_, d), ds) in arrivals.iter().zip(decisions) {
+            replayed.apply(d, AlignMode::Replay(ds)).unwrap();
+        }
+        let all = |t: &TeamMap| t.map().nodes().cloned().collect::<Vec<_>>();
+        assert_eq!(all(&live), all(&replayed), "seed {seed}");
+        let edges = |t: &TeamMap| t.map().edges().collect::<Vec<_>>();
+        assert_eq!(edges(&live), edges(&replayed), "seed {seed}");
+    }
+    assert!(withdrawn > 0, "no alignment was withdrawn");
+}
+
+#[test]
+fn a_withdrawn_robot_leaves_fused_nodes_to_the_others_under_the_same_ids() {
+    let sim = simulate(SimConfig {
+        seed: 2,
+        layout: Layout::Symmetric,
+        ..SimConfig::default()
+    });
+    let mut team = team();
+    let b = &sim.robots[1].robot;
+    for (_, d) in sim.arrivals(Order::Interleaved) {
+        let before: Vec<_> = team
+            .map()
+            .nodes()
+            .filter(|n| n.members.iter().any(|m| m.robot != *b))
+            .map(|n| n.id)
+            .collect();
+        let out = team.apply(&d, AlignMode::Search).unwrap();
+        if out
+            .decisions
+            .iter()
+            .any(|x| x.kind == AlignmentKind::Withdrawn && x.robot == *b)
+        {
+            // Every node another robot contributed to is still there, and
+            // no node holds robot_b's members while it is off the map.
+            for id in before {
+                assert!(team.map().node(id).is_some(), "node {id} lost its id");
+            }
+            let state = team.robot(b).unwrap();
+            if state.alignment().is_none() {
+                assert!(team.map().nodes().all(|n| !n.has_member_of(b)));
+            }
+            return;
+        }
+    }
+    panic!("robot_b was never withdrawn");
 }

@@ -5,6 +5,7 @@ mod codec;
 mod fixtures;
 mod hostile_input;
 mod merge;
+mod order_independence;
 mod properties;
 mod retrieval_guard;
 mod wire;

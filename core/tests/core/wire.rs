@@ -461,3 +461,58 @@ fn node_validation_names_the_field() {
         })
     );
 }
+
+#[test]
+fn explored_cells_round_trip_on_both_wires_and_cost_little() {
+    let mut d = GraphDelta::new(robot("robot_a"), 1);
+    d.explored = vec![[-3, 4], [0, 0], [7, -2], [100_000, -100_000]];
+    let back = round_trip(&d);
+    let mut want = d.explored.clone();
+    want.sort_unstable();
+    assert_eq!(back.explored, want);
+    // JSON carries them as [i, j] pairs, and leaves the key out when empty.
+    let json = cograph_core::wire::JsonDelta::from_delta(&d);
+    let text = serde_json::to_string(&json).unwrap();
+    assert!(text.contains("\"explored\":[[-3,4]"), "{text}");
+    let again: cograph_core::wire::JsonDelta = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        again.into_delta(Some(robot("robot_a"))).unwrap().explored,
+        d.explored
+    );
+    let empty = serde_json::to_string(&cograph_core::wire::JsonDelta::from_delta(
+        &GraphDelta::new(robot("robot_a"), 1),
+    ))
+    .unwrap();
+    assert!(!empty.contains("explored"), "{empty}");
+    // A room's 20 cells near the origin: a few dozen bytes.
+    let mut room = GraphDelta::new(robot("robot_a"), 1);
+    let bare = encode_delta(&room, &vocabulary()).unwrap().len();
+    room.explored = (0..5).flat_map(|i| (0..4).map(move |j| [i, j])).collect();
+    let with = encode_delta(&room, &vocabulary()).unwrap().len();
+    assert!(with - bare <= 45, "{} bytes for 20 cells", with - bare);
+}
+
+#[test]
+fn explored_cells_out_of_range_or_unpaired_are_refused() {
+    let mut far = GraphDelta::new(robot("robot_a"), 1);
+    far.explored = vec![[100_001, 0]];
+    assert_eq!(
+        far.validate(None, None),
+        Err(GraphError::ExploredCell([100_001, 0]))
+    );
+    let mut m = base_message();
+    m.explored_cells = vec![1, 2, 3];
+    assert!(matches!(
+        decode_msg(&m),
+        Err(WireError::ColumnLength {
+            column: "explored_cells",
+            ..
+        })
+    ));
+    let mut m = base_message();
+    m.explored_cells = vec![0, 200_000];
+    assert!(matches!(
+        decode_msg(&m),
+        Err(WireError::Graph(GraphError::ExploredCell(_)))
+    ));
+}

@@ -1,6 +1,6 @@
 //! Fusion: a robot node joins the best matching global node near it or
-//! becomes one; taking it out again; and tying a whole robot to the global
-//! frame (or moving it there anew).
+//! becomes one; taking it out again; tying a whole robot to the global
+//! frame (or moving it there anew), and taking a whole robot off the map.
 
 use super::{Alignment, IngestOutcome, MapChanges, TeamMap};
 use crate::graph::{Edge, Feature, NodeId, RobotName};
@@ -17,25 +17,13 @@ impl TeamMap {
         alignment: Alignment,
         out: &mut IngestOutcome,
     ) {
-        let Some(state) = self.robots.get(robot) else {
+        let first = self.take_off(robot, out);
+        let Some(state) = self.robots.get_mut(robot) else {
             return;
         };
         let ids: Vec<NodeId> = state.graph.nodes().keys().copied().collect();
         let edges: Vec<Edge> = state.graph.edges().iter().copied().collect();
-        if state.alignment.is_some() {
-            for &e in &edges {
-                self.unmap_edge(robot, e, &mut out.changes);
-            }
-            for &id in &ids {
-                self.detach(robot, id, &mut out.changes);
-            }
-        }
-        let Some(state) = self.robots.get_mut(robot) else {
-            return;
-        };
-        let first = state.alignment.is_none();
         state.alignment = Some(alignment);
-        state.candidates = None;
         if self.anchor.is_none() {
             self.anchor = Some(robot.clone());
         }
@@ -51,6 +39,30 @@ impl TeamMap {
         for e in edges {
             self.map_edge(robot, e, &mut out.changes);
         }
+    }
+
+    // Takes an aligned robot off the map: its edges, then its nodes (a fused
+    // node splits back to the other robots' members and keeps its id; a node
+    // only it made goes); it is pending after. True when it was pending.
+    pub(super) fn take_off(&mut self, robot: &RobotName, out: &mut IngestOutcome) -> bool {
+        let Some(state) = self.robots.get(robot) else {
+            return true;
+        };
+        if state.alignment.is_none() {
+            return true;
+        }
+        let ids: Vec<NodeId> = state.graph.nodes().keys().copied().collect();
+        let edges: Vec<Edge> = state.graph.edges().iter().copied().collect();
+        for e in edges {
+            self.unmap_edge(robot, e, &mut out.changes);
+        }
+        for id in ids {
+            self.detach(robot, id, &mut out.changes);
+        }
+        if let Some(s) = self.robots.get_mut(robot) {
+            s.alignment = None;
+        }
+        false
     }
 
     // Fuses robot node `id` into the best matching global node near it, or

@@ -3,21 +3,26 @@
 //!
 //! - this file: the types, and [`TeamMap::apply`], which applies a delta and
 //!   keeps the global map in step with it;
-//! - [`alignment`]: finding alignments (pending robots against the map and
-//!   against each other, pending groups) and re-estimating them;
-//! - [`candidates`]: each pending robot's cached feature matches, kept up to
-//!   date as the robot and the map change;
+//! - [`links`]: the evidence between two robots' graphs (their feature
+//!   matches, cached; the vote; the verdict), a function of the two graphs;
+//! - [`evidence`]: negative evidence, what a hypothesis puts where the other
+//!   robot mapped something else;
+//! - [`alignment`]: the alignments the links give (a spanning tree from the
+//!   anchor), and the decisions that move the map there;
 //! - [`fusion`]: fusing a robot's nodes into global nodes and taking them out.
 
 mod alignment;
-mod candidates;
+mod evidence;
 mod fusion;
+mod links;
 
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 
+use rstar::RTree;
+use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
-use super::{GlobalMap, GlobalNodeId, MapQuery, MergeConfig, Transform};
+use super::{GlobalMap, GlobalNodeId, MapQuery, MatchIndex, MergeConfig, Transform};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, NodeId, RobotName};
 use crate::vector::normalize;
@@ -31,10 +36,26 @@ pub struct Alignment {
     pub matched_pairs: usize,
     /// Matches that agree with the transform.
     pub inliers: usize,
-    /// Inliers of the best hypothesis that contradicted it (0 for the
-    /// anchor and for re-estimates from fused nodes).
+    /// Inliers of the best hypothesis that contradicted it (negative
+    /// evidence not ruling it out); 0 for the anchor.
     #[serde(default)]
     pub runner_up: usize,
+    /// The other robot's nodes and this robot's that the transform puts
+    /// where the other observed and mapped something else (negative
+    /// evidence; a few, as missed and false detections make).
+    #[serde(default)]
+    pub conflicts: usize,
+}
+
+impl Alignment {
+    /// The anchor's: the global frame itself, on no evidence.
+    pub const ANCHOR: Self = Self {
+        transform: Transform::IDENTITY,
+        matched_pairs: 0,
+        inliers: 0,
+        runner_up: 0,
+        conflicts: 0,
+    };
 }
 
 /// Why an alignment was decided.
@@ -43,12 +64,16 @@ pub struct Alignment {
 pub enum AlignmentKind {
     /// The robot's frame is the global frame.
     Anchor,
-    /// Place recognition against the global map.
+    /// Recognized in an aligned robot's graph (`via`).
     Recognized,
-    /// Its pending group joined the map through another member.
+    /// Its pending group joined the map through another member (`via`:
+    /// the member it is linked to).
     Joined,
-    /// An aligned robot's transform, re-estimated from more matches.
+    /// An aligned robot's transform, re-estimated from its current evidence.
     Realigned,
+    /// Its alignment no longer wins clearly (contradicted, or its link's
+    /// robot withdrawn): its nodes left the map, and it is pending again.
+    Withdrawn,
 }
 
 impl AlignmentKind {
@@ -59,6 +84,7 @@ impl AlignmentKind {
             Self::Recognized => "recognized",
             Self::Joined => "joined",
             Self::Realigned => "realigned",
+            Self::Withdrawn => "withdrawn",
         }
     }
 
@@ -69,6 +95,7 @@ impl AlignmentKind {
             Self::Recognized,
             Self::Joined,
             Self::Realigned,
+            Self::Withdrawn,
         ]
         .into_iter()
         .find(|k| k.as_str() == s)
@@ -83,11 +110,12 @@ pub struct AlignmentDecision {
     pub robot: RobotName,
     /// Its graph's version when the decision was taken.
     pub robot_version: u64,
-    /// The alignment.
+    /// The alignment (for [`AlignmentKind::Withdrawn`]: the one withdrawn).
     pub alignment: Alignment,
     /// Why.
     pub kind: AlignmentKind,
-    /// For [`AlignmentKind::Joined`]: the group member it joined through.
+    /// For [`AlignmentKind::Recognized`] and [`AlignmentKind::Joined`]: the
+    /// robot whose graph the link that placed it goes to.
     pub via: Option<RobotName>,
 }
 
@@ -197,16 +225,46 @@ pub struct RobotState {
     assigned: BTreeMap<NodeId, GlobalNodeId>,
     // Robot node → its feature in the matching space (see `TeamMap::new`).
     matching: BTreeMap<NodeId, Vec<f32>>,
-    // Pending robots: robot node → its best global matches (id, cosine),
-    // kept up to date incrementally so a retry does not compare the whole
-    // graph with the whole map again; `None` until first needed.
-    candidates: Option<BTreeMap<NodeId, Vec<(GlobalNodeId, f32)>>>,
-    // Whether the robot's graph or its candidates changed since its last
-    // recognition attempt (no point voting on the same evidence twice).
-    dirty: bool,
+    // The same, bucketed by label: what other robots' nodes search (links).
+    index: MatchIndex,
+    // Node centres in its own frame: what negative evidence looks up.
+    spatial: RTree<GeomWithData<[f32; 3], NodeId>>,
+    // The graph version at which each node last changed: which cached
+    // matches of a link are stale.
+    changed_at: BTreeMap<NodeId, u64>,
+    // The kind of the latest decision about it (live or replayed).
+    last_decision: Option<AlignmentKind>,
 }
 
 impl RobotState {
+    // Applies a checked delta to the graph and keeps the matching features,
+    // their index, the spatial index and the change versions in step.
+    fn apply(&mut self, delta: &GraphDelta, matching: Vec<Vec<f32>>) -> Result<(), GraphError> {
+        let moved: Vec<(NodeId, [f32; 3])> = delta
+            .nodes
+            .iter()
+            .map(|n| n.id)
+            .chain(delta.removed_nodes.iter().copied())
+            .filter_map(|id| self.graph.nodes().get(&id).map(|n| (id, n.position)))
+            .collect();
+        self.graph.apply(delta)?;
+        for (id, p) in moved {
+            self.spatial.remove(&GeomWithData::new(p, id));
+        }
+        for id in &delta.removed_nodes {
+            self.matching.remove(id);
+            self.index.remove(u64::from(*id));
+            self.changed_at.remove(id);
+        }
+        for (n, m) in delta.nodes.iter().zip(matching) {
+            self.index.upsert(u64::from(n.id), &n.label, &m);
+            self.matching.insert(n.id, m);
+            self.spatial.insert(GeomWithData::new(n.position, n.id));
+            self.changed_at.insert(n.id, delta.seq);
+        }
+        Ok(())
+    }
+
     /// The robot's graph (features unit-norm, dense) in its own frame.
     pub fn graph(&self) -> &CoGraph {
         &self.graph
@@ -228,22 +286,16 @@ impl RobotState {
         self.last_attempt
     }
 
+    /// The kind of the latest alignment decision about it (`Withdrawn`
+    /// while it is pending again after one).
+    pub fn last_decision(&self) -> Option<AlignmentKind> {
+        self.last_decision
+    }
+
     /// The global node that robot node `id` is fused into.
     pub fn global_node_of(&self, id: NodeId) -> Option<GlobalNodeId> {
         self.assigned.get(&id).copied()
     }
-}
-
-/// A pending robot's frame tied to another pending robot's frame: the two
-/// join the global map together once either aligns.
-#[derive(Clone, Debug, PartialEq)]
-struct GroupLink {
-    /// The robot whose delta found the link.
-    from: RobotName,
-    /// The robot it overlaps.
-    to: RobotName,
-    /// `from`'s frame → `to`'s frame, with its evidence.
-    alignment: Alignment,
 }
 
 /// Every robot's graph and the global map derived from them.
@@ -258,9 +310,10 @@ pub struct TeamMap {
     // decode), so that raw and coded nodes of one object agree: raw views of
     // one class are far apart (median cosine 0.51), decoded ones close (0.99).
     matching_codec: Option<FeatureCodec>,
-    // Links between pending robots (pending groups); dropped once the robots
-    // are aligned. Only live search uses them: replay has the decisions.
-    links: Vec<GroupLink>,
+    // The evidence between each pair of robots (lower name first), cached
+    // with the graph versions it is of. Only live search uses it: replay
+    // has the decisions.
+    links: BTreeMap<(RobotName, RobotName), links::PairLink>,
 }
 
 impl TeamMap {
@@ -272,7 +325,7 @@ impl TeamMap {
             map: GlobalMap::default(),
             anchor: None,
             matching_codec: None,
-            links: Vec::new(),
+            links: BTreeMap::new(),
         }
     }
 
@@ -340,13 +393,11 @@ impl TeamMap {
     /// The pending robots each pending robot is linked with (its pending
     /// group, without itself), by name.
     pub fn pending_group(&self, robot: &RobotName) -> Vec<RobotName> {
-        let mut group: Vec<RobotName> = self
-            .group_of(robot)
-            .into_iter()
-            .map(|(r, _)| r)
-            .filter(|r| r != robot)
-            .collect();
-        group.sort();
+        if self.robots.get(robot).is_none_or(|s| s.alignment.is_some()) {
+            return Vec::new();
+        }
+        let mut group = self.group_of(robot);
+        group.retain(|r| r != robot);
         group
     }
 
@@ -426,8 +477,10 @@ impl TeamMap {
                 last_attempt: (0, 0, 0),
                 assigned: BTreeMap::new(),
                 matching: BTreeMap::new(),
-                candidates: None,
-                dirty: true,
+                index: MatchIndex::default(),
+                spatial: RTree::new(),
+                changed_at: BTreeMap::new(),
+                last_decision: None,
             });
         if delta.heading.is_some() {
             state.heading = delta.heading;
@@ -444,31 +497,17 @@ impl TeamMap {
             self.unmap_delta(&delta, &mut out);
         }
         if let Some(state) = self.robots.get_mut(&robot) {
-            state.graph.apply(&delta)?;
-            for id in &delta.removed_nodes {
-                state.matching.remove(id);
-            }
-            for (n, m) in delta.nodes.iter().zip(matching) {
-                state.matching.insert(n.id, m);
-            }
-            state.dirty = true;
+            state.apply(&delta, matching)?;
         }
         if aligned {
             self.remap_delta(&delta, &fresh_edges, &mut out);
-        } else {
-            self.update_own_candidates(&delta);
         }
         match mode {
             AlignMode::Search => self.search(&robot, &mut out),
             AlignMode::Replay(decisions) => {
                 for d in decisions {
-                    self.align(&d.robot, d.alignment, &mut out);
+                    self.enact(&d, &mut out);
                     out.decisions.push(d);
-                }
-                // Replay keeps no match caches: live search rebuilds them.
-                self.map.take_touched();
-                for s in self.robots.values_mut() {
-                    s.candidates = None;
                 }
             }
         }

@@ -1,0 +1,243 @@
+//! The evidence between two robots' graphs: where one robot's frame sits in
+//! the other's, and whether that answer wins clearly.
+//!
+//! A [`PairLink`] is a function of the two graphs alone (never of the order
+//! their deltas came in, nor of the global map): the smaller graph's nodes
+//! search the larger's for their best feature matches, the matches vote
+//! ([`PlaceRecognizer`]), and a hypothesis that the other robot's map
+//! contradicts is ruled out by negative evidence ([`super::evidence`]). That is what makes the team's
+//! alignments order independent: they are read off the links.
+//!
+//! The matches are cached with the graph versions they are of: when only
+//! the searching side changed, only its changed nodes search again.
+
+use std::collections::BTreeMap;
+
+use super::{Alignment, RobotState, TeamMap};
+use crate::graph::{NodeId, RobotName};
+use crate::merge::place_recognition::wins_clearly;
+use crate::merge::transform::wrap_angle;
+use crate::merge::{Correspondence, MatchQuery, PlaceRecognizer};
+use crate::vector::dot;
+
+/// What the evidence between robots `lo` and `hi` (lower name first) says.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct Verdict {
+    /// `lo`'s frame → `hi`'s frame, when the best hypothesis wins clearly.
+    pub accepted: Option<Alignment>,
+    /// The best hypothesis's inliers: the link's weight in the spanning tree.
+    pub score: f32,
+    /// (matched pairs, best inliers, runner-up inliers) of the vote, for a
+    /// pending robot's report.
+    pub attempt: (usize, usize, usize),
+}
+
+/// The cached evidence between two robots.
+#[derive(Clone, Debug)]
+pub(super) struct PairLink {
+    // Whether `lo`'s nodes search `hi`'s (the smaller graph searches).
+    source_is_lo: bool,
+    // Graph versions (lo, hi) that `matches` and `verdict` are of.
+    versions: (u64, u64),
+    // Source node → its best matches among the target's nodes (id, cosine).
+    matches: BTreeMap<NodeId, Vec<(u64, f32)>>,
+    /// The verdict at `versions`.
+    pub verdict: Verdict,
+}
+
+impl TeamMap {
+    /// The link between `a` and `b` brought up to date with their graphs.
+    pub(super) fn refresh_link(&mut self, a: &RobotName, b: &RobotName) {
+        let key = if a < b {
+            (a.clone(), b.clone())
+        } else {
+            (b.clone(), a.clone())
+        };
+        let (Some(lo), Some(hi)) = (self.robots.get(&key.0), self.robots.get(&key.1)) else {
+            return;
+        };
+        let versions = (lo.graph.version(), hi.graph.version());
+        if self.links.get(&key).is_some_and(|c| c.versions == versions) {
+            return;
+        }
+        let cached = self.links.remove(&key);
+        let source_is_lo = lo.graph.nodes().len() <= hi.graph.nodes().len();
+        let (source, target) = if source_is_lo { (lo, hi) } else { (hi, lo) };
+        let target_v = if source_is_lo { versions.1 } else { versions.0 };
+        // Reuse the cache when the same side searches an unchanged target:
+        // then only source nodes changed since the cache need to search.
+        let reusable = cached.filter(|c| {
+            c.source_is_lo == source_is_lo
+                && target_v
+                    == if source_is_lo {
+                        c.versions.1
+                    } else {
+                        c.versions.0
+                    }
+        });
+        let (mut matches, since) = match reusable {
+            Some(c) => {
+                let since = if source_is_lo {
+                    c.versions.0
+                } else {
+                    c.versions.1
+                };
+                (c.matches, since)
+            }
+            None => (BTreeMap::new(), 0),
+        };
+        self.search_matches(source, target, &mut matches, since);
+        let verdict = self.judge(source, target, &matches, source_is_lo);
+        self.links.insert(
+            key,
+            PairLink {
+                source_is_lo,
+                versions,
+                matches,
+                verdict,
+            },
+        );
+    }
+
+    // `source`'s nodes changed after version `since` (all, for 0) search
+    // `target`'s for their best matches; nodes gone are dropped.
+    fn search_matches(
+        &self,
+        source: &RobotState,
+        target: &RobotState,
+        matches: &mut BTreeMap<NodeId, Vec<(u64, f32)>>,
+        since: u64,
+    ) {
+        matches.retain(|id, _| source.graph.nodes().contains_key(id));
+        let (ids, queries): (Vec<NodeId>, Vec<MatchQuery<'_>>) = source
+            .graph
+            .nodes()
+            .values()
+            .filter(|n| since == 0 || source.changed_at.get(&n.id).is_none_or(|&v| v > since))
+            .filter_map(|n| {
+                let feature = source.matching.get(&n.id)?;
+                Some((
+                    n.id,
+                    MatchQuery {
+                        label: &n.label,
+                        feature,
+                    },
+                ))
+            })
+            .unzip();
+        if ids.is_empty() {
+            return;
+        }
+        let width = self.config.max_matches_per_node.max(1);
+        let tau = self.config.tau_sim;
+        // Twice the width from the index, then every cosine again with the
+        // one `dot`: the index scores few queries row by row and many by
+        // GEMM, whose sums differ in the last bits, and the vote must not
+        // depend on how many nodes a delta happened to carry.
+        let found = target
+            .index
+            .top_matches(&queries, tau, 2 * width, self.config.probe_labels);
+        for ((id, q), hits) in ids.into_iter().zip(&queries).zip(found) {
+            let mut exact: Vec<(u64, f32)> = hits
+                .into_iter()
+                .filter_map(|(t, _)| {
+                    let f = target.matching.get(&NodeId::try_from(t).ok()?)?;
+                    Some((t, dot(q.feature, f)))
+                })
+                .filter(|&(_, c)| c >= tau)
+                .collect();
+            exact.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+            exact.truncate(width);
+            matches.insert(id, exact);
+        }
+    }
+
+    // Whether negative evidence rules a hypothesis out: contradictions at
+    // `contradiction_min` places and `contradiction_ratio` of its inliers.
+    fn contradicted(&self, inliers: usize, conflicts: usize) -> bool {
+        conflicts >= self.config.contradiction_min
+            && conflicts as f32 >= self.config.contradiction_ratio * inliers as f32
+    }
+
+    // The vote over the matches, the hypotheses that negative evidence
+    // contradicts ruled out, and the acceptance rule; the result as `lo` → `hi`.
+    fn judge(
+        &self,
+        source: &RobotState,
+        target: &RobotState,
+        matches: &BTreeMap<NodeId, Vec<(u64, f32)>>,
+        source_is_lo: bool,
+    ) -> Verdict {
+        let mut corr = Vec::new();
+        for (id, hits) in matches {
+            let Some(node) = source.graph.nodes().get(id) else {
+                continue;
+            };
+            for &(t, cos) in hits {
+                let tn = NodeId::try_from(t)
+                    .ok()
+                    .and_then(|t| target.graph.nodes().get(&t));
+                if let Some(tn) = tn {
+                    corr.push(Correspondence {
+                        source: u64::from(*id),
+                        target: t,
+                        cos,
+                        local: node.position,
+                        target_position: tn.position,
+                    });
+                }
+            }
+        }
+        // Yaw from the source frame into the target's, when both sent a heading.
+        let yaw = match (source.heading, target.heading) {
+            (Some(s), Some(t)) => Some(wrap_angle(s - t)),
+            _ => None,
+        };
+        let rec = PlaceRecognizer::new(&self.config).recognize(corr, yaw);
+        // Hypotheses the other robot's map does not contradict, by inliers.
+        let scored: Vec<(f32, usize, usize)> = rec
+            .hypotheses
+            .iter()
+            .enumerate()
+            .map(|(i, h)| (h, self.conflicts(source, target, &h.transform), i))
+            .filter(|(h, c, _)| !self.contradicted(h.inliers, *c))
+            .map(|(h, c, i)| (h.inliers as f32, c, i))
+            .collect();
+        let winner = scored
+            .iter()
+            .copied()
+            .max_by(|a, b| a.0.total_cmp(&b.0).then(b.2.cmp(&a.2)));
+        let Some((score, conflicts, i)) = winner else {
+            return Verdict {
+                accepted: None,
+                score: 0.0,
+                attempt: (rec.matched_pairs, 0, 0),
+            };
+        };
+        let best = rec.hypotheses[i];
+        let runner_up = scored
+            .iter()
+            .filter(|s| s.2 != i)
+            .map(|s| rec.hypotheses[s.2].inliers)
+            .max()
+            .unwrap_or(0);
+        let clear = rec.matched_pairs >= self.config.n_match
+            && wins_clearly(&self.config, rec.free_yaw, best.inliers, runner_up);
+        let transform = if source_is_lo {
+            best.transform
+        } else {
+            best.transform.inverse()
+        };
+        Verdict {
+            accepted: clear.then_some(Alignment {
+                transform,
+                matched_pairs: rec.matched_pairs,
+                inliers: best.inliers,
+                runner_up,
+                conflicts,
+            }),
+            score,
+            attempt: (rec.matched_pairs, best.inliers, runner_up),
+        }
+    }
+}
