@@ -73,6 +73,8 @@ fn alignment(a: AlignmentView) -> pb::Alignment {
         inliers: a.inliers as u32,
         runner_up: a.runner_up as u32,
         pending_group: a.pending_group,
+        conflicts: a.conflicts as u32,
+        last_decision: a.last_decision,
     }
 }
 
@@ -209,6 +211,7 @@ impl map_service_server::MapService for GrpcMapService {
                     inliers: a.inliers as u32,
                     runner_up: a.runner_up as u32,
                     decided_at: a.decided_at,
+                    conflicts: a.conflicts as u32,
                 })
                 .collect(),
         }))

@@ -69,7 +69,7 @@ impl Default for ServiceMetrics {
         );
         registry.register(
             "alignment_decisions",
-            "Alignment decisions, by kind (anchor, recognized, joined, realigned)",
+            "Alignment decisions, by kind (anchor, recognized, joined, realigned, withdrawn)",
             m.alignments.clone(),
         );
         registry.register("queries", "Queries, by kind and outcome", m.queries.clone());

@@ -181,11 +181,14 @@ function renderRobots(robots) {
       return td;
     };
     const a = r.alignment;
+    // A robot pending again after a withdrawal says so: its nodes left the map.
+    const withdrawn = a.state === "pending" && a.last_decision === "withdrawn";
+    const conflicts = a.conflicts ? ` −${a.conflicts}` : "";
     tr.append(
       name,
       cell(String(r.version)),
-      cell(a.state, a.state === "pending" ? "pending" : ""),
-      cell(`${a.inliers}/${a.matched_pairs}`),
+      cell(withdrawn ? "withdrawn" : a.state, a.state === "pending" ? "pending" : ""),
+      cell(`${a.inliers}/${a.matched_pairs}${conflicts}`),
       cell(formatBytes(r.bytes_received)),
     );
     body.append(tr);

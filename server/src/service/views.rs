@@ -24,7 +24,9 @@ pub fn alignment_view(team: &TeamMap, name: &RobotName) -> Option<AlignmentView>
             matched_pairs: a.matched_pairs,
             inliers: a.inliers,
             runner_up: a.runner_up,
+            conflicts: a.conflicts,
             pending_group: Vec::new(),
+            last_decision: r.last_decision().map(|k| k.as_str().to_owned()),
         },
         None => {
             let (matched_pairs, inliers, runner_up) = r.last_attempt();
@@ -35,6 +37,8 @@ pub fn alignment_view(team: &TeamMap, name: &RobotName) -> Option<AlignmentView>
                 matched_pairs,
                 inliers,
                 runner_up,
+                conflicts: 0,
+                last_decision: r.last_decision().map(|k| k.as_str().to_owned()),
                 pending_group: team
                     .pending_group(name)
                     .iter()
@@ -57,6 +61,7 @@ pub fn alignment_record(d: StoredDecision) -> AlignmentRecord {
         matched_pairs: a.matched_pairs,
         inliers: a.inliers,
         runner_up: a.runner_up,
+        conflicts: a.conflicts,
         decided_at: d.decided_at,
     }
 }

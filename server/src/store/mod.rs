@@ -40,7 +40,7 @@ pub use rows::StoredDecision;
 // The columns `rows::decision` reads; a macro so that queries stay `&'static str`.
 macro_rules! decision_columns {
     () => {
-        "ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers, runner_up, kind, via, decided_at"
+        "ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers, runner_up, conflicts, kind, via, decided_at"
     };
 }
 
@@ -225,14 +225,15 @@ impl Store {
             .execute(&mut **tx)
             .await?;
         let order: i64 = sqlx::query(
-            "INSERT INTO deltas (robot, seq, content_hash, codec, heading, bytes, receipt, received_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING ingest_order",
+            "INSERT INTO deltas (robot, seq, content_hash, codec, heading, explored, bytes, receipt, received_at)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ingest_order",
         )
         .bind(robot)
         .bind(v)
         .bind(&w.content_hash[..])
         .bind(d.codec.as_ref().map(|c| c.id.as_str()))
         .bind(d.heading.map(f64::from))
+        .bind(rows::pack_cells(&d.explored))
         .bind(w.bytes as i64)
         .bind(&w.receipt)
         .bind(at)
@@ -332,8 +333,8 @@ impl Store {
         for dec in w.decisions {
             let t = dec.alignment.transform;
             sqlx::query(
-                "INSERT INTO alignments (ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers, runner_up, kind, via, decided_at)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO alignments (ingest_order, robot, robot_version, yaw, tx, ty, tz, matched_pairs, inliers, runner_up, conflicts, kind, via, decided_at)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(order)
             .bind(dec.robot.as_str())
@@ -345,6 +346,7 @@ impl Store {
             .bind(dec.alignment.matched_pairs as i64)
             .bind(dec.alignment.inliers as i64)
             .bind(dec.alignment.runner_up as i64)
+            .bind(dec.alignment.conflicts as i64)
             .bind(dec.kind.as_str())
             .bind(dec.via.as_ref().map(|v| v.as_str()))
             .bind(at)
@@ -357,7 +359,7 @@ impl Store {
     /// Every stored delta in the order it was accepted, rebuilt from the
     /// version rows, with the decisions taken while each was applied.
     pub async fn load(&self) -> Result<Vec<StoredDelta>, StoreError> {
-        let deltas = sqlx::query("SELECT ingest_order, robot, seq, codec, heading, bytes, received_at FROM deltas ORDER BY ingest_order")
+        let deltas = sqlx::query("SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at FROM deltas ORDER BY ingest_order")
             .fetch_all(&self.pool)
             .await?;
         // (robot, version) → index into `out`.
@@ -371,6 +373,7 @@ impl Store {
                 .map_err(|_| StoreError::Corrupt(format!("robot name {robot:?}")))?;
             let mut delta = GraphDelta::new(name, seq as u64);
             delta.heading = row.try_get::<Option<f64>, _>("heading")?.map(|h| h as f32);
+            delta.explored = rows::unpack_cells(row.try_get("explored")?)?;
             at.insert((robot, seq), out.len());
             by_order.insert(row.try_get("ingest_order")?, out.len());
             out.push(StoredDelta {

@@ -79,6 +79,33 @@ fn robot_name(s: String) -> Result<RobotName, StoreError> {
     RobotName::new(s).map_err(|_| StoreError::Corrupt("robot name".into()))
 }
 
+/// Explored cells as stored: little-endian i32 pairs.
+pub(super) fn pack_cells(cells: &[[i32; 2]]) -> Option<Vec<u8>> {
+    (!cells.is_empty()).then(|| {
+        cells
+            .iter()
+            .flatten()
+            .flat_map(|x| x.to_le_bytes())
+            .collect()
+    })
+}
+
+/// [`pack_cells`] read back.
+pub(super) fn unpack_cells(blob: Option<Vec<u8>>) -> Result<Vec<[i32; 2]>, StoreError> {
+    let Some(b) = blob else {
+        return Ok(Vec::new());
+    };
+    if b.len() % 8 != 0 {
+        return Err(StoreError::Corrupt(format!("explored: {} bytes", b.len())));
+    }
+    Ok(b.chunks_exact(8)
+        .map(|c| {
+            let x = |k: usize| i32::from_le_bytes([c[k], c[k + 1], c[k + 2], c[k + 3]]);
+            [x(0), x(4)]
+        })
+        .collect())
+}
+
 /// A row of `decision_columns!()` from `alignments`.
 pub(super) fn decision(row: &SqliteRow) -> Result<StoredDecision, StoreError> {
     let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
@@ -103,6 +130,7 @@ pub(super) fn decision(row: &SqliteRow) -> Result<StoredDecision, StoreError> {
                 matched_pairs: count("matched_pairs")?,
                 inliers: count("inliers")?,
                 runner_up: count("runner_up")?,
+                conflicts: count("conflicts")?,
             },
             kind,
             via,

@@ -24,6 +24,8 @@ class Alignment:
     inliers: int
     runner_up: int = 0
     pending_group: List[str] = field(default_factory=list)
+    conflicts: int = 0
+    last_decision: Optional[str] = None
 
     @classmethod
     def from_json(cls, j: Dict[str, Any]) -> "Alignment":
@@ -36,12 +38,19 @@ class Alignment:
             inliers=j["inliers"],
             runner_up=j.get("runner_up", 0),
             pending_group=list(j.get("pending_group", [])),
+            conflicts=j.get("conflicts", 0),
+            last_decision=j.get("last_decision"),
         )
 
     @property
     def aligned(self) -> bool:
         """Whether the robot's nodes are in the global map."""
         return self.state == "aligned"
+
+    @property
+    def withdrawn(self) -> bool:
+        """Pending again because its alignment was withdrawn."""
+        return self.state == "pending" and self.last_decision == "withdrawn"
 
 
 @dataclass(frozen=True)
@@ -187,6 +196,7 @@ class AlignmentDecision:
     inliers: int
     runner_up: int
     decided_at: str
+    conflicts: int = 0
 
     @classmethod
     def from_json(cls, j: Dict[str, Any]) -> "AlignmentDecision":
@@ -200,6 +210,7 @@ class AlignmentDecision:
             inliers=j["inliers"],
             runner_up=j["runner_up"],
             decided_at=j["decided_at"],
+            conflicts=j.get("conflicts", 0),
         )
 
 
