@@ -1,7 +1,9 @@
 //! Merge cost of one 50-node delta against global maps of 1k, 10k and 100k
-//! nodes: from an aligned robot (fusion, edges, re-estimation) and from a
-//! pending one (place recognition: its new nodes against the whole map in a
-//! blocked matrix product, then the vote; heading known and unknown).
+//! nodes: from an aligned robot (fusion, edges, and re-verification: its
+//! new nodes search the anchor's graph, the vote, negative evidence, the
+//! spanning tree), from a pending one (the same search and vote; heading
+//! known and unknown), and from a robot withdrawn and aligned again on
+//! alternate deltas (its overlap with the map gone, then back).
 //!
 //! `cargo bench -p cograph-core --bench merge`
 
@@ -18,23 +20,64 @@ use rand_chacha::ChaCha8Rng;
 
 const DELTA: usize = 50;
 
+// What the second robot's deltas hold.
+#[derive(Clone, Copy, PartialEq)]
+enum Deltas {
+    // Copies of 50 of the anchor's nodes: it stays aligned, re-verified.
+    Overlapping,
+    // Nodes at random: it stays pending.
+    Random,
+    // Alternately random and overlapping: withdrawn, then aligned again.
+    Alternating,
+}
+
 // One measured situation of the second robot.
 struct Case {
     name: &'static str,
-    aligned: bool,
+    deltas: Deltas,
     heading: Option<f32>,
     probe_labels: usize,
 }
 
 impl Case {
-    fn new(name: &'static str, aligned: bool, heading: Option<f32>, probe_labels: usize) -> Self {
+    fn new(name: &'static str, deltas: Deltas, heading: Option<f32>, probe_labels: usize) -> Self {
         Self {
             name,
-            aligned,
+            deltas,
             heading,
             probe_labels,
         }
     }
+
+    // The nodes of delta `s` (ids from `first`).
+    fn nodes(&self, b: &Bench, rng: &mut ChaCha8Rng, first: NodeId, s: u64) -> Vec<Node> {
+        let overlap = match self.deltas {
+            Deltas::Overlapping => true,
+            Deltas::Random => false,
+            Deltas::Alternating => s % 2 == 1,
+        };
+        if overlap {
+            let start = rng.random_range(0..b.anchor.len() - DELTA);
+            b.anchor[start..start + DELTA]
+                .iter()
+                .enumerate()
+                .map(|(i, n)| Node {
+                    id: first + i as NodeId,
+                    ..n.clone()
+                })
+                .collect()
+        } else {
+            nodes(&b.table, &b.rows, rng, first, DELTA, b.side)
+        }
+    }
+}
+
+// The anchor's nodes and what random nodes are drawn from.
+struct Bench {
+    table: EmbeddingTable,
+    rows: Vec<usize>,
+    anchor: Vec<Node>,
+    side: f32,
 }
 
 // Description rows of indoor classes: the features nodes carry.
@@ -75,9 +118,8 @@ fn nodes(
 }
 
 // A team map whose anchor robot holds `n` nodes (the global map), and a
-// second robot aligned or left pending with one delta behind it.
-fn team(t: &EmbeddingTable, rows: &[usize], n: usize, case: &Case) -> TeamMap {
-    let (second_aligned, heading) = (case.aligned, case.heading);
+// second robot with one delta behind it, aligned when the case overlaps.
+fn team(t: &EmbeddingTable, rows: &[usize], n: usize, case: &Case) -> (TeamMap, Bench) {
     let codec = shipped::codec(shipped::DEFAULT_CODEC).unwrap().unwrap();
     let config = MergeConfig {
         probe_labels: case.probe_labels,
@@ -89,31 +131,21 @@ fn team(t: &EmbeddingTable, rows: &[usize], n: usize, case: &Case) -> TeamMap {
     let side = (2.0 * n as f32).sqrt();
     let anchor = RobotName::new("anchor").unwrap();
     let mut d = GraphDelta::new(anchor, 1);
-    d.heading = heading;
+    d.heading = case.heading;
     d.nodes = nodes(t, rows, &mut rng, 1, n, side);
     team.apply(&d, AlignMode::Search).unwrap();
-    let second = RobotName::new("second").unwrap();
-    let mut d = GraphDelta::new(second.clone(), 1);
-    d.heading = heading;
-    d.nodes = nodes(t, rows, &mut rng, 1, DELTA, side);
-    let mode = if second_aligned {
-        AlignMode::Replay(vec![cograph_core::merge::AlignmentDecision {
-            robot: second,
-            robot_version: 1,
-            alignment: cograph_core::merge::Alignment {
-                transform: cograph_core::merge::Transform::IDENTITY,
-                matched_pairs: 0,
-                inliers: 0,
-                runner_up: 0,
-            },
-            kind: cograph_core::merge::AlignmentKind::Recognized,
-            via: None,
-        }])
-    } else {
-        AlignMode::Search
+    let b = Bench {
+        table: t.clone(),
+        rows: rows.to_vec(),
+        anchor: d.nodes,
+        side,
     };
-    team.apply(&d, mode).unwrap();
-    team
+    let second = RobotName::new("second").unwrap();
+    let mut d = GraphDelta::new(second, 1);
+    d.heading = case.heading;
+    d.nodes = case.nodes(&b, &mut rng, 1, 1);
+    team.apply(&d, AlignMode::Search).unwrap();
+    (team, b)
 }
 
 fn bench(c: &mut Criterion) {
@@ -126,23 +158,38 @@ fn bench(c: &mut Criterion) {
         .throughput(Throughput::Elements(DELTA as u64));
     let probe = MergeConfig::default().probe_labels;
     let cases = [
-        Case::new("aligned robot", true, Some(0.0), probe),
-        Case::new("pending robot, heading known", false, Some(0.0), probe),
-        Case::new("pending robot, heading unknown", false, None, probe),
+        Case::new("aligned robot", Deltas::Overlapping, Some(0.0), probe),
+        Case::new(
+            "withdrawn and re-aligned robot",
+            Deltas::Alternating,
+            Some(0.0),
+            probe,
+        ),
+        Case::new(
+            "pending robot, heading known",
+            Deltas::Random,
+            Some(0.0),
+            probe,
+        ),
+        Case::new(
+            "pending robot, heading unknown",
+            Deltas::Random,
+            None,
+            probe,
+        ),
         // Every label bucket searched: the exhaustive product, for comparison.
         Case::new(
             "pending robot, heading known, all buckets",
-            false,
+            Deltas::Random,
             Some(0.0),
             0,
         ),
     ];
     for n in [1_000usize, 10_000, 100_000] {
         for case in &cases {
-            let (name, aligned, heading) = (case.name, case.aligned, case.heading);
-            let mut team = team(&t, &rows, n, case);
+            let (name, heading) = (case.name, case.heading);
+            let (mut team, setup) = team(&t, &rows, n, case);
             let mut rng = ChaCha8Rng::seed_from_u64(7);
-            let side = (2.0 * n as f32).sqrt();
             let seq = Cell::new(1u64);
             g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
                 b.iter_custom(|iters| {
@@ -157,7 +204,7 @@ fn bench(c: &mut Criterion) {
                         d.heading = heading;
                         let first = ((s - 1) as NodeId) * DELTA as NodeId + 1;
                         d.removed_nodes = (first - DELTA as NodeId..first).collect();
-                        d.nodes = nodes(&t, &rows, &mut rng, first, DELTA, side);
+                        d.nodes = case.nodes(&setup, &mut rng, first, s);
                         let started = Instant::now();
                         team.apply(&d, AlignMode::Search).unwrap();
                         spent += started.elapsed();
@@ -168,7 +215,11 @@ fn bench(c: &mut Criterion) {
             let pending = team
                 .robot(&RobotName::new("second").unwrap())
                 .is_some_and(|r| r.alignment().is_none());
-            assert_eq!(pending, !aligned, "{name} at {n}: random nodes aligned");
+            match case.deltas {
+                Deltas::Overlapping => assert!(!pending, "{name} at {n}: withdrawn"),
+                Deltas::Random => assert!(pending, "{name} at {n}: random nodes aligned"),
+                Deltas::Alternating => {}
+            }
         }
     }
     g.finish();

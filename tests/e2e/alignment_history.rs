@@ -3,7 +3,7 @@
 //! aligns; every decision is in the alignment history (REST and gRPC), which
 //! a restart keeps.
 
-use cograph_core::simulation::{SimConfig, Simulation};
+use cograph_core::simulation::{Layout, Order, SimConfig, Simulation};
 use cograph_core::wire::api::AlignmentState;
 use cograph_server::ServiceConfig;
 use cograph_tests::{TestServer, coded_protobuf, table};
@@ -25,10 +25,10 @@ async fn a_pending_group_joins_and_the_history_survives_a_restart() {
     let server = TestServer::start(&db, ServiceConfig::default()).await;
     let c = &server.client;
     let mut grouped = false;
-    for (r, k) in sim.upload_order() {
+    for (r, delta) in sim.arrivals(Order::Interleaved) {
         let robot = &sim.robots[r];
         let receipt = c
-            .push_protobuf(robot.robot.as_str(), coded_protobuf(&robot.deltas[k]))
+            .push_protobuf(robot.robot.as_str(), coded_protobuf(&delta))
             .await
             .unwrap();
         if receipt.alignment.state == AlignmentState::Pending
@@ -76,4 +76,121 @@ async fn a_pending_group_joins_and_the_history_survives_a_restart() {
     assert_eq!(c.robots().await.unwrap(), robots);
     assert_eq!(c.map(false).await.unwrap(), map_before);
     server.stop().await;
+}
+
+/// Twin rooms, robots interleaved: robot_b aligns to the only twin robot_a
+/// has mapped, and the alignment is withdrawn when robot_a maps the other.
+/// The withdrawal is in the history (REST and gRPC), the robot reports it,
+/// the change feed's map no longer holds robot_b's nodes, and a restart
+/// replays to the identical map, global ids included.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_withdrawn_alignment_is_in_the_history_and_survives_a_restart() {
+    let t = table();
+    let sim = Simulation::generate(
+        &t,
+        &SimConfig {
+            seed: 1,
+            layout: Layout::Symmetric,
+            ..SimConfig::default()
+        },
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    let server = TestServer::start(&db, ServiceConfig::default()).await;
+    let c = &server.client;
+    let mut saw_withdrawn = false;
+    for (r, delta) in sim.arrivals(Order::Interleaved) {
+        let robot = &sim.robots[r];
+        c.push_protobuf(robot.robot.as_str(), coded_protobuf(&delta))
+            .await
+            .unwrap();
+        let robots = c.robots().await.unwrap();
+        let b = robots.robots.iter().find(|x| x.robot == "robot_b");
+        if let Some(b) = b
+            && b.alignment.state == AlignmentState::Pending
+            && b.alignment.last_decision.as_deref() == Some("withdrawn")
+        {
+            saw_withdrawn = true;
+            let map = c.map(false).await.unwrap();
+            assert!(
+                map.nodes
+                    .iter()
+                    .all(|n| n.members.iter().all(|m| m.robot != "robot_b")),
+                "robot_b's nodes stayed on the map after its withdrawal"
+            );
+        }
+    }
+    assert!(saw_withdrawn, "robot_b was never seen withdrawn");
+    let history = c.alignments("robot_b").await.unwrap();
+    let kinds: Vec<&str> = history.alignments.iter().map(|a| a.kind.as_str()).collect();
+    let w = kinds.iter().position(|k| *k == "withdrawn");
+    assert!(w.is_some_and(|w| w > 0), "{kinds:?}");
+    let mut grpc = server.grpc().await;
+    let g = grpc.alignments("robot_b").await.unwrap();
+    let g_kinds: Vec<&str> = g.alignments.iter().map(|a| a.kind.as_str()).collect();
+    assert_eq!(g_kinds, kinds);
+
+    let robots = c.robots().await.unwrap();
+    let map_before = c.map(false).await.unwrap();
+    server.stop().await;
+    let server = TestServer::start(&db, ServiceConfig::default()).await;
+    let c = &server.client;
+    assert_eq!(c.alignments("robot_b").await.unwrap(), history);
+    assert_eq!(c.robots().await.unwrap(), robots);
+    assert_eq!(c.map(false).await.unwrap(), map_before);
+    server.stop().await;
+}
+
+/// Restarts in the middle of a stream decide exactly as a service that
+/// never stopped: the robots' explored cells and graphs come back from the
+/// database, and the links judged after a restart see the same evidence.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn restarts_mid_stream_end_with_the_same_alignments_and_map() {
+    let t = table();
+    for seed in 1..=4 {
+        let sim = Simulation::generate(
+            &t,
+            &SimConfig {
+                seed,
+                layout: Layout::Twins,
+                ..SimConfig::default()
+            },
+        );
+        let arrivals = sim.arrivals(Order::ReferenceLate);
+        let mut config = ServiceConfig::default();
+        config.merge.reference_robot = Some(sim.robots[0].robot.clone());
+        let mut ends = Vec::new();
+        for restart in [false, true] {
+            let dir = tempfile::tempdir().unwrap();
+            let db = dir.path().join("cograph.db");
+            let mut server = TestServer::start(&db, config.clone()).await;
+            for (i, (r, delta)) in arrivals.iter().enumerate() {
+                if restart && i > 0 {
+                    server.stop().await;
+                    server = TestServer::start(&db, config.clone()).await;
+                }
+                let robot = sim.robots[*r].robot.as_str();
+                server
+                    .client
+                    .push_protobuf(robot, coded_protobuf(delta))
+                    .await
+                    .unwrap();
+            }
+            let c = &server.client;
+            let history = c.alignments("robot_b").await.unwrap();
+            let kinds: Vec<String> = history.alignments.into_iter().map(|a| a.kind).collect();
+            ends.push((
+                c.robots().await.unwrap(),
+                c.map(false).await.unwrap(),
+                kinds,
+            ));
+            server.stop().await;
+        }
+        assert_eq!(
+            ends[0].2, ends[1].2,
+            "seed {seed}: decisions differ after restarts"
+        );
+        assert_eq!(ends[0].0, ends[1].0, "seed {seed}");
+        assert_eq!(ends[0].1, ends[1].1, "seed {seed}");
+    }
 }

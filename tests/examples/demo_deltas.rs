@@ -82,6 +82,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             [201, 203],
         ],
         nodes,
+        explored: Vec::new(),
         removed_nodes: Vec::new(),
         removed_edges: Vec::new(),
     };

@@ -346,6 +346,26 @@ fn sim_eval_meets_the_merge_targets_on_a_few_seeds() {
     }
 }
 
+/// The merge's table per arrival order: twin rooms (with the room that
+/// tells them apart) and a classroom grid in every order end with no wrong
+/// alignment, and no order ends elsewhere than the batch order.
+#[test]
+fn sim_eval_ends_right_in_every_arrival_order() {
+    let orders = "interleaved,reference-late,streaming,joining";
+    for layout in ["twins", "grid"] {
+        let doc = sim_eval("2", &["--layout", layout, "--order", orders]);
+        let by_order = doc["by_order"].as_array().unwrap();
+        assert_eq!(by_order.len(), 5, "batch and the four asked for");
+        for o in by_order {
+            for variant in ["coded", "raw"] {
+                let s = &o[variant];
+                assert_eq!(s["wrong"], 0, "{layout} {} {variant}: {s}", o["order"]);
+                assert_eq!(s["violations"], 0, "{layout} {} {variant}: {s}", o["order"]);
+            }
+        }
+    }
+}
+
 /// `cogctl sim` writes files that `cogctl push` replays into a server;
 /// `cogctl alignments` then shows how robot_b was aligned.
 #[test]

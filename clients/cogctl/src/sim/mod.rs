@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use cograph_core::shipped;
-use cograph_core::simulation::{Layout, SimConfig, Simulation};
+use cograph_core::simulation::{Layout, Order, SimConfig, Simulation};
 use cograph_core::wire::JsonDelta;
 use serde_json::json;
 
@@ -49,6 +49,39 @@ pub enum LayoutArg {
     House,
     /// Twin rooms and a row of identical chairs: must not align wrong.
     Symmetric,
+    /// Twin rooms and a small room next to one of them, which only negative
+    /// evidence can use: robot_b must align to the right twin.
+    Twins,
+    /// A furnished house with a classroom (a grid of identical desks and
+    /// chairs) where the robots' routes meet.
+    Grid,
+}
+
+/// How the team's deltas arrive ([`Order`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum OrderArg {
+    /// Every robot's final graph at once, one delta each, in name order.
+    Batch,
+    /// One delta per room, round robin, robot_a first.
+    Interleaved,
+    /// Round robin without robot_a (the reference), whose deltas come last.
+    ReferenceLate,
+    /// One node per delta, robots interleaved at random (seeded).
+    Streaming,
+    /// Round robin; the last robot joins when the others are half-way.
+    Joining,
+}
+
+impl From<OrderArg> for Order {
+    fn from(o: OrderArg) -> Self {
+        match o {
+            OrderArg::Batch => Order::Batch,
+            OrderArg::Interleaved => Order::Interleaved,
+            OrderArg::ReferenceLate => Order::ReferenceLate,
+            OrderArg::Streaming => Order::Streaming,
+            OrderArg::Joining => Order::Joining,
+        }
+    }
 }
 
 /// What a scene looks like (shared by `sim` and `sim eval`).
@@ -81,6 +114,10 @@ pub struct SceneArgs {
     /// Probability that a detection carries another class's label.
     #[arg(long, default_value_t = SimConfig::default().confusion_rate)]
     pub confusion_rate: f32,
+    /// Odometry drift: a point d m from a robot's start is seen rotated by
+    /// drift·d rad and scaled by 1 + drift·d.
+    #[arg(long, default_value_t = SimConfig::default().drift)]
+    pub drift: f32,
 }
 
 impl SceneArgs {
@@ -102,11 +139,17 @@ impl SceneArgs {
             anyhow::ensure!((0.0..=1.0).contains(&p), "{name} must be in [0, 1]");
         }
         anyhow::ensure!(self.false_rate >= 0.0, "--false-rate must be ≥ 0");
+        anyhow::ensure!(
+            (0.0..=0.05).contains(&self.drift),
+            "--drift must be in [0, 0.05]"
+        );
         Ok(SimConfig {
             seed,
             layout: match self.layout {
                 LayoutArg::House => Layout::House,
                 LayoutArg::Symmetric => Layout::Symmetric,
+                LayoutArg::Twins => Layout::Twins,
+                LayoutArg::Grid => Layout::Grid,
             },
             robots: self.robots,
             rooms_per_robot: self.rooms_per_robot,
@@ -116,6 +159,7 @@ impl SceneArgs {
             miss_rate: self.miss_rate,
             false_rate: self.false_rate,
             confusion_rate: self.confusion_rate,
+            drift: self.drift,
             ..SimConfig::default()
         })
     }
@@ -130,6 +174,9 @@ struct GenerateArgs {
     /// Folder to write into: `truth.json`, `order.txt` and `<robot>/NNNN.json`.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The order (and pieces) the deltas are written for.
+    #[arg(long, value_enum, default_value_t = OrderArg::Interleaved)]
+    order: OrderArg,
     #[command(flatten)]
     scene: SceneArgs,
 }
@@ -148,7 +195,7 @@ fn generate(a: GenerateArgs) -> anyhow::Result<()> {
     };
     let table = shipped::table();
     let sim = Simulation::generate(&table, &a.scene.config(a.seed)?);
-    let files = write_scene(&sim, out)?;
+    let files = write_scene(&sim, a.order.into(), out)?;
     println!(
         "{} rooms, {} objects, {} robots; {} delta files in {}",
         sim.house.rooms.len(),
@@ -167,29 +214,23 @@ fn generate(a: GenerateArgs) -> anyhow::Result<()> {
 
 // Writes each delta as JSON, the upload order, and the truth; returns the
 // number of delta files.
-fn write_scene(sim: &Simulation, out: &Path) -> anyhow::Result<usize> {
+fn write_scene(sim: &Simulation, order: Order, out: &Path) -> anyhow::Result<usize> {
     let write = |path: &Path, text: String| {
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
     };
-    for r in &sim.robots {
-        let dir = out.join(r.robot.as_str());
+    let arrivals = sim.arrivals(order);
+    let mut lines = Vec::with_capacity(arrivals.len());
+    for (_, d) in &arrivals {
+        let dir = out.join(d.robot.as_str());
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        for d in &r.deltas {
-            let path = dir.join(format!("{:04}.json", d.seq));
-            write(&path, serde_json::to_string(&JsonDelta::from_delta(d))?)?;
-        }
+        let file = format!("{}/{:04}.json", d.robot, d.seq);
+        write(
+            &out.join(&file),
+            serde_json::to_string(&JsonDelta::from_delta(d))?,
+        )?;
+        lines.push(format!("{} {file}", d.robot));
     }
-    let order: Vec<String> = sim
-        .upload_order()
-        .into_iter()
-        .map(|(r, k)| {
-            let robot = &sim.robots[r];
-            format!(
-                "{} {}/{:04}.json",
-                robot.robot, robot.robot, robot.deltas[k].seq
-            )
-        })
-        .collect();
+    let order = lines;
     write(&out.join("order.txt"), order.join("\n") + "\n")?;
     let robots: Vec<_> = (0..sim.robots.len())
         .map(|i| {
