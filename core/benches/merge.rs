@@ -23,7 +23,8 @@ const DELTA: usize = 50;
 // What the second robot's deltas hold.
 #[derive(Clone, Copy, PartialEq)]
 enum Deltas {
-    // Copies of 50 of the anchor's nodes: it stays aligned, re-verified.
+    // Copies of the anchor's 50 nodes around a point: it stays aligned,
+    // re-verified.
     Overlapping,
     // Nodes at random: it stays pending.
     Random,
@@ -57,9 +58,13 @@ impl Case {
             Deltas::Alternating => s % 2 == 1,
         };
         if overlap {
-            let start = rng.random_range(0..b.anchor.len() - DELTA);
-            b.anchor[start..start + DELTA]
-                .iter()
+            // What a robot sees around a point: the anchor's 50 nodes nearest it.
+            let c = [rng.random_range(0.0..b.side), rng.random_range(0.0..b.side)];
+            let mut near: Vec<&Node> = b.anchor.iter().collect();
+            let d = |n: &Node| (n.position[0] - c[0]).hypot(n.position[1] - c[1]);
+            near.sort_by(|x, y| d(x).total_cmp(&d(y)));
+            near.truncate(DELTA);
+            near.into_iter()
                 .enumerate()
                 .map(|(i, n)| Node {
                     id: first + i as NodeId,

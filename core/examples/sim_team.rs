@@ -3,7 +3,7 @@
 //! measured evaluation is `cogctl sim eval`, against a real server.
 //!
 //! `cargo run --release -p cograph-core --example sim_team -- SEEDS [unknown]
-//! [layout=house|symmetric|twins|grid] [order=interleaved|…] [drift=X] [noise=X] [ROBOTS]`
+//! [layout=house|symmetric|twins|grid] [order=interleaved|…] [drift=X] [noise=X] [no-cells] [ROBOTS]`
 
 use cograph_core::graph::{Feature, RobotName};
 use cograph_core::merge::{AlignMode, MapQuery, MergeConfig, TeamMap};
@@ -14,6 +14,8 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let seeds: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(10);
     let unknown = args.iter().any(|a| a == "unknown");
+    // Robots that send no explored cells (older clients, the frame builder).
+    let no_cells = args.iter().any(|a| a == "no-cells");
     let value = |key: &str| {
         args.iter()
             .find_map(|a| a.strip_prefix(key).map(str::to_owned))
@@ -69,6 +71,9 @@ fn main() {
             let mut transient = vec![0usize; sim.robots.len()];
             for (_, d) in sim.arrivals(order) {
                 let mut d = d;
+                if no_cells {
+                    d.explored.clear();
+                }
                 if coded {
                     for n in &mut d.nodes {
                         if let Feature::Dense(f) = &n.feature {

@@ -68,6 +68,30 @@ fn rendered_runs_build_into_graphs_that_find_their_objects() {
             s.adjacent_joined * 10 >= s.adjacent_pairs * 9,
             "seed {seed}: edge recall"
         );
+        // The explored cells it sent lie in the rooms it walked through, or
+        // just past a door of one (at most 3 m into the next room): none
+        // behind a wall. And they cover the rooms it walked through.
+        let sim = config.sim();
+        let [w, h] = sim.room_size;
+        let cells = graph.explored();
+        for &[i, j] in cells {
+            let c = truth.frame.apply([i as f32 + 0.5, j as f32 + 0.5, 0.0]);
+            let seen = truth.rooms.iter().any(|&r| {
+                let x0 = r as f32 * w;
+                (x0 - 3.0..=x0 + w + 3.0).contains(&c[0]) && (-0.5..=h + 0.5).contains(&c[1])
+            });
+            assert!(
+                seen,
+                "seed {seed}: cell [{i}, {j}] at {c:?}: behind a wall (rooms {:?}, {w}x{h})",
+                truth.rooms
+            );
+        }
+        let area = truth.rooms.len() as f32 * w * h;
+        assert!(
+            cells.len() as f32 >= 0.5 * area,
+            "seed {seed}: {} cells for {area} m² of rooms",
+            cells.len()
+        );
     }
 }
 

@@ -49,17 +49,18 @@ pub struct MergeConfig {
     /// global ids), so the final alignments agree with the batch ones
     /// within this distance whatever the arrival order.
     pub realign_distance: f32,
-    /// A hypothesis is contradicted, and out of the vote, when it puts at
-    /// least this many nodes where the other robot observed and mapped
-    /// something else (or nothing) ...
+    /// A hypothesis is out of the vote when it puts at least this many more
+    /// nodes where the other robot observed and mapped something else (or
+    /// nothing) than the least contradicted hypothesis does ...
     pub contradiction_min: usize,
-    /// ... and at least this share of its inliers: a few contradictions are
-    /// what missed and false detections make under the right hypothesis too.
+    /// ... and that excess is at least this share of its inliers: missed and
+    /// false detections contradict every hypothesis a little.
     pub contradiction_ratio: f32,
-    /// A robot has observed a point when one of its nodes is within this
-    /// distance (metres): its explored footprint, derived from its nodes.
-    /// Another robot's node put there with no same object within d_merge is
-    /// contradicted by it.
+    /// For a robot that sends no explored cells: it has observed a point
+    /// when one of its nodes is within this distance (metres). Another
+    /// robot's node put there with nothing like it within d_merge is
+    /// contradicted. d_merge by default, so only "a different object right
+    /// there" counts: free space needs the robot's own word (its cells).
     pub free_space_radius: f32,
     /// Most matches kept per robot node for the vote (the best by cosine), so
     /// a room of look-alike chairs does not make the vote quadratic in the map.
@@ -89,7 +90,7 @@ impl Default for MergeConfig {
             realign_distance: 0.02,
             contradiction_min: 3,
             contradiction_ratio: 0.5,
-            free_space_radius: 1.0,
+            free_space_radius: 0.5,
             max_matches_per_node: 4,
             probe_labels: 4,
             reference_robot: None,

@@ -19,6 +19,7 @@ pub struct DeltaTracker {
     seq: u64,
     nodes: BTreeMap<NodeId, Node>,
     edges: BTreeSet<Edge>,
+    explored: BTreeSet<[i32; 2]>,
 }
 
 fn changed(a: &Node, b: &Node) -> bool {
@@ -39,6 +40,7 @@ impl DeltaTracker {
             seq: 0,
             nodes: BTreeMap::new(),
             edges: BTreeSet::new(),
+            explored: BTreeSet::new(),
         }
     }
 
@@ -47,10 +49,15 @@ impl DeltaTracker {
         self.seq
     }
 
-    /// The delta from what was sent to `nodes` and `edges` (new or changed
-    /// nodes, removed nodes, added and removed edges), recorded as sent;
-    /// `None` when nothing changed.
-    pub fn next(&mut self, nodes: Vec<Node>, edges: BTreeSet<Edge>) -> Option<GraphDelta> {
+    /// The delta from what was sent to `nodes`, `edges` and the `explored`
+    /// cells (new or changed nodes, removed nodes, added and removed edges,
+    /// newly observed cells), recorded as sent; `None` when nothing changed.
+    pub fn next(
+        &mut self,
+        nodes: Vec<Node>,
+        edges: BTreeSet<Edge>,
+        explored: &BTreeSet<[i32; 2]>,
+    ) -> Option<GraphDelta> {
         let now: BTreeMap<NodeId, Node> = nodes.into_iter().map(|n| (n.id, n)).collect();
         let mut d = GraphDelta::new(self.robot.clone(), self.seq + 1);
         d.heading = self.heading;
@@ -74,10 +81,12 @@ impl DeltaTracker {
             .copied()
             .collect();
         d.added_edges = edges.difference(&self.edges).copied().collect();
+        d.explored = explored.difference(&self.explored).copied().collect();
         if d.nodes.is_empty()
             && d.removed_nodes.is_empty()
             && d.removed_edges.is_empty()
             && d.added_edges.is_empty()
+            && d.explored.is_empty()
         {
             return None;
         }
@@ -90,6 +99,7 @@ impl DeltaTracker {
             self.nodes.remove(id);
         }
         self.edges = edges;
+        self.explored.extend(d.explored.iter().copied());
         self.seq += 1;
         Some(d)
     }
@@ -116,27 +126,34 @@ mod tests {
         let mut t = DeltaTracker::new(robot.clone(), None);
         let mut g = CoGraph::new(robot);
         let e = |a, b| Edge::new(a, b).unwrap();
+        let cells: BTreeSet<[i32; 2]> = [[0, 0], [1, 0]].into();
         let d1 = t
             .next(
                 vec![node(1, 0.0), node(2, 1.0), node(3, 2.0)],
                 [e(1, 2), e(2, 3)].into(),
+                &cells,
             )
             .unwrap();
+        assert_eq!(d1.explored, vec![[0, 0], [1, 0]]);
         g.apply(&d1).unwrap();
         assert!(
             t.next(
                 vec![node(1, 0.0), node(2, 1.0), node(3, 2.0)],
-                [e(1, 2), e(2, 3)].into()
+                [e(1, 2), e(2, 3)].into(),
+                &cells,
             )
             .is_none()
         );
-        // Node 2 moves, node 3 goes, node 4 comes.
+        // Node 2 moves, node 3 goes, node 4 comes; one more cell is seen.
+        let more: BTreeSet<[i32; 2]> = [[0, 0], [1, 0], [2, 0]].into();
         let d2 = t
             .next(
                 vec![node(1, 0.005), node(2, 1.2), node(4, 3.0)],
                 [e(1, 2), e(2, 4)].into(),
+                &more,
             )
             .unwrap();
+        assert_eq!(d2.explored, vec![[2, 0]]);
         assert_eq!(d2.seq, 2);
         assert_eq!(
             d2.nodes.iter().map(|n| n.id).collect::<Vec<_>>(),

@@ -10,12 +10,16 @@
 //! the unit mean of its instances' features. Edges join nodes closer than a
 //! threshold with no occupied cell of the occupancy grid between them, so no
 //! edge crosses a wall. Objects hold voxels, not points: memory grows with
-//! the surface mapped, not with the frames seen.
+//! the surface mapped, not with the frames seen. Every depth point also marks
+//! the floor-plan square it falls in: the cells the robot observed go out in
+//! its deltas, the merge's negative evidence.
 //!
+//! - [`coverage`]: [`Coverage`], the cells observed so far.
 //! - [`object`]: [`MapObject`], one object's voxels and feature sum.
 //! - [`deltas`]: [`DeltaTracker`], what changed since the last delta.
 //! - [`stream`]: [`stream_deltas`], a frame folder into deltas every N frames.
 
+pub mod coverage;
 pub mod deltas;
 pub mod object;
 pub mod stream;
@@ -25,6 +29,7 @@ use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use cograph_core::graph::{Edge, Feature, Node, NodeId};
 use serde::{Deserialize, Serialize};
 
+pub use coverage::Coverage;
 pub use deltas::DeltaTracker;
 pub use object::{MapObject, Voxel};
 pub use stream::{StreamError, StreamOptions, StreamStats, stream_deltas};
@@ -86,6 +91,7 @@ pub struct GraphBuilder {
     grid: Option<OccupancyGrid>,
     objects: BTreeMap<NodeId, MapObject>,
     next_id: NodeId,
+    coverage: Coverage,
 }
 
 // One instance of one frame, while its pixels are gathered.
@@ -114,12 +120,18 @@ impl GraphBuilder {
             grid,
             objects: BTreeMap::new(),
             next_id: 1,
+            coverage: Coverage::default(),
         }
     }
 
     /// The objects, by node id.
     pub fn objects(&self) -> &BTreeMap<NodeId, MapObject> {
         &self.objects
+    }
+
+    /// The cells of the map frame observed so far ([`Coverage`]).
+    pub fn explored(&self) -> BTreeSet<[i32; 2]> {
+        self.coverage.observed()
     }
 
     /// Adds one frame's instances to the map.
@@ -136,13 +148,14 @@ impl GraphBuilder {
         let inv_voxel = 1.0 / self.config.voxel;
         let stride = self.config.pixel_stride.max(1);
         let mut instances: HashMap<u8, Instance> = HashMap::new();
+        let mut seen = Coverage::default();
         let (w, h) = (cam.width as usize, cam.height as usize);
         for v in (0..h).step_by(stride) {
             for u in (0..w).step_by(stride) {
                 let i = v * w + u;
                 let px = frame.fo[i];
                 let d = frame.depth[i];
-                if px.instance == 0 || d == 0 {
+                if d == 0 {
                     continue;
                 }
                 let z = d as f32 * cam.depth_scale;
@@ -151,6 +164,15 @@ impl GraphBuilder {
                 }
                 let c = cam.back_project(u as f32, v as f32, z);
                 let p = rot * nalgebra::Vector3::from(c) + t;
+                // Background too: floor and walls are what was observed.
+                // Near points only: far off, an object the segmenter missed
+                // would read as empty floor.
+                if z <= coverage::MAX_RANGE_M {
+                    seen.mark(p.x, p.y);
+                }
+                if px.instance == 0 {
+                    continue;
+                }
                 let vox = [p.x, p.y, p.z].map(|x| (x * inv_voxel).floor() as i32);
                 let inst = instances.entry(px.instance).or_insert_with(|| Instance {
                     label: px.label,
@@ -160,6 +182,7 @@ impl GraphBuilder {
                 inst.samples += 1;
             }
         }
+        self.coverage.merge(seen);
         let mut stats = FrameStats::default();
         let mut ordered: Vec<(u8, Instance)> = instances.into_iter().collect();
         ordered.sort_by_key(|(k, _)| *k);

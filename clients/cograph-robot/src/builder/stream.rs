@@ -84,7 +84,7 @@ pub fn stream_deltas<E: std::error::Error + 'static>(
             builder.consolidate();
             let nodes = builder.nodes();
             let edges = builder.edges(&nodes);
-            tracker.next(nodes, edges)
+            tracker.next(nodes, edges, &builder.explored())
         });
         stats.building += t.elapsed();
         stats.frames += 1;

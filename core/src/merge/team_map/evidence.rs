@@ -5,8 +5,9 @@
 //! Where a robot looked is its explored footprint: the cells its deltas
 //! named ([`crate::graph::GraphDelta::explored`], optional on the wire:
 //! cells it observed entirely, so that none reaches through a wall), or,
-//! for a robot that sends none, the points within `free_space_radius` of one
-//! of its nodes. Both directions count: the source's nodes inside the
+//! for a robot that sends none, the points within `free_space_radius` (by
+//! default d_merge) of one of its nodes: there a different object is
+//! evidence, empty space is not. Both directions count: the source's nodes inside the
 //! target's footprint, and the target's nodes inside the source's.
 
 use rstar::RTree;

@@ -152,8 +152,9 @@ impl TeamMap {
         }
     }
 
-    // Whether negative evidence rules a hypothesis out: contradictions at
-    // `contradiction_min` places and `contradiction_ratio` of its inliers.
+    // Whether negative evidence rules a hypothesis out as a winner: it puts
+    // `contradiction_min` nodes, and `contradiction_ratio` of its inliers,
+    // where the other robot observed something else.
     fn contradicted(&self, inliers: usize, conflicts: usize) -> bool {
         conflicts >= self.config.contradiction_min
             && conflicts as f32 >= self.config.contradiction_ratio * inliers as f32
@@ -194,31 +195,39 @@ impl TeamMap {
             _ => None,
         };
         let rec = PlaceRecognizer::new(&self.config).recognize(corr, yaw);
-        // Hypotheses the other robot's map does not contradict, by inliers.
-        let scored: Vec<(f32, usize, usize)> = rec
+        // Negative evidence: each hypothesis's contradictions. The winner
+        // is the best scored (inliers less contradictions) among those not
+        // contradicted themselves; a runner-up counts its inliers plus the
+        // contradictions the winner has more than it (less, if it has more).
+        let conflicts: Vec<usize> = rec
             .hypotheses
             .iter()
-            .enumerate()
-            .map(|(i, h)| (h, self.conflicts(source, target, &h.transform), i))
-            .filter(|(h, c, _)| !self.contradicted(h.inliers, *c))
-            .map(|(h, c, i)| (h.inliers as f32, c, i))
+            .map(|h| self.conflicts(source, target, &h.transform))
             .collect();
-        let winner = scored
-            .iter()
-            .copied()
-            .max_by(|a, b| a.0.total_cmp(&b.0).then(b.2.cmp(&a.2)));
-        let Some((score, conflicts, i)) = winner else {
+        let score = |i: usize| rec.hypotheses[i].inliers as i64 - conflicts[i] as i64;
+        let winner = (0..rec.hypotheses.len())
+            .filter(|&i| !self.contradicted(rec.hypotheses[i].inliers, conflicts[i]))
+            .max_by(|&a, &b| {
+                score(a)
+                    .cmp(&score(b))
+                    .then(rec.hypotheses[a].inliers.cmp(&rec.hypotheses[b].inliers))
+                    .then(b.cmp(&a))
+            });
+        let Some(i) = winner else {
+            let best = rec.hypotheses.iter().map(|h| h.inliers).max().unwrap_or(0);
             return Verdict {
                 accepted: None,
                 score: 0.0,
-                attempt: (rec.matched_pairs, 0, 0),
+                attempt: (rec.matched_pairs, best, 0),
             };
         };
         let best = rec.hypotheses[i];
-        let runner_up = scored
-            .iter()
-            .filter(|s| s.2 != i)
-            .map(|s| rec.hypotheses[s.2].inliers)
+        let runner_up = (0..rec.hypotheses.len())
+            .filter(|&j| j != i)
+            .map(|j| {
+                let credit = conflicts[i] as i64 - conflicts[j] as i64;
+                (rec.hypotheses[j].inliers as i64 + credit).max(0) as usize
+            })
             .max()
             .unwrap_or(0);
         let clear = rec.matched_pairs >= self.config.n_match
@@ -228,6 +237,7 @@ impl TeamMap {
         } else {
             best.transform.inverse()
         };
+        let (score, conflicts) = (score(i) as f32, conflicts[i]);
         Verdict {
             accepted: clear.then_some(Alignment {
                 transform,
