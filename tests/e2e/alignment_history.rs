@@ -68,13 +68,22 @@ async fn a_pending_group_joins_and_the_history_survives_a_restart() {
     assert_eq!(g.alignments.len(), history.alignments.len());
     assert_eq!(g.alignments[0].kind, history.alignments[0].kind);
 
-    let map_before = c.map(false).await.unwrap();
-    server.stop().await;
-    let server = TestServer::start(&db, ServiceConfig::default()).await;
+    restart_finds_the_same(server, &db, "robot_c").await;
+}
+
+// Stops `server`, starts it again on `db`, and checks that `robot`'s
+// history, the robot list and the map (global ids included) came back.
+async fn restart_finds_the_same(server: TestServer, db: &std::path::Path, robot: &str) {
     let c = &server.client;
-    assert_eq!(c.alignments("robot_c").await.unwrap(), history);
+    let history = c.alignments(robot).await.unwrap();
+    let robots = c.robots().await.unwrap();
+    let map = c.map(false).await.unwrap();
+    server.stop().await;
+    let server = TestServer::start(db, ServiceConfig::default()).await;
+    let c = &server.client;
+    assert_eq!(c.alignments(robot).await.unwrap(), history);
     assert_eq!(c.robots().await.unwrap(), robots);
-    assert_eq!(c.map(false).await.unwrap(), map_before);
+    assert_eq!(c.map(false).await.unwrap(), map);
     server.stop().await;
 }
 
@@ -130,15 +139,7 @@ async fn a_withdrawn_alignment_is_in_the_history_and_survives_a_restart() {
     let g_kinds: Vec<&str> = g.alignments.iter().map(|a| a.kind.as_str()).collect();
     assert_eq!(g_kinds, kinds);
 
-    let robots = c.robots().await.unwrap();
-    let map_before = c.map(false).await.unwrap();
-    server.stop().await;
-    let server = TestServer::start(&db, ServiceConfig::default()).await;
-    let c = &server.client;
-    assert_eq!(c.alignments("robot_b").await.unwrap(), history);
-    assert_eq!(c.robots().await.unwrap(), robots);
-    assert_eq!(c.map(false).await.unwrap(), map_before);
-    server.stop().await;
+    restart_finds_the_same(server, &db, "robot_b").await;
 }
 
 /// Restarts in the middle of a stream decide exactly as a service that
