@@ -89,7 +89,12 @@ async fn main() {
         rng: ChaCha8Rng::seed_from_u64(7),
     };
     let dir = tempfile::tempdir().unwrap();
-    let service = cograph_server::open(&dir.path().join("bench.db"), ServiceConfig::default())
+    // The bench measures the service's own speed: no per-robot rate limit.
+    let config = ServiceConfig {
+        max_deltas_per_second: 0,
+        ..ServiceConfig::default()
+    };
+    let service = cograph_server::open(&dir.path().join("bench.db"), config)
         .await
         .unwrap();
     let mut seq = 0;

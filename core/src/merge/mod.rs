@@ -7,18 +7,23 @@
 //!   its least-squares fit to point pairs.
 //! - [`feature_index`]: [`FeatureIndex`], features as one matrix, compared in
 //!   blocked matrix products.
-//! - [`match_index`]: [`MatchIndex`], the map's matching features bucketed by
-//!   label, so a node is compared with the buckets it can plausibly match.
-//! - [`place_recognition`]: [`PlaceRecognizer`]: feature matches between a
-//!   robot and the map, and the translation vote over them.
+//! - [`match_index`]: [`MatchIndex`], matching features bucketed by label
+//!   (the global map's, and each robot's), so a node is compared with the
+//!   buckets it can plausibly match.
+//! - [`place_recognition`]: [`PlaceRecognizer`]: the vote over feature
+//!   matches between two robots' graphs, its contradicting hypotheses, and
+//!   [`place_recognition::wins_clearly`], the acceptance rule.
 //! - [`global_map`]: [`GlobalMap`], the fused nodes, their members and edges,
 //!   and ranked queries over them.
-//! - [`team_map`]: [`TeamMap`], which applies deltas, aligns pending robots
-//!   and keeps the global map in step with the robots' graphs.
+//! - [`team_map`]: [`TeamMap`], which applies deltas, judges the links
+//!   between robots, reads the alignments off them (aligning, re-aligning
+//!   and withdrawing robots) and keeps the global map in step.
 //!
-//! The global map is a function of the robots' deltas in their order of
-//! arrival and of the alignment decisions: replaying both
-//! ([`AlignMode::Replay`]) rebuilds exactly the same map.
+//! The alignments are a function of the robots' current graphs, whatever
+//! order their deltas came in (up to `realign_distance`); the global map is
+//! a function of the deltas in their order of arrival and of the alignment
+//! decisions: replaying both ([`AlignMode::Replay`]) rebuilds exactly the
+//! same map.
 
 pub mod config;
 pub mod feature_index;

@@ -1,13 +1,15 @@
-//! [`PlaceRecognizer`]: given feature matches between a robot's nodes and a
-//! target (the global map, or another pending robot), where must the robot's
-//! frame sit for those matches to coincide, and does that answer win clearly?
+//! [`PlaceRecognizer`]: given feature matches between one robot's nodes and
+//! another's, where must the first robot's frame sit for those matches to
+//! coincide, and does that answer win clearly?
 //!
 //! With both compass headings known, the rotation is known and each match
 //! proposes a translation (the paper's vote). Without, each pair of matches
 //! proposes a yaw and a translation (4 degrees of freedom). Either way the
-//! proposal that most matches agree with wins, is refined by least squares
-//! over its inliers, and is accepted only with a margin over the best
-//! proposal that contradicts it — so a room of look-alike chairs, or two
+//! proposals are ranked by the matches that agree with them, and the best
+//! few that contradict each other are kept, each refined by least squares
+//! over its inliers. The first is accepted only with a margin over the best
+//! one that contradicts it ([`wins_clearly`]; the team map first weighs
+//! them by negative evidence) — so a room of look-alike chairs, or two
 //! identical rooms, leaves the robot pending instead of aligned wrong.
 
 use super::{MergeConfig, Transform};

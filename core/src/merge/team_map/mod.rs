@@ -183,8 +183,9 @@ pub struct IngestOutcome {
     pub created: usize,
     /// This robot's nodes fused into existing global nodes.
     pub merged: usize,
-    /// Alignments decided during this delta (of this robot, of pending
-    /// robots that the grown map now explains, and re-estimates), in order.
+    /// Alignment decisions taken during this delta (about this robot, and
+    /// about any robot whose links it changed: alignments, re-alignments,
+    /// withdrawals), in order.
     pub decisions: Vec<AlignmentDecision>,
     /// What changed in the global map.
     pub changes: MapChanges,
