@@ -44,27 +44,12 @@ pub struct Hypothesis {
 pub struct Recognition {
     /// Candidate correspondences considered.
     pub matched_pairs: usize,
-    /// The best hypothesis, refined, when any could be formed.
-    pub best: Option<Hypothesis>,
-    /// Inliers of the best hypothesis that contradicts `best`.
-    pub runner_up: usize,
     /// Whether yaw was estimated (no heading) rather than given.
     pub free_yaw: bool,
-    /// Mutually contradicting hypotheses, refined, most inliers first
-    /// (`best` is the first, the runner-up the second): what negative
-    /// evidence may rule out.
+    /// Mutually contradicting hypotheses, refined, most inliers first (the
+    /// vote's winner, then its runner-up, …): what negative evidence weighs
+    /// before [`wins_clearly`] decides.
     pub hypotheses: Vec<Hypothesis>,
-}
-
-impl Recognition {
-    /// The best hypothesis, when it has the inliers `config` asks for and
-    /// wins clearly over the runner-up ([`wins_clearly`]).
-    pub fn accepted(&self, config: &MergeConfig) -> Option<Hypothesis> {
-        self.best.filter(|h| {
-            self.matched_pairs >= config.n_match
-                && wins_clearly(config, self.free_yaw, h.inliers, self.runner_up)
-        })
-    }
 }
 
 /// The acceptance rule, one definition for a first alignment and for every
@@ -209,8 +194,6 @@ impl<'a> PlaceRecognizer<'a> {
         let matched_pairs = candidates.len();
         let mut out = Recognition {
             matched_pairs,
-            best: None,
-            runner_up: 0,
             free_yaw: yaw.is_none(),
             hypotheses: Vec::new(),
         };
@@ -255,8 +238,6 @@ impl<'a> PlaceRecognizer<'a> {
             });
             kept.push((t, points));
         }
-        out.best = out.hypotheses.first().copied();
-        out.runner_up = out.hypotheses.get(1).map_or(0, |h| h.inliers);
         out
     }
 

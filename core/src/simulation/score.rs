@@ -121,16 +121,20 @@ impl Simulation {
 
 impl Simulation {
     // The mean centre of robot `r`'s true detections in its own frame (as
-    // it sent them) and in the global frame (the truth).
+    // it sent them) and in the global frame (the truth). Each is sent once
+    // and never taken back (only false detections are).
     fn object_centres(&self, r: usize) -> ([f32; 3], [f32; 3]) {
         let robot = &self.robots[r];
-        let nodes = self.final_delta(r).nodes;
+        let object_of: BTreeMap<NodeId, usize> = robot
+            .observed
+            .iter()
+            .filter_map(|o| Some((o.node, o.object?)))
+            .collect();
         let mut local = [0.0f32; 3];
         let mut world = [0.0f32; 3];
         let mut n = 0.0f32;
-        for o in &robot.observed {
-            let (Some(object), Some(node)) = (o.object, nodes.iter().find(|x| x.id == o.node))
-            else {
+        for node in robot.deltas.iter().flat_map(|d| &d.nodes) {
+            let Some(&object) = object_of.get(&node.id) else {
                 continue;
             };
             let g = self.global_position(object);

@@ -122,23 +122,20 @@ impl TeamMap {
         let mut tree = Vec::new();
         loop {
             let mut best: Option<(f32, RobotName, RobotName, Alignment)> = None;
-            for (parent, _) in placed.iter() {
-                for child in self.linked(parent) {
-                    if placed.contains_key(&child) {
-                        continue;
-                    }
-                    let Some((al, score)) = self.link(&child, parent) else {
+            for parent in placed.keys() {
+                for child in self.robots.keys().filter(|c| !placed.contains_key(*c)) {
+                    let Some((al, score)) = self.link(child, parent) else {
                         continue;
                     };
                     let better = best.as_ref().is_none_or(|(s, c, p, _)| {
                         score
                             .total_cmp(s)
-                            .then_with(|| c.cmp(&child))
+                            .then_with(|| c.cmp(child))
                             .then_with(|| p.cmp(parent))
                             .is_gt()
                     });
                     if better {
-                        best = Some((score, child, parent.clone(), al));
+                        best = Some((score, child.clone(), parent.clone(), al));
                     }
                 }
             }

@@ -7,8 +7,8 @@
 //! cells it observed entirely, so that none reaches through a wall), or,
 //! for a robot that sends none, the points within `free_space_radius` (by
 //! default d_merge) of one of its nodes: there a different object is
-//! evidence, empty space is not. Both directions count: the source's nodes inside the
-//! target's footprint, and the target's nodes inside the source's.
+//! evidence, empty space is not. Both directions count: the source's nodes
+//! inside the target's footprint, and the target's nodes inside the source's.
 
 use rstar::RTree;
 use rstar::primitives::GeomWithData;
@@ -16,7 +16,7 @@ use rstar::primitives::GeomWithData;
 use super::{RobotState, TeamMap};
 use crate::graph::{EXPLORED_CELL_M, NodeId, explored_cell};
 use crate::merge::Transform;
-use crate::vector::{distance, dot};
+use crate::vector::dot;
 
 type Spatial = RTree<GeomWithData<[f32; 3], NodeId>>;
 
@@ -55,7 +55,11 @@ impl TeamMap {
     fn observed(&self, robot: &RobotState, at: [f32; 3]) -> bool {
         if robot.graph.explored().is_empty() {
             let r = self.config.free_space_radius;
-            !within(&robot.spatial, at, r).is_empty()
+            robot
+                .spatial
+                .locate_within_distance(at, r * r)
+                .next()
+                .is_some()
         } else {
             robot.graph.explored().contains(&explored_cell(at))
         }
@@ -124,8 +128,7 @@ impl TeamMap {
                 else {
                     return false;
                 };
-                distance(on.position, at) <= self.config.d_merge
-                    && (on.label == node.label || dot(f, of) >= self.config.tau_sim)
+                on.label == node.label || dot(f, of) >= self.config.tau_sim
             })
     }
 }

@@ -4,9 +4,9 @@
 //! A [`PairLink`] is a function of the two graphs alone (never of the order
 //! their deltas came in, nor of the global map): the smaller graph's nodes
 //! search the larger's for their best feature matches, the matches vote
-//! ([`PlaceRecognizer`]), and a hypothesis that the other robot's map
-//! contradicts is ruled out by negative evidence ([`super::evidence`]). That is what makes the team's
-//! alignments order independent: they are read off the links.
+//! ([`PlaceRecognizer`]), and negative evidence ([`super::evidence`]) weighs
+//! the hypotheses. That is what makes the team's alignments order
+//! independent: they are read off the links.
 //!
 //! The matches are cached with the graph versions they are of: when only
 //! the searching side changed, only its changed nodes search again.
@@ -25,7 +25,8 @@ use crate::vector::dot;
 pub(super) struct Verdict {
     /// `lo`'s frame → `hi`'s frame, when the best hypothesis wins clearly.
     pub accepted: Option<Alignment>,
-    /// The best hypothesis's inliers: the link's weight in the spanning tree.
+    /// The winner's inliers less its contradictions: the link's weight in
+    /// the spanning tree.
     pub score: f32,
     /// (matched pairs, best inliers, runner-up inliers) of the vote, for a
     /// pending robot's report.
@@ -37,7 +38,7 @@ pub(super) struct Verdict {
 pub(super) struct PairLink {
     // Whether `lo`'s nodes search `hi`'s (the smaller graph searches).
     source_is_lo: bool,
-    // Graph versions (lo, hi) that `matches` and `verdict` are of.
+    // Graph versions (source, target) that `matches` and `verdict` are of.
     versions: (u64, u64),
     // Source node → its best matches among the target's nodes (id, cosine).
     matches: BTreeMap<NodeId, Vec<(u64, f32)>>,
@@ -56,35 +57,22 @@ impl TeamMap {
         let (Some(lo), Some(hi)) = (self.robots.get(&key.0), self.robots.get(&key.1)) else {
             return;
         };
-        let versions = (lo.graph.version(), hi.graph.version());
-        if self.links.get(&key).is_some_and(|c| c.versions == versions) {
-            return;
-        }
-        let cached = self.links.remove(&key);
         let source_is_lo = lo.graph.nodes().len() <= hi.graph.nodes().len();
         let (source, target) = if source_is_lo { (lo, hi) } else { (hi, lo) };
-        let target_v = if source_is_lo { versions.1 } else { versions.0 };
+        let versions = (source.graph.version(), target.graph.version());
+        let same_side = |c: &PairLink| c.source_is_lo == source_is_lo;
+        if self
+            .links
+            .get(&key)
+            .is_some_and(|c| same_side(c) && c.versions == versions)
+        {
+            return;
+        }
         // Reuse the cache when the same side searches an unchanged target:
         // then only source nodes changed since the cache need to search.
-        let reusable = cached.filter(|c| {
-            c.source_is_lo == source_is_lo
-                && target_v
-                    == if source_is_lo {
-                        c.versions.1
-                    } else {
-                        c.versions.0
-                    }
-        });
-        let (mut matches, since) = match reusable {
-            Some(c) => {
-                let since = if source_is_lo {
-                    c.versions.0
-                } else {
-                    c.versions.1
-                };
-                (c.matches, since)
-            }
-            None => (BTreeMap::new(), 0),
+        let (mut matches, since) = match self.links.remove(&key) {
+            Some(c) if same_side(&c) && c.versions.1 == versions.1 => (c.matches, c.versions.0),
+            _ => (BTreeMap::new(), 0),
         };
         self.search_matches(source, target, &mut matches, since);
         let verdict = self.judge(source, target, &matches, source_is_lo);
