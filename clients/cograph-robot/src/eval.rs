@@ -1,5 +1,10 @@
 //! A built graph against a rendered run's truth: objects found, centre
-//! error, duplicates, edges through walls and edge recall.
+//! error, duplicates, spurious nodes, label accuracy, edges through walls
+//! and edge recall.
+//!
+//! Each node belongs to the nearest object within [`MEMBER_RADIUS`] (of any
+//! label: a node with the wrong label is still that object's node); a node
+//! that belongs to none is spurious.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -13,8 +18,8 @@ use cograph_core::vector::distance;
 pub const MIN_FRAMES: usize = 5;
 /// A node within this distance (m) of an object of its label finds it.
 pub const FOUND_RADIUS: f32 = 0.3;
-/// A node within this distance (m) of an object of its label belongs to it
-/// (for counting duplicates).
+/// A node within this distance (m) of an object belongs to it (for counting
+/// duplicates, spurious nodes and labels).
 pub const MEMBER_RADIUS: f32 = 0.5;
 
 /// The scores of one built run.
@@ -28,6 +33,10 @@ pub struct BuildScore {
     pub centre_errors: Vec<f32>,
     /// Nodes beyond the first that belong to one object.
     pub duplicates: usize,
+    /// Nodes that belong to no object.
+    pub spurious: usize,
+    /// Nodes that belong to an object and carry its label.
+    pub labelled_right: usize,
     /// Nodes built.
     pub nodes: usize,
     /// Edges built.
@@ -41,6 +50,11 @@ pub struct BuildScore {
 }
 
 impl BuildScore {
+    /// Nodes that belong to an object.
+    pub fn members(&self) -> usize {
+        self.nodes - self.spurious
+    }
+
     /// The median centre error, if any object was found.
     pub fn median_centre_error(&self) -> Option<f32> {
         let mut v = self.centre_errors.clone();
@@ -86,19 +100,19 @@ pub fn score(
 ) -> BuildScore {
     let objects = &truth.objects;
     let label_of = |o: usize| objects[o].object.label.as_str();
-    // Each node to the nearest object of its label, when close enough.
+    // Each node to the nearest object, when close enough.
     let mut members: BTreeMap<usize, Vec<(NodeId, f32)>> = BTreeMap::new();
-    let mut node_object: BTreeMap<NodeId, usize> = BTreeMap::new();
+    let (mut spurious, mut labelled_right) = (0, 0);
     for n in nodes {
         let best = (0..objects.len())
-            .filter(|&o| label_of(o) == n.label)
             .map(|o| (distance(n.position, objects[o].local_position), o))
             .min_by(|a, b| a.0.total_cmp(&b.0));
-        if let Some((d, o)) = best
-            && d <= MEMBER_RADIUS
-        {
-            members.entry(o).or_default().push((n.id, d));
-            node_object.insert(n.id, o);
+        match best {
+            Some((d, o)) if d <= MEMBER_RADIUS => {
+                members.entry(o).or_default().push((n.id, d));
+                labelled_right += usize::from(label_of(o) == n.label);
+            }
+            _ => spurious += 1,
         }
     }
     let eligible: Vec<usize> = (0..objects.len())
@@ -165,6 +179,8 @@ pub fn score(
         found: found_set.len(),
         centre_errors,
         duplicates,
+        spurious,
+        labelled_right,
         nodes: nodes.len(),
         edges: edges.len(),
         edges_through_walls,

@@ -17,7 +17,7 @@ use cograph_core::shipped;
 use cograph_core::wire::JsonDelta;
 use cograph_robot::builder::{BuilderConfig, StreamOptions, stream_deltas};
 use cograph_robot::frames::FrameSet;
-use cograph_robot::render::{RenderConfig, render};
+use cograph_robot::render::{NoiseModel, RenderConfig, render};
 use indicatif::{ProgressBar, ProgressStyle};
 
 pub use agent::AgentArgs;
@@ -39,6 +39,13 @@ pub struct RenderArgs {
     /// Folder to write.
     #[arg(long)]
     out: PathBuf,
+    /// The sensor and segmenter error model: `clean` (the renderer's
+    /// perfect views) or `noisy` (a real segmenter's errors: bleeding and
+    /// eroded masks, misses, label confusion, split and fused instances,
+    /// false detections, feature noise, depth holes and range noise, pose
+    /// drift; README "Renderer" lists every parameter).
+    #[arg(long, default_value = "clean", value_parser = ["clean", "noisy"])]
+    segmentation: String,
     #[command(flatten)]
     run: RunArgs,
 }
@@ -64,16 +71,48 @@ pub struct RunArgs {
     /// Image height, pixels.
     #[arg(long, default_value_t = 480)]
     height: u32,
-    /// σ of the depth noise, metres per metre.
-    #[arg(long, default_value_t = 0.0)]
-    depth_noise: f32,
-    /// σ of the pose drift, metres per view.
-    #[arg(long, default_value_t = 0.0)]
-    pose_drift: f32,
+    /// One parameter of the error model, NAME=VALUE (e.g. `bleed_rate=0.8`);
+    /// may be repeated.
+    #[arg(long = "noise", value_name = "NAME=VALUE")]
+    pub noise: Vec<String>,
+    /// σ of the depth noise, metres per metre (same as `--noise depth_noise=σ`).
+    #[arg(long)]
+    depth_noise: Option<f32>,
+    /// σ of the pose drift, metres per view (same as `--noise pose_drift=σ`).
+    #[arg(long)]
+    pose_drift: Option<f32>,
 }
 
 impl RunArgs {
-    fn config(&self, seed: u64) -> anyhow::Result<RenderConfig> {
+    /// The error model: the preset `name` with `--noise`, `--depth-noise`
+    /// and `--pose-drift` applied.
+    pub fn noise(&self, name: &str) -> anyhow::Result<NoiseModel> {
+        let mut model = NoiseModel::preset(name)
+            .with_context(|| format!("no error model {name:?}: clean or noisy"))?;
+        let mut sets: Vec<(String, String)> = Vec::new();
+        for s in &self.noise {
+            let (k, v) = s
+                .split_once('=')
+                .with_context(|| format!("--noise {s:?}: expected NAME=VALUE"))?;
+            sets.push((k.trim().to_string(), v.trim().to_string()));
+        }
+        if let Some(d) = self.depth_noise {
+            sets.push(("depth_noise".into(), d.to_string()));
+        }
+        if let Some(d) = self.pose_drift {
+            sets.push(("pose_drift".into(), d.to_string()));
+        }
+        for (k, v) in sets {
+            model
+                .set(&k, &v)
+                .map_err(|e| anyhow::anyhow!("--noise {k}={v}: {e}"))?;
+        }
+        Ok(model)
+    }
+
+    /// The run of house `seed` under the error model `segmentation`.
+    fn config(&self, seed: u64, segmentation: &str) -> anyhow::Result<RenderConfig> {
+        let noise = self.noise(segmentation)?;
         anyhow::ensure!(self.robots >= 1, "--robots must be at least 1");
         anyhow::ensure!(
             self.robot_index < self.robots,
@@ -83,10 +122,6 @@ impl RunArgs {
             self.overlap_rooms < self.rooms_per_robot,
             "--overlap-rooms must be smaller than --rooms-per-robot"
         );
-        anyhow::ensure!(
-            self.depth_noise >= 0.0 && self.pose_drift >= 0.0,
-            "noise must be ≥ 0"
-        );
         Ok(RenderConfig {
             seed,
             robot: self.robot_index,
@@ -95,8 +130,7 @@ impl RunArgs {
             overlap_rooms: self.overlap_rooms,
             width: self.width,
             height: self.height,
-            depth_noise: self.depth_noise,
-            pose_drift: self.pose_drift,
+            noise,
             ..RenderConfig::default()
         })
     }
@@ -116,7 +150,7 @@ pub(crate) fn bar(len: usize, what: &str) -> anyhow::Result<ProgressBar> {
 pub fn frames(c: FramesCommand) -> anyhow::Result<()> {
     let FramesCommand::Render(a) = c;
     let table = shipped::table();
-    let config = a.run.config(a.seed)?;
+    let config = a.run.config(a.seed, &a.segmentation)?;
     let progress = bar(0, "frames")?;
     let truth = render(&table, &config, &a.out, |done, total| {
         progress.set_length(total as u64);

@@ -2,29 +2,40 @@
 //! (the paper's Sec. III-B).
 //!
 //! Each frame's instances are back-projected with depth, intrinsics and pose
-//! into voxels of the robot's map frame. An instance joins the object of its
-//! label whose voxels it overlaps most (the paper: point clouds of adjacent
-//! frames with one label merge when their overlap exceeds a threshold), or
-//! starts a new one; objects of one label that grow into each other are
-//! merged. A node is an object's voxel box (centre and size), its label, and
-//! the unit mean of its instances' features. Edges join nodes closer than a
+//! into voxels of the robot's map frame, without pixels at depth edges and
+//! cut to their largest connected cluster ([`instances`]): a real segmenter's
+//! masks bleed into what lies behind. An instance joins the object whose
+//! voxels it overlaps most when their features agree or their labels do
+//! (the paper: point clouds of adjacent frames merge when their overlap
+//! exceeds a threshold; a label that flips in a few frames must not start a
+//! second object), or starts a new one; objects that grow into each other
+//! (the parts of an over-segmented object) are merged. An object's label is
+//! the vote of its instances, its feature their unit mean. It becomes a node
+//! once seen in `min_frames` frames, and goes again when views contradict it
+//! ([`contradiction`]). A node is an object's voxel box (centre and size),
+//! its label, and its feature. Edges join nodes closer than a
 //! threshold with no occupied cell of the occupancy grid between them, so no
 //! edge crosses a wall. Objects hold voxels, not points: memory grows with
 //! the surface mapped, not with the frames seen. Every depth point also marks
 //! the floor-plan square it falls in: the cells the robot observed go out in
 //! its deltas, the merge's negative evidence.
 //!
+//! - [`instances`]: one frame's instances as voxel clusters.
+//! - [`contradiction`]: views that show an object's place without it.
 //! - [`coverage`]: [`Coverage`], the cells observed so far.
-//! - [`object`]: [`MapObject`], one object's voxels and feature sum.
+//! - [`object`]: [`MapObject`], one object's voxels, label votes and
+//!   feature sum.
 //! - [`deltas`]: [`DeltaTracker`], what changed since the last delta.
 //! - [`stream`]: [`stream_deltas`], a frame folder into deltas every N frames.
 
+pub mod contradiction;
 pub mod coverage;
 pub mod deltas;
+pub mod instances;
 pub mod object;
 pub mod stream;
 
-use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashSet};
 
 use cograph_core::graph::{Edge, Feature, Node, NodeId};
 use serde::{Deserialize, Serialize};
@@ -56,6 +67,51 @@ pub struct BuilderConfig {
     pub merge_overlap: f32,
     /// Nodes closer than this are joined by an edge (unless a wall is between).
     pub edge_distance: f32,
+    /// A sampled pixel whose 4-neighbour lies this share of its depth
+    /// nearer (it is behind an occluding edge) is not used (0: every pixel
+    /// is).
+    pub depth_edge: f32,
+    /// An instance keeps only its largest connected cluster of voxels.
+    pub cluster: bool,
+    /// An instance may join an object of another label when their
+    /// features agree (`feature_gate`); false: only objects of its label.
+    pub associate_by_feature: bool,
+    /// The feature cosine that lets an instance join, or an object merge
+    /// with, one of another label.
+    pub feature_gate: f32,
+    /// Objects of different labels whose features agree merge when they
+    /// grow into each other (the parts of a split object); false: only
+    /// objects of one label merge.
+    pub merge_parts: bool,
+    /// Frames an object must be seen in before it becomes a node.
+    pub min_frames: usize,
+    /// Voxels that views see through more often than they hit them leave
+    /// their object's box.
+    pub carve: bool,
+    /// Views that must hit a voxel before it counts in its object's box.
+    pub voxel_views: u32,
+    /// Contradicting views that remove an object (when they also outnumber
+    /// the frames that saw it); 0: objects are never removed.
+    pub contradiction_min: usize,
+}
+
+impl BuilderConfig {
+    /// The builder before it was made to hold up against a real segmenter:
+    /// every pixel, no clusters, labels must match, every object sent at
+    /// once and never removed (the ablation's baseline).
+    pub fn label_only() -> Self {
+        Self {
+            depth_edge: 0.0,
+            cluster: false,
+            associate_by_feature: false,
+            merge_parts: false,
+            min_frames: 1,
+            contradiction_min: 0,
+            carve: false,
+            voxel_views: 1,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for BuilderConfig {
@@ -68,6 +124,15 @@ impl Default for BuilderConfig {
             overlap: 0.15,
             merge_overlap: 0.3,
             edge_distance: 2.5,
+            depth_edge: 0.05,
+            cluster: true,
+            associate_by_feature: true,
+            feature_gate: 0.3,
+            merge_parts: true,
+            min_frames: 3,
+            contradiction_min: 3,
+            carve: true,
+            voxel_views: 2,
         }
     }
 }
@@ -79,6 +144,8 @@ pub struct FrameStats {
     pub instances: usize,
     /// Objects it started.
     pub created: usize,
+    /// Objects its views contradicted, removed.
+    pub removed: usize,
 }
 
 /// Builds one robot's COGraph, frame by frame.
@@ -92,14 +159,6 @@ pub struct GraphBuilder {
     objects: BTreeMap<NodeId, MapObject>,
     next_id: NodeId,
     coverage: Coverage,
-}
-
-// One instance of one frame, while its pixels are gathered.
-#[derive(Default)]
-struct Instance {
-    label: u16,
-    voxels: HashSet<Voxel>,
-    samples: usize,
 }
 
 impl GraphBuilder {
@@ -134,7 +193,8 @@ impl GraphBuilder {
         self.coverage.observed()
     }
 
-    /// Adds one frame's instances to the map.
+    /// Adds one frame's instances to the map, and removes the objects its
+    /// views contradict.
     pub fn add_frame(&mut self, frame: &Frame) -> Result<FrameStats, FrameError> {
         let cam = &self.camera;
         if frame.depth.len() != cam.pixels() || frame.fo.len() != cam.pixels() {
@@ -143,53 +203,11 @@ impl GraphBuilder {
                 frame.index
             )));
         }
-        let rot = frame.pose.matrix();
-        let t = frame.pose.translation;
-        let inv_voxel = 1.0 / self.config.voxel;
-        let stride = self.config.pixel_stride.max(1);
-        let mut instances: HashMap<u8, Instance> = HashMap::new();
-        let mut seen = Coverage::default();
-        let (w, h) = (cam.width as usize, cam.height as usize);
-        for v in (0..h).step_by(stride) {
-            for u in (0..w).step_by(stride) {
-                let i = v * w + u;
-                let px = frame.fo[i];
-                let d = frame.depth[i];
-                if d == 0 {
-                    continue;
-                }
-                let z = d as f32 * cam.depth_scale;
-                if z > self.config.max_depth {
-                    continue;
-                }
-                let c = cam.back_project(u as f32, v as f32, z);
-                let p = rot * nalgebra::Vector3::from(c) + t;
-                // Background too: floor and walls are what was observed.
-                // Near points only: far off, an object the segmenter missed
-                // would read as empty floor.
-                if z <= coverage::MAX_RANGE_M {
-                    seen.mark(p.x, p.y);
-                }
-                if px.instance == 0 {
-                    continue;
-                }
-                let vox = [p.x, p.y, p.z].map(|x| (x * inv_voxel).floor() as i32);
-                let inst = instances.entry(px.instance).or_insert_with(|| Instance {
-                    label: px.label,
-                    ..Instance::default()
-                });
-                inst.voxels.insert(vox);
-                inst.samples += 1;
-            }
-        }
+        let (found, seen) = instances::gather(&self.config, cam, frame);
         self.coverage.merge(seen);
         let mut stats = FrameStats::default();
-        let mut ordered: Vec<(u8, Instance)> = instances.into_iter().collect();
-        ordered.sort_by_key(|(k, _)| *k);
-        for (k, inst) in ordered {
-            if inst.samples < self.config.min_samples {
-                continue;
-            }
+        let mut joined = HashSet::new();
+        for inst in found {
             if inst.label as usize >= self.labels.len() {
                 return Err(FrameError::Invalid(format!(
                     "frame {}: label index {} is not in the vocabulary ({} labels)",
@@ -198,61 +216,100 @@ impl GraphBuilder {
                     self.labels.len()
                 )));
             }
-            let row = k as usize * self.dim;
+            let row = inst.index as usize * self.dim;
             let Some(f) = frame.features.get(row..row + self.dim) else {
                 return Err(FrameError::Invalid(format!(
-                    "frame {}: no feature row for instance {k}",
-                    frame.index
+                    "frame {}: no feature row for instance {}",
+                    frame.index, inst.index
                 )));
             };
             let mut feature = f.to_vec();
             cograph_core::vector::normalize(&mut feature);
             stats.instances += 1;
-            if self.associate(inst, &feature) {
-                stats.created += 1;
-            }
+            let (id, created) = self.associate(frame.index, inst, &feature);
+            joined.insert(id);
+            stats.created += usize::from(created);
         }
+        let removed = contradiction::remove_contradicted(
+            &self.config,
+            &self.camera,
+            frame,
+            &mut self.objects,
+            &joined,
+        );
+        stats.removed = removed.len();
         Ok(stats)
     }
 
-    // Joins the instance to its best-overlapping object of its label, or
-    // starts one; true when it started one.
-    fn associate(&mut self, inst: Instance, feature: &[f32]) -> bool {
-        let coarse: HashSet<Voxel> = inst.voxels.iter().map(|&v| object::coarse(v)).collect();
+    // Whether an instance or object of `label` with `feature` may join
+    // object `o`: the same label, or (when allowed) features that agree.
+    fn compatible(&self, o: &MapObject, label: u16, feature: &[f32], allowed: bool) -> bool {
+        o.label() == label
+            || (allowed
+                && cograph_core::vector::dot(&o.feature(), feature) >= self.config.feature_gate)
+    }
+
+    // Joins the instance to its best-overlapping compatible object, or
+    // starts one; returns the object and whether it started one.
+    fn associate(
+        &mut self,
+        frame: usize,
+        inst: instances::Instance,
+        feature: &[f32],
+    ) -> (NodeId, bool) {
+        let coarse: HashSet<Voxel> = inst.voxels.keys().map(|&v| object::coarse(v)).collect();
         let mut min = [i32::MAX; 3];
         let mut max = [i32::MIN; 3];
-        for v in &inst.voxels {
+        for v in inst.voxels.keys() {
             for j in 0..3 {
                 min[j] = min[j].min(v[j]);
                 max[j] = max[j].max(v[j]);
             }
         }
+        let by_feature = self.config.associate_by_feature;
         let best = self
             .objects
             .iter()
-            .filter(|(_, o)| o.label == inst.label && o.near(min, max, 2))
-            .map(|(&id, o)| (o.overlap(&coarse), id))
-            .filter(|&(ov, _)| ov >= self.config.overlap)
+            .filter(|(_, o)| o.near(min, max, 2))
+            .map(|(&id, o)| (o.overlap(&coarse), id, o))
+            .filter(|&(ov, _, o)| {
+                ov >= self.config.overlap && self.compatible(o, inst.label, feature, by_feature)
+            })
+            .map(|(ov, id, _)| (ov, id))
             .max_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
         match best {
             Some((_, id)) => {
                 if let Some(o) = self.objects.get_mut(&id) {
-                    o.absorb(inst.voxels, feature);
+                    o.absorb(
+                        frame,
+                        inst.label,
+                        inst.voxels.iter().map(|(&v, &n)| (v, n)),
+                        feature,
+                    );
                 }
-                false
+                (id, false)
             }
             None => {
                 let id = self.next_id;
                 self.next_id += 1;
-                self.objects
-                    .insert(id, MapObject::new(inst.label, inst.voxels, feature));
-                true
+                self.objects.insert(
+                    id,
+                    MapObject::new(
+                        self.config.voxel_views,
+                        frame,
+                        inst.label,
+                        inst.voxels.iter().map(|(&v, &n)| (v, n)),
+                        feature,
+                    ),
+                );
+                (id, true)
             }
         }
     }
 
-    /// Merges objects of one label that grew into each other (the later
-    /// into the earlier, so node ids stay); returns the ids merged away.
+    /// Merges objects that grew into each other, of one label or (with
+    /// `merge_parts`) with features that agree: the later into the earlier,
+    /// so node ids stay; returns the ids merged away.
     pub fn consolidate(&mut self) -> Vec<NodeId> {
         let mut gone = Vec::new();
         let ids: Vec<NodeId> = self.objects.keys().copied().collect();
@@ -267,7 +324,9 @@ impl GraphBuilder {
                 let (Some(oa), Some(ob)) = (self.objects.get(&a), self.objects.get(&b)) else {
                     continue;
                 };
-                if oa.label != ob.label || !oa.near(ob.min, ob.max, 1) {
+                if !oa.near(ob.min, ob.max, 1)
+                    || !self.compatible(oa, ob.label(), &ob.feature(), self.config.merge_parts)
+                {
                     continue;
                 }
                 let (small, big) = if oa.coarse.len() <= ob.coarse.len() {
@@ -287,17 +346,19 @@ impl GraphBuilder {
         gone
     }
 
-    /// The graph's nodes now, in id order.
+    /// The graph's nodes now (objects seen in `min_frames` frames), in id
+    /// order.
     pub fn nodes(&self) -> Vec<Node> {
         self.objects
             .iter()
+            .filter(|(_, o)| o.frames >= self.config.min_frames)
             .map(|(&id, o)| {
                 let (position, size) = o.bounds(self.config.voxel);
                 Node {
                     id,
                     position,
                     size,
-                    label: self.labels[o.label as usize].clone(),
+                    label: self.labels[o.label() as usize].clone(),
                     feature: Feature::Dense(o.feature()),
                 }
             })

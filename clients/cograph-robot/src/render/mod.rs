@@ -4,11 +4,14 @@
 //! circle at each, and for every view the input format: depth by ray
 //! casting, the FO image, and per-instance features from description rows
 //! of each object's class (the robot's own rows: different robots, different
-//! views). Optional depth noise and pose drift. The ground truth (objects,
-//! walls, the robot's frame, how often each object was seen) goes alongside.
+//! views). A [`NoiseModel`] damages each view the way real sensors, SLAM
+//! and segmenters do (clean by default). The ground truth (objects, walls,
+//! the robot's frame, how often each object was seen) goes alongside.
 //!
-//! - [`scene`]: [`Scene`], the boxes and the ray cast.
+//! - [`scene`]: [`Scene`], the boxes and the ray cast;
+//! - [`noise`]: [`NoiseModel`] and [`Damage`], the error model.
 
+pub mod noise;
 pub mod scene;
 
 use std::path::Path;
@@ -22,6 +25,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+pub use noise::{Damage, Detection, Labelling, NoiseModel};
 pub use scene::{Scene, Wall};
 
 use crate::frames::{Camera, FoPixel, Frame, FrameError, FrameWriter, OccupancyGrid, Pose};
@@ -48,10 +52,8 @@ pub struct RenderConfig {
     pub views_per_turn: usize,
     /// Camera height above the floor, metres.
     pub camera_height: f32,
-    /// σ of the depth noise, metres per metre of depth.
-    pub depth_noise: f32,
-    /// σ of the random walk added to the recorded positions, metres per view.
-    pub pose_drift: f32,
+    /// How the sensor, the SLAM and the segmenter err ([`NoiseModel`]).
+    pub noise: NoiseModel,
     /// Beyond this range (metres) depth reads 0.
     pub max_range: f32,
 }
@@ -68,8 +70,7 @@ impl Default for RenderConfig {
             height: 480,
             views_per_turn: 16,
             camera_height: 1.2,
-            depth_noise: 0.0,
-            pose_drift: 0.0,
+            noise: NoiseModel::clean(),
             max_range: 8.0,
         }
     }
@@ -169,6 +170,12 @@ pub fn render(
     camera.validate()?;
     let views = view_rows(table, config.robot, config.robots.max(1));
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed.wrapping_mul(31) + config.robot as u64);
+    // The error model draws from its own stream, so a clean run renders
+    // the same views whatever the model's parameters would have drawn.
+    let mut noise_rng =
+        ChaCha8Rng::seed_from_u64(config.seed ^ (0x015e_0000 + config.robot as u64));
+    config.noise.validate().map_err(FrameError::Invalid)?;
+    let mut damage = Damage::new(&config.noise, table, &views, &camera);
     let mut writer = FrameWriter::create(out, camera)?;
     let mut seen = vec![0usize; house.objects.len()];
     // Spots: four per room, a quarter and three quarters along, a third and
@@ -201,9 +208,14 @@ pub fn render(
                 config,
                 views: &views,
             };
-            let (depth, fo, features) = view.render(world, heading, &mut rng, &mut seen);
+            let mut labelling = view.render(world, heading, &mut rng, &mut seen);
+            if !damage.is_clean() {
+                let pose = Pose::looking(0.0, world, heading);
+                damage.apply(&mut labelling, &camera, &pose, &mut noise_rng);
+            }
+            let (depth, fo, features) = encode(&labelling, &camera, table.dim);
             for d in &mut drift[..2] {
-                *d += gaussian(&mut rng) * config.pose_drift;
+                *d += gaussian(&mut rng) * config.noise.pose_drift;
             }
             let local = frame.inverse().apply(world);
             let recorded = [local[0] + drift[0], local[1] + drift[1], local[2]];
@@ -258,15 +270,16 @@ struct View<'a> {
 }
 
 impl View<'_> {
-    // Depth (camera units), FO pixels and the feature rows of the view from
-    // `origin` along `heading`; counts the objects seen into `seen`.
+    // The perfect view from `origin` along `heading`: depth (with the
+    // linear depth noise), one instance per object shown, each with a
+    // feature row of its class; counts the objects seen into `seen`.
     fn render(
         &self,
         origin: [f32; 3],
         heading: f32,
         rng: &mut ChaCha8Rng,
         seen: &mut [usize],
-    ) -> (Vec<u16>, Vec<FoPixel>, Vec<f32>) {
+    ) -> Labelling {
         let (scene, house, camera, config) = (self.scene, self.house, self.camera, self.config);
         let pose = Pose::looking(0.0, origin, heading);
         let rot = pose.matrix();
@@ -298,15 +311,20 @@ impl View<'_> {
         let mut instance_of: Vec<u8> = vec![0; house.objects.len()];
         let mut order: Vec<usize> = Vec::new();
         let mut pixels = vec![0usize; house.objects.len()];
-        let mut depth = vec![0u16; w * h];
-        let mut fo = vec![FoPixel::default(); w * h];
+        let mut view = Labelling {
+            width: w,
+            height: h,
+            depth: vec![0.0; w * h],
+            instance: vec![0; w * h],
+            detections: Vec::new(),
+        };
         for (i, hit) in hits.iter().enumerate() {
             let Some(hit) = hit else { continue };
-            let z = hit.t * (1.0 + gaussian(rng) * config.depth_noise);
+            let z = hit.t * (1.0 + gaussian(rng) * config.noise.depth_noise);
             if z <= 0.0 || z > config.max_range {
                 continue;
             }
-            depth[i] = (z / camera.depth_scale).round().min(u16::MAX as f32) as u16;
+            view.depth[i] = z;
             if let Some(o) = hit.object {
                 if instance_of[o] == 0 && order.len() < 255 {
                     order.push(o);
@@ -314,26 +332,56 @@ impl View<'_> {
                 }
                 if instance_of[o] != 0 {
                     pixels[o] += 1;
-                    fo[i] = FoPixel {
-                        label: house.objects[o].class as u16,
-                        instance: instance_of[o],
-                    };
+                    view.instance[i] = instance_of[o];
                 }
             }
         }
-        // Row 0 (no object) stays zero; row k is instance k's feature.
         let dim = self.table.dim;
-        let mut features = vec![0.0f32; (order.len() + 1) * dim];
-        for (k, &o) in order.iter().enumerate() {
+        for &o in &order {
             if pixels[o] >= SEEN_PIXELS {
                 seen[o] += 1;
             }
-            if let Some(&row) = self.views[house.objects[o].class].choose(rng) {
-                features[(k + 1) * dim..(k + 2) * dim].copy_from_slice(self.table.embedding(row));
-            }
+            let class = house.objects[o].class;
+            let feature = match self.views[class].choose(rng) {
+                Some(&row) => self.table.embedding(row).to_vec(),
+                None => vec![0.0; dim],
+            };
+            view.detections.push(Detection {
+                label: class as u16,
+                feature,
+                object: Some(o),
+            });
         }
-        (depth, fo, features)
+        view
     }
+}
+
+// A view in the input format: depth in camera units, FO pixels, and the
+// feature rows (row 0, no object, stays zero; row k is instance k's).
+fn encode(view: &Labelling, camera: &Camera, dim: usize) -> (Vec<u16>, Vec<FoPixel>, Vec<f32>) {
+    let depth = view
+        .depth
+        .iter()
+        .map(|&z| (z / camera.depth_scale).round().min(u16::MAX as f32) as u16)
+        .collect();
+    let fo = view
+        .instance
+        .iter()
+        .map(|&k| match k {
+            0 => FoPixel::default(),
+            k => FoPixel {
+                label: view.detections[k as usize - 1].label,
+                instance: k,
+            },
+        })
+        .collect();
+    let mut features = vec![0.0f32; (view.detections.len() + 1) * dim];
+    for (k, d) in view.detections.iter().enumerate() {
+        if d.feature.len() == dim {
+            features[(k + 1) * dim..(k + 2) * dim].copy_from_slice(&d.feature);
+        }
+    }
+    (depth, fo, features)
 }
 
 // The walls rasterised into a grid of the robot's map frame (5 cm cells),
