@@ -457,6 +457,76 @@ fn render_run(dir: &Path, seed: &str, index: &str) {
     );
 }
 
+/// `frames render --segmentation noisy` takes the model's parameters by
+/// name (the truth records the model used) and refuses a wrong one clearly;
+/// `build eval` builds and scores a clean and a noisy run.
+#[test]
+fn noisy_runs_render_and_build_eval_scores_both_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("noisy");
+    let small = [
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--rooms-per-robot",
+        "2",
+    ];
+    let mut args = vec!["frames", "render", "--seed", "2", "--segmentation", "noisy"];
+    args.extend(["--noise", "bleed_rate=0.9", "--out", out.to_str().unwrap()]);
+    args.extend(small);
+    let run = cogctl(&args);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap()).unwrap();
+    let noise = &truth["config"]["noise"];
+    assert_eq!(noise["bleed_rate"].as_f64().unwrap() as f32, 0.9);
+    assert_eq!(
+        noise["miss_rate"].as_f64().unwrap() as f32,
+        0.1,
+        "the rest: noisy"
+    );
+    let mut bad = vec!["frames", "render", "--noise", "bleed=0.9", "--out"];
+    bad.push(out.to_str().unwrap());
+    let run = cogctl(&bad);
+    assert!(!run.status.success());
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(err.contains("bleed_rate"), "names the parameters: {err}");
+    let json = dir.path().join("eval.json");
+    let mut args = vec![
+        "build",
+        "eval",
+        "--seeds",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+    ];
+    args.extend(small);
+    let run = cogctl(&args);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        stdout.contains("| clean | full |") && stdout.contains("| noisy | full |"),
+        "{stdout}"
+    );
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let summaries = doc["summaries"].as_array().unwrap();
+    assert_eq!(summaries.len(), 2);
+    for s in summaries {
+        assert!(s["eligible"].as_u64().unwrap() > 0, "{s}");
+        assert!(s["spurious_fraction"].as_f64().unwrap() <= 1.0);
+    }
+}
+
 /// Two robots' runs through one house, rendered, then streamed by `cogctl
 /// agent` into a real server: the second aligns (no heading: 4 DoF) and the
 /// house's objects are in the global map. The first agent starts before the

@@ -24,6 +24,8 @@ pub struct Instance {
     pub voxels: HashMap<Voxel, u32>,
     /// Samples in `voxels`.
     pub samples: usize,
+    // Sum of the samples' depths (metres).
+    depth_sum: f32,
 }
 
 /// The instances of `frame` (by FO index), and the floor-plan squares its
@@ -73,12 +75,20 @@ pub fn gather(config: &BuilderConfig, camera: &Camera, frame: &Frame) -> (Vec<In
             });
             *inst.voxels.entry(vox).or_insert(0) += 1;
             inst.samples += 1;
+            inst.depth_sum += z;
         }
     }
     let mut out: Vec<Instance> = instances.into_values().collect();
     out.sort_by_key(|i| i.index);
     if config.cluster {
-        out.iter_mut().for_each(largest_cluster);
+        for inst in &mut out {
+            // The distance between neighbouring samples at the instance's
+            // mean depth, in voxels.
+            let z = inst.depth_sum / inst.samples.max(1) as f32;
+            let spacing = z * stride as f32 / camera.fx;
+            let reach = (spacing / config.voxel).ceil().clamp(1.0, 4.0) as i32;
+            largest_cluster(inst, reach);
+        }
     }
     out.retain(|i| i.samples >= config.min_samples);
     (out, seen)
@@ -112,8 +122,9 @@ fn at_depth_edge(
         })
 }
 
-// Keeps the instance's largest 26-connected cluster of voxels (by samples).
-fn largest_cluster(inst: &mut Instance) {
+// Keeps the instance's largest cluster (by samples) of voxels joined
+// through voxels at most `reach` apart along each axis.
+fn largest_cluster(inst: &mut Instance, reach: i32) {
     let mut unvisited: HashSet<Voxel> = inst.voxels.keys().copied().collect();
     let mut best: (u32, Vec<Voxel>) = (0, Vec::new());
     // Sorted seeds: which of two equal clusters wins must not depend on
@@ -131,9 +142,9 @@ fn largest_cluster(inst: &mut Instance) {
             let v = cluster[next];
             next += 1;
             samples += inst.voxels[&v];
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
+            for dx in -reach..=reach {
+                for dy in -reach..=reach {
+                    for dz in -reach..=reach {
                         let n = [v[0] + dx, v[1] + dy, v[2] + dz];
                         if unvisited.remove(&n) {
                             cluster.push(n);
@@ -154,23 +165,73 @@ fn largest_cluster(inst: &mut Instance) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::frames::{FoPixel, Pose};
 
-    #[test]
-    fn an_instance_keeps_its_largest_connected_cluster() {
-        let mut inst = Instance::default();
-        // A 3 × 3 × 1 sheet, a voxel touching its corner, and two voxels
-        // away a lone voxel with more samples than any one of the sheet's.
-        for x in 0..3 {
-            for y in 0..3 {
-                inst.voxels.insert([x, y, 0], 2);
+    // A 64 × 48 view of a wall 5 m ahead with an object 2 m ahead whose
+    // mask bleeds four pixels to the right, onto the wall.
+    fn bled_frame() -> Frame {
+        let camera = Camera::scaled(64, 48);
+        let mut depth = vec![5000u16; camera.pixels()];
+        let mut fo = vec![FoPixel::default(); camera.pixels()];
+        for v in 16..32 {
+            for u in 24..44 {
+                if u < 40 {
+                    depth[v * 64 + u] = 2000;
+                }
+                fo[v * 64 + u] = FoPixel {
+                    label: 3,
+                    instance: 1,
+                };
             }
         }
-        inst.voxels.insert([3, 3, 1], 1);
-        inst.voxels.insert([5, 0, 0], 5);
-        inst.samples = 24;
-        largest_cluster(&mut inst);
-        assert_eq!(inst.voxels.len(), 10, "the sheet and its corner neighbour");
-        assert_eq!(inst.samples, 19);
-        assert!(!inst.voxels.contains_key(&[5, 0, 0]));
+        Frame {
+            index: 0,
+            pose: Pose::looking(0.0, [0.0, 0.0, 1.0], 0.0),
+            depth,
+            fo,
+            features: vec![0.0; 8],
+        }
+    }
+
+    #[test]
+    fn an_instance_keeps_its_largest_cluster_and_not_what_its_mask_bled_onto() {
+        let camera = Camera::scaled(64, 48);
+        let frame = bled_frame();
+        let config = BuilderConfig {
+            depth_edge: 0.0,
+            ..BuilderConfig::default()
+        };
+        let (found, _) = gather(&config, &camera, &frame);
+        assert_eq!(found.len(), 1);
+        // 8 × 8 samples on the object, 2 × 8 on the wall.
+        assert_eq!(found[0].samples, 64);
+        let x = |inst: &Instance| {
+            inst.voxels
+                .keys()
+                .map(|v| v[0])
+                .fold((i32::MAX, i32::MIN), |(a, b), x| (a.min(x), b.max(x)))
+        };
+        assert_eq!(x(&found[0]), (40, 40), "all 2 m ahead");
+        let (all, _) = gather(
+            &BuilderConfig {
+                cluster: false,
+                ..config.clone()
+            },
+            &camera,
+            &frame,
+        );
+        assert_eq!(all[0].samples, 80);
+        assert_eq!(x(&all[0]).1, 100, "the bled samples lie 5 m ahead");
+        // Rejecting pixels behind an occluding edge drops the first column
+        // of the bleed (every second pixel is sampled: u = 40).
+        let (edged, _) = gather(
+            &BuilderConfig {
+                cluster: false,
+                ..BuilderConfig::default()
+            },
+            &camera,
+            &frame,
+        );
+        assert_eq!(edged[0].samples, 72);
     }
 }

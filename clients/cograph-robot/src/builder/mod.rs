@@ -392,3 +392,95 @@ impl GraphBuilder {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frames::{FoPixel, Pose};
+    use cograph_core::graph::RobotName;
+
+    // A 64 × 48 view of a wall 3 m ahead, with (when `label` is given) one
+    // 16 × 16-pixel instance in the middle: a patch of the wall that a
+    // segmenter reported as an object.
+    fn frame(index: usize, label: Option<u16>) -> Frame {
+        let camera = Camera::scaled(64, 48);
+        let mut fo = vec![FoPixel::default(); camera.pixels()];
+        if let Some(label) = label {
+            for v in 16..32 {
+                for u in 24..40 {
+                    fo[v * 64 + u] = FoPixel { label, instance: 1 };
+                }
+            }
+        }
+        Frame {
+            index,
+            pose: Pose::looking(index as f64, [0.0, 0.0, 1.0], 0.0),
+            depth: vec![3000; camera.pixels()],
+            fo,
+            features: vec![0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+        }
+    }
+
+    fn builder(config: BuilderConfig) -> GraphBuilder {
+        let labels = ["chair", "stool", "table"].map(String::from).to_vec();
+        GraphBuilder::new(config, Camera::scaled(64, 48), 4, labels, None)
+    }
+
+    #[test]
+    fn a_detection_that_later_views_contradict_goes_out_as_a_removal() {
+        let mut b = builder(BuilderConfig::default());
+        let mut tracker = DeltaTracker::new(RobotName::new("r").unwrap(), None);
+        let mut sent = Vec::new();
+        for i in 0..10 {
+            // Seen in frames 0 to 2, then the same view shows no object there.
+            let f = frame(i, (i < 3).then_some(1));
+            let stats = b.add_frame(&f).unwrap();
+            assert_eq!(stats.created, usize::from(i == 0), "frame {i}");
+            b.consolidate();
+            let nodes = b.nodes();
+            if i < 2 {
+                assert!(nodes.is_empty(), "frame {i}: not yet seen in 3 frames");
+            }
+            let edges = b.edges(&nodes);
+            if let Some(d) = tracker.next(nodes, edges, &b.explored()) {
+                sent.push((i, d));
+            }
+        }
+        let added: Vec<usize> = sent
+            .iter()
+            .filter(|(_, d)| !d.nodes.is_empty())
+            .map(|(i, _)| *i)
+            .collect();
+        assert_eq!(added, vec![2], "sent once it was seen in 3 frames");
+        let removed: Vec<(usize, Vec<NodeId>)> = sent
+            .iter()
+            .filter(|(_, d)| !d.removed_nodes.is_empty())
+            .map(|(i, d)| (*i, d.removed_nodes.clone()))
+            .collect();
+        // Four contradicting views, more than the three that saw it.
+        assert_eq!(removed, vec![(6, vec![1])]);
+        assert!(b.objects().is_empty());
+    }
+
+    #[test]
+    fn a_label_that_flips_in_some_frames_stays_one_object_labelled_by_the_vote() {
+        let labels = [0, 0, 1, 0, 1, 0];
+        let mut b = builder(BuilderConfig::default());
+        for (i, &l) in labels.iter().enumerate() {
+            b.add_frame(&frame(i, Some(l))).unwrap();
+        }
+        b.consolidate();
+        let nodes = b.nodes();
+        assert_eq!(nodes.len(), 1, "{nodes:?}");
+        assert_eq!(nodes[0].label, "chair");
+        let o = &b.objects()[&nodes[0].id];
+        assert!((o.label_confidence() - 4.0 / 6.0).abs() < 1e-6);
+        // Matching labels alone, each flip starts or feeds a second object.
+        let mut b = builder(BuilderConfig::label_only());
+        for (i, &l) in labels.iter().enumerate() {
+            b.add_frame(&frame(i, Some(l))).unwrap();
+        }
+        b.consolidate();
+        assert_eq!(b.nodes().len(), 2);
+    }
+}

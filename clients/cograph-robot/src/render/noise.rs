@@ -256,7 +256,10 @@ impl<'a> Damage<'a> {
     ) -> Self {
         let names = table.name_rows();
         let indoor: Vec<u16> = (0..table.classes.len())
-            .filter(|&c| table.classes[c].domain == Domain::Indoor && !views[c].is_empty())
+            .filter(|&c| {
+                table.classes[c].domain == Domain::Indoor
+                    && views.get(c).is_some_and(|rows| !rows.is_empty())
+            })
             .map(|c| c as u16)
             .collect();
         let similar = (0..table.classes.len())
@@ -663,4 +666,211 @@ fn compact(view: &mut Labelling) {
     }
     view.detections = kept;
     view.instance.iter_mut().for_each(|k| *k = map[*k as usize]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cograph_core::shipped;
+    use cograph_core::simulation::robots::view_rows;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    // A 40 × 30 view of a wall 5 m ahead and two touching objects 2 m
+    // ahead: object 0 (class 0) at u 5..15, object 1 (class 1) at u 15..25,
+    // both at v 5..15.
+    fn view(table: &EmbeddingTable) -> Labelling {
+        let (w, h) = (40, 30);
+        let mut depth = vec![5.0; w * h];
+        let mut instance = vec![0u8; w * h];
+        for v in 5..15 {
+            for u in 5..25 {
+                depth[v * w + u] = 2.0;
+                instance[v * w + u] = if u < 15 { 1 } else { 2 };
+            }
+        }
+        let detections = (0..2)
+            .map(|o| Detection {
+                label: o as u16,
+                feature: table.embedding(o).to_vec(),
+                object: Some(o),
+            })
+            .collect();
+        Labelling {
+            width: w,
+            height: h,
+            depth,
+            instance,
+            detections,
+        }
+    }
+
+    // `view` damaged once by `model`.
+    fn damaged(model: &NoiseModel, seed: u64) -> (Labelling, Labelling) {
+        let table = shipped::table();
+        let views = view_rows(&table, 0, 1);
+        let camera = Camera::scaled(40, 30);
+        let mut damage = Damage::new(model, &table, &views, &camera);
+        let clean = view(&table);
+        let mut v = clean.clone();
+        let pose = Pose::looking(0.0, [0.0, 0.0, 1.0], 0.0);
+        damage.apply(&mut v, &camera, &pose, &mut ChaCha8Rng::seed_from_u64(seed));
+        (clean, v)
+    }
+
+    fn pixels(v: &Labelling, k: u8) -> usize {
+        v.instance.iter().filter(|&&x| x == k).count()
+    }
+
+    #[test]
+    fn parameters_are_set_by_name_and_bad_ones_are_refused() {
+        let table = shipped::table();
+        let views = view_rows(&table, 0, 1);
+        for (model, clean) in [(NoiseModel::clean(), true), (NoiseModel::noisy(), false)] {
+            assert_eq!(
+                Damage::new(&model, &table, &views, &Camera::vga()).is_clean(),
+                clean
+            );
+        }
+        let mut m = NoiseModel::clean();
+        m.set("bleed_rate", "0.7").unwrap();
+        assert_eq!(m.bleed_rate, 0.7);
+        let err = m.set("bleed", "0.7").unwrap_err();
+        assert!(
+            err.contains("bleed_rate") && err.contains("miss_rate"),
+            "{err}"
+        );
+        assert!(m.set("miss_rate", "1.5").unwrap_err().contains("0..=1"));
+        assert!(
+            m.set("miss_rate", "often")
+                .unwrap_err()
+                .contains("not a number")
+        );
+        assert!(m.set("spurious_frames", "-1").is_err());
+        assert_eq!(m.bleed_rate, 0.7, "a refused setting changes nothing");
+        assert_eq!(NoiseModel::preset("noisy"), Some(NoiseModel::noisy()));
+        assert_eq!(NoiseModel::preset("foggy"), None);
+    }
+
+    #[test]
+    fn masks_bleed_onto_what_lies_behind_or_erode() {
+        let bleed = NoiseModel {
+            bleed_rate: 1.0,
+            ..NoiseModel::clean()
+        };
+        let (clean, v) = damaged(&bleed, 1);
+        assert_eq!(v.detections.len(), 2);
+        let grown: Vec<usize> = (0..v.instance.len())
+            .filter(|&i| v.instance[i] != 0 && clean.instance[i] == 0)
+            .collect();
+        assert!(!grown.is_empty());
+        assert!(
+            grown.iter().all(|&i| v.depth[i] == 5.0),
+            "on the wall behind"
+        );
+        let erode = NoiseModel {
+            erode_rate: 1.0,
+            ..NoiseModel::clean()
+        };
+        let (_, v) = damaged(&erode, 1);
+        assert!(pixels(&v, 1) < 100 && pixels(&v, 2) < 100);
+        let miss = NoiseModel {
+            miss_rate: 1.0,
+            ..NoiseModel::clean()
+        };
+        let (_, v) = damaged(&miss, 1);
+        assert!(v.detections.is_empty() && v.instance.iter().all(|&k| k == 0));
+    }
+
+    #[test]
+    fn objects_split_in_two_and_touching_ones_fuse() {
+        let split = NoiseModel {
+            split_rate: 1.0,
+            split_relabel: 0.0,
+            ..NoiseModel::clean()
+        };
+        let (_, v) = damaged(&split, 2);
+        assert_eq!(v.detections.len(), 4);
+        for o in 0..2 {
+            let parts: Vec<&Detection> = v
+                .detections
+                .iter()
+                .filter(|d| d.object == Some(o))
+                .collect();
+            assert_eq!(parts.len(), 2, "object {o}");
+            assert!(parts.iter().all(|d| d.label == o as u16));
+        }
+        assert_eq!((1..=4).map(|k| pixels(&v, k)).sum::<usize>(), 200);
+        let merge = NoiseModel {
+            merge_rate: 1.0,
+            ..NoiseModel::clean()
+        };
+        let (_, v) = damaged(&merge, 2);
+        assert_eq!(v.detections.len(), 1);
+        assert_eq!(pixels(&v, 1), 200);
+        let f = &v.detections[0].feature;
+        assert!((cograph_core::vector::norm(f) - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn labels_are_confused_mostly_with_similar_classes() {
+        let table = shipped::table();
+        let model = NoiseModel {
+            confusion_rate: 1.0,
+            ..NoiseModel::clean()
+        };
+        let views = view_rows(&table, 0, 1);
+        let camera = Camera::scaled(40, 30);
+        let mut damage = Damage::new(&model, &table, &views, &camera);
+        let similar = damage.similar[0].clone();
+        assert_eq!(similar.len(), 5);
+        let (mut near, mut changed) = (0, 0);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let pose = Pose::looking(0.0, [0.0, 0.0, 1.0], 0.0);
+        for _ in 0..200 {
+            let mut v = view(&table);
+            damage.apply(&mut v, &camera, &pose, &mut rng);
+            let d = &v.detections[0];
+            changed += usize::from(d.label != 0);
+            near += usize::from(similar.contains(&d.label));
+        }
+        assert!(changed >= 195, "{changed}");
+        assert!(
+            (130..=190).contains(&near),
+            "{near} of 200 to a similar class"
+        );
+    }
+
+    #[test]
+    fn false_detections_land_on_the_background_and_depth_loses_its_edges() {
+        let model = NoiseModel {
+            spurious_rate: 5.0,
+            ..NoiseModel::clean()
+        };
+        let (clean, v) = damaged(&model, 3);
+        let phantoms: Vec<u8> = (1..=v.detections.len() as u8)
+            .filter(|&k| v.detections[k as usize - 1].object.is_none())
+            .collect();
+        assert!(!phantoms.is_empty());
+        for i in 0..v.instance.len() {
+            if phantoms.contains(&v.instance[i]) {
+                assert_eq!(clean.instance[i], 0, "pixel {i} was the wall");
+            }
+        }
+        let holes = NoiseModel {
+            edge_holes: 1.0,
+            ..NoiseModel::clean()
+        };
+        let (clean, v) = damaged(&holes, 3);
+        let lost: Vec<usize> = (0..v.depth.len()).filter(|&i| v.depth[i] == 0.0).collect();
+        // The outline of the objects' block on both sides of the edge: its
+        // boundary (56 pixels) and the wall's pixels beside it (60; the
+        // corners have no neighbour in the block).
+        assert_eq!(lost.len(), 56 + 60);
+        assert!(lost.iter().all(|&i| {
+            let (u, w) = (i % 40, i / 40);
+            (4..=25).contains(&u) && (4..=15).contains(&w)
+        }));
+        assert_eq!(clean.depth[0], v.depth[0]);
+    }
 }
