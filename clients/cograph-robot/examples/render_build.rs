@@ -89,6 +89,27 @@ fn main() {
     let nodes = b.nodes();
     let edges = b.edges(&nodes);
     let s = score(&truth, &nodes, &edges, config.edge_distance);
+    if std::env::var("WALLS").is_ok() {
+        // Each edge whose true segment crosses a wall, with its nodes'
+        // world positions and the grid's verdict.
+        for e in &edges {
+            let a = nodes.iter().find(|n| n.id == e.low()).unwrap();
+            let b = nodes.iter().find(|n| n.id == e.high()).unwrap();
+            let one = std::collections::BTreeSet::from([*e]);
+            let pair = [a.clone(), b.clone()];
+            if score(&truth, &pair, &one, config.edge_distance).edges_through_walls > 0 {
+                println!(
+                    "edge {} {} – {} {}: world {:?} – {:?}",
+                    a.id,
+                    a.label,
+                    b.id,
+                    b.label,
+                    truth.frame.apply(a.position),
+                    truth.frame.apply(b.position)
+                );
+            }
+        }
+    }
     if std::env::var("MISSED").is_ok() {
         for o in &truth.objects {
             if o.frames_seen < 5 {

@@ -67,6 +67,11 @@ pub struct BuilderConfig {
     pub merge_overlap: f32,
     /// Nodes closer than this are joined by an edge (unless a wall is between).
     pub edge_distance: f32,
+    /// An edge passing closer than this to an occupied cell counts as
+    /// crossing it: the poses the nodes were placed with drift from those
+    /// the grid was mapped with, and a door frame grazed by a few
+    /// centimetres may be a wall.
+    pub wall_margin: f32,
     /// A sampled pixel whose 4-neighbour lies this share of its depth
     /// nearer (it is behind an occluding edge) is not used (0: every pixel
     /// is).
@@ -109,6 +114,7 @@ impl BuilderConfig {
             contradiction_min: 0,
             carve: false,
             voxel_views: 1,
+            wall_margin: 0.0,
             ..Self::default()
         }
     }
@@ -124,6 +130,7 @@ impl Default for BuilderConfig {
             overlap: 0.15,
             merge_overlap: 0.3,
             edge_distance: 2.5,
+            wall_margin: 0.1,
             depth_edge: 0.05,
             cluster: true,
             associate_by_feature: true,
@@ -163,7 +170,8 @@ pub struct GraphBuilder {
 
 impl GraphBuilder {
     /// A builder for frames of `camera` with `dim`-float features, labels
-    /// indexing `labels`, edges checked against `grid` when given.
+    /// indexing `labels`, edges checked against `grid` (grown by
+    /// `wall_margin`) when given.
     pub fn new(
         config: BuilderConfig,
         camera: Camera,
@@ -171,6 +179,7 @@ impl GraphBuilder {
         labels: Vec<String>,
         grid: Option<OccupancyGrid>,
     ) -> Self {
+        let grid = grid.map(|g| g.dilated(config.wall_margin));
         Self {
             config,
             camera,

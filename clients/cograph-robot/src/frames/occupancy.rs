@@ -84,6 +84,29 @@ impl OccupancyGrid {
         }
     }
 
+    /// The grid with every cell within `margin` metres (along each axis) of
+    /// an occupied one occupied too.
+    pub fn dilated(&self, margin: f32) -> Self {
+        let r = (margin / self.resolution).ceil().max(0.0) as usize;
+        let mut out = self.clone();
+        if r == 0 {
+            return out;
+        }
+        for cy in 0..self.height {
+            for cx in 0..self.width {
+                if !self.occupied[cy * self.width + cx] {
+                    continue;
+                }
+                for y in cy.saturating_sub(r)..(cy + r + 1).min(self.height) {
+                    for x in cx.saturating_sub(r)..(cx + r + 1).min(self.width) {
+                        out.occupied[y * self.width + x] = true;
+                    }
+                }
+            }
+        }
+        out
+    }
+
     /// Whether an occupied cell lies on the segment from `a` to `b`
     /// (cells visited by a walk at a quarter cell per step).
     pub fn blocked(&self, a: [f32; 2], b: [f32; 2]) -> bool {
@@ -215,5 +238,22 @@ mod tests {
         assert_eq!(back, g);
         assert!(OccupancyGrid::parse(&yaml, b"P5\n3 3\n255\n").is_err());
         assert!(OccupancyGrid::parse("resolution: -1", &pgm).is_err());
+    }
+
+    #[test]
+    fn a_grown_grid_blocks_lines_that_graze_a_door_frame() {
+        // A wall at x = 5 with a door from y = 1.5 to 2.5.
+        let mut g = OccupancyGrid::empty([0.0, 0.0], [10.0, 4.0], 0.05);
+        g.fill([4.95, 0.0], [5.05, 1.5]);
+        g.fill([4.95, 2.5], [5.05, 4.0]);
+        let (through, grazing) = (([4.0, 2.0], [6.0, 2.0]), ([4.0, 1.6], [6.0, 1.5]));
+        assert!(!g.blocked(through.0, through.1) && !g.blocked(grazing.0, grazing.1));
+        let grown = g.dilated(0.1);
+        assert!(
+            !grown.blocked(through.0, through.1),
+            "the door's middle stays open"
+        );
+        assert!(grown.blocked(grazing.0, grazing.1));
+        assert_eq!(g.dilated(0.0), g);
     }
 }
