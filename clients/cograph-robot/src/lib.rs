@@ -5,11 +5,14 @@
 //! # Layout
 //! - [`frames`]: the input format (camera, depth and FO images, per-instance
 //!   features, TUM poses, the ROS occupancy grid), read and written.
-//! - [`builder`]: [`builder::GraphBuilder`], objects from instances by label
-//!   and 3-D overlap, voxelised, with wall-aware edges; and
+//! - [`builder`]: [`builder::GraphBuilder`], objects from instances by 3-D
+//!   overlap and feature or label, made to hold up against a real
+//!   segmenter's errors (bled masks, flipped labels, split objects, false
+//!   detections), voxelised, with wall-aware edges; and
 //!   [`builder::DeltaTracker`], the delta since the last one sent.
 //! - [`render`]: a ray-casting renderer of simulated runs through a house,
-//!   writing the input format and its ground truth.
+//!   writing the input format and its ground truth, clean or damaged by a
+//!   sensor and segmenter error model ([`render::NoiseModel`]).
 //! - [`eval`]: a built graph scored against a rendered run's truth.
 //!
 //! No network and no async: `cogctl agent` streams the deltas.

@@ -28,8 +28,9 @@ use crate::frames::{Camera, Frame};
 const MARGIN_M: f32 = 0.1;
 const MARGIN_PER_M: f32 = 0.05;
 
-/// Counts this frame's contradictions of the objects not in `joined` and
-/// removes the contradicted ones; returns their ids.
+/// Carves the voxels this frame sees through (with `carve`), counts its
+/// contradictions of the objects not in `joined` and removes the
+/// contradicted ones; returns their ids.
 pub fn remove_contradicted(
     config: &BuilderConfig,
     camera: &Camera,
