@@ -169,6 +169,7 @@ pub fn router(service: MapService) -> Router {
     router
         .merge(SwaggerUi::new("/docs").url("/openapi.json", doc))
         .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
         .layer(axum::middleware::from_fn(
             move |req: axum::extract::Request, next: axum::middleware::Next| async move {
                 match tokio::time::timeout(timeout, next.run(req)).await {
@@ -208,6 +209,23 @@ async fn metrics(
 async fn not_found() -> ServiceError {
     ServiceError::NotFound("route".into())
 }
+
+// A route that exists, asked with a method it does not take: the JSON error
+// body of every other error (axum adds the `Allow` header). Not a
+// `ServiceError`: methods are HTTP's, the service has none.
+async fn method_not_allowed(method: axum::http::Method) -> Response {
+    let body = ErrorBody {
+        error: cograph_core::wire::api::ErrorDetail {
+            code: "method_not_allowed".into(),
+            field: None,
+            message: format!("this route does not take {method}"),
+        },
+    };
+    (StatusCode::METHOD_NOT_ALLOWED, Json(body)).into_response()
+}
+
+/// The media type of the Spark-DSG node-link JSON (`GET /v1/map?format=spark-dsg`).
+pub const SPARK_DSG_MEDIA_TYPE: &str = "application/vnd.spark-dsg+json";
 
 /// Feature dimension, codecs, merge thresholds, limits.
 #[utoipa::path(get, path = "/v1/info", tag = "service",
@@ -380,7 +398,11 @@ async fn map(
     s.authorize(token.as_deref(), Action::Read).await?;
     let Query(p) = params.map_err(bad_query)?;
     Ok(match p.format {
-        MapFormat::SparkDsg => Json(s.spark_dsg(p.at.as_deref()).await?).into_response(),
+        MapFormat::SparkDsg => (
+            [(header::CONTENT_TYPE, SPARK_DSG_MEDIA_TYPE)],
+            Json(s.spark_dsg(p.at.as_deref()).await?),
+        )
+            .into_response(),
         MapFormat::Json => {
             let map = match &p.at {
                 Some(at) => s.map_at(at, p.features).await?,

@@ -285,3 +285,42 @@ async fn metrics_count_deltas_refusals_alignments_and_queries() {
     assert!(bytes_a > 1000);
     server.stop().await;
 }
+
+/// A route asked with a method it does not take answers 405 with the JSON
+/// error body of every other error and an `Allow` header; the Spark-DSG map
+/// comes with its own media type.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_wrong_method_is_a_json_405_and_spark_dsg_has_its_media_type() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(&dir.path().join("m.db"), ServiceConfig::default()).await;
+    let base = server.client.base().to_owned();
+    let http = reqwest::Client::new();
+    let r = http.delete(format!("{base}/v1/map")).send().await.unwrap();
+    assert_eq!(r.status(), 405);
+    let allow = r
+        .headers()
+        .get("allow")
+        .map(|v| v.to_str().unwrap().to_owned());
+    assert!(
+        allow.as_deref().is_some_and(|a| a.contains("GET")),
+        "{allow:?}"
+    );
+    let v: Value = r.json().await.unwrap();
+    assert_eq!(v["error"]["code"], "method_not_allowed", "{v}");
+    assert!(v["error"]["message"].as_str().unwrap().contains("DELETE"));
+    let r = http
+        .get(format!("{base}/v1/map?format=spark-dsg"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    assert_eq!(
+        r.headers()["content-type"],
+        cograph_server::rest::SPARK_DSG_MEDIA_TYPE
+    );
+    let doc: Value = r.json().await.unwrap();
+    assert!(doc.is_object());
+    let r = http.get(format!("{base}/v1/map")).send().await.unwrap();
+    assert_eq!(r.headers()["content-type"], "application/json");
+    server.stop().await;
+}
