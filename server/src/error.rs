@@ -160,7 +160,7 @@ impl From<GraphError> for ServiceError {
         let field = e.field();
         if let GraphError::BadSeq { .. } = e {
             return Self::Conflict {
-                code: "seq_gap",
+                code: e.code(),
                 message: reason(e.to_string(), &field),
                 field,
             };

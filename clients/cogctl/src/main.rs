@@ -75,8 +75,19 @@ enum Command {
     CrashTest(stress::crash::CrashArgs),
 }
 
-fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    // An error is one line with its causes, whatever RUST_BACKTRACE says:
+    // a CLI's user wants the reason, not the stack.
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Codec(c) => codec::run(c),
         Command::Encode(a) => encode::run(a),

@@ -80,6 +80,11 @@ pub fn run(command: TokenCommand) -> anyhow::Result<()> {
 }
 
 async fn open(db: &std::path::Path) -> anyhow::Result<Store> {
+    anyhow::ensure!(
+        db.exists(),
+        "{}: no such file (give the path of the service's database; the server creates it when it first starts)",
+        db.display()
+    );
     anyhow::ensure!(db.is_file(), "{} is not a database file", db.display());
     Store::open(db)
         .await

@@ -789,6 +789,19 @@ fn tokens_are_made_listed_and_revoked_from_the_cli() {
         "token", "create", "--role", "admin", "--db", db_arg,
     ]));
     assert!(admin.starts_with("cg_"));
+    // A missing database is one line saying so, even with RUST_BACKTRACE set.
+    let missing = dir.path().join("missing.db");
+    let out = Command::new(env!("CARGO_BIN_EXE_cogctl"))
+        .args(["token", "create", "--role", "admin", "--db"])
+        .arg(&missing)
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("no such file"), "{err}");
+    assert!(!missing.exists(), "nothing created");
     let robot = ok(cogctl(&[
         "token", "create", "--role", "robot", "--robot", "robot_a", "--server", &url, "--token",
         &admin,

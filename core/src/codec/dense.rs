@@ -67,8 +67,12 @@ impl Dense {
 
     /// Applies the layer to `rows` rows of `x` (row-major, `rows × inputs`)
     /// and returns `rows × outputs`.
+    ///
+    /// # Panics
+    /// When `x` is not `rows × inputs` long: the GEMM below reads that many
+    /// floats through a raw pointer, so the check holds in release builds.
     pub fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
-        debug_assert_eq!(x.len(), rows * self.inputs);
+        assert_eq!(x.len(), rows * self.inputs, "input rows × width");
         let mut y = Vec::with_capacity(rows * self.outputs);
         for _ in 0..rows {
             y.extend_from_slice(&self.bias);
@@ -85,8 +89,9 @@ impl Dense {
     }
 
     fn gemm_forward(&self, x: &[f32], rows: usize, y: &mut [f32]) {
-        // SAFETY: the pointers cover rows×inputs (x), outputs×inputs (weight)
-        // and rows×outputs (y) elements, with the strides given.
+        // SAFETY: `forward` checked that x holds rows×inputs floats, `new`
+        // that weight holds outputs×inputs, and y was built with
+        // rows×outputs; the strides are those shapes'.
         unsafe {
             matrixmultiply::sgemm(
                 rows,
@@ -126,11 +131,16 @@ fn axpy_forward(weight_t: &[f32], inputs: usize, outputs: usize, x: &[f32], y: &
 
 /// Multiplies `rows × inner` matrix `a` by the transpose of `cols × inner`
 /// matrix `b`: the score of every row of `a` against every row of `b`.
+///
+/// # Panics
+/// When `a` or `b` is not of the size given: the GEMM reads through raw
+/// pointers, so the check holds in release builds.
 pub fn matmul_transposed(a: &[f32], rows: usize, b: &[f32], cols: usize, inner: usize) -> Vec<f32> {
-    debug_assert_eq!(a.len(), rows * inner);
-    debug_assert_eq!(b.len(), cols * inner);
+    assert_eq!(a.len(), rows * inner, "a: rows × inner");
+    assert_eq!(b.len(), cols * inner, "b: cols × inner");
     let mut c = vec![0.0; rows * cols];
-    // SAFETY: as in `Dense::forward`.
+    // SAFETY: a and b were checked above to hold rows×inner and
+    // cols×inner floats, and c is allocated rows×cols.
     unsafe {
         matrixmultiply::sgemm(
             rows,
@@ -155,6 +165,20 @@ pub fn matmul_transposed(a: &[f32], rows: usize, b: &[f32], cols: usize, inner: 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    #[should_panic(expected = "input rows × width")]
+    fn forward_refuses_an_input_of_the_wrong_size() {
+        let layer = Dense::new(2, 1, vec![1.0, 1.0], vec![0.0], false);
+        // 64 rows claimed, one given: the GEMM path would read past it.
+        layer.forward(&[1.0, 2.0], 64);
+    }
+
+    #[test]
+    #[should_panic(expected = "b: cols × inner")]
+    fn matmul_refuses_matrices_of_the_wrong_size() {
+        matmul_transposed(&[1.0, 2.0], 1, &[1.0, 2.0], 8, 2);
+    }
 
     #[test]
     fn forward_matches_a_hand_computed_product() {

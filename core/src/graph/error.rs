@@ -123,7 +123,8 @@ impl GraphError {
         match self {
             Self::BadRobotName(_) => "bad_robot_name",
             Self::WrongRobot { .. } => "wrong_robot",
-            Self::BadSeq { .. } => "bad_seq",
+            // The service answers a gap with 409 and this code.
+            Self::BadSeq { .. } => "seq_gap",
             Self::NotFinite { .. } | Self::HeadingNotFinite => "not_finite",
             Self::ExploredCell(_) => "explored_cell_out_of_range",
             Self::NegativeSize(_) => "negative_size",
@@ -139,5 +140,21 @@ impl GraphError {
             Self::RemoveUnknownNode(_) => "remove_unknown_node",
             Self::RemoveUnknownEdge(..) => "remove_unknown_edge",
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_seq_gap_has_the_code_the_service_answers_with() {
+        // The code documented to clients is the one sent: `seq_gap`.
+        let e = GraphError::BadSeq {
+            expected: 3,
+            got: 5,
+        };
+        assert_eq!(e.code(), "seq_gap");
+        assert_eq!(e.field(), "seq");
     }
 }

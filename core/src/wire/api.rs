@@ -327,7 +327,7 @@ pub struct ErrorBody {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorDetail {
-    /// A stable machine-readable code, e.g. `bad_seq`.
+    /// A stable machine-readable code, e.g. `seq_gap`.
     pub code: String,
     /// The offending field, e.g. `nodes[3].feature`, when one is to blame.
     pub field: Option<String>,

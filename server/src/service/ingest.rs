@@ -1,6 +1,7 @@
 //! One delta, from request bytes to a stored version: parse, check against
-//! the robot's history (retry, conflict, gap), decode codes, validate, merge,
-//! store in one transaction, answer.
+//! the robot's history (retry, conflict, gap), decode codes, validate, merge
+//! (the writer task, a batch at a time), store with its batch in one
+//! transaction (the committer), answer.
 
 use std::collections::BTreeSet;
 
@@ -356,11 +357,12 @@ impl MapService {
             };
         }
         if delta.seq != last + 1 {
-            return Err(ServiceError::Conflict {
-                code: "seq_gap",
-                field: "seq".into(),
-                message: format!("expected {}, got {}", last + 1, delta.seq),
-            });
+            // The graph's own rule and code (409 `seq_gap`), before any work.
+            return Err(cograph_core::graph::GraphError::BadSeq {
+                expected: last + 1,
+                got: delta.seq,
+            }
+            .into());
         }
         let (dense, codes) = self.decode(&delta)?;
         state.team.check(&dense)?;

@@ -56,8 +56,11 @@ struct Inner {
     codecs: CodecRegistry,
     vocabulary: LabelVocabulary,
     store: Store,
-    // Writers hold it across the database write, so deltas apply one at a
-    // time in the order they are stored; readers share it.
+    // The team map and what is known of each robot. Only the writer task
+    // changes the map: it holds the write lock while it applies a batch of
+    // deltas, not while the batch is stored (the committer stores it
+    // meanwhile and takes the lock briefly to record and answer); readers
+    // share it.
     state: RwLock<State>,
     changes: broadcast::Sender<MapChange>,
     // Set when the server shuts down, so that change streams end and a

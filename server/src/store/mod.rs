@@ -1,8 +1,9 @@
 //! [`Store`]: the SQLite database (sqlx) that keeps every accepted delta,
 //! every version of every robot's graph, and every alignment decision.
 //!
-//! Writes happen one delta at a time, each in one transaction, so a delta is
-//! stored whole or not at all. The schema is in `migrations/`, applied at
+//! Writes come from the service's committer a batch of deltas at a time,
+//! each batch in one transaction (`write_batch`), so a delta is stored whole
+//! or not at all, with its batch. The schema is in `migrations/`, applied at
 //! open.
 
 mod rows;

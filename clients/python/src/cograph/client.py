@@ -22,7 +22,7 @@ from .models import (
 
 class CographError(Exception):
     """The service refused a request: ``status`` is the HTTP status, ``code``
-    the service's stable error code (``bad_seq``, ``no_text_model``, ...),
+    the service's stable error code (``seq_gap``, ``no_text_model``, ...),
     ``field`` the offending field when one is to blame."""
 
     def __init__(self, status: int, code: str, message: str, field: Optional[str] = None):
