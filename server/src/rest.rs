@@ -32,10 +32,19 @@ use crate::error::ServiceError;
 use crate::service::{DeltaBody, MapService};
 use crate::web;
 
-/// The bearer token of a request: `Authorization: Bearer TOKEN`, or the
-/// `access_token` query parameter for clients that cannot set headers (a
-/// browser's EventSource).
+/// The bearer token of a request: `Authorization: Bearer TOKEN`. A token in
+/// the URL would end up in logs and browser history, so only the event feed
+/// takes one there ([`StreamToken`]).
 pub struct BearerToken(pub Option<String>);
+
+fn header_token(parts: &axum::http::request::Parts) -> Option<String> {
+    parts
+        .headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(crate::auth::bearer)
+        .map(str::to_owned)
+}
 
 impl<S: Send + Sync> axum::extract::FromRequestParts<S> for BearerToken {
     type Rejection = Infallible;
@@ -44,12 +53,22 @@ impl<S: Send + Sync> axum::extract::FromRequestParts<S> for BearerToken {
         parts: &mut axum::http::request::Parts,
         _: &S,
     ) -> Result<Self, Infallible> {
-        let header = parts
-            .headers
-            .get(header::AUTHORIZATION)
-            .and_then(|v| v.to_str().ok())
-            .and_then(crate::auth::bearer)
-            .map(str::to_owned);
+        Ok(Self(header_token(parts)))
+    }
+}
+
+/// The token of `GET /v1/events`: the `Authorization` header, or the
+/// `access_token` query parameter, for a browser's EventSource, which
+/// cannot set headers.
+pub struct StreamToken(pub Option<String>);
+
+impl<S: Send + Sync> axum::extract::FromRequestParts<S> for StreamToken {
+    type Rejection = Infallible;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        _: &S,
+    ) -> Result<Self, Infallible> {
         let query = || {
             parts.uri.query().and_then(|q| {
                 q.split('&')
@@ -57,7 +76,7 @@ impl<S: Send + Sync> axum::extract::FromRequestParts<S> for BearerToken {
                     .map(str::to_owned)
             })
         };
-        Ok(Self(header.or_else(query)))
+        Ok(Self(header_token(parts).or_else(query)))
     }
 }
 
@@ -420,7 +439,7 @@ async fn map(
         body = MapChange, content_type = "text/event-stream")))]
 async fn events(
     State(s): State<MapService>,
-    BearerToken(token): BearerToken,
+    StreamToken(token): StreamToken,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ServiceError> {
     s.authorize(token.as_deref(), Action::Read).await?;
     let stream = s.changes().await.map(|c| {

@@ -68,6 +68,36 @@ async fn tokens_guard_every_route_by_role_and_robot() {
         .await
         .unwrap();
     assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+    // A token in the URL counts only on the event feed (an EventSource
+    // cannot set headers); everywhere else it would end up in logs.
+    for route in ["/v1/robots", "/v1/map", "/v1/tokens"] {
+        let r = http
+            .get(format!("{url}{route}?access_token={admin}"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "{route}");
+    }
+    let r = http
+        .post(format!("{url}/v1/tokens?access_token={admin}"))
+        .json(&token_request(Role::Admin, None))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "minting a token");
+    let r = http
+        .get(format!("{url}/v1/events?access_token={admin}"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK, "the event feed");
+    assert!(
+        r.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/event-stream")
+    );
+    drop(r);
 
     let admin_client = Client::with_token(url.clone(), Some(&admin)).unwrap();
     let robot_a = admin_client
