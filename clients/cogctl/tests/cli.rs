@@ -19,6 +19,15 @@ fn cogctl(args: &[&str]) -> Output {
         .expect("cogctl runs")
 }
 
+// That the command succeeded, with its stderr when it did not.
+fn assert_ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 fn vocabulary() -> LabelVocabulary {
     let json = std::fs::read_to_string(repo().join("data/embeddings/vocab.json")).unwrap();
     LabelVocabulary::from_vocab_json(&json).unwrap()
@@ -32,11 +41,7 @@ fn encode_writes_a_protobuf_delta_that_decodes_to_the_input() {
         "--validate-threshold",
         "0",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let d = decode_delta(&out.stdout, &vocabulary(), &DecodeLimits::default()).unwrap();
     assert_eq!(d.robot.as_str(), "robot_a");
     assert_eq!(d.nodes.len(), 7);
@@ -109,11 +114,7 @@ fn train_then_eval_writes_a_loadable_codec_and_a_json_report() {
         "--out",
         codec.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let out = cogctl(&[
         "codec",
         "eval",
@@ -123,11 +124,7 @@ fn train_then_eval_writes_a_loadable_codec_and_a_json_report() {
         "--json",
         report.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let table = String::from_utf8_lossy(&out.stdout);
     assert!(
         table.contains("| indoor |") && table.contains("| name_free |"),
@@ -381,11 +378,7 @@ fn simulated_delta_files_replay_through_push_and_show_an_alignment_history() {
         "--out",
         out_dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("truth.json")).unwrap())
             .unwrap();
@@ -450,11 +443,7 @@ fn render_run(dir: &Path, seed: &str, index: &str) {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
 }
 
 /// `frames render --segmentation noisy` takes the model's parameters by
@@ -476,11 +465,7 @@ fn noisy_runs_render_and_build_eval_scores_both_settings() {
     args.extend(["--noise", "bleed_rate=0.9", "--out", out.to_str().unwrap()]);
     args.extend(small);
     let run = cogctl(&args);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_ok(&run);
     let truth: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap()).unwrap();
     let noise = &truth["config"]["noise"];
@@ -507,11 +492,7 @@ fn noisy_runs_render_and_build_eval_scores_both_settings() {
     ];
     args.extend(small);
     let run = cogctl(&args);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    assert_ok(&run);
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(
         stdout.contains("| clean | full |") && stdout.contains("| noisy | full |"),
@@ -656,11 +637,7 @@ fn build_writes_delta_files_that_push_accepts() {
         "--robot",
         "robot_a",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let files: Vec<_> = (1..=4)
         .map(|k| dir.path().join(format!("run.{k:04}.json")))
         .collect();
@@ -681,11 +658,7 @@ fn build_writes_delta_files_that_push_accepts() {
     args.extend(names.iter().map(String::as_str));
     args.extend(["--server", &url]);
     let out = cogctl(&args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let robots = rt.block_on(server.client.robots()).unwrap();
     assert_eq!(robots.robots[0].version, 4);
     assert!(robots.robots[0].nodes >= 15);
@@ -745,11 +718,7 @@ fn a_short_load_run_has_no_errors() {
         "--json",
         json.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(r["ingest"]["errors"], 0, "{r}");
     assert_eq!(r["query"]["errors"], 0, "{r}");
@@ -777,11 +746,7 @@ fn tokens_are_made_listed_and_revoked_from_the_cli() {
     ));
     let url = server.http_url.clone();
     let ok = |out: Output| {
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert_ok(&out);
         String::from_utf8(out.stdout).unwrap().trim().to_owned()
     };
     let db_arg = db.to_str().unwrap();

@@ -53,7 +53,7 @@ pub fn remove_contradicted(
             continue;
         }
         if config.carve {
-            carve(config, camera, frame, o);
+            carve(config, camera, frame, &rot_t, o);
         }
         if joined.contains(&id) || config.contradiction_min == 0 {
             continue;
@@ -89,9 +89,14 @@ pub fn remove_contradicted(
 }
 
 // Counts a free view for each voxel of `o` (not hit by this frame) that
-// the frame sees through.
-fn carve(config: &BuilderConfig, camera: &Camera, frame: &Frame, o: &mut MapObject) {
-    let rot_t = frame.pose.matrix().transpose();
+// the frame sees through; `rot_t` is the frame's rotation, transposed.
+fn carve(
+    config: &BuilderConfig,
+    camera: &Camera,
+    frame: &Frame,
+    rot_t: &nalgebra::Matrix3<f32>,
+    o: &mut MapObject,
+) {
     let t = frame.pose.translation;
     let (w, h) = (camera.width as i64, camera.height as i64);
     let mut changed = false;

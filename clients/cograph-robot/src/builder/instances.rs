@@ -62,9 +62,7 @@ pub fn gather(config: &BuilderConfig, camera: &Camera, frame: &Frame) -> (Vec<In
             if px.instance == 0 {
                 continue;
             }
-            if config.depth_edge > 0.0
-                && at_depth_edge(frame, w, h, u, v, z, config.depth_edge, camera)
-            {
+            if config.depth_edge > 0.0 && at_depth_edge(frame, camera, u, v, z, config.depth_edge) {
                 continue;
             }
             let vox = [p.x, p.y, p.z].map(|x| (x * inv_voxel).floor() as i32);
@@ -98,17 +96,8 @@ pub fn gather(config: &BuilderConfig, camera: &Camera, frame: &Frame) -> (Vec<In
 // depth) nearer: the pixel is on the far side of an occluding edge, where
 // a mask that bleeds past its object lands on what lies behind. (The near
 // side, the object's own outline, stays.)
-#[allow(clippy::too_many_arguments)]
-fn at_depth_edge(
-    frame: &Frame,
-    w: usize,
-    h: usize,
-    u: usize,
-    v: usize,
-    z: f32,
-    edge: f32,
-    camera: &Camera,
-) -> bool {
+fn at_depth_edge(frame: &Frame, camera: &Camera, u: usize, v: usize, z: f32, edge: f32) -> bool {
+    let (w, h) = (camera.width as usize, camera.height as usize);
     let limit = edge * z;
     [(1i64, 0i64), (0, 1), (-1, 0), (0, -1)]
         .iter()

@@ -623,13 +623,26 @@ fn merge_touching(view: &mut Labelling, rate: f32, rng: &mut impl RngCore) {
 // (4-neighbour steps); a bleeding mask takes over whatever it covers.
 fn grow(view: &mut Labelling, k: u8, r: usize, bleed: bool) {
     let (w, h) = (view.width, view.height);
+    // The mask's box: each step looks one pixel around it, not at the image.
+    let (mut lo, mut hi) = ([usize::MAX; 2], [0usize; 2]);
+    for (i, _) in view.instance.iter().enumerate().filter(|(_, x)| **x == k) {
+        let (x, y) = (i % w, i / w);
+        lo = [lo[0].min(x), lo[1].min(y)];
+        hi = [hi[0].max(x), hi[1].max(y)];
+    }
+    if lo[0] > hi[0] {
+        return;
+    }
+    let mut changed = Vec::new();
     for _ in 0..r {
-        let before = view.instance.clone();
-        for y in 0..h {
-            for x in 0..w {
+        let (x0, y0) = (lo[0].saturating_sub(1), lo[1].saturating_sub(1));
+        let (x1, y1) = ((hi[0] + 1).min(w - 1), (hi[1] + 1).min(h - 1));
+        // Judged against the mask before this step, applied after.
+        changed.clear();
+        for y in y0..=y1 {
+            for x in x0..=x1 {
                 let i = y * w + x;
-                let mine = before[i] == k;
-                if mine == bleed {
+                if (view.instance[i] == k) == bleed {
                     continue;
                 }
                 let touches = [(1i64, 0i64), (0, 1), (-1, 0), (0, -1)]
@@ -638,16 +651,22 @@ fn grow(view: &mut Labelling, k: u8, r: usize, bleed: bool) {
                         let (nx, ny) = (x as i64 + dx, y as i64 + dy);
                         let inside = nx >= 0 && ny >= 0 && nx < w as i64 && ny < h as i64;
                         let n = if inside {
-                            before[ny as usize * w + nx as usize]
+                            view.instance[ny as usize * w + nx as usize]
                         } else {
                             0
                         };
                         (n == k) == bleed
                     });
                 if touches {
-                    view.instance[i] = if bleed { k } else { 0 };
+                    changed.push(i);
                 }
             }
+        }
+        for &i in &changed {
+            view.instance[i] = if bleed { k } else { 0 };
+        }
+        if bleed {
+            (lo, hi) = ([x0, y0], [x1, y1]);
         }
     }
 }
