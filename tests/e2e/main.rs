@@ -3,6 +3,7 @@
 
 mod access;
 mod alignment_history;
+mod manifests;
 mod merge;
 mod openapi;
 mod python_client;
