@@ -73,6 +73,19 @@ pub enum ServiceError {
     /// The request took longer than the configured timeout.
     #[error("the request took longer than {0} ms")]
     Timeout(u64),
+    /// The service cannot take this now, through no fault of the request:
+    /// a retry of a delta whose first copy is still being stored, shutting
+    /// down, or writes stopped because the map and the database may differ.
+    /// The same request may succeed later (503 / UNAVAILABLE, `Retry-After`).
+    #[error("{message}")]
+    Unavailable {
+        /// Stable code: `in_flight`, `shutting_down`, `retry` or `writes_stopped`.
+        code: &'static str,
+        /// What, and what to do.
+        message: String,
+        /// When to try again.
+        retry_after_ms: u64,
+    },
     /// The service failed (the database, most likely); nothing was changed.
     #[error("internal error: {0}")]
     Internal(String),
@@ -83,7 +96,9 @@ impl ServiceError {
     pub fn code(&self) -> &'static str {
         match self {
             Self::Malformed { .. } => "malformed",
-            Self::Invalid { code, .. } | Self::Conflict { code, .. } => code,
+            Self::Invalid { code, .. }
+            | Self::Conflict { code, .. }
+            | Self::Unavailable { code, .. } => code,
             Self::TooLarge { .. } => "too_large",
             Self::UnsupportedMedia(_) => "unsupported_media_type",
             Self::NotFound(_) => "not_found",
@@ -108,6 +123,7 @@ impl ServiceError {
             | Self::Forbidden(_)
             | Self::RateLimited { .. }
             | Self::Timeout(_)
+            | Self::Unavailable { .. }
             | Self::Internal(_) => None,
         }
     }
@@ -120,6 +136,46 @@ impl ServiceError {
                 field: self.field(),
                 message: self.to_string(),
             },
+        }
+    }
+
+    /// How long the client should wait before sending the request again,
+    /// for the errors that say so (429 and 503, with `Retry-After`).
+    pub fn retry_after_ms(&self) -> Option<u64> {
+        match self {
+            Self::RateLimited { retry_after_ms, .. } | Self::Unavailable { retry_after_ms, .. } => {
+                Some(*retry_after_ms)
+            }
+            _ => None,
+        }
+    }
+
+    /// `Retry-After` in whole seconds, rounded up so that a retry then fits.
+    pub fn retry_after_seconds(&self) -> Option<u64> {
+        self.retry_after_ms().map(|ms| ms.div_ceil(1000).max(1))
+    }
+
+    /// A transient [`Self::Unavailable`].
+    pub fn unavailable(
+        code: &'static str,
+        message: impl Into<String>,
+        retry_after_ms: u64,
+    ) -> Self {
+        Self::Unavailable {
+            code,
+            message: message.into(),
+            retry_after_ms,
+        }
+    }
+
+    /// Writes to the log at the level the error deserves: a server failure
+    /// at ERROR, a transient refusal at WARN, a client's mistake not at all
+    /// (the metrics count those).
+    pub fn log(&self) {
+        match self {
+            Self::Internal(m) => tracing::error!("{m}"),
+            Self::Unavailable { code, message, .. } => tracing::warn!(code, "{message}"),
+            _ => {}
         }
     }
 

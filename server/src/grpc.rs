@@ -29,6 +29,7 @@ pub fn status_of(e: &ServiceError) -> tonic::Code {
         ServiceError::Forbidden(_) => Code::PermissionDenied,
         ServiceError::RateLimited { .. } => Code::ResourceExhausted,
         ServiceError::Timeout(_) => Code::DeadlineExceeded,
+        ServiceError::Unavailable { .. } => Code::Unavailable,
         ServiceError::Internal(_) => Code::Internal,
     }
 }
@@ -37,13 +38,11 @@ impl From<ServiceError> for Status {
     fn from(e: ServiceError) -> Self {
         // The JSON error body rides along in the details, so gRPC clients get
         // the same code and field as REST clients.
+        e.log();
         let details = serde_json::to_vec(&e.body()).unwrap_or_default();
         let mut status = Status::with_details(status_of(&e), e.to_string(), details.into());
-        if let ServiceError::RateLimited { retry_after_ms, .. } = &e {
-            let seconds = retry_after_ms.div_ceil(1000).max(1);
-            status
-                .metadata_mut()
-                .insert("retry-after", seconds.to_string().parse().expect("digits"));
+        if let Some(seconds) = e.retry_after_seconds() {
+            status.metadata_mut().insert("retry-after", seconds.into());
         }
         status
     }

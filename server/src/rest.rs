@@ -93,30 +93,24 @@ pub fn status_of(e: &ServiceError) -> StatusCode {
         ServiceError::Forbidden(_) => StatusCode::FORBIDDEN,
         ServiceError::RateLimited { .. } => StatusCode::TOO_MANY_REQUESTS,
         ServiceError::Timeout(_) => StatusCode::REQUEST_TIMEOUT,
+        ServiceError::Unavailable { .. } => StatusCode::SERVICE_UNAVAILABLE,
         ServiceError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
     }
 }
 
 impl IntoResponse for ServiceError {
     fn into_response(self) -> Response {
-        if let Self::Internal(m) = &self {
-            tracing::error!("{m}");
-        }
+        self.log();
         let mut response = (status_of(&self), Json(self.body())).into_response();
         let headers = response.headers_mut();
-        match &self {
-            Self::RateLimited { retry_after_ms, .. } => {
-                // Retry-After is whole seconds; round up so a retry then fits.
-                let seconds = retry_after_ms.div_ceil(1000).max(1);
-                headers.insert(header::RETRY_AFTER, seconds.into());
-            }
-            Self::Unauthenticated(_) => {
-                headers.insert(
-                    header::WWW_AUTHENTICATE,
-                    axum::http::HeaderValue::from_static("Bearer"),
-                );
-            }
-            _ => {}
+        if let Some(seconds) = self.retry_after_seconds() {
+            headers.insert(header::RETRY_AFTER, seconds.into());
+        }
+        if let Self::Unauthenticated(_) = &self {
+            headers.insert(
+                header::WWW_AUTHENTICATE,
+                axum::http::HeaderValue::from_static("Bearer"),
+            );
         }
         response
     }
@@ -199,11 +193,16 @@ pub fn router(service: MapService) -> Router {
         ))
 }
 
-/// Liveness.
-#[utoipa::path(get, path = "/healthz", tag = "service",
-    responses((status = 200, description = "The service is up", body = String, content_type = "text/plain")))]
-async fn healthz() -> &'static str {
-    "ok\n"
+/// Health: 200 while the service takes writes; 503 with why once it
+/// stopped (the map and the database may differ).
+#[utoipa::path(get, path = "/healthz", tag = "service", security(()),
+    responses(
+        (status = 200, description = "The service is up", body = String, content_type = "text/plain"),
+        (status = 503, description = "Writes stopped, and why", body = ErrorBody)
+    ))]
+async fn healthz(State(s): State<MapService>) -> Result<&'static str, ServiceError> {
+    s.health()?;
+    Ok("ok\n")
 }
 
 /// Prometheus metrics.

@@ -3,6 +3,7 @@
 
 mod access;
 mod alignment_history;
+mod fail_closed;
 mod manifests;
 mod merge;
 mod openapi;

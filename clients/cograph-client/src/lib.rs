@@ -47,6 +47,8 @@ pub enum ClientError {
         status: u16,
         /// The error body.
         body: ErrorBody,
+        /// The `Retry-After` the service sent (429, 503).
+        retry_after: Option<std::time::Duration>,
     },
     /// The service answered with something that is not the API's JSON.
     #[error("{status}: unexpected answer: {text}")]
@@ -99,11 +101,82 @@ impl ClientError {
         }
     }
 
+    /// Whether the service said to send the request again later: 503 /
+    /// UNAVAILABLE (a copy of the delta still being stored, shutting down)
+    /// or 429 / RESOURCE_EXHAUSTED with a `Retry-After`. Uploads are
+    /// retried on these by [`Client`] and [`GrpcClient`] themselves. Not
+    /// `writes_stopped`: that one waits for an operator's restart.
+    pub fn is_transient(&self) -> bool {
+        if self.code().as_deref() == Some("writes_stopped") {
+            return false;
+        }
+        let unavailable = match self {
+            Self::Api { status, .. } | Self::Unexpected { status, .. } => *status == 503,
+            Self::Grpc(s) => s.code() == tonic::Code::Unavailable,
+            _ => false,
+        };
+        unavailable || self.retry_after().is_some()
+    }
+
+    /// When the service said to try again (`Retry-After`, in REST headers
+    /// or gRPC metadata).
+    pub fn retry_after(&self) -> Option<std::time::Duration> {
+        match self {
+            Self::Api { retry_after, .. } => *retry_after,
+            Self::Grpc(s) => s
+                .metadata()
+                .get("retry-after")
+                .and_then(|v| v.to_str().ok()?.trim().parse().ok())
+                .map(std::time::Duration::from_secs),
+            _ => None,
+        }
+    }
+
+    /// The stable error code the service sent (REST body or gRPC details).
+    pub fn code(&self) -> Option<String> {
+        match self {
+            Self::Api { body, .. } => Some(body.error.code.clone()),
+            Self::Grpc(s) => serde_json::from_slice::<ErrorBody>(s.details())
+                .ok()
+                .map(|b| b.error.code),
+            _ => None,
+        }
+    }
+
     /// The error body, for an error the service answered.
     pub fn body(&self) -> Option<&ErrorBody> {
         match self {
             Self::Api { body, .. } => Some(body),
             _ => None,
+        }
+    }
+}
+
+/// Most times an upload is sent again after a transient refusal.
+pub const UPLOAD_RETRIES: usize = 8;
+
+// Runs `attempt` until it succeeds, fails for good, or was refused
+// transiently UPLOAD_RETRIES times; waits as the service said (Retry-After,
+// capped at 10 s), else 0.2 s doubling.
+async fn retry_transient<T, F, Fut>(mut attempt: F) -> Result<T, ClientError>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<T, ClientError>>,
+{
+    let mut fallback = std::time::Duration::from_millis(200);
+    let mut tries = 0;
+    loop {
+        match attempt().await {
+            Err(e) if e.is_transient() && tries < UPLOAD_RETRIES => {
+                tries += 1;
+                let wait = e
+                    .retry_after()
+                    .unwrap_or(fallback)
+                    .min(std::time::Duration::from_secs(10));
+                fallback *= 2;
+                tokio::time::sleep(wait).await;
+            }
+            other => return other,
         }
     }
 }
@@ -150,13 +223,22 @@ impl Client {
 
     async fn answer<T: DeserializeOwned>(r: reqwest::Response) -> Result<T, ClientError> {
         let status = r.status().as_u16();
+        let retry_after = r
+            .headers()
+            .get(reqwest::header::RETRY_AFTER)
+            .and_then(|v| v.to_str().ok()?.trim().parse().ok())
+            .map(std::time::Duration::from_secs);
         let text = r.text().await?;
         if (200..300).contains(&status) {
             return serde_json::from_str(&text)
                 .map_err(|_| ClientError::Unexpected { status, text });
         }
         match serde_json::from_str::<ErrorBody>(&text) {
-            Ok(body) => Err(ClientError::Api { status, body }),
+            Ok(body) => Err(ClientError::Api {
+                status,
+                body,
+                retry_after,
+            }),
             Err(_) => Err(ClientError::Unexpected { status, text }),
         }
     }
@@ -188,21 +270,28 @@ impl Client {
             .await
     }
 
-    /// Uploads a body of `content_type` as it is (tests use it for bad bodies).
+    /// Uploads a body of `content_type` as it is (tests use it for bad
+    /// bodies). Sent again, as the service says, while it answers that the
+    /// refusal is transient ([`ClientError::is_transient`]); a delta is
+    /// idempotent, so a copy that did land gets its stored answer.
     pub async fn push_bytes(
         &self,
         robot: &str,
         content_type: &str,
         body: Vec<u8>,
     ) -> Result<UploadReceipt, ClientError> {
-        let r = self
-            .http
-            .post(self.url(&format!("/v1/robots/{robot}/deltas")))
-            .header(reqwest::header::CONTENT_TYPE, content_type)
-            .body(body)
-            .send()
-            .await?;
-        Self::answer(r).await
+        let url = self.url(&format!("/v1/robots/{robot}/deltas"));
+        retry_transient(|| async {
+            let r = self
+                .http
+                .post(&url)
+                .header(reqwest::header::CONTENT_TYPE, content_type)
+                .body(body.clone())
+                .send()
+                .await?;
+            Self::answer(r).await
+        })
+        .await
     }
 
     /// Every robot.
@@ -370,10 +459,17 @@ impl GrpcClient {
         })
     }
 
-    /// Uploads a protobuf delta.
+    /// Uploads a protobuf delta, sent again while the service answers
+    /// UNAVAILABLE (as [`Client::push_bytes`]).
     pub async fn upload(&mut self, bytes: &[u8]) -> Result<pb::UploadReply, ClientError> {
         let delta = pb::GraphDelta::decode(bytes)?;
-        Ok(self.inner.upload_delta(delta).await?.into_inner())
+        let inner = &self.inner;
+        retry_transient(|| {
+            let mut c = inner.clone();
+            let delta = delta.clone();
+            async move { Ok(c.upload_delta(delta).await?.into_inner()) }
+        })
+        .await
     }
 
     /// Every robot.

@@ -91,3 +91,37 @@ def test_the_change_feed_opens_with_a_snapshot(client):
     first = next(iter(client.changes()))
     assert first.snapshot
     assert {n.id for n in first.upserted} == {n.id for n in client.map().nodes}
+
+
+def test_copies_of_a_delta_sent_at_once_all_land(client):
+    """8 copies at once: the ones that find the first still being stored are
+    told 503 and sent again by the client; each ends with the same receipt."""
+    import threading
+
+    seen = client.map(features=True).nodes[0]
+    delta = Delta(
+        seq=1,
+        heading=0.0,
+        nodes=[
+            Node(id=i, position=(0.3 * i, 0.0, 0.5), size=(0.3, 0.3, 0.3), label=seen.label, feature=seen.feature)
+            for i in range(1, 41)
+        ],
+    )
+    start = threading.Barrier(8)
+    receipts, errors = [], []
+
+    def send():
+        with Client(URL) as c:
+            start.wait()
+            try:
+                receipts.append(c.push("py_copies", delta))
+            except CographError as e:
+                errors.append(e)
+
+    threads = [threading.Thread(target=send) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert len(receipts) == 8 and {r.version for r in receipts} == {1}

@@ -23,6 +23,18 @@ use crate::store::DeltaWrite;
 /// Most deltas stored in one transaction.
 const MAX_BATCH: usize = 64;
 
+/// When to send again a delta refused for a passing reason (its first copy
+/// still being stored; an earlier batch failed): a commit takes milliseconds.
+const RETRY_SOON_MS: u64 = 200;
+
+fn shutting_down() -> ServiceError {
+    ServiceError::unavailable(
+        "shutting_down",
+        "the service is shutting down; send it again once it is back",
+        1000,
+    )
+}
+
 /// A parsed delta waiting for the writer; its answer goes back on `reply`.
 pub(super) struct Job {
     delta: GraphDelta,
@@ -140,9 +152,7 @@ impl MapService {
         )
         .into();
         self.spend_rate(&delta.robot)?;
-        // From here the delta is applied to the map and stored as one step.
-        // It runs as its own task, so a request dropped half-way (the client
-        // hung up, a timeout) cannot leave the map and the database apart.
+        self.check_writable()?;
         let (reply, answer) = oneshot::channel();
         let jobs = self
             .inner
@@ -150,7 +160,7 @@ impl MapService {
             .lock()
             .ok()
             .and_then(|j| j.clone())
-            .ok_or_else(|| ServiceError::Internal("the service is shutting down".into()))?;
+            .ok_or_else(shutting_down)?;
         // The writer owns the delta from here: a request dropped half-way
         // (the client hung up, a timeout) cannot stop it half-applied.
         jobs.send(Job {
@@ -160,10 +170,8 @@ impl MapService {
             reply,
         })
         .await
-        .map_err(|_| ServiceError::Internal("the service is shutting down".into()))?;
-        answer
-            .await
-            .map_err(|_| ServiceError::Internal("the writer stopped".into()))?
+        .map_err(|_| shutting_down())?;
+        answer.await.map_err(|_| shutting_down())?
     }
 
     /// The writer, in two stages that run at once: this task takes the
@@ -206,6 +214,11 @@ impl MapService {
         let generation = inner.generation.load(Ordering::SeqCst);
         let mut prepared = Vec::with_capacity(batch.len());
         for job in batch {
+            // Queued before the writes stopped.
+            if let Err(e) = self.check_writable() {
+                let _ = job.reply.send(Err(e));
+                continue;
+            }
             match self
                 .prepare(&mut state, job.delta, job.hash, job.bytes)
                 .await
@@ -257,8 +270,10 @@ impl MapService {
         let stale = generation != inner.generation.load(Ordering::SeqCst);
         let started = std::time::Instant::now();
         let stored = if stale {
-            Err(ServiceError::Internal(
-                "an earlier delta failed to store; send this one again".into(),
+            Err(ServiceError::unavailable(
+                "retry",
+                "an earlier delta failed to store, so this one was not; send it again",
+                RETRY_SOON_MS,
             ))
         } else {
             let writes: Vec<DeltaWrite<'_>> = prepared.iter().map(|(p, _)| p.write()).collect();
@@ -283,9 +298,15 @@ impl MapService {
             if !stale {
                 // The map holds this batch (and maybe the next): rebuild it
                 // from what is stored, and retire the batches applied since.
+                // If that fails too, the map holds deltas the database does
+                // not: stop taking writes rather than build on it.
                 match super::rebuild(&inner.config, &inner.codecs, &inner.store).await {
                     Ok(fresh) => *state = fresh,
-                    Err(r) => tracing::error!("rebuilding after a failed write: {r}"),
+                    Err(r) => self.stop_writes(format!(
+                        "a write failed ({e}) and rebuilding the map from the database \
+                         failed too ({r}); the map may hold deltas the database does not. \
+                         Restart the service to rebuild it"
+                    )),
                 }
                 inner.generation.fetch_add(1, Ordering::SeqCst);
             }
@@ -332,10 +353,14 @@ impl MapService {
                 .and_then(|p| p.get(&(delta.robot.clone(), delta.seq)).cloned());
             // Not answered before it is stored: the first copy may yet fail.
             if in_flight.as_ref().is_some_and(|(h, _)| *h == hash) {
-                return Err(ServiceError::Internal(format!(
-                    "seq {} is being stored; send it again in a moment",
-                    delta.seq
-                )));
+                return Err(ServiceError::unavailable(
+                    "in_flight",
+                    format!(
+                        "seq {} is being stored; send it again in a moment",
+                        delta.seq
+                    ),
+                    RETRY_SOON_MS,
+                ));
             }
             let stored = match in_flight {
                 Some(r) => Some(r),

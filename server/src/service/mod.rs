@@ -80,6 +80,9 @@ struct Inner {
     // The writer, awaited on close: every delta it took is stored (or
     // refused) before the database closes.
     writer: std::sync::Mutex<Option<tokio::task::JoinHandle<()>>>,
+    // Why writes stopped, once the map and the database may differ (a
+    // failed write whose rebuild failed too); None while writes are taken.
+    stopped: std::sync::Mutex<Option<String>>,
     // Deltas per second per robot; None when unlimited.
     rate: Option<governor::DefaultKeyedRateLimiter<RobotName>>,
     metrics: ServiceMetrics,
@@ -149,6 +152,7 @@ impl MapService {
                 writer: std::sync::Mutex::new(None),
                 pending: std::sync::Mutex::new(BTreeMap::new()),
                 generation: std::sync::atomic::AtomicU64::new(0),
+                stopped: std::sync::Mutex::new(None),
                 metrics: ServiceMetrics::default(),
             }),
         };
@@ -178,6 +182,37 @@ impl MapService {
                 retry_after_ms: wait.as_millis().max(1) as u64,
             }
         })
+    }
+
+    /// Why the service takes no more writes, if it stopped taking them.
+    pub fn writes_stopped(&self) -> Option<String> {
+        self.inner.stopped.lock().ok().and_then(|s| s.clone())
+    }
+
+    /// Refuses writes from now on, for `why` (logged, and said by
+    /// `/healthz` and every refused upload).
+    pub(crate) fn stop_writes(&self, why: String) {
+        tracing::error!("writes stopped: {why}");
+        if let Ok(mut s) = self.inner.stopped.lock() {
+            s.get_or_insert(why);
+        }
+    }
+
+    /// `Err` (503 `writes_stopped`) once writes stopped.
+    pub(crate) fn check_writable(&self) -> Result<(), ServiceError> {
+        match self.writes_stopped() {
+            None => Ok(()),
+            Some(why) => Err(ServiceError::unavailable(
+                "writes_stopped",
+                format!("writes stopped: {why}"),
+                60_000,
+            )),
+        }
+    }
+
+    /// `GET /healthz`: `Err` says why the service cannot do what it promises.
+    pub fn health(&self) -> Result<(), ServiceError> {
+        self.check_writable()
     }
 
     /// The configuration in force.

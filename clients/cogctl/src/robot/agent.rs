@@ -104,10 +104,12 @@ pub fn run(a: AgentArgs) -> anyhow::Result<()> {
                         return Ok(());
                     }
                     Err(e) if e.is_retryable() && give_up.is_none_or(|g| started.elapsed() < g) => {
+                        // The service's Retry-After when it sent one (503, 429).
+                        let now = e.retry_after().unwrap_or(wait).min(Duration::from_secs(30));
                         progress.suspend(|| {
-                            eprintln!("delta {}: {e}; again in {:.1} s", d.seq, wait.as_secs_f64())
+                            eprintln!("delta {}: {e}; again in {:.1} s", d.seq, now.as_secs_f64())
                         });
-                        std::thread::sleep(wait);
+                        std::thread::sleep(now);
                         wait = (wait * 2).min(Duration::from_secs(10));
                     }
                     Err(e) => return Err(e.into()),

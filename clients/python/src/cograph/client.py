@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import time
 from typing import Any, Dict, Iterator, List, Optional, Sequence, Union
 
 import httpx
@@ -25,12 +26,34 @@ class CographError(Exception):
     the service's stable error code (``seq_gap``, ``no_text_model``, ...),
     ``field`` the offending field when one is to blame."""
 
-    def __init__(self, status: int, code: str, message: str, field: Optional[str] = None):
+    def __init__(
+        self,
+        status: int,
+        code: str,
+        message: str,
+        field: Optional[str] = None,
+        retry_after: Optional[float] = None,
+    ):
         super().__init__(f"{status} {code}: {field + ': ' if field else ''}{message}")
         self.status = status
         self.code = code
         self.message = message
         self.field = field
+        #: Seconds the service said to wait before sending again (429, 503).
+        self.retry_after = retry_after
+
+    @property
+    def transient(self) -> bool:
+        """Whether the service said to send the request again later (503: a
+        copy still being stored, shutting down; 429 with Retry-After), not
+        ``writes_stopped``, which waits for an operator's restart."""
+        if self.code == "writes_stopped":
+            return False
+        return self.status == 503 or (self.status == 429 and self.retry_after is not None)
+
+
+#: Most times ``Client.push`` sends a delta again after a transient refusal.
+UPLOAD_RETRIES = 8
 
 
 class Client:
@@ -57,10 +80,15 @@ class Client:
         if r.is_success:
             return r.json()
         try:
+            retry_after: Optional[float] = float(r.headers["retry-after"])
+        except (KeyError, ValueError):
+            retry_after = None
+        try:
             e = r.json()["error"]
-            raise CographError(r.status_code, e["code"], e["message"], e.get("field"))
+            code, message, field = e["code"], e["message"], e.get("field")
         except (ValueError, KeyError, TypeError):
-            raise CographError(r.status_code, "unexpected", r.text) from None
+            code, message, field = "unexpected", r.text, None
+        raise CographError(r.status_code, code, message, field, retry_after)
 
     def info(self) -> Dict[str, Any]:
         """Feature dimension, codecs, merge thresholds, limits (``GET /v1/info``)."""
@@ -134,10 +162,23 @@ class Client:
         return [QueryHit.from_json(h) for h in j["results"]]
 
     def push(self, robot: str, delta: Union[Delta, Dict[str, Any]]) -> UploadReceipt:
-        """Uploads one delta of ``robot``'s graph (a ``Delta`` or its JSON dict)."""
+        """Uploads one delta of ``robot``'s graph (a ``Delta`` or its JSON dict).
+        Sent again, as the service says (``Retry-After``, at most 10 s), while
+        it answers that the refusal is transient (``CographError.transient``),
+        up to ``UPLOAD_RETRIES`` times: a delta is idempotent, so a copy that
+        did land gets its stored answer."""
         body = delta.to_json() if isinstance(delta, Delta) else delta
-        r = self._http.post(f"/v1/robots/{robot}/deltas", json=body)
-        return UploadReceipt.from_json(self._answer(r))
+        fallback = 0.2
+        for attempt in range(UPLOAD_RETRIES + 1):
+            r = self._http.post(f"/v1/robots/{robot}/deltas", json=body)
+            try:
+                return UploadReceipt.from_json(self._answer(r))
+            except CographError as e:
+                if not e.transient or attempt == UPLOAD_RETRIES:
+                    raise
+                time.sleep(min(e.retry_after if e.retry_after is not None else fallback, 10.0))
+                fallback *= 2
+        raise AssertionError("unreachable")
 
     def changes(self) -> Iterator[MapChange]:
         """The live change feed (``GET /v1/events``): a snapshot of the whole
