@@ -178,6 +178,18 @@ impl MapService {
         action: Action<'_>,
     ) -> Result<(), ServiceError> {
         if !self.config().auth {
+            // Tokens are made only by an admin token (auth on) or on the
+            // host (`cogctl token create --db`): a token minted by an
+            // anonymous request would let anyone who could reach the open
+            // service in once it turns auth on.
+            if action == Action::Admin {
+                return Err(ServiceError::Forbidden(
+                    "auth is off, so no request is an admin's: tokens are managed with an \
+                     admin token on a server started with --auth, or with \
+                     `cogctl token create --db DB` on the host"
+                        .into(),
+                ));
+            }
             return Ok(());
         }
         let token = token.ok_or_else(|| {
@@ -210,10 +222,12 @@ impl MapService {
         })
     }
 
-    /// `DELETE /v1/tokens/{id}`: revokes a token from now on.
+    /// `DELETE /v1/tokens/{id}`: revokes a token from now on; the change
+    /// feeds it opened end at once ([`Self::until_revoked`]).
     pub async fn revoke_token(&self, id: &str) -> Result<(), ServiceError> {
         if self.store().revoke_token(id).await? {
             tracing::info!(id, "token revoked");
+            self.tokens_changed();
             Ok(())
         } else {
             Err(ServiceError::NotFound(format!("live token {id:?}")))

@@ -314,7 +314,11 @@ impl map_service_server::MapService for GrpcMapService {
         request: Request<pb::WatchMapRequest>,
     ) -> Result<Response<Self::WatchMapStream>, Status> {
         self.read(&request).await?;
-        let stream = self.service.changes().await.map(|c| Ok(change(c)));
+        let stream = self
+            .service
+            .changes_for(bearer(&request))
+            .await
+            .map(|c| c.map(change).map_err(Status::from));
         Ok(Response::new(Box::pin(stream)))
     }
 }

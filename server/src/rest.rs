@@ -433,6 +433,8 @@ async fn map(
 
 /// Server-sent events: a `change` event per change to the global map, the
 /// first one a snapshot of the whole map (the same feed as gRPC `WatchMap`).
+/// When its token is revoked the feed sends a `revoked` event (an ErrorBody)
+/// and ends.
 #[utoipa::path(get, path = "/v1/events", tag = "map",
     responses((status = 200, description = "`event: change`, `data:` a MapChange as JSON",
         body = MapChange, content_type = "text/event-stream")))]
@@ -441,10 +443,17 @@ async fn events(
     StreamToken(token): StreamToken,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ServiceError> {
     s.authorize(token.as_deref(), Action::Read).await?;
-    let stream = s.changes().await.map(|c| {
-        // A MapChange is plain data; serialising it cannot fail.
-        let data = serde_json::to_string(&c).unwrap_or_default();
-        Ok(Event::default().event("change").data(data))
+    let stream = s.changes_for(token).await.map(|c| {
+        // Plain data; serialising it cannot fail.
+        Ok(match c {
+            Ok(c) => Event::default()
+                .event("change")
+                .data(serde_json::to_string(&c).unwrap_or_default()),
+            // The token was revoked: say so, then the feed ends.
+            Err(e) => Event::default()
+                .event("revoked")
+                .data(serde_json::to_string(&e.body()).unwrap_or_default()),
+        })
     });
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
 }

@@ -267,3 +267,120 @@ async fn an_upload_cut_off_by_the_timeout_still_lands_whole() {
     assert_eq!(stored.len(), 1);
     assert_eq!(stored[0].delta.nodes.len(), a.delta.nodes.len());
 }
+
+/// Reads an SSE response until it ends: the text it sent, or None if it
+/// was still open after `limit`.
+async fn read_to_end(mut r: reqwest::Response, limit: std::time::Duration) -> Option<String> {
+    let mut text = String::new();
+    let read = async {
+        while let Some(chunk) = r.chunk().await.unwrap() {
+            text.push_str(&String::from_utf8_lossy(&chunk));
+        }
+    };
+    tokio::time::timeout(limit, read).await.ok()?;
+    Some(text)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_anonymous_token_minting_and_revoked_feeds_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    // Auth off: nobody is an admin, so the token routes are refused; a token
+    // minted now would be let in once auth is turned on.
+    let server = TestServer::start(&db, ServiceConfig::default()).await;
+    let http = reqwest::Client::new();
+    let r = http
+        .post(format!("{}/v1/tokens", server.http_url))
+        .json(&token_request(Role::Admin, None))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::FORBIDDEN);
+    let body: serde_json::Value = r.json().await.unwrap();
+    assert!(
+        body["error"]["message"].as_str().unwrap().contains("--db"),
+        "{body}"
+    );
+    let r = http
+        .get(format!("{}/v1/tokens", server.http_url))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::FORBIDDEN);
+    server.stop().await;
+
+    // On the host, straight in the database: the first admin token.
+    let store = Store::open(&db).await.unwrap();
+    assert!(store.list_tokens().await.unwrap().is_empty());
+    let admin = cograph_server::auth::create_token(&store, token_request(Role::Admin, None))
+        .await
+        .unwrap()
+        .token;
+    store.close().await;
+    let config = ServiceConfig {
+        auth: true,
+        ..ServiceConfig::default()
+    };
+    let server = TestServer::start(&db, config).await;
+    let url = server.http_url.clone();
+    let admin_client = Client::with_token(url.clone(), Some(&admin)).unwrap();
+    let operator = token_request(Role::Operator, None);
+    let mut made = Vec::new();
+    for _ in 0..3 {
+        made.push(admin_client.create_token(&operator).await.unwrap());
+    }
+    let [web, grpc_op, outside] = <[_; 3]>::try_from(made).unwrap();
+    let limit = std::time::Duration::from_secs(5);
+
+    // Revoked through the service: the SSE feed and the gRPC stream end.
+    let mut sse = http
+        .get(format!("{url}/v1/events?access_token={}", web.token))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(sse.status(), StatusCode::OK);
+    let first = sse.chunk().await.unwrap().unwrap();
+    assert!(String::from_utf8_lossy(&first).contains("event: change"));
+    let mut grpc = GrpcClient::connect_with_token(server.grpc_url.clone(), Some(&grpc_op.token))
+        .await
+        .unwrap();
+    let mut watch = grpc.watch().await.unwrap();
+    assert!(watch.message().await.unwrap().unwrap().snapshot);
+    admin_client.revoke_token(&web.info.id).await.unwrap();
+    admin_client.revoke_token(&grpc_op.info.id).await.unwrap();
+    let rest = read_to_end(sse, limit)
+        .await
+        .expect("the SSE feed ends within 5 s of the revocation");
+    assert!(rest.contains("event: revoked"), "{rest}");
+    let ended = tokio::time::timeout(limit, watch.message())
+        .await
+        .expect("WatchMap ends within 5 s of the revocation");
+    assert_eq!(ended.unwrap_err().code(), tonic::Code::Unauthenticated);
+
+    // Revoked in the database from outside (the service is not told): the
+    // feed still ends within 5 s.
+    let sse = http
+        .get(format!("{url}/v1/events"))
+        .bearer_auth(&outside.token)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(sse.status(), StatusCode::OK);
+    let store = Store::open(&db).await.unwrap();
+    assert!(store.revoke_token(&outside.info.id).await.unwrap());
+    store.close().await;
+    assert!(read_to_end(sse, limit).await.is_some(), "still streaming");
+    // A live token's feed goes on.
+    let sse = http
+        .get(format!("{url}/v1/events"))
+        .bearer_auth(&admin)
+        .send()
+        .await
+        .unwrap();
+    assert!(
+        read_to_end(sse, std::time::Duration::from_secs(3))
+            .await
+            .is_none()
+    );
+    server.stop().await;
+}

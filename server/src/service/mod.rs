@@ -66,6 +66,8 @@ struct Inner {
     // Set when the server shuts down, so that change streams end and a
     // graceful shutdown does not wait on them forever.
     closing: tokio::sync::watch::Sender<bool>,
+    // Bumped when a token is revoked, so that the feeds it opened end.
+    tokens: tokio::sync::watch::Sender<u64>,
     // The text model, when configured: text queries embed through it.
     text: Option<Arc<TextEncoder>>,
     // Deltas to the writer (ingest::write_loop), the one task that changes
@@ -146,6 +148,7 @@ impl MapService {
                 state: RwLock::new(state),
                 changes,
                 closing: tokio::sync::watch::Sender::new(false),
+                tokens: tokio::sync::watch::Sender::new(0),
                 text,
                 rate,
                 jobs: std::sync::Mutex::new(Some(jobs)),
