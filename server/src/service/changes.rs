@@ -102,11 +102,10 @@ impl MapService {
                 _ = tokio::time::sleep(TOKEN_RECHECK) => {}
                 _ = self.closing() => return None,
             }
-            match self.authorize(token.as_deref(), Action::Read).await {
-                Err(e @ (ServiceError::Unauthenticated(_) | ServiceError::Forbidden(_))) => {
-                    return Some(e);
-                }
-                _ => {}
+            if let Err(e @ (ServiceError::Unauthenticated(_) | ServiceError::Forbidden(_))) =
+                self.authorize(token.as_deref(), Action::Read).await
+            {
+                return Some(e);
             }
         }
     }
