@@ -54,6 +54,49 @@ pub fn server(service: MapService) -> MapServiceServer<GrpcMapService> {
     MapServiceServer::new(GrpcMapService { service }).max_decoding_message_size(limit)
 }
 
+/// The layer that answers requests tonic could not decode as the service
+/// answers every other bad input: an undecodable message is
+/// INVALID_ARGUMENT with the `malformed` body (tonic says INTERNAL), one over
+/// the limit is RESOURCE_EXHAUSTED with `too_large` (tonic says
+/// OUT_OF_RANGE). Both happen before a handler runs, so only a layer sees them.
+pub fn decode_errors_layer(
+    limit: usize,
+) -> tower::util::MapResponseLayer<impl Fn(GrpcResponse) -> GrpcResponse + Clone> {
+    tower::util::MapResponseLayer::new(move |r: GrpcResponse| {
+        match Status::from_header_map(r.headers()).and_then(|s| decode_error(&s, limit)) {
+            Some(e) => Status::from(e).into_http(),
+            None => r,
+        }
+    })
+}
+
+/// A response of the gRPC server.
+pub type GrpcResponse = axum::http::Response<tonic::body::Body>;
+
+// The service's error for a status tonic's decoder made, if it is one.
+fn decode_error(s: &Status, limit: usize) -> Option<ServiceError> {
+    let message = s.message();
+    match s.code() {
+        tonic::Code::Internal if message.starts_with("failed to decode Protobuf message") => {
+            Some(ServiceError::Malformed {
+                field: "body".into(),
+                message: format!("not a cograph.v1 message: {message}"),
+            })
+        }
+        tonic::Code::OutOfRange if message.contains("decoded message length too large") => {
+            // "...: found N bytes, the limit is: M bytes"
+            let got = message
+                .split("found ")
+                .nth(1)
+                .and_then(|r| r.split(' ').next())
+                .and_then(|n| n.parse().ok())
+                .unwrap_or(limit + 1);
+            Some(ServiceError::TooLarge { limit, got })
+        }
+        _ => None,
+    }
+}
+
 /// `cograph.v1.MapService` implemented by [`MapService`].
 #[derive(Clone)]
 pub struct GrpcMapService {

@@ -90,6 +90,7 @@ pub async fn run(
     .with_graceful_shutdown(stopped(stop_rx.clone()));
     let grpc = tonic::transport::Server::builder()
         .timeout(timeout)
+        .layer(grpc::decode_errors_layer(service.config().body_limit))
         .add_service(grpc::server(service.clone()))
         .serve_with_incoming_shutdown(
             listener::CappedListener::new(grpc, cap).incoming(),

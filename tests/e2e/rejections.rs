@@ -324,3 +324,50 @@ async fn a_wrong_method_is_a_json_405_and_spark_dsg_has_its_media_type() {
     assert_eq!(r.headers()["content-type"], "application/json");
     server.stop().await;
 }
+
+// The JSON error body a gRPC status carries in its details.
+fn details(s: &tonic::Status) -> Value {
+    serde_json::from_slice(s.details()).unwrap_or(Value::Null)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn grpc_refuses_undecodable_and_oversized_messages_as_rest_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = ServiceConfig {
+        body_limit: 64 << 10,
+        ..ServiceConfig::default()
+    };
+    let server = TestServer::start(&dir.path().join("g.db"), config).await;
+    let http = reqwest::Client::new();
+    let rest = |bytes: Vec<u8>| {
+        http.post(format!("{}/v1/robots/robot_a/deltas", server.http_url))
+            .header("content-type", "application/x-protobuf")
+            .body(bytes)
+            .send()
+    };
+    // Not protobuf at all: a field tag with wire type 7.
+    let garbage = vec![0x0f, 0xff, 0xff, 0xff];
+    let s = cograph_tests::grpc_raw_upload(&server.grpc_url, garbage.clone())
+        .await
+        .unwrap_err();
+    assert_eq!(s.code(), tonic::Code::InvalidArgument, "{s:?}");
+    let r = rest(garbage).await.unwrap();
+    assert_eq!(r.status(), 400);
+    let rest_body: Value = r.json().await.unwrap();
+    assert_eq!(details(&s)["error"]["code"], "malformed");
+    assert_eq!(details(&s)["error"]["code"], rest_body["error"]["code"]);
+    assert_eq!(details(&s)["error"]["field"], rest_body["error"]["field"]);
+    // Over the limit: 100 KiB of a string field.
+    let mut big = vec![0x0a, 0x80, 0xa0, 0x06];
+    big.resize(4 + 100 * 1024, b'a');
+    let s = cograph_tests::grpc_raw_upload(&server.grpc_url, big.clone())
+        .await
+        .unwrap_err();
+    assert_eq!(s.code(), tonic::Code::ResourceExhausted, "{s:?}");
+    assert_eq!(details(&s)["error"]["code"], "too_large");
+    let r = rest(big).await.unwrap();
+    assert_eq!(r.status(), 413);
+    // Nothing was stored by either.
+    assert!(server.client.robots().await.unwrap().robots.is_empty());
+    server.stop().await;
+}
