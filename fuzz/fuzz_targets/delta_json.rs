@@ -1,20 +1,22 @@
-//! The JSON delta, as the service takes it: parsed, turned into a delta,
-//! checked against the feature dimension and code length, and against an
-//! empty graph. Never a panic.
+//! The JSON delta, through the service's own accept path
+//! (`cograph_core::wire::accept_delta` with the shipped rules), then checked
+//! against an empty graph as the writer does. Never a panic.
 #![no_main]
 
+use std::sync::OnceLock;
+
 use cograph_core::graph::CoGraph;
-use cograph_core::wire::JsonDelta;
+use cograph_core::wire::{AcceptRules, DeltaBody, accept_delta};
 use libfuzzer_sys::fuzz_target;
 
+// Built once: the rules are the service's, not part of the input.
+fn rules() -> &'static AcceptRules {
+    static R: OnceLock<AcceptRules> = OnceLock::new();
+    R.get_or_init(AcceptRules::shipped)
+}
+
 fuzz_target!(|data: &[u8]| {
-    let Ok(json) = serde_json::from_slice::<JsonDelta>(data) else {
-        return;
-    };
-    let Ok(delta) = json.into_delta(None) else {
-        return;
-    };
-    if delta.validate(Some(384), Some(3)).is_ok() {
+    if let Ok(delta) = accept_delta(DeltaBody::Json(data), None, rules()) {
         let _ = CoGraph::new(delta.robot.clone()).check(&delta);
     }
 });

@@ -1,25 +1,22 @@
-//! The protobuf delta, as the service takes it: decoded under the default
-//! limits, checked, and checked against an empty graph. Never a panic.
+//! The protobuf delta, through the service's own accept path
+//! (`cograph_core::wire::accept_delta` with the shipped rules), then checked
+//! against an empty graph as the writer does. Never a panic.
 #![no_main]
 
 use std::sync::OnceLock;
 
 use cograph_core::graph::CoGraph;
-use cograph_core::shipped;
-use cograph_core::vocabulary::LabelVocabulary;
-use cograph_core::wire::{DecodeLimits, decode_delta};
+use cograph_core::wire::{AcceptRules, DeltaBody, accept_delta};
 use libfuzzer_sys::fuzz_target;
 
-// Parsed once: the vocabulary is the service's, not part of the input.
-fn vocabulary() -> &'static LabelVocabulary {
-    static V: OnceLock<LabelVocabulary> = OnceLock::new();
-    V.get_or_init(shipped::vocabulary)
+// Built once: the rules are the service's, not part of the input.
+fn rules() -> &'static AcceptRules {
+    static R: OnceLock<AcceptRules> = OnceLock::new();
+    R.get_or_init(AcceptRules::shipped)
 }
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(delta) = decode_delta(data, vocabulary(), &DecodeLimits::default())
-        && delta.validate(None, None).is_ok()
-    {
+    if let Ok(delta) = accept_delta(DeltaBody::Protobuf(data), None, rules()) {
         let _ = CoGraph::new(delta.robot.clone()).check(&delta);
     }
 });

@@ -249,6 +249,30 @@ impl From<WireError> for ServiceError {
     }
 }
 
+impl From<cograph_core::wire::AcceptError> for ServiceError {
+    fn from(e: cograph_core::wire::AcceptError) -> Self {
+        use cograph_core::wire::AcceptError;
+        match e {
+            AcceptError::TooLarge { limit, got } => Self::TooLarge { limit, got },
+            AcceptError::Malformed(message) => Self::Malformed {
+                field: "body".into(),
+                message,
+            },
+            AcceptError::Wire(w) => w.into(),
+            AcceptError::Graph(g) => g.into(),
+            AcceptError::Invalid {
+                code,
+                field,
+                message,
+            } => Self::Invalid {
+                code,
+                field: field.into(),
+                message,
+            },
+        }
+    }
+}
+
 impl From<MergeError> for ServiceError {
     fn from(e: MergeError) -> Self {
         match e {

@@ -371,3 +371,55 @@ async fn grpc_refuses_undecodable_and_oversized_messages_as_rest_does() {
     assert!(server.client.robots().await.unwrap().robots.is_empty());
     server.stop().await;
 }
+
+/// The service refuses a delta exactly as the core accept path does (the
+/// fuzz targets and property tests call that path): for corrupted copies of
+/// a good delta, whenever `accept_delta` refuses, the service's answer is
+/// that error, over REST's path and gRPC's.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_service_refuses_what_the_accept_path_refuses_and_says_the_same() {
+    use cograph_core::wire::{DeltaBody, accept_delta};
+    use cograph_server::error::ServiceError;
+    let t = table();
+    let s = scene(&t, 40);
+    let dir = tempfile::tempdir().unwrap();
+    let service = cograph_server::open(&dir.path().join("p.db"), ServiceConfig::default())
+        .await
+        .unwrap();
+    let good = cograph_tests::coded_protobuf(&s.robots[0].delta);
+    let json = body(&serde_json::to_value(JsonDelta::from_delta(&s.robots[0].delta)).unwrap());
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let mut refused = 0;
+    for i in 0..300 {
+        let mut bytes = if i % 2 == 0 {
+            good.clone()
+        } else {
+            json.clone()
+        };
+        for _ in 0..1 + next() % 4 {
+            let at = (next() as usize) % bytes.len();
+            bytes[at] ^= 1 << (next() % 8);
+        }
+        let body = if i % 2 == 0 {
+            DeltaBody::Protobuf(&bytes)
+        } else {
+            DeltaBody::Json(&bytes)
+        };
+        let Err(expected) = accept_delta(body, None, service.accept_rules()) else {
+            continue;
+        };
+        refused += 1;
+        let expected = ServiceError::from(expected);
+        let got = service.upload(None, body).await.unwrap_err();
+        assert_eq!(got, expected, "copy {i}");
+    }
+    assert!(refused > 100, "{refused} of 300 corrupted copies refused");
+    assert!(service.robots().await.robots.is_empty());
+    service.close().await;
+}

@@ -8,9 +8,11 @@
 //! the code (k bytes) or, for raw nodes, D int8 bytes plus a 4-byte scale.
 //! Rounding bounds the error at 0.5 cm for positions and 1 cm for sizes.
 //!
-//! [`api`] holds the JSON model of the service's REST bodies; [`spark_dsg`]
+//! [`accept_delta`] is the accept path every transport (and every fuzz
+//! target) takes a delta's bytes through. [`api`] holds the JSON model of the service's REST bodies; [`spark_dsg`]
 //! writes the global map as a Spark-DSG scene graph.
 
+mod accept;
 pub mod api;
 mod decode;
 mod encode;
@@ -20,6 +22,7 @@ mod quantize;
 mod query;
 pub mod spark_dsg;
 
+pub use accept::{AcceptError, AcceptRules, CodecFacts, DeltaBody, accept_delta};
 pub use decode::{DecodeLimits, decode_delta};
 pub use encode::encode_delta;
 pub use error::WireError;

@@ -1,6 +1,7 @@
 //! Hostile input, as property tests (CI runs these; the coverage-guided
 //! fuzz targets in `fuzz/` drive the same calls for as long as asked):
-//! JSON deltas and query requests of any shape are refused or accepted,
+//! JSON and protobuf deltas (through the service's accept path,
+//! `accept_delta`) and query requests of any shape are refused or accepted,
 //! never a panic, and nothing from the input sizes an allocation unchecked.
 
 use std::sync::OnceLock;
@@ -8,25 +9,40 @@ use std::sync::OnceLock;
 use cograph_core::graph::{CoGraph, Feature, GraphDelta, Node};
 use cograph_core::merge::{AlignMode, GlobalMap, MergeConfig, TeamMap};
 use cograph_core::wire::api::QueryRequest;
-use cograph_core::wire::{JsonDelta, map_query};
+use cograph_core::wire::{AcceptRules, DeltaBody, accept_delta, encode_delta, map_query};
 use proptest::prelude::*;
 use serde_json::{Value, json};
 
-use super::fixtures::{default_codec, rng, robot, unit};
+use super::fixtures::{default_codec, house_delta, rng, robot, unit, vocabulary};
 
 const DIM: usize = 384;
 
-// What the service does with a JSON delta body, short of storing it.
-fn take_json_delta(bytes: &[u8]) {
-    let Ok(json) = serde_json::from_slice::<JsonDelta>(bytes) else {
-        return;
-    };
-    let Ok(delta) = json.into_delta(None) else {
-        return;
-    };
-    if delta.validate(Some(DIM), Some(3)).is_ok() {
+// What the service does with a delta body, short of storing it: its own
+// accept path, then the check against the robot's (here empty) graph.
+fn take_delta(body: DeltaBody<'_>) {
+    static RULES: OnceLock<AcceptRules> = OnceLock::new();
+    let rules = RULES.get_or_init(AcceptRules::shipped);
+    if let Ok(delta) = accept_delta(body, None, rules) {
+        assert!(delta.nodes.len() <= rules.limits.max_nodes);
         let _ = CoGraph::new(delta.robot.clone()).check(&delta);
     }
+}
+
+// A valid coded delta of 30 nodes with edges, encoded.
+fn good_protobuf() -> &'static [u8] {
+    static BYTES: OnceLock<Vec<u8>> = OnceLock::new();
+    BYTES.get_or_init(|| {
+        let d = house_delta(&mut rng(11), 30, 1, 3, true);
+        let bytes = encode_delta(&d, &vocabulary()).expect("encodes");
+        // The uncorrupted bytes are accepted: the corruption is what is tested.
+        accept_delta(DeltaBody::Protobuf(&bytes), None, &AcceptRules::shipped())
+            .expect("the good delta is accepted");
+        bytes
+    })
+}
+
+fn take_json_delta(bytes: &[u8]) {
+    take_delta(DeltaBody::Json(bytes));
 }
 
 // A small global map to rank against.
@@ -100,6 +116,27 @@ proptest! {
     #[test]
     fn any_bytes_as_a_json_delta_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
         take_json_delta(&bytes);
+    }
+
+    #[test]
+    fn any_bytes_as_a_protobuf_delta_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
+        take_delta(DeltaBody::Protobuf(&bytes));
+    }
+
+    #[test]
+    fn corrupted_protobuf_deltas_never_panic(
+        flips in proptest::collection::vec((any::<proptest::sample::Index>(), 1..=255u8), 1..8),
+        cut in any::<proptest::sample::Index>(),
+    ) {
+        // A real coded delta with bytes flipped and its tail cut: near
+        // misses reach deeper into the decoder than random bytes do.
+        let mut bytes = good_protobuf().to_vec();
+        for (at, mask) in flips {
+            let i = at.index(bytes.len());
+            bytes[i] ^= mask;
+        }
+        bytes.truncate(cut.index(bytes.len() + 1).max(1));
+        take_delta(DeltaBody::Protobuf(&bytes));
     }
 
     #[test]

@@ -1,19 +1,34 @@
-//! Property tests: the decoder survives any bytes, and random deltas round-trip.
+//! Property tests: the accept path (and so the decoder) survives any bytes
+//! and any columns, and random deltas round-trip.
+
+use std::sync::OnceLock;
 
 use cograph_core::graph::{Edge, Feature, GraphDelta, Node};
-use cograph_core::wire::{DecodeLimits, decode_delta, encode_delta};
+use cograph_core::wire::{
+    AcceptRules, DecodeLimits, DeltaBody, accept_delta, decode_delta, encode_delta,
+};
 use cograph_proto::v1 as pb;
 use proptest::prelude::*;
 use prost::Message;
 
 use super::fixtures::{robot, vocabulary};
 
+// The service's accept path with the shipped rules, as the fuzz targets take it.
+fn accept(bytes: &[u8]) {
+    static RULES: OnceLock<AcceptRules> = OnceLock::new();
+    let _ = accept_delta(
+        DeltaBody::Protobuf(bytes),
+        None,
+        RULES.get_or_init(AcceptRules::shipped),
+    );
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(2000))]
 
     #[test]
     fn random_bytes_never_panic_the_decoder(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
-        let _ = decode_delta(&bytes, &vocabulary(), &DecodeLimits::default());
+        accept(&bytes);
     }
 
     #[test]
@@ -31,13 +46,13 @@ proptest! {
         let msg = pb::GraphDelta {
             robot: "r".into(),
             seq: 1,
-            codec: "c".into(),
+            codec: if raw { String::new() } else { "minilm-indoor-k3".into() },
             vocabulary_fingerprint: v.fingerprint(),
             coded: (!raw).then(|| cols.clone()),
             raw: raw.then_some(cols),
             ..Default::default()
         };
-        let _ = decode_delta(&msg.encode_to_vec(), &v, &DecodeLimits::default());
+        accept(&msg.encode_to_vec());
     }
 
     #[test]

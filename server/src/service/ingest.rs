@@ -1,14 +1,15 @@
-//! One delta, from request bytes to a stored version: parse, check against
-//! the robot's history (retry, conflict, gap), decode codes, validate, merge
+//! One delta, from request bytes to a stored version: the accept path
+//! (`cograph_core::wire::accept_delta`: parse and check), then check against
+//! the robot's history (retry, conflict, gap), decode codes, merge
 //! (the writer task, a batch at a time), store with its batch in one
 //! transaction (the committer), answer.
 
 use std::collections::BTreeSet;
 
-use cograph_core::graph::{Edge, Feature, GraphDelta, RobotName};
+use cograph_core::graph::{Edge, Feature, GraphDelta};
 use cograph_core::merge::AlignMode;
 use cograph_core::wire::api::UploadReceipt;
-use cograph_core::wire::{DecodeLimits, JsonDelta, decode_delta};
+use cograph_core::wire::{DeltaBody, accept_delta};
 use sha2::{Digest, Sha256};
 use std::sync::atomic::Ordering;
 
@@ -90,23 +91,6 @@ impl Prepared {
     }
 }
 
-/// A delta as it arrives.
-#[derive(Clone, Copy, Debug)]
-pub enum DeltaBody<'a> {
-    /// The JSON delta.
-    Json(&'a [u8]),
-    /// The protobuf `cograph.v1.GraphDelta`.
-    Protobuf(&'a [u8]),
-}
-
-impl DeltaBody<'_> {
-    fn len(&self) -> usize {
-        match self {
-            Self::Json(b) | Self::Protobuf(b) => b.len(),
-        }
-    }
-}
-
 impl MapService {
     /// Applies one delta. `robot` is the robot the transport names (the URL);
     /// the delta's own robot field must agree with it.
@@ -130,23 +114,8 @@ impl MapService {
         robot: Option<&str>,
         body: DeltaBody<'_>,
     ) -> Result<UploadReceipt, ServiceError> {
-        let inner = &self.inner;
-        let limit = inner.config.body_limit;
         let bytes = body.len();
-        if bytes > limit {
-            return Err(ServiceError::TooLarge { limit, got: bytes });
-        }
-        let robot = robot.map(RobotName::new).transpose()?;
-        let delta = self.parse(robot.clone(), body)?;
-        if let Some(r) = &robot
-            && *r != delta.robot
-        {
-            return Err(ServiceError::invalid(
-                "wrong_robot",
-                "robot",
-                format!("the delta is for {}, the URL names {r}", delta.robot),
-            ));
-        }
+        let delta = accept_delta(body, robot, &self.inner.rules)?;
         let hash: [u8; 32] = Sha256::digest(
             serde_json::to_vec(&delta).map_err(|e| ServiceError::Internal(e.to_string()))?,
         )
@@ -447,54 +416,9 @@ impl MapService {
         })))
     }
 
-    fn parse(
-        &self,
-        robot: Option<RobotName>,
-        body: DeltaBody<'_>,
-    ) -> Result<GraphDelta, ServiceError> {
-        let inner = &self.inner;
-        let delta = match body {
-            DeltaBody::Json(b) => {
-                let json: JsonDelta =
-                    serde_json::from_slice(b).map_err(|e| ServiceError::Malformed {
-                        field: "body".into(),
-                        message: format!("not a JSON delta: {e}"),
-                    })?;
-                if json.nodes.len() > inner.config.max_nodes_per_delta {
-                    return Err(ServiceError::invalid(
-                        "too_large",
-                        "nodes",
-                        format!(
-                            "{} nodes, more than the limit of {}",
-                            json.nodes.len(),
-                            inner.config.max_nodes_per_delta
-                        ),
-                    ));
-                }
-                if let (Some(r), Some(j)) = (&robot, &json.robot)
-                    && r.as_str() != j
-                {
-                    return Err(ServiceError::invalid(
-                        "wrong_robot",
-                        "robot",
-                        format!("the delta is for {j}, the URL names {r}"),
-                    ));
-                }
-                json.into_delta_with(robot, |id| inner.codecs.get(id).map(|c| c.fingerprint()))?
-            }
-            DeltaBody::Protobuf(b) => {
-                let limits = DecodeLimits {
-                    max_nodes: inner.config.max_nodes_per_delta,
-                    ..DecodeLimits::default()
-                };
-                decode_delta(b, &inner.vocabulary, &limits)?
-            }
-        };
-        Ok(delta)
-    }
-
-    // Checks the codec and dimensions, then decodes every code: the delta
-    // with dense features, and per node the code it came as.
+    // Decodes every code with the codec the delta names (the accept path
+    // checked that it is known and that every node fits it): the delta with
+    // dense features, and per node the code it came as.
     #[allow(clippy::type_complexity)]
     fn decode(
         &self,
@@ -502,36 +426,10 @@ impl MapService {
     ) -> Result<(GraphDelta, Vec<Option<Vec<i8>>>), ServiceError> {
         let codec = match &delta.codec {
             None => None,
-            Some(tag) => {
-                let c = self.inner.codecs.get(&tag.id).ok_or_else(|| {
-                    ServiceError::invalid(
-                        "unknown_codec",
-                        "codec",
-                        format!(
-                            "{:?} is not a codec of this service ({})",
-                            tag.id,
-                            self.inner.codecs.ids().join(", ")
-                        ),
-                    )
-                })?;
-                if c.fingerprint() != tag.fingerprint {
-                    return Err(ServiceError::invalid(
-                        "unknown_codec",
-                        "codec",
-                        format!(
-                            "{} with fingerprint {:08x}: this service's {} is {:08x}",
-                            tag.id,
-                            tag.fingerprint,
-                            tag.id,
-                            c.fingerprint()
-                        ),
-                    ));
-                }
-                Some(c)
-            }
+            Some(tag) => Some(self.inner.codecs.get(&tag.id).ok_or_else(|| {
+                ServiceError::Internal(format!("codec {} passed the accept path unknown", tag.id))
+            })?),
         };
-        let dim = self.feature_dim();
-        delta.validate(Some(dim), codec.map(|c| c.code_len()))?;
         let mut dense = delta.clone();
         if let Some(c) = codec {
             super::codecs::decode_nodes(c, &mut dense)

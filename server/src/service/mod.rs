@@ -16,18 +16,18 @@ use std::sync::Arc;
 
 use cograph_core::graph::RobotName;
 use cograph_core::merge::{AlignMode, TeamMap};
-use cograph_core::vocabulary::LabelVocabulary;
 use cograph_core::wire::api::{
     AlignmentHistory, CodecInfo, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
     RobotList, ServiceInfo,
 };
+use cograph_core::wire::{AcceptRules, CodecFacts, DecodeLimits};
 use tokio::sync::{RwLock, broadcast};
 
 use crate::metrics::ServiceMetrics;
 use crate::text::TextEncoder;
 
 pub use codecs::CodecRegistry;
-pub use ingest::DeltaBody;
+pub use cograph_core::wire::DeltaBody;
 
 use crate::config::ServiceConfig;
 use crate::error::ServiceError;
@@ -54,7 +54,9 @@ struct State {
 struct Inner {
     config: ServiceConfig,
     codecs: CodecRegistry,
-    vocabulary: LabelVocabulary,
+    // What every delta is checked against on the way in (limits, label
+    // vocabulary, codecs, dimension): the accept path's rules.
+    rules: AcceptRules,
     store: Store,
     // The team map and what is known of each robot. Only the writer task
     // changes the map: it holds the write lock while it applies a batch of
@@ -135,6 +137,23 @@ impl MapService {
             None => None,
         };
         let state = rebuild(&config, &codecs, &store).await?;
+        let rules = AcceptRules {
+            body_limit: config.body_limit,
+            limits: DecodeLimits {
+                max_nodes: config.max_nodes_per_delta,
+                ..DecodeLimits::default()
+            },
+            vocabulary: cograph_core::shipped::vocabulary(),
+            codecs: codecs
+                .iter()
+                .map(|c| CodecFacts {
+                    id: c.id().to_owned(),
+                    fingerprint: c.fingerprint(),
+                    code_len: c.code_len(),
+                })
+                .collect(),
+            dim: codecs.get(&config.matching_codec).map_or(0, |c| c.dim()),
+        };
         let (changes, _) = broadcast::channel(1024);
         let (jobs, queue) = tokio::sync::mpsc::channel(1024);
         let rate = std::num::NonZeroU32::new(config.max_deltas_per_second)
@@ -143,7 +162,7 @@ impl MapService {
             inner: Arc::new(Inner {
                 config,
                 codecs,
-                vocabulary: cograph_core::shipped::vocabulary(),
+                rules,
                 store,
                 state: RwLock::new(state),
                 changes,
@@ -216,6 +235,12 @@ impl MapService {
     /// `GET /healthz`: `Err` says why the service cannot do what it promises.
     pub fn health(&self) -> Result<(), ServiceError> {
         self.check_writable()
+    }
+
+    /// What every delta is checked against on the way in, by
+    /// `cograph_core::wire::accept_delta`.
+    pub fn accept_rules(&self) -> &AcceptRules {
+        &self.inner.rules
     }
 
     /// The configuration in force.
@@ -359,7 +384,7 @@ impl MapService {
         };
         Ok(cograph_core::wire::spark_dsg::spark_dsg_json(
             &map,
-            &self.inner.vocabulary,
+            &self.inner.rules.vocabulary,
         ))
     }
 
