@@ -8,10 +8,17 @@ use std::time::Instant;
 
 use cograph_core::shipped;
 use cograph_core::table::RowKind;
-use cograph_server::text::{TextEncoder, default_model_dir, fetch_model};
+use cograph_server::text::{MODEL_SUBDIR, TextEncoder, fetch_model};
+
+// The source tree's copy (ignored by git), shared with the e2e tests.
+fn model_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../data")
+        .join(MODEL_SUBDIR)
+}
 
 fn main() {
-    let dir = fetch_model(&default_model_dir()).expect("model fetched");
+    let dir = fetch_model(&model_dir()).expect("model fetched");
     let encoder = TextEncoder::load(&dir).expect("model loads");
     let table = shipped::table();
     println!(

@@ -27,7 +27,7 @@ struct Args {
     #[arg(long, env = "COGRAPH_CONFIG")]
     config: Option<PathBuf>,
     /// Text model folder for text queries (`cogctl model fetch` makes one);
-    /// default: `data/model/all-minilm-l6-v2` of this source tree when it is there.
+    /// default: `model/all-minilm-l6-v2` next to the database, when it is there.
     #[arg(long, env = "COGRAPH_TEXT_MODEL")]
     text_model: Option<PathBuf>,
     /// Run without a text model even when one is found (text queries answer 422).
@@ -90,7 +90,7 @@ async fn main() -> anyhow::Result<()> {
     if args.no_text_model {
         config.text_model = None;
     } else if config.text_model.is_none() {
-        let fetched = cograph_server::text::default_model_dir();
+        let fetched = cograph_server::text::default_model_dir(&args.db);
         if fetched.join("model.safetensors").is_file() {
             config.text_model = Some(fetched);
         } else {

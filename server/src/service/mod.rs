@@ -341,8 +341,9 @@ impl MapService {
             return Err(ServiceError::invalid(
                 "no_text_model",
                 "text",
-                "this service has no text model: run `cogctl model fetch` and start the \
-                 server with `--text-model data/model/all-minilm-l6-v2` (or text_model in its config)",
+                "this service has no text model: run `cogctl model fetch --db DB` (it puts \
+                 the model next to the database, where the server looks) and restart the \
+                 server, or give it `--text-model DIR` (or text_model in its config)",
             ));
         };
         tokio::task::spawn_blocking(move || encoder.embed(&text))

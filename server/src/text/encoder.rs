@@ -37,8 +37,21 @@ impl std::fmt::Debug for TextEncoder {
     }
 }
 
+// sentence-transformers' `max_seq_length`, from its sentence_bert_config.json.
+fn max_seq_length(path: &Path) -> Result<usize, TextError> {
+    let bad = |e: String| TextError::Files(format!("{}: {e}", path.display()));
+    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    v["max_seq_length"]
+        .as_u64()
+        .filter(|&n| n > 0)
+        .map(|n| n as usize)
+        .ok_or_else(|| bad("no max_seq_length".into()))
+}
+
 impl TextEncoder {
-    /// Loads `config.json`, `tokenizer.json` and `model.safetensors` from `dir`.
+    /// Loads `config.json`, `sentence_bert_config.json`, `tokenizer.json` and
+    /// `model.safetensors` from `dir`.
     pub fn load(dir: &Path) -> Result<Self, TextError> {
         let file = |name: &str| {
             let p = dir.join(name);
@@ -61,6 +74,15 @@ impl TextEncoder {
             .map_err(|e| TextError::Tokenizer(e.to_string()))?;
         // One text at a time: no padding.
         tokenizer.with_padding(None);
+        // Cut where sentence-transformers cuts (its max_seq_length, 256 for
+        // this model), not where tokenizer.json says (128).
+        let max_len = max_seq_length(&file("sentence_bert_config.json")?)?;
+        tokenizer
+            .with_truncation(Some(tokenizers::TruncationParams {
+                max_length: max_len,
+                ..Default::default()
+            }))
+            .map_err(|e| TextError::Tokenizer(e.to_string()))?;
         let weights = std::fs::read(file("model.safetensors")?)
             .map_err(|e| TextError::Files(format!("model.safetensors: {e}")))?;
         let vb = VarBuilder::from_buffered_safetensors(weights, DType::F32, &Device::Cpu)?;
@@ -75,6 +97,24 @@ impl TextEncoder {
     /// The embedding dimension.
     pub fn dim(&self) -> usize {
         self.dim
+    }
+
+    /// The most word pieces of a text the model reads (the rest is cut).
+    pub fn max_pieces(&self) -> usize {
+        self.tokenizer
+            .get_truncation()
+            .map_or(usize::MAX, |t| t.max_length)
+    }
+
+    /// How many word pieces `text` is, before any cut.
+    pub fn pieces(&self, text: &str) -> Result<usize, TextError> {
+        let mut t = self.tokenizer.clone();
+        t.with_truncation(None)
+            .map_err(|e| TextError::Tokenizer(e.to_string()))?;
+        Ok(t.encode(text, true)
+            .map_err(|e| TextError::Tokenizer(e.to_string()))?
+            .get_ids()
+            .len())
     }
 
     /// The unit embedding of `text`.
