@@ -24,6 +24,7 @@ pub mod error;
 pub mod grpc;
 pub mod listener;
 pub mod metrics;
+pub mod openapi;
 pub mod rest;
 pub mod service;
 pub mod store;

@@ -15,6 +15,7 @@ use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
+use cograph_core::graph::RobotName;
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
     AlignmentHistory, ErrorBody, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
@@ -22,7 +23,7 @@ use cograph_core::wire::api::{
 };
 use futures_util::{Stream, StreamExt};
 use serde::Deserialize;
-use utoipa::{IntoParams, OpenApi, ToSchema};
+use utoipa::{IntoParams, ToSchema};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 use utoipa_swagger_ui::SwaggerUi;
@@ -116,45 +117,9 @@ impl IntoResponse for ServiceError {
     }
 }
 
-#[derive(OpenApi)]
-#[openapi(
-    info(
-        title = "cograph",
-        description = "A map service for robot teams: robots upload graph deltas, the service merges them into one global open-vocabulary scene graph and answers queries."
-    ),
-    modifiers(&BearerScheme),
-    tags(
-        (name = "robots", description = "Uploads and robot graphs"),
-        (name = "tokens", description = "Access tokens (admin)"),
-        (name = "map", description = "The global map, its changes and queries"),
-        (name = "service", description = "Health, facts and metrics"),
-        (name = "web", description = "The web map")
-    )
-)]
-struct ApiDoc;
-
-// Declares the bearer scheme, so `/docs` offers to send a token.
-struct BearerScheme;
-
-impl utoipa::Modify for BearerScheme {
-    fn modify(&self, doc: &mut utoipa::openapi::OpenApi) {
-        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
-        let scheme = HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build();
-        doc.components
-            .get_or_insert_with(Default::default)
-            .add_security_scheme("bearer", SecurityScheme::Http(scheme));
-        doc.security = Some(vec![utoipa::openapi::security::SecurityRequirement::new(
-            "bearer",
-            Vec::<String>::new(),
-        )]);
-    }
-}
-
-/// The routes and the OpenAPI document that describes them.
-pub fn api(service: MapService) -> (Router, utoipa::openapi::OpenApi) {
-    let mut doc = ApiDoc::openapi();
-    doc.info.version = env!("CARGO_PKG_VERSION").into();
-    let (router, doc) = OpenApiRouter::with_openapi(doc)
+// Every route, each registered with its OpenAPI operation.
+fn routes() -> OpenApiRouter<MapService> {
+    OpenApiRouter::with_openapi(crate::openapi::head())
         .routes(routes!(healthz))
         .routes(routes!(metrics))
         .routes(routes!(info))
@@ -169,9 +134,20 @@ pub fn api(service: MapService) -> (Router, utoipa::openapi::OpenApi) {
         .routes(routes!(revoke_token))
         .routes(routes!(web::page))
         .routes(routes!(web::asset))
-        .with_state(service)
-        .split_for_parts();
-    (router, doc)
+}
+
+/// The OpenAPI document of a service with auth on or off (what
+/// `/openapi.json` serves).
+pub fn document(auth: bool) -> serde_json::Value {
+    let (_, doc) = routes().split_for_parts();
+    crate::openapi::complete(doc, auth)
+}
+
+/// The routes and the OpenAPI document that describes them.
+pub fn api(service: MapService) -> (Router, serde_json::Value) {
+    let auth = service.config().auth;
+    let (router, doc) = routes().with_state(service).split_for_parts();
+    (router, crate::openapi::complete(doc, auth))
 }
 
 /// The routes over `service`, with `/openapi.json` and its Swagger UI at
@@ -180,7 +156,7 @@ pub fn router(service: MapService) -> Router {
     let timeout = std::time::Duration::from_millis(service.config().request_timeout_ms);
     let (router, doc) = api(service);
     router
-        .merge(SwaggerUi::new("/docs").url("/openapi.json", doc))
+        .merge(SwaggerUi::new("/docs").external_url_unchecked("/openapi.json", doc))
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(axum::middleware::from_fn(
@@ -247,7 +223,7 @@ pub const SPARK_DSG_MEDIA_TYPE: &str = "application/vnd.spark-dsg+json";
 
 /// Feature dimension, codecs, merge thresholds, limits.
 #[utoipa::path(get, path = "/v1/info", tag = "service",
-    responses((status = 200, body = ServiceInfo)))]
+    responses((status = 200, description = "Dimension, codecs, thresholds, limits", body = ServiceInfo)))]
 async fn info(
     State(s): State<MapService>,
     BearerToken(token): BearerToken,
@@ -258,7 +234,7 @@ async fn info(
 
 /// Every robot: version, alignment, nodes, edges, bytes received, codec.
 #[utoipa::path(get, path = "/v1/robots", tag = "robots",
-    responses((status = 200, body = RobotList)))]
+    responses((status = 200, description = "Every robot", body = RobotList)))]
 async fn robots(
     State(s): State<MapService>,
     BearerToken(token): BearerToken,
@@ -269,7 +245,7 @@ async fn robots(
 
 /// Upload one delta of a robot's graph, as JSON or protobuf (`cograph.v1.GraphDelta`).
 #[utoipa::path(post, path = "/v1/robots/{robot}/deltas", tag = "robots",
-    params(("robot" = String, Path, description = "The robot's name")),
+    params(("robot" = RobotName, Path, description = "The robot's name")),
     request_body(content(
         (JsonDelta = "application/json"),
         (Vec<u8> = "application/x-protobuf")
@@ -280,7 +256,9 @@ async fn robots(
         (status = 409, description = "Out of sequence, or a different delta under a stored seq", body = ErrorBody),
         (status = 413, description = "Body over the limit", body = ErrorBody),
         (status = 415, description = "Neither JSON nor protobuf", body = ErrorBody),
-        (status = 422, description = "Parsed but invalid", body = ErrorBody)
+        (status = 422, description = "Parsed but invalid, or a bad robot name", body = ErrorBody),
+        (status = 429, description = "The robot sends faster than `max_deltas_per_second`; `Retry-After` says when to send again", body = ErrorBody),
+        (status = 503, description = "Not now: a copy of this delta is still being stored, the service is shutting down, or writes stopped (`/healthz` says why); `Retry-After` says when to send again", body = ErrorBody)
     ))]
 async fn upload(
     State(s): State<MapService>,
@@ -340,9 +318,9 @@ fn bad_query(e: QueryRejection) -> ServiceError {
 
 /// A robot's graph at a version, in its own frame.
 #[utoipa::path(get, path = "/v1/robots/{robot}/graph", tag = "robots",
-    params(("robot" = String, Path, description = "The robot's name"), GraphParams),
+    params(("robot" = RobotName, Path, description = "The robot's name"), GraphParams),
     responses(
-        (status = 200, body = RobotGraphView),
+        (status = 200, description = "The robot's graph at that version", body = RobotGraphView),
         (status = 404, description = "No such robot or version", body = ErrorBody)
     ))]
 async fn robot_graph(
@@ -358,9 +336,9 @@ async fn robot_graph(
 
 /// Every alignment decision about a robot, oldest first.
 #[utoipa::path(get, path = "/v1/robots/{robot}/alignments", tag = "robots",
-    params(("robot" = String, Path, description = "The robot's name")),
+    params(("robot" = RobotName, Path, description = "The robot's name")),
     responses(
-        (status = 200, body = AlignmentHistory),
+        (status = 200, description = "Every decision, oldest first", body = AlignmentHistory),
         (status = 404, description = "No such robot", body = ErrorBody)
     ))]
 async fn alignment_history(
@@ -401,7 +379,7 @@ struct MapParams {
 #[utoipa::path(get, path = "/v1/map", tag = "map",
     params(MapParams),
     responses(
-        (status = 200, content(
+        (status = 200, description = "The global map", content(
             (MapView = "application/json"),
             (serde_json::Value = "application/vnd.spark-dsg+json")
         )),
@@ -462,8 +440,9 @@ async fn events(
 #[utoipa::path(post, path = "/v1/query", tag = "map",
     request_body = QueryRequest,
     responses(
-        (status = 200, body = QueryResponse),
+        (status = 200, description = "Ranked nodes, best first", body = QueryResponse),
         (status = 400, description = "Not parseable", body = ErrorBody),
+        (status = 404, description = "The `robot` to filter by is not known", body = ErrorBody),
         (status = 422, description = "Invalid, or a text query without a text model", body = ErrorBody)
     ))]
 async fn query(
@@ -480,7 +459,8 @@ async fn query(
 #[utoipa::path(post, path = "/v1/tokens", tag = "tokens",
     request_body = TokenRequest,
     responses(
-        (status = 200, body = TokenCreated),
+        (status = 200, description = "The token, shown this once", body = TokenCreated),
+        (status = 400, description = "Not parseable", body = ErrorBody),
         (status = 401, description = "No or unknown token", body = ErrorBody),
         (status = 403, description = "Not an admin token", body = ErrorBody),
         (status = 422, description = "A robot token without its robot, or the like", body = ErrorBody)
@@ -498,7 +478,7 @@ async fn create_token(
 /// Every token, revoked ones included, without secrets (admin).
 #[utoipa::path(get, path = "/v1/tokens", tag = "tokens",
     responses(
-        (status = 200, body = TokenList),
+        (status = 200, description = "Every token, without secrets", body = TokenList),
         (status = 401, description = "No or unknown token", body = ErrorBody),
         (status = 403, description = "Not an admin token", body = ErrorBody)
     ))]

@@ -46,6 +46,7 @@ pub struct AlignmentView {
     /// While pending: the pending robots it is grouped with, which join
     /// the map together with it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Vec<crate::graph::RobotName>))]
     pub pending_group: Vec<String>,
     /// The kind of the latest decision about it (see `AlignmentRecord`):
     /// `withdrawn` while it is pending again after one.
@@ -66,6 +67,7 @@ pub struct AlignmentRecord {
     /// For `recognized` and `joined`: the robot whose graph the link that
     /// placed it goes to.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<crate::graph::RobotName>))]
     pub via: Option<String>,
     /// Rotation about z, radians.
     pub yaw: f32,
@@ -90,6 +92,7 @@ pub struct AlignmentRecord {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct AlignmentHistory {
     /// The robot.
+    #[cfg_attr(feature = "openapi", schema(value_type = crate::graph::RobotName))]
     pub robot: String,
     /// Its decisions.
     pub alignments: Vec<AlignmentRecord>,
@@ -100,6 +103,7 @@ pub struct AlignmentHistory {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct UploadReceipt {
     /// The robot.
+    #[cfg_attr(feature = "openapi", schema(value_type = crate::graph::RobotName))]
     pub robot: String,
     /// Its version after this delta.
     pub version: u64,
@@ -118,6 +122,7 @@ pub struct UploadReceipt {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotSummary {
     /// Name.
+    #[cfg_attr(feature = "openapi", schema(value_type = crate::graph::RobotName))]
     pub robot: String,
     /// Latest version.
     pub version: u64,
@@ -146,6 +151,7 @@ pub struct RobotList {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RobotGraphView {
     /// Name.
+    #[cfg_attr(feature = "openapi", schema(value_type = crate::graph::RobotName))]
     pub robot: String,
     /// The version shown.
     pub version: u64,
@@ -160,6 +166,7 @@ pub struct RobotGraphView {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct MemberView {
     /// The robot.
+    #[cfg_attr(feature = "openapi", schema(value_type = crate::graph::RobotName))]
     pub robot: String,
     /// Its node id.
     pub node: NodeId,
@@ -243,6 +250,7 @@ pub struct QueryRequest {
     pub k: usize,
     /// Only nodes this robot contributed to.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<crate::graph::RobotName>))]
     pub robot: Option<String>,
     /// Only nodes within this ball.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -386,6 +394,7 @@ pub struct TokenRequest {
     pub role: Role,
     /// For a `robot` token (required there, refused elsewhere): its robot.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<crate::graph::RobotName>))]
     pub robot: Option<String>,
     /// What it is for, for people.
     #[serde(default)]
@@ -401,6 +410,7 @@ pub struct TokenView {
     /// Its role.
     pub role: Role,
     /// For a robot token, its robot.
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<crate::graph::RobotName>))]
     pub robot: Option<String>,
     /// What it is for.
     pub label: String,

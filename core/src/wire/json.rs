@@ -15,6 +15,7 @@ use crate::graph::{CodecTag, Edge, Feature, GraphDelta, GraphError, Node, NodeId
 pub struct JsonDelta {
     /// The robot; may be left out when the transport names it (a URL, a flag).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<crate::graph::RobotName>))]
     pub robot: Option<String>,
     /// 1, 2, 3, ... per robot.
     pub seq: u64,
