@@ -234,6 +234,8 @@ async fn metrics_count_deltas_refusals_alignments_and_queries() {
         .await
         .unwrap_err();
     let reason = err.body().unwrap().error.code.clone();
+    // The code the README documents for a gap (never the old `bad_seq`).
+    assert_eq!((err.status(), reason.as_str()), (Some(409), "seq_gap"));
     c.query(&cograph_core::wire::api::QueryRequest {
         embedding: t.embedding(0).to_vec(),
         text: None,
