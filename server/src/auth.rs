@@ -223,7 +223,7 @@ impl MapService {
     }
 
     /// `DELETE /v1/tokens/{id}`: revokes a token from now on; the change
-    /// feeds it opened end at once ([`Self::until_revoked`]).
+    /// feeds it opened end at once ([`Self::changes_for`]).
     pub async fn revoke_token(&self, id: &str) -> Result<(), ServiceError> {
         if self.store().revoke_token(id).await? {
             tracing::info!(id, "token revoked");

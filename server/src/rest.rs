@@ -107,6 +107,14 @@ impl IntoResponse for ServiceError {
         if let Some(seconds) = self.retry_after_seconds() {
             headers.insert(header::RETRY_AFTER, seconds.into());
         }
+        if let Self::TooLarge { .. } = &self {
+            // The rest of the body was not read: the connection cannot carry
+            // another request, so say so rather than let a client reuse it.
+            headers.insert(
+                header::CONNECTION,
+                axum::http::HeaderValue::from_static("close"),
+            );
+        }
         if let Self::Unauthenticated(_) = &self {
             headers.insert(
                 header::WWW_AUTHENTICATE,
