@@ -26,6 +26,7 @@ use tokio::sync::{RwLock, broadcast};
 use crate::metrics::ServiceMetrics;
 use crate::text::TextEncoder;
 
+pub use changes::TOKEN_RECHECK;
 pub use codecs::CodecRegistry;
 pub use cograph_core::wire::DeltaBody;
 
