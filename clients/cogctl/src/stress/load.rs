@@ -24,7 +24,7 @@ use super::workload::workload;
 use crate::local_server::LocalServer;
 
 /// Most robots, Hz, queries per second and seconds `cogctl load` takes.
-const MAX_ROBOTS: usize = 256;
+pub(crate) const MAX_ROBOTS: usize = 256;
 const MAX_RATE: f64 = 100.0;
 const MAX_QPS: f64 = 2000.0;
 const MAX_SECONDS: f64 = 600.0;

@@ -156,3 +156,19 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod many_robots {
+    use super::*;
+
+    /// `cogctl load --robots 256` (its stated limit): every robot gets a
+    /// valid, distinct name past `robot_z`.
+    #[test]
+    fn the_stated_most_robots_make_a_workload() {
+        let w = workload(super::super::load::MAX_ROBOTS, 2, 4, 5).unwrap();
+        assert_eq!(w.robots.len(), super::super::load::MAX_ROBOTS);
+        let names: std::collections::BTreeSet<_> =
+            w.robots.iter().map(|r| r.robot.clone()).collect();
+        assert_eq!(names.len(), w.robots.len());
+    }
+}
