@@ -143,8 +143,8 @@ impl Scene {
                         rng.random_range(-0.05..0.05),
                     ],
                 };
-                let robot =
-                    RobotName::new(format!("robot_{}", (b'a' + r as u8) as char)).expect("name");
+                // One naming rule for every generated robot (past robot_z too).
+                let robot = crate::simulation::robots::robot_name(r);
                 let mut delta = GraphDelta::new(robot.clone(), 1);
                 delta.heading = Some(frame.yaw);
                 let mut seen = Vec::new();
