@@ -179,7 +179,7 @@ pub fn router(service: MapService) -> Router {
 
 /// Health: 200 while the service takes writes; 503 with why once it
 /// stopped (the map and the database may differ).
-#[utoipa::path(get, path = "/healthz", tag = "service", security(()),
+#[utoipa::path(get, path = "/healthz", tag = "service",
     responses(
         (status = 200, description = "The service is up", body = String, content_type = "text/plain"),
         (status = 503, description = "Writes stopped, and why", body = ErrorBody)

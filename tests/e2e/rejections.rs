@@ -376,8 +376,8 @@ async fn grpc_refuses_undecodable_and_oversized_messages_as_rest_does() {
 
 /// The service refuses a delta exactly as the core accept path does (the
 /// fuzz targets and property tests call that path): for corrupted copies of
-/// a good delta, whenever `accept_delta` refuses, the service's answer is
-/// that error, over REST's path and gRPC's.
+/// a good delta, JSON and protobuf, whenever `accept_delta` refuses, the
+/// service's answer is that error.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_service_refuses_what_the_accept_path_refuses_and_says_the_same() {
     use cograph_core::wire::{DeltaBody, accept_delta};

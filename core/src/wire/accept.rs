@@ -50,6 +50,16 @@ pub struct CodecFacts {
     pub code_len: usize,
 }
 
+impl From<&crate::codec::FeatureCodec> for CodecFacts {
+    fn from(c: &crate::codec::FeatureCodec) -> Self {
+        Self {
+            id: c.id().to_owned(),
+            fingerprint: c.fingerprint(),
+            code_len: c.code_len(),
+        }
+    }
+}
+
 /// What a delta is checked against: the service's limits, label
 /// vocabulary, codecs and feature dimension.
 #[derive(Clone, Debug)]
@@ -77,16 +87,8 @@ impl AcceptRules {
     pub fn shipped() -> Self {
         let codecs = crate::shipped::CODECS
             .iter()
-            .filter_map(|(id, bytes)| {
-                crate::codec::FeatureCodec::from_bytes(bytes)
-                    .ok()
-                    .map(|c| (id, c))
-            })
-            .map(|(id, c)| CodecFacts {
-                id: (*id).to_owned(),
-                fingerprint: c.fingerprint(),
-                code_len: c.code_len(),
-            })
+            .filter_map(|(_, bytes)| crate::codec::FeatureCodec::from_bytes(bytes).ok())
+            .map(|c| CodecFacts::from(&c))
             .collect();
         Self {
             body_limit: 8 << 20,

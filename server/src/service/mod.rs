@@ -145,14 +145,7 @@ impl MapService {
                 ..DecodeLimits::default()
             },
             vocabulary: cograph_core::shipped::vocabulary(),
-            codecs: codecs
-                .iter()
-                .map(|c| CodecFacts {
-                    id: c.id().to_owned(),
-                    fingerprint: c.fingerprint(),
-                    code_len: c.code_len(),
-                })
-                .collect(),
+            codecs: codecs.iter().map(CodecFacts::from).collect(),
             dim: codecs.get(&config.matching_codec).map_or(0, |c| c.dim()),
         };
         let (changes, _) = broadcast::channel(1024);
@@ -251,10 +244,7 @@ impl MapService {
 
     /// The feature dimension D.
     pub fn feature_dim(&self) -> usize {
-        self.inner
-            .codecs
-            .get(&self.inner.config.matching_codec)
-            .map_or(0, |c| c.dim())
+        self.inner.rules.dim
     }
 
     /// Ends every change stream (the server is shutting down).
