@@ -94,19 +94,39 @@ impl Prepared {
 impl MapService {
     /// Applies one delta. `robot` is the robot the transport names (the URL);
     /// the delta's own robot field must agree with it.
+    ///
+    /// The whole of it, from the accept path on, runs as a task of its own:
+    /// a request dropped half-way (the client hung up, the request timeout)
+    /// can neither stop a delta between accepted and stored nor drop one
+    /// that arrived whole.
     pub async fn upload(
         &self,
         robot: Option<&str>,
         body: DeltaBody<'_>,
     ) -> Result<UploadReceipt, ServiceError> {
         let started = std::time::Instant::now();
-        let result = self.take_in(robot, body).await;
-        let metrics = &self.inner.metrics;
-        match &result {
-            Ok(r) => metrics.accepted(&r.robot, r.bytes, started.elapsed()),
-            Err(e) => metrics.rejected(e.code()),
-        }
-        result
+        let service = self.clone();
+        let robot = robot.map(str::to_owned);
+        let (json, bytes) = match body {
+            DeltaBody::Json(b) => (true, b.to_vec()),
+            DeltaBody::Protobuf(b) => (false, b.to_vec()),
+        };
+        let task = self.inner.uploads.spawn(async move {
+            let body = if json {
+                DeltaBody::Json(&bytes)
+            } else {
+                DeltaBody::Protobuf(&bytes)
+            };
+            let result = service.take_in(robot.as_deref(), body).await;
+            let metrics = &service.inner.metrics;
+            match &result {
+                Ok(r) => metrics.accepted(&r.robot, r.bytes, started.elapsed()),
+                Err(e) => metrics.rejected(e.code()),
+            }
+            result
+        });
+        task.await
+            .map_err(|e| ServiceError::Internal(format!("the upload task: {e}")))?
     }
 
     async fn take_in(
@@ -130,8 +150,7 @@ impl MapService {
             .ok()
             .and_then(|j| j.clone())
             .ok_or_else(shutting_down)?;
-        // The writer owns the delta from here: a request dropped half-way
-        // (the client hung up, a timeout) cannot stop it half-applied.
+        // The writer applies and stores it, in order with the others.
         jobs.send(Job {
             delta,
             hash,

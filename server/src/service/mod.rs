@@ -88,6 +88,9 @@ struct Inner {
     // Why writes stopped, once the map and the database may differ (a
     // failed write whose rebuild failed too); None while writes are taken.
     stopped: std::sync::Mutex<Option<String>>,
+    // The uploads in flight (each its own task, see `upload`): close waits
+    // for them before the writer's queue closes.
+    uploads: tokio_util::task::TaskTracker,
     // Deltas per second per robot; None when unlimited.
     rate: Option<governor::DefaultKeyedRateLimiter<RobotName>>,
     metrics: ServiceMetrics,
@@ -169,6 +172,7 @@ impl MapService {
                 pending: std::sync::Mutex::new(BTreeMap::new()),
                 generation: std::sync::atomic::AtomicU64::new(0),
                 stopped: std::sync::Mutex::new(None),
+                uploads: tokio_util::task::TaskTracker::new(),
                 metrics: ServiceMetrics::default(),
             }),
         };
@@ -255,6 +259,9 @@ impl MapService {
     /// Takes no more deltas, waits for the ones in flight, then closes the
     /// database cleanly.
     pub async fn close(&self) {
+        // Uploads that were taken finish first (their requests may be gone).
+        self.inner.uploads.close();
+        self.inner.uploads.wait().await;
         // Dropping the sender ends the writer once the queue is empty.
         drop(self.inner.jobs.lock().ok().and_then(|mut j| j.take()));
         let writer = self.inner.writer.lock().ok().and_then(|mut w| w.take());
