@@ -118,6 +118,7 @@ fn main() {
                         k: 5,
                         robot: None,
                         near: None,
+                        scan: Default::default(),
                     });
                     let pos = hits
                         .iter()

@@ -7,6 +7,7 @@ use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
 use super::MatchIndex;
+use super::query_index::{QueryIndex, QueryRows, ScanMode};
 use crate::graph::{NodeId, RobotName};
 use crate::vector::{dot, normalize};
 
@@ -33,10 +34,6 @@ pub struct GlobalNode {
     pub size: [f32; 3],
     /// The members' majority label.
     pub label: String,
-    /// Unit-norm mean of the members' unit features (what queries rank by).
-    /// The same in the matching space lives in the map's feature index
-    /// ([`GlobalMap::match_feature`]).
-    pub feature: Vec<f32>,
     /// The robots' nodes fused into this one, in the order they joined.
     pub members: Vec<Member>,
 }
@@ -56,6 +53,10 @@ type Point = GeomWithData<[f32; 3], GlobalNodeId>;
 pub struct GlobalMap {
     nodes: BTreeMap<GlobalNodeId, GlobalNode>,
     next_id: GlobalNodeId,
+    // Each node's unit-norm mean of its members' unit features (what
+    // queries rank by), the one copy, as rows that a query scans from a
+    // snapshot ([`GlobalMap::query_plan`]).
+    features: QueryIndex,
     // Centres for radius look-ups (fusion and `near` queries); kept in step
     // with `nodes` by every mutation below.
     index: RTree<Point>,
@@ -79,6 +80,34 @@ pub struct MapQuery {
     pub robot: Option<RobotName>,
     /// Only nodes whose centre is within `radius` metres of `center`.
     pub near: Option<([f32; 3], f32)>,
+    /// How the rows are scored.
+    pub scan: ScanMode,
+}
+
+/// A query ready to run without the map: the rows as they were when it was
+/// planned, and the slots its filters leave (None: every row).
+#[derive(Clone, Debug)]
+pub struct QueryPlan {
+    rows: QueryRows,
+    slots: Option<Vec<usize>>,
+    embedding: Vec<f32>,
+    k: usize,
+    scan: ScanMode,
+}
+
+impl QueryPlan {
+    /// The `k` best hits, best first (ties by id). Takes time in proportion
+    /// to the rows: run it off the async threads.
+    pub fn run(&self) -> Vec<QueryHit> {
+        self.rows
+            .top_k(&self.embedding, self.k, self.slots.as_deref(), self.scan)
+            .into_iter()
+            .map(|s| QueryHit {
+                node: s.id,
+                score: s.score,
+            })
+            .collect()
+    }
 }
 
 /// One query result.
@@ -99,6 +128,11 @@ impl GlobalMap {
     /// The node `id`.
     pub fn node(&self, id: GlobalNodeId) -> Option<&GlobalNode> {
         self.nodes.get(&id)
+    }
+
+    /// The node's feature (what queries rank by).
+    pub fn feature(&self, id: GlobalNodeId) -> Option<&[f32]> {
+        self.features.get(id)
     }
 
     /// The node's feature in the matching space.
@@ -145,27 +179,57 @@ impl GlobalMap {
     /// The `k` nodes whose feature is most similar to the query, best first
     /// (ties by id).
     pub fn query(&self, q: &MapQuery) -> Vec<QueryHit> {
-        self.rank(q, |n| Some(&n.feature))
+        self.query_plan(q).run()
+    }
+
+    /// What [`Self::query`] runs, taken from the map now and run later
+    /// without it: the caller may release the map's lock before
+    /// [`QueryPlan::run`]. The filters are applied here (they read the
+    /// spatial index and the members).
+    pub fn query_plan(&self, q: &MapQuery) -> QueryPlan {
+        let mut embedding = q.embedding.clone();
+        normalize(&mut embedding);
+        let keep = |id: &GlobalNodeId| {
+            q.robot
+                .as_ref()
+                .is_none_or(|r| self.nodes.get(id).is_some_and(|n| n.has_member_of(r)))
+        };
+        let slots = match (q.near, q.robot.is_some()) {
+            (Some((center, radius)), _) => Some(
+                self.within(center, radius)
+                    .into_iter()
+                    .filter(keep)
+                    .filter_map(|id| self.features.slot(id))
+                    .collect(),
+            ),
+            (None, true) => Some(
+                self.nodes
+                    .keys()
+                    .filter(|id| keep(id))
+                    .filter_map(|&id| self.features.slot(id))
+                    .collect(),
+            ),
+            (None, false) => None,
+        };
+        QueryPlan {
+            rows: self.features.snapshot(),
+            slots,
+            embedding,
+            k: q.k,
+            scan: q.scan,
+        }
     }
 
     /// The same ranking in the matching space: `q.embedding` must already be
     /// projected into it ([`super::TeamMap::query`] does that).
     pub fn query_matching(&self, q: &MapQuery) -> Vec<QueryHit> {
-        self.rank(q, |n| self.matching.get(n.id))
-    }
-
-    fn rank<'a>(
-        &'a self,
-        q: &MapQuery,
-        feature: impl Fn(&'a GlobalNode) -> Option<&'a [f32]>,
-    ) -> Vec<QueryHit> {
         let mut e = q.embedding.clone();
         normalize(&mut e);
-        let score = |n: &'a GlobalNode| QueryHit {
-            node: n.id,
-            score: feature(n).map_or(-1.0, |f| dot(&e, f)),
-        };
         let keep = |n: &&GlobalNode| q.robot.as_ref().is_none_or(|r| n.has_member_of(r));
+        let score = |n: &GlobalNode| QueryHit {
+            node: n.id,
+            score: self.matching.get(n.id).map_or(-1.0, |f| dot(&e, f)),
+        };
         let mut hits: Vec<QueryHit> = match q.near {
             Some((center, radius)) => self
                 .within(center, radius)
@@ -188,10 +252,16 @@ impl GlobalMap {
     }
 
     /// Adds a node with a fresh id and returns the id.
-    pub(crate) fn insert(&mut self, mut node: GlobalNode, match_feature: &[f32]) -> GlobalNodeId {
+    pub(crate) fn insert(
+        &mut self,
+        mut node: GlobalNode,
+        feature: &[f32],
+        match_feature: &[f32],
+    ) -> GlobalNodeId {
         let id = self.next_id;
         self.next_id += 1;
         node.id = id;
+        self.features.upsert(id, feature);
         self.matching.upsert(id, &node.label, match_feature);
         self.index.insert(Point::new(node.position, id));
         self.nodes.insert(id, node);
@@ -210,12 +280,13 @@ impl GlobalMap {
         position: [f32; 3],
         size: [f32; 3],
         label: String,
-        feature: Vec<f32>,
+        feature: &[f32],
         match_feature: &[f32],
     ) {
         let Some(n) = self.nodes.get_mut(&id) else {
             return;
         };
+        self.features.upsert(id, feature);
         self.matching.upsert(id, &label, match_feature);
         if n.position != position {
             self.index.remove(&Point::new(n.position, id));
@@ -224,13 +295,13 @@ impl GlobalMap {
         }
         n.size = size;
         n.label = label;
-        n.feature = feature;
     }
 
     /// Removes a node (its edges must already be gone).
     pub(crate) fn remove(&mut self, id: GlobalNodeId) -> Option<GlobalNode> {
         let n = self.nodes.remove(&id)?;
         self.index.remove(&Point::new(n.position, id));
+        self.features.remove(id);
         self.matching.remove(id);
         Some(n)
     }

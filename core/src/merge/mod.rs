@@ -13,6 +13,8 @@
 //! - [`place_recognition`]: [`PlaceRecognizer`]: the vote over feature
 //!   matches between two robots' graphs, its contradicting hypotheses, and
 //!   [`place_recognition::wins_clearly`], the acceptance rule.
+//! - [`query_index`]: [`QueryIndex`], the global nodes' query features as
+//!   chunked rows (exact and int8) that a query scans from a snapshot.
 //! - [`global_map`]: [`GlobalMap`], the fused nodes, their members and edges,
 //!   and ranked queries over them.
 //! - [`team_map`]: [`TeamMap`], which applies deltas, judges the links
@@ -30,14 +32,16 @@ pub mod feature_index;
 pub mod global_map;
 pub mod match_index;
 pub mod place_recognition;
+pub mod query_index;
 pub mod team_map;
 pub mod transform;
 
 pub use config::MergeConfig;
 pub use feature_index::FeatureIndex;
-pub use global_map::{GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, QueryHit};
+pub use global_map::{GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, QueryHit, QueryPlan};
 pub use match_index::{MatchIndex, MatchQuery};
 pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recognition};
+pub use query_index::{QueryIndex, QueryRows, ScanMode};
 pub use team_map::{
     AlignMode, Alignment, AlignmentDecision, AlignmentKind, IngestOutcome, MapChanges, MergeError,
     RobotState, TeamMap,

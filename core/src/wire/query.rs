@@ -3,7 +3,7 @@
 
 use super::api::QueryRequest;
 use crate::graph::RobotName;
-use crate::merge::MapQuery;
+use crate::merge::{MapQuery, ScanMode};
 
 /// Why a query request cannot run.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -80,5 +80,6 @@ pub fn map_query(q: &QueryRequest, dim: usize, max_k: usize) -> Result<MapQuery,
         k: q.k,
         robot,
         near,
+        scan: ScanMode::default(),
     })
 }

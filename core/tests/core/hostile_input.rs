@@ -182,7 +182,7 @@ proptest! {
 fn a_good_query_ranks_the_map_within_k() {
     let target = map().nodes().next().expect("the map has nodes");
     let q = QueryRequest {
-        embedding: target.feature.clone(),
+        embedding: map().feature(target.id).expect("a feature").to_vec(),
         text: None,
         k: 3,
         robot: Some("robot_a".into()),

@@ -91,6 +91,7 @@ fn a_class_name_query_finds_its_object_first() {
             k: 1,
             robot: None,
             near: None,
+            scan: Default::default(),
         };
         let hit = team.map().query(&q)[0];
         assert_eq!(team.map().node(hit.node).unwrap().label, o.label);

@@ -28,7 +28,10 @@ impl MapService {
         let snapshot = MapChange {
             sequence: s.change_seq,
             snapshot: true,
-            upserted: map.nodes().map(|n| views::map_node(n, false)).collect(),
+            upserted: map
+                .nodes()
+                .map(|n| views::map_node(map, n, false))
+                .collect(),
             removed: Vec::new(),
             added_edges: map.edges().map(|(a, b)| [a, b]).collect(),
             removed_edges: Vec::new(),

@@ -404,7 +404,7 @@ impl MapService {
                     .upserted
                     .iter()
                     .filter_map(|id| map.node(*id))
-                    .map(|n| views::map_node(n, false))
+                    .map(|n| views::map_node(map, n, false))
                     .collect(),
                 removed: outcome.changes.removed.iter().copied().collect(),
                 added_edges: outcome

@@ -421,17 +421,35 @@ impl MapService {
             q.embedding = self.embed_text(text, !q.embedding.is_empty()).await?;
         }
         let mq = cograph_core::wire::map_query(&q, self.feature_dim(), self.inner.config.max_k)?;
-        let rank = |team: &TeamMap| {
+        let plan = |team: &TeamMap| {
             if let Some(r) = &mq.robot
                 && team.robot(r).is_none()
             {
                 return Err(ServiceError::NotFound(format!("robot {r}")));
             }
-            Ok(views::query_response(team.map(), &team.map().query(&mq)))
+            Ok(team.map().query_plan(&mq))
+        };
+        // The scan runs on a blocking thread over a snapshot of the rows, so
+        // neither the async workers nor the writer wait for it; the hits are
+        // then read against the map as it is (a node removed meanwhile drops
+        // out of the answer).
+        let scan = |plan: cograph_core::merge::QueryPlan| async move {
+            tokio::task::spawn_blocking(move || plan.run())
+                .await
+                .map_err(|e| ServiceError::Internal(format!("query scan: {e}")))
         };
         match q.at.as_deref() {
-            Some(at) => rank(&self.team_at(at).await?),
-            None => rank(&self.inner.state.read().await.team),
+            Some(at) => {
+                let team = self.team_at(at).await?;
+                let hits = scan(plan(&team)?).await?;
+                Ok(views::query_response(team.map(), &hits))
+            }
+            None => {
+                let p = plan(&self.inner.state.read().await.team)?;
+                let hits = scan(p).await?;
+                let s = self.inner.state.read().await;
+                Ok(views::query_response(s.team.map(), &hits))
+            }
         }
     }
 
@@ -458,7 +476,11 @@ impl MapService {
             .into_iter()
             .filter(|d| d.received_at <= t)
             .collect();
-        replay(&self.inner.config, &self.inner.codecs, deltas)
+        // Seconds of work on a long history: off the async threads.
+        let inner = self.inner.clone();
+        tokio::task::spawn_blocking(move || replay(&inner.config, &inner.codecs, deltas))
+            .await
+            .map_err(|e| ServiceError::Internal(format!("replay: {e}")))?
             .map(|s| s.team)
             .map_err(|e| ServiceError::Internal(e.to_string()))
     }

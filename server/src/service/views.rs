@@ -118,22 +118,22 @@ fn members(n: &GlobalNode) -> Vec<MemberView> {
         .collect()
 }
 
-/// A global node.
-pub fn map_node(n: &GlobalNode, features: bool) -> MapNodeView {
+/// A global node of `map`.
+pub fn map_node(map: &GlobalMap, n: &GlobalNode, features: bool) -> MapNodeView {
     MapNodeView {
         id: n.id,
         position: n.position,
         size: n.size,
         label: n.label.clone(),
         members: members(n),
-        feature: features.then(|| n.feature.clone()),
+        feature: features.then(|| map.feature(n.id).unwrap_or_default().to_vec()),
     }
 }
 
 /// The whole global map.
 pub fn map_view(map: &GlobalMap, features: bool) -> MapView {
     MapView {
-        nodes: map.nodes().map(|n| map_node(n, features)).collect(),
+        nodes: map.nodes().map(|n| map_node(map, n, features)).collect(),
         edges: map.edges().map(|(a, b)| [a, b]).collect(),
     }
 }

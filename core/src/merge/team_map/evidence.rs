@@ -118,14 +118,13 @@ impl TeamMap {
         other: &RobotState,
         at: [f32; 3],
     ) -> bool {
-        let (Some(node), Some(f)) = (from.graph.nodes().get(&id), from.matching.get(&id)) else {
+        let (Some(node), Some(f)) = (from.graph.nodes().get(&id), from.matching(id)) else {
             return true;
         };
         within(&other.spatial, at, self.config.d_merge)
             .into_iter()
             .any(|c| {
-                let (Some(on), Some(of)) = (other.graph.nodes().get(&c), other.matching.get(&c))
-                else {
+                let (Some(on), Some(of)) = (other.graph.nodes().get(&c), other.matching(c)) else {
                     return false;
                 };
                 on.label == node.label || dot(f, of) >= self.config.tau_sim

@@ -77,8 +77,7 @@ impl TeamMap {
         let (Some(alignment), Some(node)) = (state.alignment, state.graph.nodes().get(&id)) else {
             return None;
         };
-        let (Feature::Dense(feature), Some(matching)) = (&node.feature, state.matching.get(&id))
-        else {
+        let (Feature::Dense(feature), Some(matching)) = (&node.feature, state.matching(id)) else {
             return None;
         };
         let t = alignment.transform;
@@ -123,9 +122,9 @@ impl TeamMap {
                     position: center,
                     size: t.apply_size(node.size),
                     label: node.label.clone(),
-                    feature: feature.clone(),
                     members: vec![member],
                 },
+                feature,
                 matching,
             ),
         };
@@ -177,7 +176,7 @@ impl TeamMap {
             let (Some(a), Some(rn)) = (s.alignment, s.graph.nodes().get(&m.node)) else {
                 continue;
             };
-            let (Feature::Dense(f), Some(mf)) = (&rn.feature, s.matching.get(&m.node)) else {
+            let (Feature::Dense(f), Some(mf)) = (&rn.feature, s.matching(m.node)) else {
                 continue;
             };
             let p = a.transform.apply(rn.position);
@@ -218,7 +217,7 @@ impl TeamMap {
             pos.map(|x| (x / k) as f32),
             size.map(|x| (x / k) as f32),
             label,
-            feature,
+            &feature,
             &matching,
         );
     }

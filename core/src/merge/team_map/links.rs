@@ -103,7 +103,7 @@ impl TeamMap {
             .values()
             .filter(|n| since == 0 || source.changed_at.get(&n.id).is_none_or(|&v| v > since))
             .filter_map(|n| {
-                let feature = source.matching.get(&n.id)?;
+                let feature = source.matching(n.id)?;
                 Some((
                     n.id,
                     MatchQuery {
@@ -129,7 +129,7 @@ impl TeamMap {
             let mut exact: Vec<(u64, f32)> = hits
                 .into_iter()
                 .filter_map(|(t, _)| {
-                    let f = target.matching.get(&NodeId::try_from(t).ok()?)?;
+                    let f = target.index.get(t)?;
                     Some((t, dot(q.feature, f)))
                 })
                 .filter(|&(_, c)| c >= tau)

@@ -224,9 +224,9 @@ pub struct RobotState {
     last_attempt: (usize, usize, usize),
     // Robot node → the global node it is fused into (aligned robots only).
     assigned: BTreeMap<NodeId, GlobalNodeId>,
-    // Robot node → its feature in the matching space (see `TeamMap::new`).
-    matching: BTreeMap<NodeId, Vec<f32>>,
-    // The same, bucketed by label: what other robots' nodes search (links).
+    // Robot node → its feature in the matching space (see `TeamMap::new`),
+    // bucketed by label: what other robots' nodes search (links), and the
+    // one copy of each node's matching feature ([`RobotState::matching`]).
     index: MatchIndex,
     // Node centres in its own frame: what negative evidence looks up.
     spatial: RTree<GeomWithData<[f32; 3], NodeId>>,
@@ -253,17 +253,20 @@ impl RobotState {
             self.spatial.remove(&GeomWithData::new(p, id));
         }
         for id in &delta.removed_nodes {
-            self.matching.remove(id);
             self.index.remove(u64::from(*id));
             self.changed_at.remove(id);
         }
         for (n, m) in delta.nodes.iter().zip(matching) {
             self.index.upsert(u64::from(n.id), &n.label, &m);
-            self.matching.insert(n.id, m);
             self.spatial.insert(GeomWithData::new(n.position, n.id));
             self.changed_at.insert(n.id, delta.seq);
         }
         Ok(())
+    }
+
+    // Node `id`'s feature in the matching space.
+    fn matching(&self, id: NodeId) -> Option<&[f32]> {
+        self.index.get(u64::from(id))
     }
 
     /// The robot's graph (features unit-norm, dense) in its own frame.
@@ -477,7 +480,6 @@ impl TeamMap {
                 alignment: None,
                 last_attempt: (0, 0, 0),
                 assigned: BTreeMap::new(),
-                matching: BTreeMap::new(),
                 index: MatchIndex::default(),
                 spatial: RTree::new(),
                 changed_at: BTreeMap::new(),

@@ -1,0 +1,569 @@
+//! [`QueryIndex`]: the global nodes' query features, the one copy of each,
+//! as the rows of a matrix that a query scans.
+//!
+//! - Rows live in chunks of [`CHUNK_ROWS`], each behind an `Arc`: a
+//!   [`QueryRows`] snapshot is a clone of the chunk list (a few thousand
+//!   pointer copies at 1e6 nodes), so a query scans it with no lock held while
+//!   the writer goes on; a write to a chunk a snapshot still holds copies
+//!   that chunk first (`Arc::make_mut`), and only that one.
+//! - Each row is kept twice: exact (f32) and as int8 codes with a per-row
+//!   scale. A query scans the codes (a quarter of the memory traffic), keeps a
+//!   short list in a bounded heap, and re-ranks the short list exactly, so its
+//!   top k are the exact top k unless one of them fell outside the short list
+//!   by more than the codes' error. [`ScanMode::Exact`] scans the f32 rows.
+//! - The inner loops are compiled for several instruction sets and chosen at
+//!   run time (`multiversion`: AVX-512, AVX2, NEON, or the baseline).
+
+use std::cmp::Ordering;
+use std::collections::{BinaryHeap, HashMap};
+use std::sync::Arc;
+
+use multiversion::multiversion;
+
+/// Rows per chunk: the unit a snapshot shares and a write copies (at 384
+/// dims about 1 MB).
+pub const CHUNK_ROWS: usize = 512;
+
+/// Re-ranked short list of a quantized scan: this many times `k`, and at
+/// least [`MIN_SHORTLIST`].
+const SHORTLIST_FACTOR: usize = 4;
+/// The smallest short list.
+const MIN_SHORTLIST: usize = 64;
+
+/// How a query scores the rows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ScanMode {
+    /// int8 codes, then the short list re-ranked exactly (the default).
+    #[default]
+    Quantized,
+    /// Every row in f32.
+    Exact,
+}
+
+#[derive(Clone, Debug, Default)]
+struct Chunk {
+    ids: Vec<u64>,
+    exact: Vec<f32>,
+    codes: Vec<i8>,
+    // code * scale ≈ exact, row by row.
+    scales: Vec<f32>,
+}
+
+/// An immutable view of the rows: what a query scans.
+#[derive(Clone, Debug, Default)]
+pub struct QueryRows {
+    dim: usize,
+    len: usize,
+    chunks: Vec<Arc<Chunk>>,
+}
+
+/// The query features by id (mutable; [`Self::snapshot`] for queries).
+#[derive(Clone, Debug, Default)]
+pub struct QueryIndex {
+    rows: QueryRows,
+    slot_of: HashMap<u64, usize>,
+}
+
+/// A scored row.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scored {
+    /// The row's id.
+    pub id: u64,
+    /// Dot product with the query.
+    pub score: f32,
+}
+
+impl Eq for Scored {}
+
+// Greater is better: the higher score, then the lower id.
+impl Ord for Scored {
+    fn cmp(&self, o: &Self) -> Ordering {
+        self.score.total_cmp(&o.score).then(o.id.cmp(&self.id))
+    }
+}
+
+impl PartialOrd for Scored {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+/// The `k` best of a stream of scores, in a heap whose top is the worst kept.
+struct TopK {
+    k: usize,
+    heap: BinaryHeap<std::cmp::Reverse<(Scored, usize)>>,
+}
+
+impl TopK {
+    fn new(k: usize) -> Self {
+        Self {
+            k,
+            heap: BinaryHeap::with_capacity(k + 1),
+        }
+    }
+
+    // The score a row must beat to enter.
+    fn bar(&self) -> Option<Scored> {
+        (self.heap.len() == self.k)
+            .then(|| self.heap.peek().map(|r| r.0.0))
+            .flatten()
+    }
+
+    fn offer(&mut self, s: Scored, slot: usize) {
+        if self.k == 0 {
+            return;
+        }
+        if self.heap.len() < self.k {
+            self.heap.push(std::cmp::Reverse((s, slot)));
+        } else if self.bar().is_some_and(|b| s > b) {
+            self.heap.pop();
+            self.heap.push(std::cmp::Reverse((s, slot)));
+        }
+    }
+
+    // Best first.
+    fn into_sorted(self) -> Vec<(Scored, usize)> {
+        let mut v: Vec<_> = self.heap.into_iter().map(|r| r.0).collect();
+        v.sort_by_key(|s| std::cmp::Reverse(s.0));
+        v
+    }
+}
+
+impl QueryIndex {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.rows.len
+    }
+
+    /// Whether there is no row.
+    pub fn is_empty(&self) -> bool {
+        self.rows.len == 0
+    }
+
+    /// The row length (0 before the first row).
+    pub fn dim(&self) -> usize {
+        self.rows.dim
+    }
+
+    /// The exact feature of `id`.
+    pub fn get(&self, id: u64) -> Option<&[f32]> {
+        let &slot = self.slot_of.get(&id)?;
+        Some(self.rows.exact(slot))
+    }
+
+    /// The slot (row number in [`Self::snapshot`]) of `id`.
+    pub fn slot(&self, id: u64) -> Option<usize> {
+        self.slot_of.get(&id).copied()
+    }
+
+    /// The rows as they are now; later writes do not change it.
+    pub fn snapshot(&self) -> QueryRows {
+        self.rows.clone()
+    }
+
+    /// Inserts or replaces the feature of `id`; false (and no row for `id`)
+    /// when its length differs from the rows already held.
+    pub fn upsert(&mut self, id: u64, feature: &[f32]) -> bool {
+        if self.rows.len == 0 {
+            self.rows.dim = feature.len();
+        }
+        let dim = self.rows.dim;
+        if feature.len() != dim || dim == 0 {
+            self.remove(id);
+            return false;
+        }
+        let slot = match self.slot_of.get(&id) {
+            Some(&s) => s,
+            None => {
+                let s = self.rows.push(id, dim);
+                self.slot_of.insert(id, s);
+                s
+            }
+        };
+        self.rows.set(slot, feature);
+        true
+    }
+
+    /// Removes `id`'s row (the last row moves into its place).
+    pub fn remove(&mut self, id: u64) {
+        let Some(slot) = self.slot_of.remove(&id) else {
+            return;
+        };
+        if let Some(moved) = self.rows.swap_remove(slot) {
+            self.slot_of.insert(moved, slot);
+        }
+    }
+}
+
+impl QueryRows {
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there is no row.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    fn at(slot: usize) -> (usize, usize) {
+        (slot / CHUNK_ROWS, slot % CHUNK_ROWS)
+    }
+
+    fn exact(&self, slot: usize) -> &[f32] {
+        let (c, r) = Self::at(slot);
+        &self.chunks[c].exact[r * self.dim..(r + 1) * self.dim]
+    }
+
+    // Appends a zero row for `id`; its slot.
+    fn push(&mut self, id: u64, dim: usize) -> usize {
+        let slot = self.len;
+        let (c, _) = Self::at(slot);
+        if c == self.chunks.len() {
+            self.chunks.push(Arc::new(Chunk::default()));
+        }
+        let ch = Arc::make_mut(&mut self.chunks[c]);
+        ch.ids.push(id);
+        ch.exact.resize(ch.exact.len() + dim, 0.0);
+        ch.codes.resize(ch.codes.len() + dim, 0);
+        ch.scales.push(0.0);
+        self.len += 1;
+        slot
+    }
+
+    fn set(&mut self, slot: usize, feature: &[f32]) {
+        let dim = self.dim;
+        let (c, r) = Self::at(slot);
+        let ch = Arc::make_mut(&mut self.chunks[c]);
+        ch.exact[r * dim..(r + 1) * dim].copy_from_slice(feature);
+        ch.scales[r] = quantize(feature, &mut ch.codes[r * dim..(r + 1) * dim]);
+    }
+
+    // Moves the last row into `slot` and drops the last; the moved row's id
+    // (None when `slot` was the last).
+    fn swap_remove(&mut self, slot: usize) -> Option<u64> {
+        let last = self.len - 1;
+        let dim = self.dim;
+        let moved = (slot != last).then(|| {
+            let (lc, lr) = Self::at(last);
+            let src = &self.chunks[lc];
+            let (id, exact, codes, scale) = (
+                src.ids[lr],
+                src.exact[lr * dim..(lr + 1) * dim].to_vec(),
+                src.codes[lr * dim..(lr + 1) * dim].to_vec(),
+                src.scales[lr],
+            );
+            let (c, r) = Self::at(slot);
+            let ch = Arc::make_mut(&mut self.chunks[c]);
+            ch.ids[r] = id;
+            ch.exact[r * dim..(r + 1) * dim].copy_from_slice(&exact);
+            ch.codes[r * dim..(r + 1) * dim].copy_from_slice(&codes);
+            ch.scales[r] = scale;
+            id
+        });
+        let (lc, _) = Self::at(last);
+        let ch = Arc::make_mut(&mut self.chunks[lc]);
+        ch.ids.pop();
+        ch.exact.truncate(ch.exact.len() - dim);
+        ch.codes.truncate(ch.codes.len() - dim);
+        ch.scales.pop();
+        if ch.ids.is_empty() {
+            self.chunks.pop();
+        }
+        self.len -= 1;
+        moved
+    }
+
+    /// The `k` rows most similar to `query` (unit norm, the rows' length),
+    /// best first, ties by id; only the rows of `slots` when given.
+    pub fn top_k(
+        &self,
+        query: &[f32],
+        k: usize,
+        slots: Option<&[usize]>,
+        mode: ScanMode,
+    ) -> Vec<Scored> {
+        if query.len() != self.dim || self.len == 0 || k == 0 {
+            return Vec::new();
+        }
+        let best = match mode {
+            ScanMode::Exact => self.scan_exact(query, k, slots),
+            ScanMode::Quantized => {
+                let short =
+                    self.scan_codes(query, (k * SHORTLIST_FACTOR).max(MIN_SHORTLIST), slots);
+                let mut top = TopK::new(k);
+                for (s, slot) in short {
+                    let score = dot_f32(query, self.exact(slot));
+                    top.offer(Scored { id: s.id, score }, slot);
+                }
+                top.into_sorted()
+            }
+        };
+        best.into_iter().map(|(s, _)| s).collect()
+    }
+
+    fn scan_exact(&self, query: &[f32], k: usize, slots: Option<&[usize]>) -> Vec<(Scored, usize)> {
+        let mut top = TopK::new(k);
+        match slots {
+            Some(slots) => {
+                for &slot in slots.iter().filter(|&&s| s < self.len) {
+                    let (c, r) = Self::at(slot);
+                    let score = dot_f32(query, self.exact(slot));
+                    top.offer(
+                        Scored {
+                            id: self.chunks[c].ids[r],
+                            score,
+                        },
+                        slot,
+                    );
+                }
+            }
+            None => {
+                let mut scores = vec![0.0f32; CHUNK_ROWS];
+                for (c, ch) in self.chunks.iter().enumerate() {
+                    let n = ch.ids.len();
+                    dots_f32(query, &ch.exact, &mut scores[..n]);
+                    for (r, (&id, &score)) in ch.ids.iter().zip(&scores[..n]).enumerate() {
+                        top.offer(Scored { id, score }, c * CHUNK_ROWS + r);
+                    }
+                }
+            }
+        }
+        top.into_sorted()
+    }
+
+    fn scan_codes(&self, query: &[f32], n: usize, slots: Option<&[usize]>) -> Vec<(Scored, usize)> {
+        let mut q = vec![0i8; self.dim];
+        quantize(query, &mut q);
+        let mut top = TopK::new(n);
+        match slots {
+            Some(slots) => {
+                for &slot in slots.iter().filter(|&&s| s < self.len) {
+                    let (c, r) = Self::at(slot);
+                    let ch = &self.chunks[c];
+                    let mut d = [0i32];
+                    dots_i8(&q, &ch.codes[r * self.dim..(r + 1) * self.dim], &mut d);
+                    let score = d[0] as f32 * ch.scales[r];
+                    top.offer(
+                        Scored {
+                            id: ch.ids[r],
+                            score,
+                        },
+                        slot,
+                    );
+                }
+            }
+            None => {
+                let mut dots = vec![0i32; CHUNK_ROWS];
+                for (c, ch) in self.chunks.iter().enumerate() {
+                    let rows = ch.ids.len();
+                    dots_i8(&q, &ch.codes, &mut dots[..rows]);
+                    let scored = dots[..rows].iter().zip(&ch.scales).zip(&ch.ids);
+                    for (r, ((&d, &scale), &id)) in scored.enumerate() {
+                        let score = d as f32 * scale;
+                        if top.bar().is_none_or(|b| score >= b.score) {
+                            top.offer(Scored { id, score }, c * CHUNK_ROWS + r);
+                        }
+                    }
+                }
+            }
+        }
+        top.into_sorted()
+    }
+}
+
+// int8 codes of `x` with one scale (code * scale ≈ x); the scale.
+fn quantize(x: &[f32], codes: &mut [i8]) -> f32 {
+    let max = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    if max == 0.0 || !max.is_finite() {
+        codes.iter_mut().for_each(|c| *c = 0);
+        return 0.0;
+    }
+    let scale = max / 127.0;
+    for (c, v) in codes.iter_mut().zip(x) {
+        *c = (v / scale).round().clamp(-127.0, 127.0) as i8;
+    }
+    scale
+}
+
+/// Dot product, in the widest vectors the CPU has.
+#[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2", "aarch64+neon"))]
+pub fn dot_f32(a: &[f32], b: &[f32]) -> f32 {
+    // Sixteen independent sums: two vector registers of adds in flight.
+    let mut acc = [0.0f32; 16];
+    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for i in 0..16 {
+            acc[i] += x[i] * y[i];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+// `out[r]` = the query's dot product with row r of `rows`.
+#[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2", "aarch64+neon"))]
+fn dots_f32(q: &[f32], rows: &[f32], out: &mut [f32]) {
+    for (row, o) in rows.chunks_exact(q.len()).zip(out) {
+        let mut acc = [0.0f32; 16];
+        let (cq, cr) = (q.chunks_exact(16), row.chunks_exact(16));
+        let tail: f32 = cq
+            .remainder()
+            .iter()
+            .zip(cr.remainder())
+            .map(|(x, y)| x * y)
+            .sum();
+        for (x, y) in cq.zip(cr) {
+            for i in 0..16 {
+                acc[i] += x[i] * y[i];
+            }
+        }
+        *o = acc.iter().sum::<f32>() + tail;
+    }
+}
+
+// `out[r]` = the int8 query's dot product with int8 row r (exact in i32:
+// 127² × a dimension far below 2^17 fits).
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
+fn dots_i8(q: &[i8], rows: &[i8], out: &mut [i32]) {
+    for (row, o) in rows.chunks_exact(q.len()).zip(out) {
+        let mut acc = [0i32; 32];
+        let (cq, cr) = (q.chunks_exact(32), row.chunks_exact(32));
+        let tail: i32 = cq
+            .remainder()
+            .iter()
+            .zip(cr.remainder())
+            .map(|(&x, &y)| x as i32 * y as i32)
+            .sum();
+        for (x, y) in cq.zip(cr) {
+            for i in 0..32 {
+                acc[i] += x[i] as i16 as i32 * y[i] as i16 as i32;
+            }
+        }
+        *o = acc.iter().sum::<i32>() + tail;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn unit(rng: &mut impl Rng, dim: usize) -> Vec<f32> {
+        let mut v: Vec<f32> = (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+        crate::vector::normalize(&mut v);
+        v
+    }
+
+    // The plain answer: every row scored exactly, sorted whole.
+    fn brute(rows: &[(u64, Vec<f32>)], q: &[f32], k: usize) -> Vec<u64> {
+        let mut s: Vec<Scored> = rows
+            .iter()
+            .map(|(id, f)| Scored {
+                id: *id,
+                score: crate::vector::dot(q, f),
+            })
+            .collect();
+        s.sort_by(|a, b| b.cmp(a));
+        s.into_iter().take(k).map(|s| s.id).collect()
+    }
+
+    #[test]
+    fn both_scans_find_the_exact_top_k_through_inserts_updates_and_removals() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let dim = 40;
+        let mut idx = QueryIndex::default();
+        let mut truth: Vec<(u64, Vec<f32>)> = Vec::new();
+        for id in 0..(3 * CHUNK_ROWS as u64 + 17) {
+            let f = unit(&mut rng, dim);
+            assert!(idx.upsert(id, &f));
+            truth.push((id, f));
+        }
+        // Replace some, remove some (from the middle, the first and the last chunk).
+        for id in (0..truth.len() as u64).step_by(7) {
+            let f = unit(&mut rng, dim);
+            idx.upsert(id, &f);
+            truth.iter_mut().find(|r| r.0 == id).unwrap().1 = f;
+        }
+        for id in [0u64, 5, 600, 1000, 3 * CHUNK_ROWS as u64 + 16] {
+            idx.remove(id);
+            truth.retain(|r| r.0 != id);
+        }
+        assert_eq!(idx.len(), truth.len());
+        for (id, f) in &truth {
+            assert_eq!(idx.get(*id), Some(f.as_slice()));
+        }
+        let rows = idx.snapshot();
+        for _ in 0..20 {
+            let q = unit(&mut rng, dim);
+            let want = brute(&truth, &q, 10);
+            for mode in [ScanMode::Exact, ScanMode::Quantized] {
+                let got: Vec<u64> = rows
+                    .top_k(&q, 10, None, mode)
+                    .iter()
+                    .map(|s| s.id)
+                    .collect();
+                assert_eq!(got, want, "{mode:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_snapshot_keeps_its_rows_while_the_index_changes() {
+        let mut idx = QueryIndex::default();
+        idx.upsert(1, &[1.0, 0.0]);
+        idx.upsert(2, &[0.0, 1.0]);
+        let before = idx.snapshot();
+        idx.upsert(1, &[0.0, -1.0]);
+        idx.remove(2);
+        idx.upsert(3, &[0.6, 0.8]);
+        let top = |rows: &QueryRows| -> Vec<u64> {
+            rows.top_k(&[1.0, 0.0], 5, None, ScanMode::Exact)
+                .iter()
+                .map(|s| s.id)
+                .collect()
+        };
+        assert_eq!(top(&before), vec![1, 2]);
+        assert_eq!(top(&idx.snapshot()), vec![3, 1]);
+    }
+
+    #[test]
+    fn slots_restrict_the_scan_and_ties_go_to_the_lower_id() {
+        let mut idx = QueryIndex::default();
+        for id in [9u64, 4, 7, 2] {
+            idx.upsert(id, &[1.0, 0.0]);
+        }
+        let rows = idx.snapshot();
+        let all: Vec<u64> = rows
+            .top_k(&[1.0, 0.0], 3, None, ScanMode::Quantized)
+            .iter()
+            .map(|s| s.id)
+            .collect();
+        assert_eq!(all, vec![2, 4, 7]);
+        let some = [idx.slot(9).unwrap(), idx.slot(7).unwrap()];
+        let got: Vec<u64> = rows
+            .top_k(&[1.0, 0.0], 3, Some(&some), ScanMode::Exact)
+            .iter()
+            .map(|s| s.id)
+            .collect();
+        assert_eq!(got, vec![7, 9]);
+    }
+
+    #[test]
+    fn a_row_of_another_length_is_refused() {
+        let mut idx = QueryIndex::default();
+        assert!(idx.upsert(1, &[1.0, 0.0]));
+        assert!(!idx.upsert(2, &[1.0, 0.0, 0.0]));
+        assert_eq!(idx.len(), 1);
+        assert!(
+            idx.snapshot()
+                .top_k(&[1.0], 1, None, ScanMode::Exact)
+                .is_empty()
+        );
+    }
+}
