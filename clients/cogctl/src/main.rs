@@ -8,6 +8,7 @@
 //! - `cogctl token create|list|revoke`: access tokens ([`token`]).
 //! - `cogctl crash-test|load`: drills against the real service ([`stress`]).
 
+mod bench;
 mod codec;
 mod encode;
 mod local_server;
@@ -67,6 +68,10 @@ enum Command {
     /// Sustained load on a service on this machine: N robots at R Hz plus Q
     /// queries per second for T seconds; errors, throughput and latency.
     Load(stress::load::LoadArgs),
+    /// Benchmarks against a running server (`bench query`), for the
+    /// README's tables; `scripts/bench-anchors` runs them beside faiss.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
     /// Access tokens: create, list, revoke.
     #[command(subcommand)]
     Token(token::TokenCommand),
@@ -105,5 +110,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::CrashTest(a) => stress::crash::run(a),
         Command::Token(c) => token::run(c),
         Command::Load(a) => stress::load::run(a),
+        Command::Bench(c) => bench::run(c),
     }
 }

@@ -123,13 +123,7 @@ impl Samples {
 
     fn side(mut self, seconds: f64) -> Side {
         self.ms.sort_by(f64::total_cmp);
-        let at = |q: f64| {
-            if self.ms.is_empty() {
-                return 0.0;
-            }
-            let i = ((self.ms.len() as f64 * q).ceil() as usize).clamp(1, self.ms.len()) - 1;
-            self.ms[i]
-        };
+        let at = |q: f64| percentile(&self.ms, q);
         Side {
             sent: self.ms.len() + self.errors.len(),
             ok: self.ms.len(),
@@ -141,6 +135,15 @@ impl Samples {
             first_errors: self.errors.into_iter().take(5).collect(),
         }
     }
+}
+
+/// The nearest-rank `q`-quantile of sorted samples (0 when there are none).
+pub(crate) fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted.len() as f64 * q).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[i]
 }
 
 fn check(args: &LoadArgs) -> anyhow::Result<()> {
