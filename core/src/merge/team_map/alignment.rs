@@ -3,8 +3,9 @@
 //!
 //! 1. the first robot (or the configured reference) anchors the global frame;
 //! 2. every link whose robots' graphs changed is judged again
-//!    ([`super::links`]): the same acceptance rule for a first alignment and
-//!    for every re-verification, negative evidence included;
+//!    ([`super::links`]), several at once on rayon's pool: the same
+//!    acceptance rule for a first alignment and for every re-verification,
+//!    negative evidence included;
 //! 3. the alignments are read off the accepted links: a maximum-score
 //!    spanning tree grown from the anchor (ties by name), each robot's
 //!    transform composed along its path. Robots the tree does not reach are
@@ -76,13 +77,35 @@ impl TeamMap {
         out
     }
 
-    // Every link brought up to date (only those whose graphs changed are
-    // judged again).
+    // Every link brought up to date: those whose graphs changed are judged
+    // again, on every core (each is a function of its two graphs alone, so
+    // the order they are judged in cannot matter).
     fn refresh_links(&mut self) {
         let names: Vec<RobotName> = self.robots.keys().cloned().collect();
+        let mut stale = Vec::new();
         for (i, a) in names.iter().enumerate() {
             for b in &names[i + 1..] {
-                self.refresh_link(a, b);
+                let key = (a.clone(), b.clone());
+                if !self.link_is_fresh(&key) {
+                    let cached = self.links.remove(&key);
+                    stale.push((key, cached));
+                }
+            }
+        }
+        let judged: Vec<_> = {
+            use rayon::prelude::*;
+            let this = &*self;
+            stale
+                .into_par_iter()
+                .map(|(key, cached)| {
+                    let link = this.judged_link(&key, cached);
+                    (key, link)
+                })
+                .collect()
+        };
+        for (key, link) in judged {
+            if let Some(link) = link {
+                self.links.insert(key, link);
             }
         }
     }
@@ -113,43 +136,71 @@ impl TeamMap {
 
     // Step 3: Prim's tree from the anchor over accepted links, the highest
     // score first (ties: the lower robot name, then the lower parent name).
+    // Each unplaced robot keeps its best link to the placed ones, updated
+    // with each robot placed: R² link look-ups, not R³.
     fn spanning_tree(&self) -> Vec<Placement> {
-        let Some(anchor) = self.anchor.clone() else {
+        let Some(anchor) = self.anchor.as_ref() else {
             return Vec::new();
         };
-        let mut placed: BTreeMap<RobotName, Transform> = BTreeMap::new();
-        placed.insert(anchor, Transform::IDENTITY);
+        let mut names: Vec<&RobotName> = self.robots.keys().collect();
+        if !self.robots.contains_key(anchor) {
+            names.push(anchor);
+            names.sort();
+        }
+        let Some(root) = names.iter().position(|n| *n == anchor) else {
+            return Vec::new();
+        };
+        let mut placed: Vec<Option<Transform>> = vec![None; names.len()];
+        placed[root] = Some(Transform::IDENTITY);
+        // Per unplaced robot: (score, parent index, evidence) of its best link.
+        let mut best: Vec<Option<(f32, usize, Alignment)>> = vec![None; names.len()];
         let mut tree = Vec::new();
+        let mut last = root;
         loop {
-            let mut best: Option<(f32, RobotName, RobotName, Alignment)> = None;
-            for parent in placed.keys() {
-                for child in self.robots.keys().filter(|c| !placed.contains_key(*c)) {
-                    let Some((al, score)) = self.link(child, parent) else {
-                        continue;
-                    };
-                    let better = best.as_ref().is_none_or(|(s, c, p, _)| {
-                        score
-                            .total_cmp(s)
-                            .then_with(|| c.cmp(child))
-                            .then_with(|| p.cmp(parent))
-                            .is_gt()
-                    });
-                    if better {
-                        best = Some((score, child.clone(), parent.clone(), al));
-                    }
+            for (c, child) in names.iter().enumerate() {
+                if placed[c].is_some() {
+                    continue;
+                }
+                let Some((al, score)) = self.link(child, names[last]) else {
+                    continue;
+                };
+                let better = best[c].as_ref().is_none_or(|(s, p, _)| {
+                    score
+                        .total_cmp(s)
+                        .then_with(|| names[*p].cmp(names[last]))
+                        .is_gt()
+                });
+                if better {
+                    best[c] = Some((score, last, al));
                 }
             }
-            let Some((_, child, parent, evidence)) = best else {
+            // The best link of all; ties to the lower name (the first met).
+            let mut pick: Option<(usize, f32)> = None;
+            for (c, b) in best.iter().enumerate() {
+                if let (None, Some((s, _, _))) = (placed[c], b)
+                    && pick.is_none_or(|(_, ps)| s.total_cmp(&ps).is_gt())
+                {
+                    pick = Some((c, *s));
+                }
+            }
+            let Some((c, _)) = pick else {
                 break;
             };
-            let transform = placed[&parent].then_after(&evidence.transform);
-            placed.insert(child.clone(), transform);
+            let Some((_, p, evidence)) = best[c].take() else {
+                break;
+            };
+            let Some(parent) = placed[p] else {
+                break;
+            };
+            let transform = parent.then_after(&evidence.transform);
+            placed[c] = Some(transform);
             tree.push(Placement {
-                robot: child,
+                robot: names[c].clone(),
                 transform,
-                parent,
+                parent: names[p].clone(),
                 evidence,
             });
+            last = c;
         }
         tree
     }

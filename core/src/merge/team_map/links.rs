@@ -47,44 +47,56 @@ pub(super) struct PairLink {
 }
 
 impl TeamMap {
-    /// The link between `a` and `b` brought up to date with their graphs.
-    pub(super) fn refresh_link(&mut self, a: &RobotName, b: &RobotName) {
-        let key = if a < b {
-            (a.clone(), b.clone())
-        } else {
-            (b.clone(), a.clone())
-        };
+    /// Whether the cached link between `lo` and `hi` (lower name first) is
+    /// of their current graphs.
+    pub(super) fn link_is_fresh(&self, key: &(RobotName, RobotName)) -> bool {
         let (Some(lo), Some(hi)) = (self.robots.get(&key.0), self.robots.get(&key.1)) else {
-            return;
+            return true;
         };
+        let (source_is_lo, versions) = Self::sides(lo, hi);
+        self.links
+            .get(key)
+            .is_some_and(|c| c.source_is_lo == source_is_lo && c.versions == versions)
+    }
+
+    // Which side searches (the smaller graph), and the (source, target)
+    // graph versions.
+    fn sides(lo: &RobotState, hi: &RobotState) -> (bool, (u64, u64)) {
         let source_is_lo = lo.graph.nodes().len() <= hi.graph.nodes().len();
         let (source, target) = if source_is_lo { (lo, hi) } else { (hi, lo) };
-        let versions = (source.graph.version(), target.graph.version());
-        let same_side = |c: &PairLink| c.source_is_lo == source_is_lo;
-        if self
-            .links
-            .get(&key)
-            .is_some_and(|c| same_side(c) && c.versions == versions)
-        {
-            return;
-        }
+        (
+            source_is_lo,
+            (source.graph.version(), target.graph.version()),
+        )
+    }
+
+    /// The link between `lo` and `hi` (lower name first) judged on their
+    /// current graphs, from `cached` (the link as it was; taken, not
+    /// changed in place, so that many links can be judged at once).
+    pub(super) fn judged_link(
+        &self,
+        key: &(RobotName, RobotName),
+        cached: Option<PairLink>,
+    ) -> Option<PairLink> {
+        let (lo, hi) = (self.robots.get(&key.0)?, self.robots.get(&key.1)?);
+        let (source_is_lo, versions) = Self::sides(lo, hi);
+        let (source, target) = if source_is_lo { (lo, hi) } else { (hi, lo) };
         // Reuse the cache when the same side searches an unchanged target:
         // then only source nodes changed since the cache need to search.
-        let (mut matches, since) = match self.links.remove(&key) {
-            Some(c) if same_side(&c) && c.versions.1 == versions.1 => (c.matches, c.versions.0),
+        let (mut matches, since) = match cached {
+            Some(c) if c.source_is_lo == source_is_lo && c.versions.1 == versions.1 => {
+                (c.matches, c.versions.0)
+            }
             _ => (BTreeMap::new(), 0),
         };
         self.search_matches(source, target, &mut matches, since);
         let verdict = self.judge(source, target, &matches, source_is_lo);
-        self.links.insert(
-            key,
-            PairLink {
-                source_is_lo,
-                versions,
-                matches,
-                verdict,
-            },
-        );
+        Some(PairLink {
+            source_is_lo,
+            versions,
+            matches,
+            verdict,
+        })
     }
 
     // `source`'s nodes changed after version `since` (all, for 0) search
