@@ -36,6 +36,16 @@ fn shutting_down() -> ServiceError {
     )
 }
 
+// A delta refused because an earlier batch failed to store (and the map was
+// rebuilt without it): sending it again will do.
+fn retry_later() -> ServiceError {
+    ServiceError::unavailable(
+        "retry",
+        "an earlier delta failed to store, so this one was not; send it again",
+        RETRY_SOON_MS,
+    )
+}
+
 /// A parsed delta waiting for the writer; its answer goes back on `reply`.
 pub(super) struct Job {
     delta: GraphDelta,
@@ -193,18 +203,28 @@ impl MapService {
     }
 
     // Applies a batch to the team map; what must be stored, tagged with the
-    // map's generation.
+    // map's generation. The write lock is taken for one delta at a time, so
+    // a query (or the committer) waits for one delta's merge at most, not a
+    // batch's.
     async fn apply_batch(&self, batch: Vec<Job>) -> Option<Batch> {
         let inner = &self.inner;
-        let waited = std::time::Instant::now();
-        let mut state = inner.state.write().await;
         let started = std::time::Instant::now();
+        let mut locked = std::time::Duration::ZERO;
         let generation = inner.generation.load(Ordering::SeqCst);
         let mut prepared = Vec::with_capacity(batch.len());
         for job in batch {
+            let mut state = inner.state.write().await;
+            let held = std::time::Instant::now();
+            // A failed commit rebuilt the map since this batch began: the
+            // batch will be refused whole, so apply no more of it.
+            let rebuilt = generation != inner.generation.load(Ordering::SeqCst);
             // Queued before the writes stopped.
             if let Err(e) = self.check_writable() {
                 let _ = job.reply.send(Err(e));
+                continue;
+            }
+            if rebuilt {
+                let _ = job.reply.send(Err(retry_later()));
                 continue;
             }
             match self
@@ -227,10 +247,11 @@ impl MapService {
                     let _ = job.reply.send(Err(e));
                 }
             }
+            locked += held.elapsed();
         }
         tracing::debug!(
             deltas = prepared.len(),
-            lock_ms = (started - waited).as_secs_f64() * 1e3,
+            locked_ms = locked.as_secs_f64() * 1e3,
             apply_ms = started.elapsed().as_secs_f64() * 1e3,
             "applied"
         );
@@ -258,11 +279,7 @@ impl MapService {
         let stale = generation != inner.generation.load(Ordering::SeqCst);
         let started = std::time::Instant::now();
         let stored = if stale {
-            Err(ServiceError::unavailable(
-                "retry",
-                "an earlier delta failed to store, so this one was not; send it again",
-                RETRY_SOON_MS,
-            ))
+            Err(retry_later())
         } else {
             let writes: Vec<DeltaWrite<'_>> = prepared.iter().map(|(p, _)| p.write()).collect();
             inner
@@ -288,7 +305,8 @@ impl MapService {
                 // from what is stored, and retire the batches applied since.
                 // If that fails too, the map holds deltas the database does
                 // not: stop taking writes rather than build on it.
-                match super::rebuild(&inner.config, &inner.codecs, &inner.store).await {
+                match super::replay::rebuild(&inner.config, &inner.codecs, &inner.store, None).await
+                {
                     Ok(fresh) => *state = fresh,
                     Err(r) => self.stop_writes(format!(
                         "a write failed ({e}) and rebuilding the map from the database \

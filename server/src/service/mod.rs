@@ -5,17 +5,20 @@
 //! - [`ingest`]: one delta, from bytes to a stored version.
 //! - [`views`]: the team map rendered as the API's JSON model.
 //! - [`changes`]: the change feed behind gRPC `WatchMap` and `GET /v1/events`.
+//! - [`replay`]: the map rebuilt from the database (restart, time travel, a
+//!   failed write), a chunk of stored deltas at a time.
 
 mod changes;
 pub mod codecs;
 mod ingest;
+mod replay;
 pub mod views;
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use cograph_core::graph::RobotName;
-use cograph_core::merge::{AlignMode, TeamMap};
+use cograph_core::merge::TeamMap;
 use cograph_core::wire::api::{
     AlignmentHistory, CodecInfo, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
     RobotList, ServiceInfo,
@@ -60,10 +63,11 @@ struct Inner {
     rules: AcceptRules,
     store: Store,
     // The team map and what is known of each robot. Only the writer task
-    // changes the map: it holds the write lock while it applies a batch of
-    // deltas, not while the batch is stored (the committer stores it
-    // meanwhile and takes the lock briefly to record and answer); readers
-    // share it.
+    // changes the map: it holds the write lock while it applies one delta
+    // (a batch's deltas one lock at a time), not while the batch is stored
+    // (the committer stores it meanwhile and takes the lock briefly to
+    // record and answer); readers share it, and a query holds it only to
+    // plan and to read its hits, not while it scans.
     state: RwLock<State>,
     changes: broadcast::Sender<MapChange>,
     // Set when the server shuts down, so that change streams end and a
@@ -140,7 +144,7 @@ impl MapService {
             }
             None => None,
         };
-        let state = rebuild(&config, &codecs, &store).await?;
+        let state = replay::rebuild(&config, &codecs, &store, None).await?;
         let rules = AcceptRules {
             body_limit: config.body_limit,
             limits: DecodeLimits {
@@ -468,21 +472,18 @@ impl MapService {
                 format!("{at:?} is not an RFC 3339 time: {e}"),
             )
         })?;
-        let deltas: Vec<_> = self
-            .inner
-            .store
-            .load()
-            .await?
-            .into_iter()
-            .filter(|d| d.received_at <= t)
-            .collect();
-        // Seconds of work on a long history: off the async threads.
-        let inner = self.inner.clone();
-        tokio::task::spawn_blocking(move || replay(&inner.config, &inner.codecs, deltas))
-            .await
-            .map_err(|e| ServiceError::Internal(format!("replay: {e}")))?
-            .map(|s| s.team)
-            .map_err(|e| ServiceError::Internal(e.to_string()))
+        replay::rebuild(
+            &self.inner.config,
+            &self.inner.codecs,
+            &self.inner.store,
+            Some(t),
+        )
+        .await
+        .map(|s| s.team)
+        .map_err(|e| match e {
+            StartError::Store(e) => e.into(),
+            e => ServiceError::Internal(e.to_string()),
+        })
     }
 
     /// `GET /v1/info`.
@@ -507,68 +508,4 @@ impl MapService {
             body_limit: c.body_limit,
         }
     }
-}
-
-// Decodes the codes of a stored delta's coded nodes with its codec, as they
-// were decoded when it arrived.
-fn decode_stored(
-    codecs: &CodecRegistry,
-    d: &mut crate::store::StoredDelta,
-) -> Result<(), StartError> {
-    let coded = d
-        .delta
-        .nodes
-        .iter()
-        .any(|n| matches!(n.feature, cograph_core::graph::Feature::Code(_)));
-    if !coded {
-        return Ok(());
-    }
-    let what = format!("{} seq {}", d.delta.robot, d.delta.seq);
-    let codec = d
-        .codec
-        .as_deref()
-        .and_then(|id| codecs.get(id))
-        .ok_or_else(|| StartError::Replay(format!("{what}: coded nodes and no known codec")))?;
-    codecs::decode_nodes(codec, &mut d.delta)
-        .map_err(|e| StartError::Replay(format!("{what}: {e}")))
-}
-
-// Replays every stored delta with its stored decisions.
-async fn rebuild(
-    config: &ServiceConfig,
-    codecs: &CodecRegistry,
-    store: &Store,
-) -> Result<State, StartError> {
-    replay(config, codecs, store.load().await?)
-}
-
-// The state that `deltas`, replayed in order with their stored decisions,
-// add up to.
-fn replay(
-    config: &ServiceConfig,
-    codecs: &CodecRegistry,
-    deltas: Vec<crate::store::StoredDelta>,
-) -> Result<State, StartError> {
-    let matching = codecs.get(&config.matching_codec).cloned().ok_or_else(|| {
-        StartError::UnknownMatchingCodec(config.matching_codec.clone(), String::new())
-    })?;
-    let mut team = TeamMap::with_matching_codec(config.merge.clone(), matching);
-    let mut meta: BTreeMap<RobotName, RobotMeta> = BTreeMap::new();
-    for mut d in deltas {
-        decode_stored(codecs, &mut d)?;
-        team.apply(&d.delta, AlignMode::Replay(d.decisions))
-            .map_err(|e| {
-                StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq))
-            })?;
-        let m = meta.entry(d.delta.robot.clone()).or_default();
-        m.bytes_received += d.bytes;
-        if d.codec.is_some() {
-            m.codec = d.codec;
-        }
-    }
-    Ok(State {
-        team,
-        meta,
-        change_seq: 0,
-    })
 }
