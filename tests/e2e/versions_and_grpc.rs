@@ -186,3 +186,68 @@ async fn the_map_and_queries_answer_as_they_were_at_a_past_time() {
     assert_eq!(m.nodes.len(), a.seen.len());
     server.stop().await;
 }
+
+/// Restart and time travel read the history a chunk at a time: any chunk
+/// size gives back the same deltas (nodes and edges a later chunk's delta
+/// removed included), and a time bound stops at the deltas received by then.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_stored_history_reads_the_same_in_chunks_of_any_size() {
+    let t = table();
+    let s = scene(&t, 35);
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("c.db");
+    let server = TestServer::start(&db, ServiceConfig::default()).await;
+    let c = &server.client;
+    let (a, b) = (&s.robots[0], &s.robots[1]);
+    c.push_json("robot_a", &JsonDelta::from_delta(&a.delta))
+        .await
+        .unwrap();
+    let first = std::time::SystemTime::now();
+    tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    c.push_protobuf("robot_b", coded_protobuf(&b.delta))
+        .await
+        .unwrap();
+    for seq in 2..=4u64 {
+        let mut d = GraphDelta::new(a.robot.clone(), seq);
+        d.removed_nodes = vec![seq as u32 - 1];
+        let mut moved = a.delta.nodes[seq as usize + 2].clone();
+        moved.position[1] += 0.1 * seq as f32;
+        d.nodes = vec![moved];
+        c.push_json("robot_a", &JsonDelta::from_delta(&d))
+            .await
+            .unwrap();
+    }
+    server.stop().await;
+    let store = cograph_server::store::Store::open(&db).await.unwrap();
+    let whole = store.load().await.unwrap();
+    assert_eq!(whole.len(), 5);
+    assert!(whole.iter().any(|d| !d.delta.removed_edges.is_empty()));
+    let same = |x: &cograph_server::store::StoredDelta, y: &cograph_server::store::StoredDelta| {
+        x.delta == y.delta && x.decisions == y.decisions && x.bytes == y.bytes && x.codec == y.codec
+    };
+    for limit in 1..=3 {
+        let mut read = Vec::new();
+        let mut after = 0;
+        while let Some(chunk) = store.load_chunk(after, limit, None).await.unwrap() {
+            assert!(chunk.deltas.len() <= limit);
+            after = chunk.last;
+            read.extend(chunk.deltas);
+        }
+        assert_eq!(read.len(), whole.len(), "chunks of {limit}");
+        assert!(
+            read.iter().zip(&whole).all(|(x, y)| same(x, y)),
+            "chunks of {limit}"
+        );
+    }
+    let then = store.load_chunk(0, 10, Some(first)).await.unwrap().unwrap();
+    assert_eq!(then.deltas.len(), 1);
+    assert!(same(&then.deltas[0], &whole[0]));
+    assert!(
+        store
+            .load_chunk(then.last, 10, Some(first))
+            .await
+            .unwrap()
+            .is_none()
+    );
+    store.close().await;
+}

@@ -6,19 +6,21 @@
 //! or not at all, with its batch. The schema is in `migrations/`, applied at
 //! open.
 
+mod chunk;
 mod rows;
 mod tokens;
 
-use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
 
-use cograph_core::graph::{Edge, Feature, GraphDelta, Node, NodeId, RobotName};
+use cograph_core::graph::{Edge, Feature, GraphDelta, NodeId, RobotName};
 use cograph_core::merge::AlignmentDecision;
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
 };
 use sqlx::{QueryBuilder, Row, Sqlite};
+
+use chunk::ChunkBuilder;
 
 pub use rows::{StoredNode, feature_from_blob};
 
@@ -111,6 +113,18 @@ pub enum Durability {
 /// Rows per multi-row statement: 12 columns each stays far under SQLite's
 /// 32766 bound variables.
 const ROWS_PER_STATEMENT: usize = 500;
+
+/// Deltas per [`Store::load_chunk`] when the whole history is loaded.
+pub const LOAD_CHUNK: usize = 1000;
+
+/// Consecutive stored deltas ([`Store::load_chunk`]).
+#[derive(Debug)]
+pub struct DeltaChunk {
+    /// In order of acceptance.
+    pub deltas: Vec<StoredDelta>,
+    /// The ingest order of the last: where the next chunk starts after.
+    pub last: i64,
+}
 
 /// The SQLite database.
 #[derive(Clone, Debug)]
@@ -360,101 +374,116 @@ impl Store {
     /// Every stored delta in the order it was accepted, rebuilt from the
     /// version rows, with the decisions taken while each was applied.
     pub async fn load(&self) -> Result<Vec<StoredDelta>, StoreError> {
-        let deltas = sqlx::query("SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at FROM deltas ORDER BY ingest_order")
-            .fetch_all(&self.pool)
-            .await?;
-        // (robot, version) → index into `out`.
-        let mut at: BTreeMap<(String, i64), usize> = BTreeMap::new();
-        let mut by_order: BTreeMap<i64, usize> = BTreeMap::new();
-        let mut out = Vec::with_capacity(deltas.len());
-        for row in deltas {
-            let robot: String = row.try_get("robot")?;
-            let seq: i64 = row.try_get("seq")?;
-            let name = RobotName::new(robot.clone())
-                .map_err(|_| StoreError::Corrupt(format!("robot name {robot:?}")))?;
-            let mut delta = GraphDelta::new(name, seq as u64);
-            delta.heading = row.try_get::<Option<f64>, _>("heading")?.map(|h| h as f32);
-            delta.explored = rows::unpack_cells(row.try_get("explored")?)?;
-            at.insert((robot, seq), out.len());
-            by_order.insert(row.try_get("ingest_order")?, out.len());
-            out.push(StoredDelta {
-                delta,
-                bytes: row.try_get::<i64, _>("bytes")? as u64,
-                codec: row.try_get("codec")?,
-                decisions: Vec::new(),
-                received_at: {
-                    let t: String = row.try_get("received_at")?;
-                    humantime::parse_rfc3339_weak(&t)
-                        .map_err(|_| StoreError::Corrupt(format!("received_at {t:?}")))?
-                },
-            });
+        let mut out = Vec::new();
+        let mut after = 0;
+        while let Some(chunk) = self.load_chunk(after, LOAD_CHUNK, None).await? {
+            after = chunk.last;
+            out.extend(chunk.deltas);
         }
-        let nodes = sqlx::query("SELECT robot, node, from_version, to_version, x, y, z, sx, sy, sz, label, code, feature FROM node_versions ORDER BY robot, from_version, node")
-            .fetch_all(&self.pool)
-            .await?;
-        // Per (robot, version), nodes that end there and do not start again there.
-        let mut ended: BTreeMap<(String, i64), Vec<NodeId>> = BTreeMap::new();
-        for row in &nodes {
-            let n = rows::stored_node(row)?;
-            let robot: String = row.try_get("robot")?;
-            let from: i64 = row.try_get("from_version")?;
-            if let Some(to) = row.try_get::<Option<i64>, _>("to_version")? {
-                ended.entry((robot.clone(), to)).or_default().push(n.id);
+        Ok(out)
+    }
+
+    /// Up to `limit` stored deltas accepted after ingest order `after`
+    /// (0: from the first) and, with `until`, received by then; None when
+    /// there are no more. Restart and time travel replay the history a chunk
+    /// at a time, so memory holds one chunk's rows, not the database's.
+    pub async fn load_chunk(
+        &self,
+        after: i64,
+        limit: usize,
+        until: Option<std::time::SystemTime>,
+    ) -> Result<Option<DeltaChunk>, StoreError> {
+        // Stored times are all one fixed-width UTC form, so text order is
+        // time order and the bound is a plain comparison.
+        let until = until.map(|t| humantime::format_rfc3339_millis(t).to_string());
+        let until = until.as_deref().unwrap_or("~");
+        let deltas = sqlx::query(
+            "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at FROM deltas
+             WHERE ingest_order > ? AND received_at <= ? ORDER BY ingest_order LIMIT ?",
+        )
+        .bind(after)
+        .bind(until)
+        .bind(limit as i64)
+        .fetch_all(&self.pool)
+        .await?;
+        let (Some(first), Some(last)) = (deltas.first(), deltas.last()) else {
+            return Ok(None);
+        };
+        let range = (
+            first.try_get::<i64, _>("ingest_order")?,
+            last.try_get::<i64, _>("ingest_order")?,
+        );
+        let mut chunk = ChunkBuilder::default();
+        for row in &deltas {
+            chunk.delta(row)?;
+        }
+        // The rows that the chunk's deltas started, and those they ended.
+        let joined = |rows: &str, on: &str, cols: &str| {
+            format!(
+                "SELECT {cols} FROM deltas d JOIN {rows} v ON v.robot = d.robot AND v.{on} = d.seq
+                 WHERE d.ingest_order BETWEEN ? AND ? AND d.received_at <= ?"
+            )
+        };
+        let fetch = |sql: String| {
+            let pool = self.pool.clone();
+            async move {
+                // Made only of the constant table and column names above.
+                sqlx::query(sqlx::AssertSqlSafe(sql))
+                    .bind(range.0)
+                    .bind(range.1)
+                    .bind(until)
+                    .fetch_all(&pool)
+                    .await
             }
-            let Some(&i) = at.get(&(robot, from)) else {
-                return Err(StoreError::Corrupt("node row of an unknown delta".into()));
-            };
-            let feature = match n.code {
-                Some(code) if n.feature.is_empty() => Feature::Code(code),
-                _ => Feature::Dense(n.feature),
-            };
-            out[i].delta.nodes.push(Node {
-                id: n.id,
-                position: n.position,
-                size: n.size,
-                label: n.label,
-                feature,
-            });
+        };
+        const NODE: &str = "v.robot, v.node, v.from_version, v.to_version, v.x, v.y, v.z, v.sx, v.sy, v.sz, v.label, v.code, v.feature";
+        let started = fetch(
+            joined("node_versions", "from_version", NODE)
+                + " ORDER BY v.robot, v.from_version, v.node",
+        )
+        .await?;
+        for row in &started {
+            chunk.node(row)?;
         }
-        for (key, ids) in ended {
-            let Some(&i) = at.get(&key) else { continue };
-            let d = &mut out[i].delta;
-            let restarted: std::collections::HashSet<NodeId> =
-                d.nodes.iter().map(|n| n.id).collect();
-            d.removed_nodes
-                .extend(ids.into_iter().filter(|id| !restarted.contains(id)));
+        let ended = fetch(
+            joined(
+                "node_versions",
+                "to_version",
+                "v.robot, v.node, v.to_version",
+            ) + " ORDER BY v.robot, v.from_version, v.node",
+        )
+        .await?;
+        for row in &ended {
+            chunk.ended_node(row)?;
         }
-        let edges = sqlx::query("SELECT robot, a, b, from_version, to_version FROM edge_versions ORDER BY robot, from_version, a, b")
-            .fetch_all(&self.pool)
-            .await?;
-        for row in &edges {
-            let robot: String = row.try_get("robot")?;
-            let e = rows::edge(row)?;
-            let from: i64 = row.try_get("from_version")?;
-            if let Some(&i) = at.get(&(robot.clone(), from)) {
-                out[i].delta.added_edges.push(e);
-            }
-            if let Some(to) = row.try_get::<Option<i64>, _>("to_version")?
-                && let Some(&i) = at.get(&(robot, to))
-            {
-                out[i].delta.removed_edges.push(e);
-            }
-        }
+        const EDGE: &str = "v.robot, v.a, v.b, v.from_version, v.to_version";
+        let added = fetch(
+            joined("edge_versions", "from_version", EDGE)
+                + " ORDER BY v.robot, v.from_version, v.a, v.b",
+        )
+        .await?;
+        let removed = fetch(
+            joined("edge_versions", "to_version", EDGE)
+                + " ORDER BY v.robot, v.from_version, v.a, v.b",
+        )
+        .await?;
+        chunk.edges(&added, &removed)?;
         let decisions = sqlx::query(concat!(
             "SELECT ",
             decision_columns!(),
-            " FROM alignments ORDER BY id"
+            " FROM alignments WHERE ingest_order BETWEEN ? AND ? ORDER BY id"
         ))
+        .bind(range.0)
+        .bind(range.1)
         .fetch_all(&self.pool)
         .await?;
-        for row in decisions {
-            let order: i64 = row.try_get("ingest_order")?;
-            let Some(&i) = by_order.get(&order) else {
-                return Err(StoreError::Corrupt("alignment of an unknown delta".into()));
-            };
-            out[i].decisions.push(rows::decision(&row)?.decision);
+        for row in &decisions {
+            chunk.decision(row)?;
         }
-        Ok(out)
+        Ok(Some(DeltaChunk {
+            deltas: chunk.finish(),
+            last: range.1,
+        }))
     }
 
     /// Every alignment decision about `robot`, oldest first.
