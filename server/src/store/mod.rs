@@ -417,10 +417,18 @@ impl Store {
         for row in &deltas {
             chunk.delta(row)?;
         }
-        // The rows that the chunk's deltas started, and those they ended.
+        // The rows that the chunk's deltas started, and those they ended,
+        // each found through the index on that version (named: without
+        // statistics the planner took the primary key's robot prefix and
+        // read all of a robot's rows for every delta).
         let joined = |rows: &str, on: &str, cols: &str| {
+            let index = match on {
+                "from_version" => format!("{rows}_by_version"),
+                _ => format!("{rows}_by_end"),
+            };
             format!(
-                "SELECT {cols} FROM deltas d JOIN {rows} v ON v.robot = d.robot AND v.{on} = d.seq
+                "SELECT {cols} FROM deltas d JOIN {rows} v INDEXED BY {index}
+                 ON v.robot = d.robot AND v.{on} = d.seq
                  WHERE d.ingest_order BETWEEN ? AND ? AND d.received_at <= ?"
             )
         };
