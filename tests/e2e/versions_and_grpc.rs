@@ -226,28 +226,24 @@ async fn the_stored_history_reads_the_same_in_chunks_of_any_size() {
         x.delta == y.delta && x.decisions == y.decisions && x.bytes == y.bytes && x.codec == y.codec
     };
     for limit in 1..=3 {
+        let mut history = store.history(limit, None).await.unwrap();
         let mut read = Vec::new();
-        let mut after = 0;
-        while let Some(chunk) = store.load_chunk(after, limit, None).await.unwrap() {
-            assert!(chunk.deltas.len() <= limit);
-            after = chunk.last;
-            read.extend(chunk.deltas);
+        while let Some(chunk) = history.next_chunk().await.unwrap() {
+            assert!(chunk.len() <= limit);
+            read.extend(chunk);
         }
+        history.close().await.unwrap();
         assert_eq!(read.len(), whole.len(), "chunks of {limit}");
         assert!(
             read.iter().zip(&whole).all(|(x, y)| same(x, y)),
             "chunks of {limit}"
         );
     }
-    let then = store.load_chunk(0, 10, Some(first)).await.unwrap().unwrap();
-    assert_eq!(then.deltas.len(), 1);
-    assert!(same(&then.deltas[0], &whole[0]));
-    assert!(
-        store
-            .load_chunk(then.last, 10, Some(first))
-            .await
-            .unwrap()
-            .is_none()
-    );
+    let mut history = store.history(10, Some(first)).await.unwrap();
+    let then = history.next_chunk().await.unwrap().unwrap();
+    assert_eq!(then.len(), 1);
+    assert!(same(&then[0], &whole[0]));
+    assert!(history.next_chunk().await.unwrap().is_none());
+    history.close().await.unwrap();
     store.close().await;
 }

@@ -36,10 +36,10 @@ pub(super) async fn rebuild(
     let codecs = Arc::new(codecs.clone());
     // The chunk being replayed; it hands the state back when done.
     let mut replaying: Option<tokio::task::JoinHandle<Result<State, StartError>>> = None;
-    let mut after = 0;
+    let mut history = store.history(LOAD_CHUNK, until).await?;
     loop {
         // Read the next chunk while the one before replays.
-        let next = store.load_chunk(after, LOAD_CHUNK, until).await?;
+        let next = history.next_chunk().await?;
         if let Some(h) = replaying.take() {
             let done = h
                 .await
@@ -50,12 +50,12 @@ pub(super) async fn rebuild(
             .take()
             .ok_or_else(|| StartError::Replay("the replay lost its state".into()))?;
         let Some(chunk) = next else {
+            history.close().await?;
             return Ok(current);
         };
-        after = chunk.last;
         let codecs = codecs.clone();
         replaying = Some(tokio::task::spawn_blocking(move || {
-            replay_into(&mut current, &codecs, chunk.deltas)?;
+            replay_into(&mut current, &codecs, chunk)?;
             Ok(current)
         }));
     }

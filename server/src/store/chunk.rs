@@ -1,18 +1,19 @@
-//! [`ChunkBuilder`]: a chunk of stored deltas put back together from their
-//! rows (the deltas, the node and edge versions they started and ended, the
-//! decisions taken while they were applied), for [`super::Store::load_chunk`].
+//! [`History`]: the stored deltas read back in order a chunk at a time, each
+//! chunk put back together from its rows by a [`ChunkBuilder`] (the deltas,
+//! the node and edge versions they started and ended, the decisions taken
+//! while they were applied).
 
 use std::collections::{BTreeMap, HashSet};
 
 use cograph_core::graph::{Feature, GraphDelta, Node, NodeId, RobotName};
-use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use sqlx::sqlite::{SqliteConnection, SqliteRow};
+use sqlx::{Connection, Row};
 
 use super::{StoreError, StoredDelta, rows};
 
 /// The deltas of one chunk, filled in row by row.
 #[derive(Default)]
-pub(super) struct ChunkBuilder {
+struct ChunkBuilder {
     out: Vec<StoredDelta>,
     // (robot, version) → index into `out`.
     at: BTreeMap<(String, i64), usize>,
@@ -129,5 +130,157 @@ impl ChunkBuilder {
                 .extend(ids.into_iter().filter(|id| !restarted.contains(id)));
         }
         self.out
+    }
+}
+
+/// The stored history, read in order a chunk at a time on a connection of
+/// its own ([`super::Store::history`]).
+pub struct History {
+    conn: SqliteConnection,
+    // Ingest order of the last delta read (0 before the first).
+    after: i64,
+    limit: usize,
+    // The time bound in the stored form ("~" sorts after every time).
+    until: String,
+}
+
+// The rows of a query built by `next_chunk` from its constant table and
+// column names, for the ingest orders `range` and the time bound.
+async fn fetch(
+    conn: &mut SqliteConnection,
+    range: (i64, i64),
+    until: &str,
+    sql: String,
+) -> Result<Vec<SqliteRow>, sqlx::Error> {
+    sqlx::query(sqlx::AssertSqlSafe(sql))
+        .bind(range.0)
+        .bind(range.1)
+        .bind(until)
+        .fetch_all(conn)
+        .await
+}
+
+impl History {
+    pub(super) fn new(
+        conn: SqliteConnection,
+        limit: usize,
+        until: Option<std::time::SystemTime>,
+    ) -> Self {
+        // Stored times are all one fixed-width UTC form, so text order is
+        // time order and the bound is a plain comparison.
+        let until = until.map_or_else(
+            || "~".to_owned(),
+            |t| humantime::format_rfc3339_millis(t).to_string(),
+        );
+        Self {
+            conn,
+            after: 0,
+            limit: limit.max(1),
+            until,
+        }
+    }
+
+    /// The next (at most `limit`) deltas; None when there are no more.
+    pub async fn next_chunk(&mut self) -> Result<Option<Vec<StoredDelta>>, StoreError> {
+        let (after, limit, until) = (self.after, self.limit, self.until.as_str());
+        let deltas = sqlx::query(
+            "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at FROM deltas
+             WHERE ingest_order > ? AND received_at <= ? ORDER BY ingest_order LIMIT ?",
+        )
+        .bind(after)
+        .bind(until)
+        .bind(limit as i64)
+        .fetch_all(&mut self.conn)
+        .await?;
+        let (Some(first), Some(last)) = (deltas.first(), deltas.last()) else {
+            return Ok(None);
+        };
+        let range = (
+            first.try_get::<i64, _>("ingest_order")?,
+            last.try_get::<i64, _>("ingest_order")?,
+        );
+        self.after = range.1;
+        let mut chunk = ChunkBuilder::default();
+        for row in &deltas {
+            chunk.delta(row)?;
+        }
+        // The rows that the chunk's deltas started, and those they ended,
+        // each found through the index on that version (named: without
+        // statistics the planner took the primary key's robot prefix and
+        // read all of a robot's rows for every delta).
+        let joined = |rows: &str, on: &str, cols: &str| {
+            let index = match on {
+                "from_version" => format!("{rows}_by_version"),
+                _ => format!("{rows}_by_end"),
+            };
+            format!(
+                "SELECT {cols} FROM deltas d JOIN {rows} v INDEXED BY {index}
+                 ON v.robot = d.robot AND v.{on} = d.seq
+                 WHERE d.ingest_order BETWEEN ? AND ? AND d.received_at <= ?"
+            )
+        };
+        const NODE: &str = "v.robot, v.node, v.from_version, v.to_version, v.x, v.y, v.z, v.sx, v.sy, v.sz, v.label, v.code, v.feature";
+        let started = fetch(
+            &mut self.conn,
+            range,
+            until,
+            joined("node_versions", "from_version", NODE)
+                + " ORDER BY v.robot, v.from_version, v.node",
+        )
+        .await?;
+        for row in &started {
+            chunk.node(row)?;
+        }
+        let ended = fetch(
+            &mut self.conn,
+            range,
+            until,
+            joined(
+                "node_versions",
+                "to_version",
+                "v.robot, v.node, v.to_version",
+            ) + " ORDER BY v.robot, v.from_version, v.node",
+        )
+        .await?;
+        for row in &ended {
+            chunk.ended_node(row)?;
+        }
+        const EDGE: &str = "v.robot, v.a, v.b, v.from_version, v.to_version";
+        let added = fetch(
+            &mut self.conn,
+            range,
+            until,
+            joined("edge_versions", "from_version", EDGE)
+                + " ORDER BY v.robot, v.from_version, v.a, v.b",
+        )
+        .await?;
+        let removed = fetch(
+            &mut self.conn,
+            range,
+            until,
+            joined("edge_versions", "to_version", EDGE)
+                + " ORDER BY v.robot, v.from_version, v.a, v.b",
+        )
+        .await?;
+        chunk.edges(&added, &removed)?;
+        let decisions = sqlx::query(concat!(
+            "SELECT ",
+            decision_columns!(),
+            " FROM alignments WHERE ingest_order BETWEEN ? AND ? ORDER BY id"
+        ))
+        .bind(range.0)
+        .bind(range.1)
+        .fetch_all(&mut self.conn)
+        .await?;
+        for row in &decisions {
+            chunk.decision(row)?;
+        }
+        Ok(Some(chunk.finish()))
+    }
+
+    /// Closes its connection.
+    pub async fn close(self) -> Result<(), StoreError> {
+        self.conn.close().await?;
+        Ok(())
     }
 }

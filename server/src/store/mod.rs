@@ -6,7 +6,6 @@
 //! or not at all, with its batch. The schema is in `migrations/`, applied at
 //! open.
 
-mod chunk;
 mod rows;
 mod tokens;
 
@@ -20,7 +19,7 @@ use sqlx::sqlite::{
 };
 use sqlx::{QueryBuilder, Row, Sqlite};
 
-use chunk::ChunkBuilder;
+pub use chunk::History;
 
 pub use rows::{StoredNode, feature_from_blob};
 
@@ -114,22 +113,15 @@ pub enum Durability {
 /// 32766 bound variables.
 const ROWS_PER_STATEMENT: usize = 500;
 
-/// Deltas per [`Store::load_chunk`] when the whole history is loaded.
+/// Deltas per chunk of [`Store::history`] when the whole history is loaded.
 pub const LOAD_CHUNK: usize = 1000;
-
-/// Consecutive stored deltas ([`Store::load_chunk`]).
-#[derive(Debug)]
-pub struct DeltaChunk {
-    /// In order of acceptance.
-    pub deltas: Vec<StoredDelta>,
-    /// The ingest order of the last: where the next chunk starts after.
-    pub last: i64,
-}
 
 /// The SQLite database.
 #[derive(Clone, Debug)]
 pub struct Store {
     pool: SqlitePool,
+    // How the pool connects, for a connection of its own (`history`).
+    options: SqliteConnectOptions,
 }
 
 pub(crate) fn now() -> String {
@@ -162,10 +154,10 @@ impl Store {
             .foreign_keys(true);
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
-            .connect_with(options)
+            .connect_with(options.clone())
             .await?;
         sqlx::migrate!("../migrations").run(&pool).await?;
-        Ok(Self { pool })
+        Ok(Self { pool, options })
     }
 
     /// `PRAGMA integrity_check` of the database at `path`, opened on its own
@@ -374,124 +366,29 @@ impl Store {
     /// Every stored delta in the order it was accepted, rebuilt from the
     /// version rows, with the decisions taken while each was applied.
     pub async fn load(&self) -> Result<Vec<StoredDelta>, StoreError> {
+        let mut history = self.history(LOAD_CHUNK, None).await?;
         let mut out = Vec::new();
-        let mut after = 0;
-        while let Some(chunk) = self.load_chunk(after, LOAD_CHUNK, None).await? {
-            after = chunk.last;
-            out.extend(chunk.deltas);
+        while let Some(chunk) = history.next_chunk().await? {
+            out.extend(chunk);
         }
+        history.close().await?;
         Ok(out)
     }
 
-    /// Up to `limit` stored deltas accepted after ingest order `after`
-    /// (0: from the first) and, with `until`, received by then; None when
-    /// there are no more. Restart and time travel replay the history a chunk
-    /// at a time, so memory holds one chunk's rows, not the database's.
-    pub async fn load_chunk(
+    /// The stored deltas received by `until` (every one, for None), in the
+    /// order they were accepted, to be read `limit` at a time: restart and
+    /// time travel replay the history a chunk at a time, so memory holds one
+    /// chunk's rows, not the database's. It reads on a connection of its
+    /// own with a small page cache, closed with it, so the pool's caches do
+    /// not fill with the whole history.
+    pub async fn history(
         &self,
-        after: i64,
         limit: usize,
         until: Option<std::time::SystemTime>,
-    ) -> Result<Option<DeltaChunk>, StoreError> {
-        // Stored times are all one fixed-width UTC form, so text order is
-        // time order and the bound is a plain comparison.
-        let until = until.map(|t| humantime::format_rfc3339_millis(t).to_string());
-        let until = until.as_deref().unwrap_or("~");
-        let deltas = sqlx::query(
-            "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at FROM deltas
-             WHERE ingest_order > ? AND received_at <= ? ORDER BY ingest_order LIMIT ?",
-        )
-        .bind(after)
-        .bind(until)
-        .bind(limit as i64)
-        .fetch_all(&self.pool)
-        .await?;
-        let (Some(first), Some(last)) = (deltas.first(), deltas.last()) else {
-            return Ok(None);
-        };
-        let range = (
-            first.try_get::<i64, _>("ingest_order")?,
-            last.try_get::<i64, _>("ingest_order")?,
-        );
-        let mut chunk = ChunkBuilder::default();
-        for row in &deltas {
-            chunk.delta(row)?;
-        }
-        // The rows that the chunk's deltas started, and those they ended,
-        // each found through the index on that version (named: without
-        // statistics the planner took the primary key's robot prefix and
-        // read all of a robot's rows for every delta).
-        let joined = |rows: &str, on: &str, cols: &str| {
-            let index = match on {
-                "from_version" => format!("{rows}_by_version"),
-                _ => format!("{rows}_by_end"),
-            };
-            format!(
-                "SELECT {cols} FROM deltas d JOIN {rows} v INDEXED BY {index}
-                 ON v.robot = d.robot AND v.{on} = d.seq
-                 WHERE d.ingest_order BETWEEN ? AND ? AND d.received_at <= ?"
-            )
-        };
-        let fetch = |sql: String| {
-            let pool = self.pool.clone();
-            async move {
-                // Made only of the constant table and column names above.
-                sqlx::query(sqlx::AssertSqlSafe(sql))
-                    .bind(range.0)
-                    .bind(range.1)
-                    .bind(until)
-                    .fetch_all(&pool)
-                    .await
-            }
-        };
-        const NODE: &str = "v.robot, v.node, v.from_version, v.to_version, v.x, v.y, v.z, v.sx, v.sy, v.sz, v.label, v.code, v.feature";
-        let started = fetch(
-            joined("node_versions", "from_version", NODE)
-                + " ORDER BY v.robot, v.from_version, v.node",
-        )
-        .await?;
-        for row in &started {
-            chunk.node(row)?;
-        }
-        let ended = fetch(
-            joined(
-                "node_versions",
-                "to_version",
-                "v.robot, v.node, v.to_version",
-            ) + " ORDER BY v.robot, v.from_version, v.node",
-        )
-        .await?;
-        for row in &ended {
-            chunk.ended_node(row)?;
-        }
-        const EDGE: &str = "v.robot, v.a, v.b, v.from_version, v.to_version";
-        let added = fetch(
-            joined("edge_versions", "from_version", EDGE)
-                + " ORDER BY v.robot, v.from_version, v.a, v.b",
-        )
-        .await?;
-        let removed = fetch(
-            joined("edge_versions", "to_version", EDGE)
-                + " ORDER BY v.robot, v.from_version, v.a, v.b",
-        )
-        .await?;
-        chunk.edges(&added, &removed)?;
-        let decisions = sqlx::query(concat!(
-            "SELECT ",
-            decision_columns!(),
-            " FROM alignments WHERE ingest_order BETWEEN ? AND ? ORDER BY id"
-        ))
-        .bind(range.0)
-        .bind(range.1)
-        .fetch_all(&self.pool)
-        .await?;
-        for row in &decisions {
-            chunk.decision(row)?;
-        }
-        Ok(Some(DeltaChunk {
-            deltas: chunk.finish(),
-            last: range.1,
-        }))
+    ) -> Result<History, StoreError> {
+        let options = self.options.clone().pragma("cache_size", "-2048");
+        let conn = sqlx::ConnectOptions::connect(&options).await?;
+        Ok(History::new(conn, limit, until))
     }
 
     /// Every alignment decision about `robot`, oldest first.
@@ -544,3 +441,5 @@ impl Store {
         Ok(StoredGraph { nodes, edges })
     }
 }
+
+mod chunk;
