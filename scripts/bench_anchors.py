@@ -1,26 +1,33 @@
-"""The anchors of `scripts/bench-anchors`: faiss-cpu on the vectors and queries
-`cogctl bench query` wrote, in the same run, one query at a time.
+"""The anchors of `scripts/bench-anchors`.
 
-    python3 scripts/bench_anchors.py DIR [DIR...]
+    python3 scripts/bench_anchors.py query [--json FILE] DIR [DIR...]
+    python3 scripts/bench_anchors.py sqlite [--seconds S] --dir DIR
 
-Each DIR holds base.f32, queries.f32 and cograph.json. For each it times
-faiss IndexFlatIP on one thread (the exact answer, and the ground truth for
-recall) and IndexHNSWFlat(32) at the smallest efSearch of 16, 32, 64, 128,
-256 that reaches recall@10 >= 0.95, then prints one markdown table with
-cograph's latency, its recall against Flat, and the ratios. With --json FILE
-the rows are written there too.
+query: faiss-cpu on the vectors and queries `cogctl bench query` wrote, one
+query at a time. Each DIR holds base.f32, queries.f32 and cograph.json. For
+each it times faiss IndexFlatIP on one thread (the exact answer, and the
+ground truth for recall) and IndexHNSWFlat(32) at the smallest efSearch of
+16, 32, 64, 128, 256 that reaches recall@10 >= 0.95, then prints one markdown
+table with cograph's latency, its recall against Flat, and the ratios.
+
+sqlite: plain SQLite (Python's sqlite3) in DIR, on the service's own schema
+(migrations/*.sql) with WAL and synchronous=FULL, writing what the service
+writes for a 50-node coded delta (the delta row; the touched nodes' open
+versions closed; 50 node rows with a 3-byte code; a few edge rows), one
+transaction per delta and then 16 per transaction, for S seconds each.
 """
 
 import argparse
 import json
+import os
 import pathlib
+import sqlite3
 import time
-
-import faiss
-import numpy as np
 
 
 def load(d):
+    import numpy as np
+
     report = json.loads((d / "cograph.json").read_text())
     dim = report["dim"]
     base = np.fromfile(d / "base.f32", dtype="<f4").reshape(-1, dim)
@@ -31,6 +38,8 @@ def load(d):
 
 def timed(index, queries, k):
     """Per-query latency (ms) and ids, one query per search call."""
+    import numpy as np
+
     ms, ids = [], []
     for _ in range(10):
         index.search(queries[:1], k)
@@ -43,15 +52,22 @@ def timed(index, queries, k):
 
 
 def recall(got, truth):
+    import numpy as np
+
     k = truth.shape[1]
     return float(np.mean([len(set(g[:k]) & set(t)) / k for g, t in zip(got, truth)]))
 
 
 def pct(ms, q):
+    import numpy as np
+
     return float(np.percentile(ms, q))
 
 
 def bench(d):
+    import faiss
+    import numpy as np
+
     report, base, queries = load(d)
     k = report["k"]
     flat = faiss.IndexFlatIP(base.shape[1])
@@ -108,11 +124,96 @@ def table(rows):
     return "\n".join(out)
 
 
+ROBOTS = 64
+NODES = 50
+EDGES = 10
+
+
+def sqlite_rate(path, per_tx, seconds):
+    """Deltas per second that plain SQLite stores, `per_tx` a transaction."""
+    for suffix in ("", "-wal", "-shm"):
+        if os.path.exists(path + suffix):
+            os.remove(path + suffix)
+    db = sqlite3.connect(path, isolation_level=None)
+    db.execute("PRAGMA journal_mode=WAL")
+    db.execute("PRAGMA synchronous=FULL")
+    root = pathlib.Path(__file__).resolve().parent.parent
+    for m in sorted((root / "migrations").glob("*.sql")):
+        db.executescript(m.read_text())
+    for r in range(ROBOTS):
+        db.execute("INSERT INTO robots (name, created_at) VALUES (?, ?)", (f"robot_{r}", "2026-01-01T00:00:00.000Z"))
+    seq = [0] * ROBOTS
+    done = 0
+    end = time.perf_counter() + seconds
+    started = time.perf_counter()
+    while time.perf_counter() < end:
+        db.execute("BEGIN")
+        for _ in range(per_tx):
+            r = done % ROBOTS
+            seq[r] += 1
+            v = seq[r]
+            robot = f"robot_{r}"
+            at = time.strftime("%Y-%m-%dT%H:%M:%S.000Z", time.gmtime())
+            db.execute(
+                "INSERT INTO deltas (robot, seq, content_hash, codec, heading, explored, bytes, receipt, received_at) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (robot, v, os.urandom(32), "minilm-k3", None, None, 900, '{"robot":"%s","version":%d}' % (robot, v), at),
+            )
+            # Re-observations after the first pass: the same ids again.
+            ids = [((v - 1) * NODES + i) % (NODES * 20) for i in range(NODES)]
+            marks = ",".join("?" * NODES)
+            db.execute(
+                f"UPDATE node_versions SET to_version = ? WHERE robot = ? AND to_version IS NULL AND node IN ({marks})",
+                [v, robot, *ids],
+            )
+            db.executemany(
+                "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [(robot, i, v, 1.0, 2.0, 0.5, 0.4, 0.4, 0.4, "chair", b"\x01\x02\x03", b"") for i in ids],
+            )
+            db.executemany(
+                "INSERT OR IGNORE INTO edge_versions (robot, a, b, from_version) VALUES (?, ?, ?, ?)",
+                [(robot, ids[i], ids[i + 1], v) for i in range(EDGES)],
+            )
+            done += 1
+        db.execute("COMMIT")
+    rate = done / (time.perf_counter() - started)
+    db.close()
+    return rate
+
+
+def sqlite_table(seconds, d):
+    path = str(pathlib.Path(d) / "plain-sqlite.db")
+    one = sqlite_rate(path, 1, seconds)
+    sixteen = sqlite_rate(path, 16, seconds)
+    for suffix in ("", "-wal", "-shm"):
+        if os.path.exists(path + suffix):
+            os.remove(path + suffix)
+    return "\n".join(
+        [
+            "| plain SQLite, the service's schema, WAL, synchronous=FULL | deltas/s |",
+            "|---|---|",
+            f"| one transaction per delta | {one:.0f} |",
+            f"| 16 deltas per transaction | {sixteen:.0f} |",
+        ]
+    )
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("dirs", nargs="+", type=pathlib.Path)
-    p.add_argument("--json", type=pathlib.Path)
+    sub = p.add_subparsers(dest="part", required=True)
+    q = sub.add_parser("query", help="faiss Flat and HNSW beside `cogctl bench query`")
+    q.add_argument("dirs", nargs="+", type=pathlib.Path)
+    q.add_argument("--json", type=pathlib.Path)
+    s = sub.add_parser("sqlite", help="plain SQLite's delta rate on this disk")
+    s.add_argument("--seconds", type=float, default=20)
+    s.add_argument("--dir", type=pathlib.Path, required=True)
     a = p.parse_args()
+    if a.part == "sqlite":
+        print(sqlite_table(a.seconds, a.dir))
+        return
+    import faiss
+
     faiss.omp_set_num_threads(1)
     rows = [bench(d) for d in a.dirs]
     print(table(rows))
