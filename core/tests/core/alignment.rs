@@ -8,7 +8,7 @@ use cograph_core::merge::{
 };
 use cograph_core::simulation::{Layout, Order, SimConfig, Simulation};
 
-use crate::fixtures::{default_codec, table};
+use crate::fixtures::{default_codec, map_nodes, table};
 
 fn team() -> TeamMap {
     TeamMap::with_matching_codec(MergeConfig::default(), default_codec())
@@ -226,8 +226,7 @@ fn replaying_joined_and_realigned_decisions_rebuilds_the_same_map() {
         replayed.apply(&delta, AlignMode::Replay(d)).unwrap();
     }
     // The same nodes under the same ids.
-    let all = |t: &TeamMap| t.map().nodes().cloned().collect::<Vec<_>>();
-    assert_eq!(all(&live), all(&replayed));
+    assert_eq!(map_nodes(&live), map_nodes(&replayed));
     for r in &sim.robots {
         let a = live.robot(&r.robot).and_then(|s| s.alignment().copied());
         let b = replayed
@@ -308,8 +307,7 @@ fn a_wrong_twin_taken_on_partial_evidence_is_withdrawn_and_replays_the_same() {
         for ((_, d), ds) in arrivals.iter().zip(decisions) {
             replayed.apply(d, AlignMode::Replay(ds)).unwrap();
         }
-        let all = |t: &TeamMap| t.map().nodes().cloned().collect::<Vec<_>>();
-        assert_eq!(all(&live), all(&replayed), "seed {seed}");
+        assert_eq!(map_nodes(&live), map_nodes(&replayed), "seed {seed}");
         let edges = |t: &TeamMap| t.map().edges().collect::<Vec<_>>();
         assert_eq!(edges(&live), edges(&replayed), "seed {seed}");
     }

@@ -123,3 +123,15 @@ pub fn random_weights(seed: u64) -> CodecWeights {
         vocabulary,
     }
 }
+
+/// The global map's nodes in id order, each with its query feature: what
+/// "the same map" means in the replay tests (the feature lives in the map's
+/// query index, not in the node).
+pub fn map_nodes(
+    t: &cograph_core::merge::TeamMap,
+) -> Vec<(cograph_core::merge::GlobalNode, Option<Vec<f32>>)> {
+    t.map()
+        .nodes()
+        .map(|n| (n.clone(), t.map().feature(n.id).map(<[f32]>::to_vec)))
+        .collect()
+}

@@ -5,7 +5,7 @@ use cograph_core::graph::{Edge, GraphDelta};
 use cograph_core::merge::{AlignMode, MapQuery, MergeConfig, TeamMap};
 use cograph_core::scenario::{Scene, SceneConfig};
 
-use crate::fixtures::{default_codec, table};
+use crate::fixtures::{default_codec, map_nodes, table};
 
 fn scene(seed: u64) -> Scene {
     Scene::generate(
@@ -69,9 +69,7 @@ fn replaying_the_decisions_rebuilds_the_same_map() {
     for (r, d) in s.robots.iter().zip(decisions) {
         replayed.apply(&r.delta, AlignMode::Replay(d)).unwrap();
     }
-    let a: Vec<_> = live.map().nodes().cloned().collect();
-    let b: Vec<_> = replayed.map().nodes().cloned().collect();
-    assert_eq!(a, b);
+    assert_eq!(map_nodes(&live), map_nodes(&replayed));
     assert_eq!(
         live.map().edges().collect::<Vec<_>>(),
         replayed.map().edges().collect::<Vec<_>>()

@@ -1,8 +1,9 @@
 //! One delta, from request bytes to a stored version: the accept path
 //! (`cograph_core::wire::accept_delta`: parse and check), then check against
 //! the robot's history (retry, conflict, gap), decode codes, merge
-//! (the writer task, a batch at a time), store with its batch in one
-//! transaction (the committer), answer.
+//! (the writer task, a batch at a time, the map's write lock taken for one
+//! delta at a time), store with its batch in one transaction (the
+//! committer), answer.
 
 use std::collections::BTreeSet;
 
