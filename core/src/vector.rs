@@ -1,6 +1,11 @@
 //! Small dense-vector operations shared by the codec, validation and retrieval.
 
 /// Dot product of two equal-length slices.
+///
+/// Compiled for several instruction sets and chosen at run time: the same
+/// adds in the same order in wider registers (no fused multiply-add), so
+/// every CPU gets the same bits (merge decisions compare these sums).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2", "aarch64+neon"))]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     // Eight independent sums, so the compiler can keep them in one SIMD
     // register; a single running sum is a serial chain of float adds.
@@ -65,6 +70,42 @@ pub fn rank_of(scores: &[f32], target: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    // The order of operations `dot` promises, one float at a time.
+    fn dot_in_order(a: &[f32], b: &[f32]) -> f32 {
+        let mut acc = [0.0f32; 8];
+        let whole = a.len() / 8 * 8;
+        for i in 0..whole {
+            acc[i % 8] = std::hint::black_box(acc[i % 8] + a[i] * b[i]);
+        }
+        let mut tail = 0.0f32;
+        for i in whole..a.len() {
+            tail += a[i] * b[i];
+        }
+        let mut sum = 0.0f32;
+        for x in acc {
+            sum += x;
+        }
+        sum + tail
+    }
+
+    #[test]
+    fn dot_gives_the_same_bits_as_its_scalar_order() {
+        let mut x = 0.37f32;
+        let mut next = || {
+            x = (x * 3.7 + 0.11).fract();
+            x - 0.5
+        };
+        for len in [0, 1, 7, 8, 9, 31, 384, 512, 1001] {
+            let a: Vec<f32> = (0..len).map(|_| next()).collect();
+            let b: Vec<f32> = (0..len).map(|_| next()).collect();
+            assert_eq!(
+                dot(&a, &b).to_bits(),
+                dot_in_order(&a, &b).to_bits(),
+                "{len}"
+            );
+        }
+    }
 
     #[test]
     fn rank_and_top_k_agree() {
