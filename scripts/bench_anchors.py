@@ -24,9 +24,11 @@ import pathlib
 import sqlite3
 import time
 
+import faiss
+import numpy as np
+
 
 def load(d):
-    import numpy as np
 
     report = json.loads((d / "cograph.json").read_text())
     dim = report["dim"]
@@ -38,7 +40,6 @@ def load(d):
 
 def timed(index, queries, k):
     """Per-query latency (ms) and ids, one query per search call."""
-    import numpy as np
 
     ms, ids = [], []
     for _ in range(10):
@@ -52,22 +53,17 @@ def timed(index, queries, k):
 
 
 def recall(got, truth):
-    import numpy as np
 
     k = truth.shape[1]
     return float(np.mean([len(set(g[:k]) & set(t)) / k for g, t in zip(got, truth)]))
 
 
 def pct(ms, q):
-    import numpy as np
 
     return float(np.percentile(ms, q))
 
 
 def bench(d):
-    import faiss
-    import numpy as np
-
     report, base, queries = load(d)
     k = report["k"]
     flat = faiss.IndexFlatIP(base.shape[1])
@@ -212,8 +208,6 @@ def main():
     if a.part == "sqlite":
         print(sqlite_table(a.seconds, a.dir))
         return
-    import faiss
-
     faiss.omp_set_num_threads(1)
     rows = [bench(d) for d in a.dirs]
     print(table(rows))

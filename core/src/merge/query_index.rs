@@ -11,14 +11,17 @@
 //!   short list in a bounded heap, and re-ranks the short list exactly, so its
 //!   top k are the exact top k unless one of them fell outside the short list
 //!   by more than the codes' error. [`ScanMode::Exact`] scans the f32 rows.
-//! - The inner loops are compiled for several instruction sets and chosen at
-//!   run time (`multiversion`: AVX-512, AVX2, NEON, or the baseline).
+//! - The inner loops (the int8 scan here, `vector::dot` for the exact
+//!   scores) are compiled for several instruction sets and chosen at run
+//!   time (`multiversion`: AVX-512, AVX2, NEON, or the baseline).
 
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
 use std::sync::Arc;
 
 use multiversion::multiversion;
+
+use crate::vector::dot;
 
 /// Rows per chunk: the unit a snapshot shares and a write copies (at 384
 /// dims about 1 MB).
@@ -293,7 +296,7 @@ impl QueryRows {
                     self.scan_codes(query, (k * SHORTLIST_FACTOR).max(MIN_SHORTLIST), slots);
                 let mut top = TopK::new(k);
                 for (s, slot) in short {
-                    let score = dot_f32(query, self.exact(slot));
+                    let score = dot(query, self.exact(slot));
                     top.offer(Scored { id: s.id, score }, slot);
                 }
                 top.into_sorted()
@@ -308,7 +311,7 @@ impl QueryRows {
             Some(slots) => {
                 for &slot in slots.iter().filter(|&&s| s < self.len) {
                     let (c, r) = Self::at(slot);
-                    let score = dot_f32(query, self.exact(slot));
+                    let score = dot(query, self.exact(slot));
                     top.offer(
                         Scored {
                             id: self.chunks[c].ids[r],
@@ -319,11 +322,10 @@ impl QueryRows {
                 }
             }
             None => {
-                let mut scores = vec![0.0f32; CHUNK_ROWS];
                 for (c, ch) in self.chunks.iter().enumerate() {
-                    let n = ch.ids.len();
-                    dots_f32(query, &ch.exact, &mut scores[..n]);
-                    for (r, (&id, &score)) in ch.ids.iter().zip(&scores[..n]).enumerate() {
+                    let rows = ch.ids.iter().zip(ch.exact.chunks_exact(self.dim));
+                    for (r, (&id, row)) in rows.enumerate() {
+                        let score = dot(query, row);
                         top.offer(Scored { id, score }, c * CHUNK_ROWS + r);
                     }
                 }
@@ -384,47 +386,6 @@ fn quantize(x: &[f32], codes: &mut [i8]) -> f32 {
         *c = (v / scale).round().clamp(-127.0, 127.0) as i8;
     }
     scale
-}
-
-/// Dot product, in the widest vectors the CPU has.
-#[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2", "aarch64+neon"))]
-pub fn dot_f32(a: &[f32], b: &[f32]) -> f32 {
-    // Sixteen independent sums: two vector registers of adds in flight.
-    let mut acc = [0.0f32; 16];
-    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
-    let tail: f32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    for (x, y) in ca.zip(cb) {
-        for i in 0..16 {
-            acc[i] += x[i] * y[i];
-        }
-    }
-    acc.iter().sum::<f32>() + tail
-}
-
-// `out[r]` = the query's dot product with row r of `rows`.
-#[multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2", "aarch64+neon"))]
-fn dots_f32(q: &[f32], rows: &[f32], out: &mut [f32]) {
-    for (row, o) in rows.chunks_exact(q.len()).zip(out) {
-        let mut acc = [0.0f32; 16];
-        let (cq, cr) = (q.chunks_exact(16), row.chunks_exact(16));
-        let tail: f32 = cq
-            .remainder()
-            .iter()
-            .zip(cr.remainder())
-            .map(|(x, y)| x * y)
-            .sum();
-        for (x, y) in cq.zip(cr) {
-            for i in 0..16 {
-                acc[i] += x[i] * y[i];
-            }
-        }
-        *o = acc.iter().sum::<f32>() + tail;
-    }
 }
 
 // `out[r]` = the int8 query's dot product with int8 row r (exact in i32:
