@@ -23,6 +23,7 @@
 //!   their deltas, and scoring a merged map against the truth.
 //! - [`shipped`]: the codecs, vocabulary and embedding table in `data/`, built in.
 //! - [`vector`]: small dense-vector operations.
+//! - `saved`: helpers of the saved form of a team map (runs of numbers as bytes).
 //!
 //! Everything takes bytes or values in and gives values out; reading files is
 //! the caller's business (the shipped data is built in at compile time).
@@ -32,6 +33,7 @@ pub mod codec_eval;
 pub mod graph;
 pub mod merge;
 pub mod retrieval;
+mod saved;
 pub mod scenario;
 pub mod shipped;
 pub mod simulation;

@@ -53,6 +53,14 @@ pub struct ServiceConfig {
     /// fetch` makes one. Without it the service runs and text queries
     /// answer 422.
     pub text_model: Option<std::path::PathBuf>,
+    /// Save the team map in the database every this many deltas (and at
+    /// shutdown), so that a restart or a look at the past (`?at=`) loads
+    /// the latest saved map before it and replays only the deltas after.
+    /// A saved map takes about 6 KB per node. 0: never save one, and
+    /// always replay every delta.
+    pub snapshot_every: usize,
+    /// Saved maps kept, the newest; older ones are deleted.
+    pub snapshot_keep: usize,
 }
 
 impl Default for ServiceConfig {
@@ -69,6 +77,8 @@ impl Default for ServiceConfig {
             request_timeout_ms: 30_000,
             max_connections: 1024,
             text_model: None,
+            snapshot_every: 1000,
+            snapshot_keep: 4,
         }
     }
 }

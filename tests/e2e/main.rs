@@ -10,6 +10,7 @@ mod merge;
 mod openapi;
 mod python_client;
 mod rejections;
+mod snapshots;
 mod text_queries;
 mod versions_and_grpc;
 mod web_map;

@@ -226,7 +226,7 @@ async fn the_stored_history_reads_the_same_in_chunks_of_any_size() {
         x.delta == y.delta && x.decisions == y.decisions && x.bytes == y.bytes && x.codec == y.codec
     };
     for limit in 1..=3 {
-        let mut history = store.history(limit, None).await.unwrap();
+        let mut history = store.history(limit, None, 0).await.unwrap();
         let mut read = Vec::new();
         while let Some(chunk) = history.next_chunk().await.unwrap() {
             assert!(chunk.len() <= limit);
@@ -239,7 +239,7 @@ async fn the_stored_history_reads_the_same_in_chunks_of_any_size() {
             "chunks of {limit}"
         );
     }
-    let mut history = store.history(10, Some(first)).await.unwrap();
+    let mut history = store.history(10, Some(first), 0).await.unwrap();
     let then = history.next_chunk().await.unwrap().unwrap();
     assert_eq!(then.len(), 1);
     assert!(same(&then[0], &whole[0]));

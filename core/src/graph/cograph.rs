@@ -5,10 +5,11 @@ use super::{Edge, GraphDelta, GraphError, Node, NodeId, RobotName};
 /// One robot's COGraph at some version: its nodes and edges in its own frame.
 ///
 /// Version n is the graph after the robot's n-th delta; version 0 is empty.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CoGraph {
     robot: RobotName,
     version: u64,
+    #[serde(with = "saved_nodes")]
     nodes: BTreeMap<NodeId, Node>,
     edges: BTreeSet<Edge>,
     explored: BTreeSet<[i32; 2]>,
@@ -171,5 +172,86 @@ mod tests {
         let mut d3 = GraphDelta::new(robot(), 3);
         d3.removed_nodes = vec![42];
         assert_eq!(g.apply(&d3), Err(GraphError::RemoveUnknownNode(42)));
+    }
+}
+
+// The nodes in the saved form of a team map: features as runs of bytes.
+mod saved_nodes {
+    use std::collections::BTreeMap;
+
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    use crate::graph::{Feature, Node, NodeId};
+
+    #[derive(Serialize)]
+    struct Out<'a> {
+        id: NodeId,
+        position: [f32; 3],
+        size: [f32; 3],
+        label: &'a str,
+        // Dense: the floats; coded: the code.
+        dense: bool,
+        #[serde(serialize_with = "crate::saved::f32s::serialize")]
+        values: &'a [f32],
+        #[serde(serialize_with = "crate::saved::i8s::serialize")]
+        code: &'a [i8],
+    }
+
+    #[derive(Deserialize)]
+    struct In {
+        id: NodeId,
+        position: [f32; 3],
+        size: [f32; 3],
+        label: String,
+        dense: bool,
+        #[serde(with = "crate::saved::f32s")]
+        values: Vec<f32>,
+        #[serde(with = "crate::saved::i8s")]
+        code: Vec<i8>,
+    }
+
+    pub fn serialize<S: Serializer>(
+        nodes: &BTreeMap<NodeId, Node>,
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.collect_seq(nodes.values().map(|n| {
+            let (dense, values, code): (bool, &[f32], &[i8]) = match &n.feature {
+                Feature::Dense(f) => (true, f, &[]),
+                Feature::Code(c) => (false, &[], c),
+            };
+            Out {
+                id: n.id,
+                position: n.position,
+                size: n.size,
+                label: &n.label,
+                dense,
+                values,
+                code,
+            }
+        }))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<BTreeMap<NodeId, Node>, D::Error> {
+        let nodes: Vec<In> = Vec::deserialize(d)?;
+        Ok(nodes
+            .into_iter()
+            .map(|n| {
+                let feature = if n.dense {
+                    Feature::Dense(n.values)
+                } else {
+                    Feature::Code(n.code)
+                };
+                let node = Node {
+                    id: n.id,
+                    position: n.position,
+                    size: n.size,
+                    label: n.label,
+                    feature,
+                };
+                (n.id, node)
+            })
+            .collect())
     }
 }

@@ -4,14 +4,17 @@
 
 use std::collections::HashMap;
 
+use serde::{Deserialize, Serialize};
+
 use crate::vector::dot;
 
 /// Unit-norm features by id, as rows of one matrix.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct FeatureIndex {
     // Row length; set by the first insert, and features of another length are
     // refused (they cannot be compared with the rest).
     dim: usize,
+    #[serde(with = "crate::saved::f32s")]
     rows: Vec<f32>,
     // Row i holds the feature of ids[i].
     ids: Vec<u64>,

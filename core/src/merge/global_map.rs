@@ -24,7 +24,7 @@ pub struct Member {
 }
 
 /// An object of the global map.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GlobalNode {
     /// Stable id.
     pub id: GlobalNodeId,
@@ -49,7 +49,7 @@ type Point = GeomWithData<[f32; 3], GlobalNodeId>;
 
 /// The global map: nodes, a spatial index over their centres, and edges
 /// counted by how many robot edges support them.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct GlobalMap {
     nodes: BTreeMap<GlobalNodeId, GlobalNode>,
     next_id: GlobalNodeId,

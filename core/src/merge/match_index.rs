@@ -7,20 +7,23 @@
 
 use std::collections::HashMap;
 
+use serde::{Deserialize, Serialize};
+
 use super::FeatureIndex;
 use crate::vector::dot;
 
 /// Matching features by id, bucketed by label.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct MatchIndex {
     buckets: HashMap<String, Bucket>,
     label_of: HashMap<u64, String>,
 }
 
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 struct Bucket {
     features: FeatureIndex,
     // Sum of the bucket's features: its direction is the bucket's centroid.
+    #[serde(with = "crate::saved::f32s")]
     sum: Vec<f32>,
 }
 

@@ -44,6 +44,6 @@ pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recogni
 pub use query_index::{QueryIndex, QueryRows, ScanMode};
 pub use team_map::{
     AlignMode, Alignment, AlignmentDecision, AlignmentKind, IngestOutcome, MapChanges, MergeError,
-    RobotState, TeamMap,
+    RobotState, SnapshotError, TeamMap,
 };
 pub use transform::Transform;

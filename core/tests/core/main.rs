@@ -8,4 +8,5 @@ mod merge;
 mod order_independence;
 mod properties;
 mod retrieval_guard;
+mod snapshot;
 mod wire;

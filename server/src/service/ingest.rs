@@ -2,8 +2,9 @@
 //! (`cograph_core::wire::accept_delta`: parse and check), then check against
 //! the robot's history (retry, conflict, gap), decode codes, merge
 //! (the writer task, a batch at a time, the map's write lock taken for one
-//! delta at a time), store with its batch in one transaction (the
-//! committer), answer.
+//! delta at a time; every `snapshot_every` deltas the map is saved, under
+//! the read lock, to be stored with the delta), store with its batch in one
+//! transaction (the committer), answer.
 
 use std::collections::BTreeSet;
 
@@ -20,7 +21,7 @@ use cograph_core::wire::api::MapChange;
 
 use super::{MapService, State, views};
 use crate::error::ServiceError;
-use crate::store::DeltaWrite;
+use crate::store::{DeltaWrite, SnapshotWrite};
 
 /// Most deltas stored in one transaction.
 const MAX_BATCH: usize = 64;
@@ -85,6 +86,8 @@ struct Prepared {
     decisions: Vec<cograph_core::merge::AlignmentDecision>,
     // The change to announce once stored (numbered then).
     event: Option<MapChange>,
+    // The map right after it, saved, to store with it.
+    snapshot: Option<SnapshotWrite>,
 }
 
 impl Prepared {
@@ -98,6 +101,7 @@ impl Prepared {
             closed_edges: &self.closed,
             opened_edges: &self.opened,
             decisions: &self.decisions,
+            snapshot: self.snapshot.as_ref(),
         }
     }
 }
@@ -235,7 +239,18 @@ impl MapService {
                 Ok(Step::Answered(receipt)) => {
                     let _ = job.reply.send(Ok(receipt));
                 }
-                Ok(Step::Prepared(p)) => {
+                Ok(Step::Prepared(mut p)) => {
+                    state.since_snapshot += 1;
+                    if super::snapshot::due(&inner.config, &state) {
+                        // Due again after as many more if this one fails.
+                        state.since_snapshot = 0;
+                        // Saved under the read lock: queries go on meanwhile.
+                        let state = state.downgrade();
+                        match super::snapshot::save(&inner.config, &state) {
+                            Ok(w) => p.snapshot = Some(w),
+                            Err(e) => tracing::warn!("saving the map failed: {e}"),
+                        }
+                    }
                     if let Ok(mut pending) = inner.pending.lock() {
                         pending.insert(
                             (p.dense.robot.clone(), p.dense.seq),
@@ -451,6 +466,7 @@ impl MapService {
             opened,
             decisions: outcome.decisions,
             event,
+            snapshot: None,
         })))
     }
 

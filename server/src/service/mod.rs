@@ -12,6 +12,7 @@ mod changes;
 pub mod codecs;
 mod ingest;
 mod replay;
+mod snapshot;
 pub mod views;
 
 use std::collections::BTreeMap;
@@ -53,6 +54,9 @@ struct State {
     meta: BTreeMap<RobotName, RobotMeta>,
     // Sequence number of the latest change sent to watchers.
     change_seq: u64,
+    // Deltas applied since the map was last saved (or loaded from a saved
+    // map): the writer saves it again after `snapshot_every`.
+    since_snapshot: usize,
 }
 
 struct Inner {
@@ -274,6 +278,7 @@ impl MapService {
         {
             tracing::error!("the writer failed: {e}");
         }
+        self.save_at_close().await;
         self.inner.store.close().await;
     }
 

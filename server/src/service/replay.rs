@@ -1,21 +1,30 @@
-//! The map rebuilt from the database: the stored deltas replayed in their
-//! order of acceptance with the decisions taken when they arrived (no new
-//! search), at start, for time travel (`?at=`), and after a failed write.
+//! The map rebuilt from the database, at start, for time travel (`?at=`),
+//! and after a failed write: the latest saved map that holds only deltas
+//! received by then (a snapshot, checked against the deltas stored; one of
+//! another basis or that fails its checks is passed over), then the stored
+//! deltas after it replayed in their order of acceptance with the decisions
+//! taken when they arrived (no new search).
 //!
 //! The history is read a chunk of [`LOAD_CHUNK`] deltas at a time, and each
 //! chunk is replayed on a blocking thread while the next is read, so memory
 //! holds the map and one chunk's rows (not every row at once), and reading
 //! and replaying use both cores.
+//!
+//! A map loaded from a snapshot equals the replay of every delta before it,
+//! global ids included, and also keeps what a replay cannot know: each
+//! pending robot's latest failed search (`last_attempt`).
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::SystemTime;
 
+use cograph_core::codec::FeatureCodec;
+use cograph_core::graph::RobotName;
 use cograph_core::merge::{AlignMode, TeamMap};
 
 use super::{CodecRegistry, RobotMeta, StartError, State, codecs};
 use crate::config::ServiceConfig;
-use crate::store::{LOAD_CHUNK, Store, StoredDelta};
+use crate::store::{LOAD_CHUNK, Store, StoreError, StoredDelta};
 
 /// The state the stored deltas received by `until` (every one, for None)
 /// add up to.
@@ -28,15 +37,25 @@ pub(super) async fn rebuild(
     let matching = codecs.get(&config.matching_codec).cloned().ok_or_else(|| {
         StartError::UnknownMatchingCodec(config.matching_codec.clone(), String::new())
     })?;
-    let mut state = Some(State {
-        team: TeamMap::with_matching_codec(config.merge.clone(), matching),
-        meta: BTreeMap::new(),
-        change_seq: 0,
-    });
+    let started = std::time::Instant::now();
+    let empty = TeamMap::with_matching_codec(config.merge.clone(), matching.clone());
+    let (start, after) = match saved_map(config, &empty.basis(), matching, store, until).await? {
+        Some(loaded) => loaded,
+        None => (
+            State {
+                team: empty,
+                meta: BTreeMap::new(),
+                change_seq: 0,
+                since_snapshot: 0,
+            },
+            0,
+        ),
+    };
+    let mut state = Some(start);
     let codecs = Arc::new(codecs.clone());
     // The chunk being replayed; it hands the state back when done.
     let mut replaying: Option<tokio::task::JoinHandle<Result<State, StartError>>> = None;
-    let mut history = store.history(LOAD_CHUNK, until).await?;
+    let mut history = store.history(LOAD_CHUNK, until, after).await?;
     loop {
         // Read the next chunk while the one before replays.
         let next = history.next_chunk().await?;
@@ -51,6 +70,12 @@ pub(super) async fn rebuild(
             .ok_or_else(|| StartError::Replay("the replay lost its state".into()))?;
         let Some(chunk) = next else {
             history.close().await?;
+            tracing::info!(
+                snapshot = after,
+                replayed = current.since_snapshot,
+                ms = started.elapsed().as_secs_f64() * 1e3,
+                "rebuilt the map"
+            );
             return Ok(current);
         };
         let codecs = codecs.clone();
@@ -59,6 +84,78 @@ pub(super) async fn rebuild(
             Ok(current)
         }));
     }
+}
+
+// The newest snapshot that holds only deltas received by `until`, was made
+// under `basis` and passes its checks, as a state, with the ingest order of
+// its last delta; None when there is none (or snapshots are off).
+async fn saved_map(
+    config: &ServiceConfig,
+    basis: &str,
+    matching: FeatureCodec,
+    store: &Store,
+    until: Option<SystemTime>,
+) -> Result<Option<(State, i64)>, StartError> {
+    if config.snapshot_every == 0 {
+        return Ok(None);
+    }
+    for info in store.snapshots(until).await? {
+        if info.basis != basis {
+            tracing::info!(
+                snapshot = info.order,
+                "a saved map made under another build or configuration; not used"
+            );
+            continue;
+        }
+        let t0 = std::time::Instant::now();
+        let bytes = match store.read_snapshot(info.order).await {
+            Ok(b) => b,
+            Err(StoreError::Corrupt(why)) => {
+                tracing::warn!("a saved map is not used: {why}");
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let read = t0.elapsed();
+        let (merge, codec) = (config.merge.clone(), matching.clone());
+        let loaded = tokio::task::spawn_blocking(move || TeamMap::load(merge, Some(codec), &bytes))
+            .await
+            .map_err(|e| StartError::Replay(format!("loading a saved map: {e}")))?;
+        let team = match loaded {
+            Ok(t) => t,
+            Err(e) => {
+                tracing::warn!(snapshot = info.order, "a saved map is not used: {e}");
+                continue;
+            }
+        };
+        let mut meta = BTreeMap::new();
+        for t in store.robot_totals(info.order).await? {
+            let robot = RobotName::new(t.robot.clone())
+                .map_err(|_| StoreError::Corrupt(format!("robot name {:?}", t.robot)))?;
+            meta.insert(
+                robot,
+                RobotMeta {
+                    bytes_received: t.bytes,
+                    codec: t.codec,
+                },
+            );
+        }
+        tracing::debug!(
+            snapshot = info.order,
+            bytes = info.size,
+            read_ms = read.as_secs_f64() * 1e3,
+            load_ms = (t0.elapsed() - read).as_secs_f64() * 1e3,
+            "loaded the saved map"
+        );
+        let state = State {
+            team,
+            meta,
+            change_seq: 0,
+            since_snapshot: 0,
+        };
+        return Ok(Some((state, info.order)));
+    }
+    Ok(None)
 }
 
 // Applies `deltas`, in order, with their stored decisions.
@@ -80,6 +177,7 @@ fn replay_into(
         if d.codec.is_some() {
             m.codec = d.codec;
         }
+        state.since_snapshot += 1;
     }
     Ok(())
 }

@@ -133,11 +133,22 @@ impl ChunkBuilder {
     }
 }
 
+/// `until` in the stored form, to compare with `received_at`: stored times
+/// are all one fixed-width UTC form, so text order is time order; "~" sorts
+/// after every time (no bound).
+pub(super) fn time_bound(until: Option<std::time::SystemTime>) -> String {
+    until.map_or_else(
+        || "~".to_owned(),
+        |t| humantime::format_rfc3339_millis(t).to_string(),
+    )
+}
+
 /// The stored history, read in order a chunk at a time on a connection of
 /// its own ([`super::Store::history`]).
 pub struct History {
     conn: SqliteConnection,
-    // Ingest order of the last delta read (0 before the first).
+    // Ingest order of the last delta read (where it starts after, before the
+    // first chunk).
     after: i64,
     limit: usize,
     // The time bound in the stored form ("~" sorts after every time).
@@ -165,18 +176,13 @@ impl History {
         conn: SqliteConnection,
         limit: usize,
         until: Option<std::time::SystemTime>,
+        after: i64,
     ) -> Self {
-        // Stored times are all one fixed-width UTC form, so text order is
-        // time order and the bound is a plain comparison.
-        let until = until.map_or_else(
-            || "~".to_owned(),
-            |t| humantime::format_rfc3339_millis(t).to_string(),
-        );
         Self {
             conn,
-            after: 0,
+            after,
             limit: limit.max(1),
-            until,
+            until: time_bound(until),
         }
     }
 

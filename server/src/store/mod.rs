@@ -1,5 +1,6 @@
 //! [`Store`]: the SQLite database (sqlx) that keeps every accepted delta,
-//! every version of every robot's graph, and every alignment decision.
+//! every version of every robot's graph, every alignment decision, and the
+//! saved maps (snapshots) that shorten a rebuild.
 //!
 //! Writes come from the service's committer a batch of deltas at a time,
 //! each batch in one transaction (`write_batch`), so a delta is stored whole
@@ -7,6 +8,7 @@
 //! open.
 
 mod rows;
+mod snapshot;
 mod tokens;
 
 use std::path::Path;
@@ -20,6 +22,7 @@ use sqlx::sqlite::{
 use sqlx::{QueryBuilder, Row, Sqlite};
 
 pub use chunk::History;
+pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite};
 
 pub use rows::{StoredNode, feature_from_blob};
 
@@ -65,6 +68,8 @@ pub struct DeltaWrite<'a> {
     pub opened_edges: &'a [Edge],
     /// Alignments decided while applying it.
     pub decisions: &'a [AlignmentDecision],
+    /// The team map right after it, to store with it.
+    pub snapshot: Option<&'a SnapshotWrite>,
 }
 
 /// A delta read back for a rebuild, with the decisions taken when it
@@ -212,7 +217,10 @@ impl Store {
         let at = now();
         let mut tx = self.pool.begin().await?;
         for w in writes {
-            Self::write_one(&mut tx, w, &at).await?;
+            let order = Self::write_one(&mut tx, w, &at).await?;
+            if let Some(s) = w.snapshot {
+                snapshot::insert(&mut tx, order, s).await?;
+            }
         }
         tx.commit().await?;
         Ok(())
@@ -222,7 +230,7 @@ impl Store {
         tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
         w: &DeltaWrite<'_>,
         at: &str,
-    ) -> Result<(), StoreError> {
+    ) -> Result<i64, StoreError> {
         let d = w.delta;
         let robot = d.robot.as_str();
         let v = d.seq as i64;
@@ -360,13 +368,13 @@ impl Store {
             .execute(&mut **tx)
             .await?;
         }
-        Ok(())
+        Ok(order)
     }
 
     /// Every stored delta in the order it was accepted, rebuilt from the
     /// version rows, with the decisions taken while each was applied.
     pub async fn load(&self) -> Result<Vec<StoredDelta>, StoreError> {
-        let mut history = self.history(LOAD_CHUNK, None).await?;
+        let mut history = self.history(LOAD_CHUNK, None, 0).await?;
         let mut out = Vec::new();
         while let Some(chunk) = history.next_chunk().await? {
             out.extend(chunk);
@@ -375,7 +383,8 @@ impl Store {
         Ok(out)
     }
 
-    /// The stored deltas received by `until` (every one, for None), in the
+    /// The stored deltas received by `until` (every one, for None) after the
+    /// delta `after` (0: from the first), in the
     /// order they were accepted, to be read `limit` at a time: restart and
     /// time travel replay the history a chunk at a time, so memory holds one
     /// chunk's rows, not the database's. It reads on a connection of its
@@ -385,10 +394,21 @@ impl Store {
         &self,
         limit: usize,
         until: Option<std::time::SystemTime>,
+        after: i64,
     ) -> Result<History, StoreError> {
+        Ok(History::new(
+            self.own_connection().await?,
+            limit,
+            until,
+            after,
+        ))
+    }
+
+    // A connection outside the pool with a small page cache, for reading
+    // much once (the history, a snapshot): the pool's caches stay small.
+    async fn own_connection(&self) -> Result<sqlx::sqlite::SqliteConnection, StoreError> {
         let options = self.options.clone().pragma("cache_size", "-2048");
-        let conn = sqlx::ConnectOptions::connect(&options).await?;
-        Ok(History::new(conn, limit, until))
+        Ok(sqlx::ConnectOptions::connect(&options).await?)
     }
 
     /// Every alignment decision about `robot`, oldest first.

@@ -15,6 +15,9 @@ mod alignment;
 mod evidence;
 mod fusion;
 mod links;
+mod snapshot;
+
+pub use snapshot::SnapshotError;
 
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 
@@ -214,7 +217,7 @@ pub enum MergeError {
 }
 
 /// One robot as the team map knows it.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RobotState {
     graph: CoGraph,
     heading: Option<f32>,

@@ -1,0 +1,103 @@
+//! A team map as bytes and back ([`TeamMap::save`], [`TeamMap::load`]), so
+//! that a restart or a look at the past starts from a saved state instead of
+//! replaying every delta.
+//!
+//! What is saved is the state the deltas built, every index as it stands
+//! (bucket sums, row orders, tree shapes), so a loaded map goes on exactly as
+//! the saved one would have: the same global ids, the same scores, the same
+//! decisions. Two things are not saved: the thresholds and the matching
+//! codec (the loader passes them, and [`TeamMap::basis`] says whether they
+//! are the ones the bytes were made under), and the cache of links (a
+//! function of the graphs; a replayed map starts without it too).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::{RobotState, TeamMap};
+use crate::codec::FeatureCodec;
+use crate::graph::RobotName;
+use crate::merge::{GlobalMap, MergeConfig};
+
+/// Bumped whenever the saved form changes: older bytes are then refused.
+const FORMAT: u32 = 1;
+
+#[derive(Serialize)]
+struct Saved<'a> {
+    format: u32,
+    robots: &'a BTreeMap<RobotName, RobotState>,
+    map: &'a GlobalMap,
+    anchor: &'a Option<RobotName>,
+}
+
+#[derive(Deserialize)]
+struct Loaded {
+    robots: BTreeMap<RobotName, RobotState>,
+    map: GlobalMap,
+    anchor: Option<RobotName>,
+}
+
+/// Why saved bytes cannot be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum SnapshotError {
+    /// Made by another version of the saved form.
+    #[error("saved in form {found}; this build reads form {FORMAT}")]
+    Format {
+        /// The form the bytes say.
+        found: u32,
+    },
+    /// Not a saved team map (cut short or damaged).
+    #[error("not a saved team map: {0}")]
+    Decode(#[from] postcard::Error),
+}
+
+impl TeamMap {
+    /// What saved bytes must have been made under to be loaded into this
+    /// map: the saved form, this build's version, the thresholds and the
+    /// matching codec. A map built under other ones would differ from a
+    /// replay under these, so its bytes are not used.
+    pub fn basis(&self) -> String {
+        let codec = self.matching_codec.as_ref().map_or_else(
+            || "none".to_owned(),
+            |c| format!("{}:{:08x}", c.tag().id, c.tag().fingerprint),
+        );
+        let config = serde_json::to_string(&self.config).unwrap_or_default();
+        format!(
+            "form {FORMAT}; cograph {}; matching {codec}; merge {config}",
+            env!("CARGO_PKG_VERSION")
+        )
+    }
+
+    /// The map's state as bytes ([`Self::load`] reads them back).
+    pub fn save(&self) -> Result<Vec<u8>, SnapshotError> {
+        Ok(postcard::to_stdvec(&Saved {
+            format: FORMAT,
+            robots: &self.robots,
+            map: &self.map,
+            anchor: &self.anchor,
+        })?)
+    }
+
+    /// The map [`Self::save`] saved, under `config` and `matching` (which
+    /// must give the same [`Self::basis`] as the saved map's; the caller
+    /// keeps the basis beside the bytes and checks it).
+    pub fn load(
+        config: MergeConfig,
+        matching: Option<FeatureCodec>,
+        bytes: &[u8],
+    ) -> Result<Self, SnapshotError> {
+        let (found, rest): (u32, &[u8]) = postcard::take_from_bytes(bytes)?;
+        if found != FORMAT {
+            return Err(SnapshotError::Format { found });
+        }
+        let loaded: Loaded = postcard::from_bytes(rest)?;
+        Ok(Self {
+            config,
+            robots: loaded.robots,
+            map: loaded.map,
+            anchor: loaded.anchor,
+            matching_codec: matching,
+            links: BTreeMap::new(),
+        })
+    }
+}

@@ -1,0 +1,60 @@
+//! Saving the team map (snapshots): the writer saves it every
+//! `snapshot_every` deltas, stored in the transaction of the delta it
+//! follows, and [`MapService::close`] saves it once more after the last
+//! delta. [`super::replay`] loads the latest one back.
+
+use cograph_core::merge::SnapshotError;
+
+use super::{MapService, State};
+use crate::config::ServiceConfig;
+use crate::store::SnapshotWrite;
+
+/// Whether the map in `state` is due to be saved.
+pub(super) fn due(config: &ServiceConfig, state: &State) -> bool {
+    config.snapshot_every > 0 && state.since_snapshot >= config.snapshot_every
+}
+
+/// The map in `state`, saved, to be stored.
+pub(super) fn save(config: &ServiceConfig, state: &State) -> Result<SnapshotWrite, SnapshotError> {
+    let started = std::time::Instant::now();
+    let bytes = state.team.save()?;
+    tracing::debug!(
+        bytes = bytes.len(),
+        ms = started.elapsed().as_secs_f64() * 1e3,
+        "saved the map"
+    );
+    Ok(SnapshotWrite {
+        basis: state.team.basis(),
+        bytes,
+        keep: config.snapshot_keep,
+    })
+}
+
+impl MapService {
+    // At shutdown, once every delta is stored: saves the map after the last
+    // one (unless it is saved already, or the map and the database may be
+    // apart), so the next start loads it instead of replaying.
+    pub(super) async fn save_at_close(&self) {
+        let inner = &self.inner;
+        if inner.config.snapshot_every == 0 || self.writes_stopped().is_some() {
+            return;
+        }
+        let state = inner.state.read().await;
+        if state.since_snapshot == 0 {
+            return;
+        }
+        let saved = match save(&inner.config, &state) {
+            Ok(w) => inner
+                .store
+                .save_snapshot(&w)
+                .await
+                .map_err(|e| e.to_string()),
+            Err(e) => Err(e.to_string()),
+        };
+        match saved {
+            Ok(_) => tracing::info!("saved the map for the next start"),
+            // The next start replays more deltas; nothing is lost.
+            Err(e) => tracing::warn!("saving the map at shutdown failed: {e}"),
+        }
+    }
+}

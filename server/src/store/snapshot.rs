@@ -1,0 +1,269 @@
+//! Saved team maps (`snapshots`, `snapshot_parts`): stored with the delta
+//! they follow, in its transaction (or at shutdown, after the last delta),
+//! found for a time, and read back checked against their own checksum and
+//! against the deltas stored before them.
+
+use futures_util::TryStreamExt;
+use sha2::{Digest, Sha256};
+use sqlx::sqlite::SqliteConnection;
+use sqlx::{Connection, Row};
+
+use super::{Store, StoreError, now};
+
+/// Bytes per stored part: far under SQLite's 1 GB cap on one value, and
+/// under the allocator's mmap threshold, so reading part after part reuses
+/// one buffer instead of mapping fresh pages for each.
+const PART_BYTES: usize = 8 << 20;
+
+/// A saved team map to store.
+#[derive(Debug)]
+pub struct SnapshotWrite {
+    /// What it was made under (`TeamMap::basis`).
+    pub basis: String,
+    /// The saved map (`TeamMap::save`).
+    pub bytes: Vec<u8>,
+    /// Snapshots kept: older ones are deleted as this one is stored.
+    pub keep: usize,
+}
+
+/// A stored snapshot, without its bytes.
+#[derive(Clone, Debug)]
+pub struct SnapshotInfo {
+    /// The ingest order of the last delta it holds.
+    pub order: i64,
+    /// What it was made under.
+    pub basis: String,
+    /// Its size in bytes.
+    pub size: u64,
+}
+
+/// One robot's totals over a prefix of the history (what the service shows
+/// beside its graph).
+#[derive(Clone, Debug)]
+pub struct RobotTotals {
+    /// The robot.
+    pub robot: String,
+    /// Request bytes of its deltas.
+    pub bytes: u64,
+    /// The codec its latest coded delta named.
+    pub codec: Option<String>,
+}
+
+// The digest chain from `start` (the digest of the deltas up to `after`)
+// over the deltas in (after, upto], and their latest received_at.
+async fn chain(
+    conn: &mut SqliteConnection,
+    after: i64,
+    start: [u8; 32],
+    upto: i64,
+) -> Result<([u8; 32], String), StoreError> {
+    let mut rows = sqlx::query(
+        "SELECT content_hash, received_at FROM deltas
+         WHERE ingest_order > ? AND ingest_order <= ? ORDER BY ingest_order",
+    )
+    .bind(after)
+    .bind(upto)
+    .fetch(&mut *conn);
+    let mut digest = start;
+    let mut latest = String::new();
+    while let Some(row) = rows.try_next().await? {
+        let hash: Vec<u8> = row.try_get("content_hash")?;
+        digest = Sha256::new()
+            .chain_update(digest)
+            .chain_update(&hash)
+            .finalize()
+            .into();
+        let at: String = row.try_get("received_at")?;
+        latest = latest.max(at);
+    }
+    Ok((digest, latest))
+}
+
+// The saved bytes' checksum: XXH3-128, little-endian (it catches damage;
+// what the bytes hold is checked by the digest).
+fn checksum(bytes: &[u8]) -> [u8; 16] {
+    xxhash_rust::xxh3::xxh3_128(bytes).to_le_bytes()
+}
+
+fn hash32(v: Vec<u8>, what: &str) -> Result<[u8; 32], StoreError> {
+    v.try_into()
+        .map_err(|_| StoreError::Corrupt(format!("snapshot {what}")))
+}
+
+/// Stores `w` as the map right after delta `order`, and deletes the
+/// snapshots beyond the newest `w.keep`. Runs inside the caller's
+/// transaction.
+pub(super) async fn insert(
+    conn: &mut SqliteConnection,
+    order: i64,
+    w: &SnapshotWrite,
+) -> Result<(), StoreError> {
+    // The chain goes on from the snapshot before (its digest was checked
+    // when it was made); from the first delta when there is none.
+    let before = sqlx::query(
+        "SELECT ingest_order, digest, received_by FROM snapshots
+         WHERE ingest_order < ? ORDER BY ingest_order DESC LIMIT 1",
+    )
+    .bind(order)
+    .fetch_optional(&mut *conn)
+    .await?;
+    let (after, start, by) = match before {
+        Some(r) => (
+            r.try_get::<i64, _>("ingest_order")?,
+            hash32(r.try_get("digest")?, "digest")?,
+            r.try_get::<String, _>("received_by")?,
+        ),
+        None => (0, [0; 32], String::new()),
+    };
+    let (digest, latest) = chain(conn, after, start, order).await?;
+    let checksum = checksum(&w.bytes);
+    sqlx::query(
+        "INSERT INTO snapshots (ingest_order, basis, digest, checksum, size, received_by, created_at)
+         VALUES (?, ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(order)
+    .bind(&w.basis)
+    .bind(&digest[..])
+    .bind(&checksum[..])
+    .bind(w.bytes.len() as i64)
+    .bind(by.max(latest))
+    .bind(now())
+    .execute(&mut *conn)
+    .await?;
+    for (i, part) in w.bytes.chunks(PART_BYTES).enumerate() {
+        sqlx::query("INSERT INTO snapshot_parts (ingest_order, part, bytes) VALUES (?, ?, ?)")
+            .bind(order)
+            .bind(i as i64)
+            .bind(part)
+            .execute(&mut *conn)
+            .await?;
+    }
+    const OLDER: &str =
+        "SELECT ingest_order FROM snapshots ORDER BY ingest_order DESC LIMIT -1 OFFSET ?";
+    let keep = w.keep.max(1) as i64;
+    sqlx::query(sqlx::AssertSqlSafe(format!(
+        "DELETE FROM snapshot_parts WHERE ingest_order IN ({OLDER})"
+    )))
+    .bind(keep)
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(sqlx::AssertSqlSafe(format!(
+        "DELETE FROM snapshots WHERE ingest_order IN ({OLDER})"
+    )))
+    .bind(keep)
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
+}
+
+impl Store {
+    /// Stores `w` as the map after the last stored delta (at shutdown);
+    /// false when there is no delta, or that map is saved already.
+    pub async fn save_snapshot(&self, w: &SnapshotWrite) -> Result<bool, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        let last: Option<i64> = sqlx::query_scalar("SELECT MAX(ingest_order) FROM deltas")
+            .fetch_one(&mut *tx)
+            .await?;
+        let Some(order) = last else {
+            return Ok(false);
+        };
+        let saved: Option<i64> =
+            sqlx::query_scalar("SELECT ingest_order FROM snapshots WHERE ingest_order = ?")
+                .bind(order)
+                .fetch_optional(&mut *tx)
+                .await?;
+        if saved.is_some() {
+            return Ok(false);
+        }
+        insert(&mut tx, order, w).await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    /// The snapshots that hold only deltas received by `until` (every one,
+    /// for None), newest first.
+    pub async fn snapshots(
+        &self,
+        until: Option<std::time::SystemTime>,
+    ) -> Result<Vec<SnapshotInfo>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT ingest_order, basis, size FROM snapshots
+             WHERE received_by <= ? ORDER BY ingest_order DESC",
+        )
+        .bind(super::chunk::time_bound(until))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(SnapshotInfo {
+                    order: r.try_get("ingest_order")?,
+                    basis: r.try_get("basis")?,
+                    size: r.try_get::<i64, _>("size")? as u64,
+                })
+            })
+            .collect()
+    }
+
+    /// The bytes of snapshot `order`, once they match their checksum and
+    /// its digest matches the deltas stored up to it (`Corrupt` if not).
+    /// Reads on a connection of its own, as [`Store::history`] does.
+    pub async fn read_snapshot(&self, order: i64) -> Result<Vec<u8>, StoreError> {
+        let mut conn = self.own_connection().await?;
+        let result = read_checked(&mut conn, order).await;
+        conn.close().await?;
+        result
+    }
+
+    /// Each robot's totals over the deltas up to `order`.
+    pub async fn robot_totals(&self, order: i64) -> Result<Vec<RobotTotals>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT robot, SUM(bytes) AS bytes,
+                    (SELECT codec FROM deltas c
+                      WHERE c.robot = d.robot AND c.codec IS NOT NULL AND c.ingest_order <= ?1
+                      ORDER BY c.ingest_order DESC LIMIT 1) AS codec
+             FROM deltas d WHERE ingest_order <= ?1 GROUP BY robot",
+        )
+        .bind(order)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(RobotTotals {
+                    robot: r.try_get("robot")?,
+                    bytes: r.try_get::<i64, _>("bytes")? as u64,
+                    codec: r.try_get("codec")?,
+                })
+            })
+            .collect()
+    }
+}
+
+async fn read_checked(conn: &mut SqliteConnection, order: i64) -> Result<Vec<u8>, StoreError> {
+    let corrupt = |why: &str| StoreError::Corrupt(format!("snapshot {order}: {why}"));
+    let row = sqlx::query("SELECT digest, checksum, size FROM snapshots WHERE ingest_order = ?")
+        .bind(order)
+        .fetch_optional(&mut *conn)
+        .await?
+        .ok_or_else(|| corrupt("gone"))?;
+    let size = row.try_get::<i64, _>("size")? as usize;
+    let mut bytes = Vec::with_capacity(size);
+    {
+        let mut parts =
+            sqlx::query("SELECT bytes FROM snapshot_parts WHERE ingest_order = ? ORDER BY part")
+                .bind(order)
+                .fetch(&mut *conn);
+        while let Some(part) = parts.try_next().await? {
+            bytes.extend_from_slice(part.try_get::<&[u8], _>("bytes")?);
+        }
+    }
+    if bytes.len() != size || checksum(&bytes)[..] != row.try_get::<Vec<u8>, _>("checksum")?[..] {
+        return Err(corrupt("its bytes do not match their checksum"));
+    }
+    let (digest, _) = chain(conn, 0, [0; 32], order).await?;
+    if digest[..] != row.try_get::<Vec<u8>, _>("digest")?[..] {
+        return Err(corrupt(
+            "the deltas stored before it are not the ones it holds",
+        ));
+    }
+    Ok(bytes)
+}

@@ -1,0 +1,177 @@
+//! Saved maps (snapshots): a restart and a look at the past (`?at=`) load
+//! the latest saved map before them and replay only the deltas after it,
+//! and answer what a replay of every delta answers, global ids included; a
+//! saved map that fails its checks is passed over.
+
+use cograph_core::simulation::{Layout, Order, SimConfig, Simulation};
+use cograph_server::ServiceConfig;
+use cograph_server::store::{Store, StoreError};
+use cograph_tests::{TestServer, coded_protobuf, table};
+
+fn config(every: usize, keep: usize) -> ServiceConfig {
+    ServiceConfig {
+        snapshot_every: every,
+        snapshot_keep: keep,
+        ..ServiceConfig::default()
+    }
+}
+
+fn now() -> String {
+    humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()
+}
+
+// Streams a three-robot team in twin rooms into `server`, a node per delta
+// (robots pending, then aligned); the time after each delta was answered.
+async fn stream_team(server: &TestServer) -> Vec<String> {
+    let sim = Simulation::generate(
+        &table(),
+        &SimConfig {
+            seed: 1,
+            layout: Layout::Symmetric,
+            robots: 3,
+            heading_known: false,
+            ..SimConfig::default()
+        },
+    );
+    let mut times = Vec::new();
+    for (r, delta) in sim.arrivals(Order::Streaming) {
+        server
+            .client
+            .push_protobuf(sim.robots[r].robot.as_str(), coded_protobuf(&delta))
+            .await
+            .unwrap();
+        times.push(now());
+        // The next delta is stamped in a later millisecond than this time.
+        tokio::time::sleep(std::time::Duration::from_millis(3)).await;
+    }
+    times
+}
+
+async fn sqlite(db: &std::path::Path) -> sqlx::SqlitePool {
+    sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn restart_and_time_travel_from_saved_maps_equal_a_full_replay() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    let server = TestServer::start(&db, config(4, 3)).await;
+    let times = stream_team(&server).await;
+    let c = &server.client;
+    let live = (c.map(true).await.unwrap(), c.robots().await.unwrap());
+    let names: Vec<String> = live.1.robots.iter().map(|r| r.robot.clone()).collect();
+    let mut live_history = Vec::new();
+    for r in &names {
+        live_history.push(c.alignments(r).await.unwrap());
+    }
+    server.stop().await;
+
+    // Saved every 4 deltas and at shutdown, the newest 3 kept.
+    let store = Store::open(&db).await.unwrap();
+    let saved = store.snapshots(None).await.unwrap();
+    store.close().await;
+    let orders: Vec<i64> = saved.iter().map(|s| s.order).collect();
+    let n = times.len() as i64;
+    assert!(n >= 12, "{n} deltas");
+    assert_eq!(orders, vec![n, n / 4 * 4, n / 4 * 4 - 4], "{n} deltas");
+
+    // The reference: snapshots off, every delta replayed.
+    let full = TestServer::start(&db, config(0, 3)).await;
+    let fc = &full.client;
+    let full_map = fc.map(true).await.unwrap();
+    let mut full_at = Vec::new();
+    for t in &times {
+        full_at.push(fc.map_at(t, true).await.unwrap());
+    }
+    full.stop().await;
+    assert_eq!(full_map, live.0);
+
+    // From the saved maps: the newest at a restart, the one before each
+    // time for `?at=` (a full replay before the oldest kept).
+    let loaded = TestServer::start(&db, config(4, 3)).await;
+    let lc = &loaded.client;
+    assert_eq!(lc.map(true).await.unwrap(), live.0);
+    // Saved at the last delta: the pending robots' failed searches too.
+    assert_eq!(lc.robots().await.unwrap(), live.1);
+    for (r, h) in names.iter().zip(&live_history) {
+        assert_eq!(&lc.alignments(r).await.unwrap(), h, "{r}");
+    }
+    for (i, (t, want)) in times.iter().zip(&full_at).enumerate() {
+        assert_eq!(
+            &lc.map_at(t, true).await.unwrap(),
+            want,
+            "after delta {}",
+            i + 1
+        );
+    }
+    loaded.stop().await;
+
+    // Killed instead of stopped: no map saved at the end; the one saved
+    // with delta n/4*4 is loaded and the deltas after it replayed.
+    let pool = sqlite(&db).await;
+    for table in ["snapshot_parts", "snapshots"] {
+        sqlx::query(sqlx::AssertSqlSafe(format!(
+            "DELETE FROM {table} WHERE ingest_order = {n}"
+        )))
+        .execute(&pool)
+        .await
+        .unwrap();
+    }
+    pool.close().await;
+    let restarted = TestServer::start(&db, config(4, 3)).await;
+    assert_eq!(restarted.client.map(true).await.unwrap(), live.0);
+    restarted.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_saved_map_that_fails_its_checks_is_passed_over() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    let server = TestServer::start(&db, config(1, 100)).await;
+    stream_team(&server).await;
+    let live = server.client.map(true).await.unwrap();
+    server.stop().await;
+
+    let store = Store::open(&db).await.unwrap();
+    let saved = store.snapshots(None).await.unwrap();
+    assert!(saved.len() >= 12, "{} saved", saved.len());
+    let (newest, second, third) = (saved[0].order, saved[1].order, saved[2].order);
+    let pool = sqlite(&db).await;
+    // Damaged bytes: the checksum tells.
+    sqlx::query(
+        "UPDATE snapshot_parts SET bytes = X'00' || substr(bytes, 2) WHERE ingest_order = ?",
+    )
+    .bind(newest)
+    .execute(&pool)
+    .await
+    .unwrap();
+    // A map saved over other deltas than the ones stored: the digest tells.
+    sqlx::query("UPDATE snapshots SET digest = zeroblob(32) WHERE ingest_order = ?")
+        .bind(second)
+        .execute(&pool)
+        .await
+        .unwrap();
+    // Made under another build or configuration: not even read.
+    sqlx::query("UPDATE snapshots SET basis = 'another' WHERE ingest_order = ?")
+        .bind(third)
+        .execute(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+    let refused = |r: Result<Vec<u8>, StoreError>, why: &str| match r {
+        Err(StoreError::Corrupt(m)) => assert!(m.contains(why), "{m}"),
+        other => panic!("read back: {:?}", other.map(|b| b.len())),
+    };
+    refused(store.read_snapshot(newest).await, "checksum");
+    refused(store.read_snapshot(second).await, "deltas");
+    assert!(store.read_snapshot(saved[3].order).await.is_ok());
+    store.close().await;
+
+    // The restart passes over all three, loads the fourth newest, and
+    // replays the three deltas after it.
+    let restarted = TestServer::start(&db, config(1, 100)).await;
+    assert_eq!(restarted.client.map(true).await.unwrap(), live);
+    restarted.stop().await;
+}
