@@ -59,7 +59,9 @@ pub struct ServiceConfig {
     /// A saved map takes about 6 KB per node. 0: never save one, and
     /// always replay every delta.
     pub snapshot_every: usize,
-    /// Saved maps kept, the newest; older ones are deleted.
+    /// Saved maps kept, the newest; older ones are deleted. 0: every one is
+    /// kept (time travel then loads a saved map near any time, at the cost
+    /// of the database's size).
     pub snapshot_keep: usize,
 }
 

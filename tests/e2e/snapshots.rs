@@ -160,9 +160,9 @@ async fn a_saved_map_that_fails_its_checks_is_passed_over() {
         .await
         .unwrap();
     pool.close().await;
-    let refused = |r: Result<Vec<u8>, StoreError>, why: &str| match r {
+    let refused = |r: Result<(Vec<u8>, [u8; 32]), StoreError>, why: &str| match r {
         Err(StoreError::Corrupt(m)) => assert!(m.contains(why), "{m}"),
-        other => panic!("read back: {:?}", other.map(|b| b.len())),
+        other => panic!("read back: {:?}", other.map(|(b, _)| b.len())),
     };
     refused(store.read_snapshot(newest).await, "checksum");
     refused(store.read_snapshot(second).await, "deltas");
@@ -174,4 +174,9 @@ async fn a_saved_map_that_fails_its_checks_is_passed_over() {
     let restarted = TestServer::start(&db, config(1, 100)).await;
     assert_eq!(restarted.client.map(true).await.unwrap(), live);
     restarted.stop().await;
+
+    // Its shutdown saved the map again in place of the damaged newest one.
+    let store = Store::open(&db).await.unwrap();
+    assert!(store.read_snapshot(newest).await.is_ok());
+    store.close().await;
 }

@@ -77,6 +77,11 @@ impl FeatureIndex {
         self.rows.truncate(last * self.dim);
     }
 
+    /// The ids in row order.
+    pub fn ids(&self) -> &[u64] {
+        &self.ids
+    }
+
     /// The feature of `id`.
     pub fn get(&self, id: u64) -> Option<&[f32]> {
         let r = *self.row_of.get(&id)?;

@@ -81,6 +81,26 @@ impl MatchIndex {
         }
     }
 
+    /// Each bucket's label, ids in row order and feature sum (what
+    /// [`Self::from_buckets`] builds it back from).
+    pub(crate) fn buckets(&self) -> impl Iterator<Item = (&str, &[u64], &[f32])> {
+        self.buckets
+            .iter()
+            .map(|(l, b)| (l.as_str(), b.features.ids(), b.sum.as_slice()))
+    }
+
+    /// The index of these buckets (label, features in row order, sum).
+    pub(crate) fn from_buckets(buckets: Vec<(String, FeatureIndex, Vec<f32>)>) -> Self {
+        let mut out = Self::default();
+        for (label, features, sum) in buckets {
+            for &id in features.ids() {
+                out.label_of.insert(id, label.clone());
+            }
+            out.buckets.insert(label, Bucket { features, sum });
+        }
+        out
+    }
+
     /// The feature of `id`.
     pub fn get(&self, id: u64) -> Option<&[f32]> {
         self.buckets.get(self.label_of.get(&id)?)?.features.get(id)

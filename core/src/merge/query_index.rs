@@ -20,7 +20,6 @@ use std::collections::{BinaryHeap, HashMap};
 use std::sync::Arc;
 
 use multiversion::multiversion;
-use serde::{Deserialize, Serialize};
 
 use crate::vector::dot;
 
@@ -44,52 +43,17 @@ pub enum ScanMode {
     Exact,
 }
 
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(from = "SavedChunk")]
+#[derive(Clone, Debug, Default)]
 struct Chunk {
     ids: Vec<u64>,
-    #[serde(with = "crate::saved::f32s")]
     exact: Vec<f32>,
-    // Not saved: they are a function of `exact`, made again on load.
-    #[serde(skip_serializing)]
     codes: Vec<i8>,
     // code * scale ≈ exact, row by row.
-    #[serde(skip_serializing)]
     scales: Vec<f32>,
 }
 
-// A chunk as saved: its ids and exact rows.
-#[derive(Deserialize)]
-struct SavedChunk {
-    ids: Vec<u64>,
-    #[serde(with = "crate::saved::f32s")]
-    exact: Vec<f32>,
-}
-
-impl From<SavedChunk> for Chunk {
-    fn from(s: SavedChunk) -> Self {
-        let dim = s.exact.len().checked_div(s.ids.len()).unwrap_or(0);
-        let mut codes = vec![0i8; s.exact.len()];
-        let scales = if dim == 0 {
-            Vec::new()
-        } else {
-            s.exact
-                .chunks_exact(dim)
-                .zip(codes.chunks_exact_mut(dim))
-                .map(|(x, c)| quantize(x, c))
-                .collect()
-        };
-        Self {
-            ids: s.ids,
-            exact: s.exact,
-            codes,
-            scales,
-        }
-    }
-}
-
 /// An immutable view of the rows: what a query scans.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default)]
 pub struct QueryRows {
     dim: usize,
     len: usize,
@@ -97,7 +61,7 @@ pub struct QueryRows {
 }
 
 /// The query features by id (mutable; [`Self::snapshot`] for queries).
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default)]
 pub struct QueryIndex {
     rows: QueryRows,
     slot_of: HashMap<u64, usize>,
@@ -193,6 +157,12 @@ impl QueryIndex {
     /// The slot (row number in [`Self::snapshot`]) of `id`.
     pub fn slot(&self, id: u64) -> Option<usize> {
         self.slot_of.get(&id).copied()
+    }
+
+    /// The ids in slot order (the order a rebuild must upsert them in to
+    /// give every row its slot again).
+    pub fn ids_in_slot_order(&self) -> impl Iterator<Item = u64> + '_ {
+        self.rows.chunks.iter().flat_map(|c| c.ids.iter().copied())
     }
 
     /// The rows as they are now; later writes do not change it.

@@ -241,6 +241,7 @@ impl MapService {
                 }
                 Ok(Step::Prepared(mut p)) => {
                     state.since_snapshot += 1;
+                    state.digest = crate::store::digest_step(state.digest, &p.hash);
                     if super::snapshot::due(&inner.config, &state) {
                         // Due again after as many more if this one fails.
                         state.since_snapshot = 0;

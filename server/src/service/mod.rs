@@ -57,6 +57,9 @@ struct State {
     // Deltas applied since the map was last saved (or loaded from a saved
     // map): the writer saves it again after `snapshot_every`.
     since_snapshot: usize,
+    // The digest of the deltas the map holds (`store::digest_step` over
+    // their content hashes, in order), saved with it.
+    digest: [u8; 32],
 }
 
 struct Inner {

@@ -24,7 +24,7 @@ use cograph_core::merge::{AlignMode, TeamMap};
 
 use super::{CodecRegistry, RobotMeta, StartError, State, codecs};
 use crate::config::ServiceConfig;
-use crate::store::{LOAD_CHUNK, Store, StoreError, StoredDelta};
+use crate::store::{LOAD_CHUNK, Store, StoreError, StoredDelta, digest_step};
 
 /// The state the stored deltas received by `until` (every one, for None)
 /// add up to.
@@ -47,6 +47,7 @@ pub(super) async fn rebuild(
                 meta: BTreeMap::new(),
                 change_seq: 0,
                 since_snapshot: 0,
+                digest: [0; 32],
             },
             0,
         ),
@@ -108,7 +109,7 @@ async fn saved_map(
             continue;
         }
         let t0 = std::time::Instant::now();
-        let bytes = match store.read_snapshot(info.order).await {
+        let (bytes, digest) = match store.read_snapshot(info.order).await {
             Ok(b) => b,
             Err(StoreError::Corrupt(why)) => {
                 tracing::warn!("a saved map is not used: {why}");
@@ -152,6 +153,7 @@ async fn saved_map(
             meta,
             change_seq: 0,
             since_snapshot: 0,
+            digest,
         };
         return Ok(Some((state, info.order)));
     }
@@ -178,6 +180,7 @@ fn replay_into(
             m.codec = d.codec;
         }
         state.since_snapshot += 1;
+        state.digest = digest_step(state.digest, &d.content_hash);
     }
     Ok(())
 }

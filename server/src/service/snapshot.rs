@@ -26,6 +26,7 @@ pub(super) fn save(config: &ServiceConfig, state: &State) -> Result<SnapshotWrit
     Ok(SnapshotWrite {
         basis: state.team.basis(),
         bytes,
+        digest: state.digest,
         keep: config.snapshot_keep,
     })
 }
@@ -52,7 +53,8 @@ impl MapService {
             Err(e) => Err(e.to_string()),
         };
         match saved {
-            Ok(_) => tracing::info!("saved the map for the next start"),
+            Ok(true) => tracing::info!("saved the map for the next start"),
+            Ok(false) => {}
             // The next start replays more deltas; nothing is lost.
             Err(e) => tracing::warn!("saving the map at shutdown failed: {e}"),
         }

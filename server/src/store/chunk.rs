@@ -46,6 +46,10 @@ impl ChunkBuilder {
                 humantime::parse_rfc3339_weak(&t)
                     .map_err(|_| StoreError::Corrupt(format!("received_at {t:?}")))?
             },
+            content_hash: row
+                .try_get::<Vec<u8>, _>("content_hash")?
+                .try_into()
+                .map_err(|_| StoreError::Corrupt("content hash".into()))?,
         });
         Ok(())
     }
@@ -190,7 +194,7 @@ impl History {
     pub async fn next_chunk(&mut self) -> Result<Option<Vec<StoredDelta>>, StoreError> {
         let (after, limit, until) = (self.after, self.limit, self.until.as_str());
         let deltas = sqlx::query(
-            "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at FROM deltas
+            "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at, content_hash FROM deltas
              WHERE ingest_order > ? AND received_at <= ? ORDER BY ingest_order LIMIT ?",
         )
         .bind(after)

@@ -22,7 +22,7 @@ use sqlx::sqlite::{
 use sqlx::{QueryBuilder, Row, Sqlite};
 
 pub use chunk::History;
-pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite};
+pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite, digest_step};
 
 pub use rows::{StoredNode, feature_from_blob};
 
@@ -87,6 +87,8 @@ pub struct StoredDelta {
     pub decisions: Vec<AlignmentDecision>,
     /// When it was accepted.
     pub received_at: std::time::SystemTime,
+    /// SHA-256 of its content, as stored.
+    pub content_hash: [u8; 32],
 }
 
 /// A robot's graph at one version, as stored.

@@ -22,7 +22,11 @@ pub struct SnapshotWrite {
     pub basis: String,
     /// The saved map (`TeamMap::save`).
     pub bytes: Vec<u8>,
-    /// Snapshots kept: older ones are deleted as this one is stored.
+    /// The digest of the deltas it holds ([`digest_step`] over their
+    /// content hashes in order, from zeros).
+    pub digest: [u8; 32],
+    /// Snapshots kept: older ones are deleted as this one is stored (0:
+    /// every one is kept).
     pub keep: usize,
 }
 
@@ -49,34 +53,28 @@ pub struct RobotTotals {
     pub codec: Option<String>,
 }
 
-// The digest chain from `start` (the digest of the deltas up to `after`)
-// over the deltas in (after, upto], and their latest received_at.
-async fn chain(
-    conn: &mut SqliteConnection,
-    after: i64,
-    start: [u8; 32],
-    upto: i64,
-) -> Result<([u8; 32], String), StoreError> {
+/// The digest of a history one delta longer: SHA-256(digest before ‖ the
+/// delta's content hash). Zeros before the first delta.
+pub fn digest_step(before: [u8; 32], content_hash: &[u8]) -> [u8; 32] {
+    Sha256::new()
+        .chain_update(before)
+        .chain_update(content_hash)
+        .finalize()
+        .into()
+}
+
+// The digest of the deltas up to `upto`, from the stored content hashes.
+async fn stored_digest(conn: &mut SqliteConnection, upto: i64) -> Result<[u8; 32], StoreError> {
     let mut rows = sqlx::query(
-        "SELECT content_hash, received_at FROM deltas
-         WHERE ingest_order > ? AND ingest_order <= ? ORDER BY ingest_order",
+        "SELECT content_hash FROM deltas WHERE ingest_order <= ? ORDER BY ingest_order",
     )
-    .bind(after)
     .bind(upto)
     .fetch(&mut *conn);
-    let mut digest = start;
-    let mut latest = String::new();
+    let mut digest = [0; 32];
     while let Some(row) = rows.try_next().await? {
-        let hash: Vec<u8> = row.try_get("content_hash")?;
-        digest = Sha256::new()
-            .chain_update(digest)
-            .chain_update(&hash)
-            .finalize()
-            .into();
-        let at: String = row.try_get("received_at")?;
-        latest = latest.max(at);
+        digest = digest_step(digest, row.try_get::<&[u8], _>("content_hash")?);
     }
-    Ok((digest, latest))
+    Ok(digest)
 }
 
 // The saved bytes' checksum: XXH3-128, little-endian (it catches damage;
@@ -85,37 +83,37 @@ fn checksum(bytes: &[u8]) -> [u8; 16] {
     xxhash_rust::xxh3::xxh3_128(bytes).to_le_bytes()
 }
 
-fn hash32(v: Vec<u8>, what: &str) -> Result<[u8; 32], StoreError> {
-    v.try_into()
-        .map_err(|_| StoreError::Corrupt(format!("snapshot {what}")))
-}
-
 /// Stores `w` as the map right after delta `order`, and deletes the
-/// snapshots beyond the newest `w.keep`. Runs inside the caller's
-/// transaction.
+/// snapshots beyond the newest `w.keep` (none when 0). Runs inside the
+/// caller's transaction.
 pub(super) async fn insert(
     conn: &mut SqliteConnection,
     order: i64,
     w: &SnapshotWrite,
 ) -> Result<(), StoreError> {
-    // The chain goes on from the snapshot before (its digest was checked
-    // when it was made); from the first delta when there is none.
+    // The latest time goes on from the snapshot before; from the first
+    // delta when there is none.
     let before = sqlx::query(
-        "SELECT ingest_order, digest, received_by FROM snapshots
+        "SELECT ingest_order, received_by FROM snapshots
          WHERE ingest_order < ? ORDER BY ingest_order DESC LIMIT 1",
     )
     .bind(order)
     .fetch_optional(&mut *conn)
     .await?;
-    let (after, start, by) = match before {
+    let (after, by) = match before {
         Some(r) => (
             r.try_get::<i64, _>("ingest_order")?,
-            hash32(r.try_get("digest")?, "digest")?,
             r.try_get::<String, _>("received_by")?,
         ),
-        None => (0, [0; 32], String::new()),
+        None => (0, String::new()),
     };
-    let (digest, latest) = chain(conn, after, start, order).await?;
+    let latest: Option<String> = sqlx::query_scalar(
+        "SELECT MAX(received_at) FROM deltas WHERE ingest_order > ? AND ingest_order <= ?",
+    )
+    .bind(after)
+    .bind(order)
+    .fetch_one(&mut *conn)
+    .await?;
     let checksum = checksum(&w.bytes);
     sqlx::query(
         "INSERT INTO snapshots (ingest_order, basis, digest, checksum, size, received_by, created_at)
@@ -123,10 +121,10 @@ pub(super) async fn insert(
     )
     .bind(order)
     .bind(&w.basis)
-    .bind(&digest[..])
+    .bind(&w.digest[..])
     .bind(&checksum[..])
     .bind(w.bytes.len() as i64)
-    .bind(by.max(latest))
+    .bind(by.max(latest.unwrap_or_default()))
     .bind(now())
     .execute(&mut *conn)
     .await?;
@@ -138,9 +136,12 @@ pub(super) async fn insert(
             .execute(&mut *conn)
             .await?;
     }
+    if w.keep == 0 {
+        return Ok(());
+    }
     const OLDER: &str =
         "SELECT ingest_order FROM snapshots ORDER BY ingest_order DESC LIMIT -1 OFFSET ?";
-    let keep = w.keep.max(1) as i64;
+    let keep = w.keep as i64;
     sqlx::query(sqlx::AssertSqlSafe(format!(
         "DELETE FROM snapshot_parts WHERE ingest_order IN ({OLDER})"
     )))
@@ -157,8 +158,10 @@ pub(super) async fn insert(
 }
 
 impl Store {
-    /// Stores `w` as the map after the last stored delta (at shutdown);
-    /// false when there is no delta, or that map is saved already.
+    /// Stores `w` as the map after the last stored delta (at shutdown),
+    /// in place of any snapshot there (the map in memory was rebuilt past
+    /// it, so one there is damaged or of another basis); false when there
+    /// is no delta.
     pub async fn save_snapshot(&self, w: &SnapshotWrite) -> Result<bool, StoreError> {
         let mut tx = self.pool.begin().await?;
         let last: Option<i64> = sqlx::query_scalar("SELECT MAX(ingest_order) FROM deltas")
@@ -167,13 +170,13 @@ impl Store {
         let Some(order) = last else {
             return Ok(false);
         };
-        let saved: Option<i64> =
-            sqlx::query_scalar("SELECT ingest_order FROM snapshots WHERE ingest_order = ?")
-                .bind(order)
-                .fetch_optional(&mut *tx)
-                .await?;
-        if saved.is_some() {
-            return Ok(false);
+        for table in ["snapshot_parts", "snapshots"] {
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "DELETE FROM {table} WHERE ingest_order = ?"
+            )))
+            .bind(order)
+            .execute(&mut *tx)
+            .await?;
         }
         insert(&mut tx, order, w).await?;
         tx.commit().await?;
@@ -204,10 +207,11 @@ impl Store {
             .collect()
     }
 
-    /// The bytes of snapshot `order`, once they match their checksum and
-    /// its digest matches the deltas stored up to it (`Corrupt` if not).
-    /// Reads on a connection of its own, as [`Store::history`] does.
-    pub async fn read_snapshot(&self, order: i64) -> Result<Vec<u8>, StoreError> {
+    /// The bytes of snapshot `order` and its digest, once they match their
+    /// checksum and the digest matches the deltas stored up to it
+    /// (`Corrupt` if not). Reads on a connection of its own, as
+    /// [`Store::history`] does.
+    pub async fn read_snapshot(&self, order: i64) -> Result<(Vec<u8>, [u8; 32]), StoreError> {
         let mut conn = self.own_connection().await?;
         let result = read_checked(&mut conn, order).await;
         conn.close().await?;
@@ -238,7 +242,10 @@ impl Store {
     }
 }
 
-async fn read_checked(conn: &mut SqliteConnection, order: i64) -> Result<Vec<u8>, StoreError> {
+async fn read_checked(
+    conn: &mut SqliteConnection,
+    order: i64,
+) -> Result<(Vec<u8>, [u8; 32]), StoreError> {
     let corrupt = |why: &str| StoreError::Corrupt(format!("snapshot {order}: {why}"));
     let row = sqlx::query("SELECT digest, checksum, size FROM snapshots WHERE ingest_order = ?")
         .bind(order)
@@ -259,11 +266,11 @@ async fn read_checked(conn: &mut SqliteConnection, order: i64) -> Result<Vec<u8>
     if bytes.len() != size || checksum(&bytes)[..] != row.try_get::<Vec<u8>, _>("checksum")?[..] {
         return Err(corrupt("its bytes do not match their checksum"));
     }
-    let (digest, _) = chain(conn, 0, [0; 32], order).await?;
+    let digest = stored_digest(conn, order).await?;
     if digest[..] != row.try_get::<Vec<u8>, _>("digest")?[..] {
         return Err(corrupt(
             "the deltas stored before it are not the ones it holds",
         ));
     }
-    Ok(bytes)
+    Ok((bytes, digest))
 }

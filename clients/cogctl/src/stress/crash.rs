@@ -4,7 +4,10 @@
 //! answered 2xx is still there, that each robot's stored graph is exactly
 //! its deltas 1..version applied in order (never half a delta), and that
 //! `PRAGMA integrity_check` is ok; at the end, that the live global map
-//! equals the one a restart rebuilds from the stored graphs and decisions.
+//! equals the one a restart rebuilds from the stored graphs and decisions,
+//! from the snapshot saved at shutdown and from every delta. The server
+//! saves snapshots often (`--snapshot-every`), so restarts load ones that
+//! were stored with the delta before a kill.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -48,6 +51,11 @@ pub struct CrashArgs {
     /// Seed of the house, the streams and the kill times.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The server saves its map every this many deltas (its
+    /// `snapshot_every`), so that restarts load snapshots the kills may
+    /// have caught half-written; 0: no snapshots, every restart replays all.
+    #[arg(long, default_value_t = 25)]
+    pub snapshot_every: usize,
     /// The server binary (default: `cograph-server` beside this `cogctl`).
     #[arg(long)]
     pub server_bin: Option<PathBuf>,
@@ -77,7 +85,8 @@ pub struct CrashReport {
     pub integrity_failures: usize,
     /// Errors while the server was up (before the kill).
     pub unexpected_errors: Vec<String>,
-    /// Whether the live global map equalled the rebuilt one at the end.
+    /// Whether the live global map equalled the rebuilt one at the end (from
+    /// the snapshot saved at shutdown, and from every delta).
     pub map_rebuilt_equal: bool,
     /// Nodes of that map.
     pub map_nodes: usize,
@@ -120,6 +129,8 @@ pub fn free_port() -> anyhow::Result<u16> {
 struct ServerProcess {
     bin: PathBuf,
     db: PathBuf,
+    // Its configuration file.
+    config: PathBuf,
     log: PathBuf,
     http: u16,
     grpc: u16,
@@ -138,6 +149,8 @@ impl ServerProcess {
         Command::new(&self.bin)
             .arg("--db")
             .arg(&self.db)
+            .arg("--config")
+            .arg(&self.config)
             .args(["--http", &format!("127.0.0.1:{}", self.http)])
             .args(["--grpc", &format!("127.0.0.1:{}", self.grpc)])
             .arg("--no-text-model")
@@ -218,9 +231,16 @@ pub fn crash_test(args: &CrashArgs) -> anyhow::Result<CrashReport> {
         }
         None => tmp.path().to_owned(),
     };
+    let config = dir.join("server.toml");
+    std::fs::write(
+        &config,
+        format!("snapshot_every = {}\n", args.snapshot_every),
+    )
+    .with_context(|| format!("writing {}", config.display()))?;
     let server = ServerProcess {
         bin,
         db: dir.join("crash.db"),
+        config,
         log: dir.join("server.log"),
         http: free_port()?,
         grpc: free_port()?,
@@ -467,7 +487,13 @@ async fn finish(
     server.ready(&mut child, client).await?;
     check_restart(client, work, acked, report).await?;
     let rebuilt = client.map(false).await?;
-    report.map_rebuilt_equal = live == rebuilt;
+    stop_gracefully(&mut child)?;
+    // And from every delta, no snapshot: the same map again.
+    std::fs::write(&server.config, "snapshot_every = 0\n")?;
+    let mut child = server.spawn()?;
+    server.ready(&mut child, client).await?;
+    let replayed = client.map(false).await?;
+    report.map_rebuilt_equal = live == rebuilt && live == replayed;
     report.map_nodes = rebuilt.nodes.len();
     stop_gracefully(&mut child)?;
     integrity(&server.db, report).await?;

@@ -2,8 +2,11 @@
 //! becomes one; taking it out again; tying a whole robot to the global
 //! frame (or moving it there anew), and taking a whole robot off the map.
 
-use super::{Alignment, IngestOutcome, MapChanges, TeamMap};
+use std::collections::BTreeMap;
+
+use super::{Alignment, IngestOutcome, MapChanges, RobotState, TeamMap};
 use crate::graph::{Edge, Feature, NodeId, RobotName};
+use crate::merge::global_map::{Derived, Space};
 use crate::merge::{GlobalNode, GlobalNodeId, Member};
 use crate::vector::{dot, normalize};
 
@@ -165,8 +168,6 @@ impl TeamMap {
         };
         let mut pos = [0.0f64; 3];
         let mut size = [0.0f64; 3];
-        let mut feature: Vec<f32> = Vec::new();
-        let mut matching: Vec<f32> = Vec::new();
         let mut labels: Vec<(&str, usize)> = Vec::new();
         let mut n = 0usize;
         for m in &node.members {
@@ -176,7 +177,7 @@ impl TeamMap {
             let (Some(a), Some(rn)) = (s.alignment, s.graph.nodes().get(&m.node)) else {
                 continue;
             };
-            let (Feature::Dense(f), Some(mf)) = (&rn.feature, s.matching(m.node)) else {
+            let (Feature::Dense(_), Some(_)) = (&rn.feature, s.matching(m.node)) else {
                 continue;
             };
             let p = a.transform.apply(rn.position);
@@ -185,25 +186,19 @@ impl TeamMap {
                 pos[j] += p[j] as f64;
                 size[j] += sz[j] as f64;
             }
-            if feature.is_empty() {
-                feature = vec![0.0; f.len()];
-            }
-            feature.iter_mut().zip(f).for_each(|(a, b)| *a += b);
-            if matching.is_empty() {
-                matching = vec![0.0; mf.len()];
-            }
-            matching.iter_mut().zip(mf).for_each(|(a, b)| *a += b);
             match labels.iter_mut().find(|(l, _)| *l == rn.label) {
                 Some((_, c)) => *c += 1,
                 None => labels.push((&rn.label, 1)),
             }
             n += 1;
         }
-        if n == 0 {
+        let mean = |space| {
+            let mut f = Vec::new();
+            member_feature(&self.robots, node, space, &Derived::Mean, &mut f).then_some(f)
+        };
+        let (Some(feature), Some(matching)) = (mean(Space::Query), mean(Space::Matching)) else {
             return;
-        }
-        normalize(&mut feature);
-        normalize(&mut matching);
+        };
         let mut label = labels[0];
         for &l in &labels[1..] {
             if l.1 > label.1 {
@@ -242,6 +237,69 @@ impl TeamMap {
             && self.map.remove_edge(a, b)
         {
             changes.edge_removed((a, b));
+        }
+    }
+}
+
+// A robot node's feature in `space`, when it counts towards its global node
+// (its robot aligned, the feature dense).
+fn counted<'a>(
+    robots: &'a BTreeMap<RobotName, RobotState>,
+    m: &Member,
+    space: Space,
+) -> Option<&'a [f32]> {
+    let s = robots.get(&m.robot)?;
+    s.alignment?;
+    let rn = s.graph.nodes().get(&m.node)?;
+    let (Feature::Dense(f), Some(mf)) = (&rn.feature, s.matching(m.node)) else {
+        return None;
+    };
+    Some(match space {
+        Space::Query => f,
+        Space::Matching => mf,
+    })
+}
+
+/// What `how` makes of global node `node`'s members' features in `space`,
+/// put in `out` (false: nothing): [`Derived::Mean`] the unit mean of those
+/// that count (what a refresh gives the node), [`Derived::Copy`] its only
+/// member's (what a first fusion gives it). The saved map is had back
+/// through it.
+pub(super) fn member_feature(
+    robots: &BTreeMap<RobotName, RobotState>,
+    node: &GlobalNode,
+    space: Space,
+    how: &Derived,
+    out: &mut Vec<f32>,
+) -> bool {
+    out.clear();
+    match how {
+        Derived::Copy => match node.members.as_slice() {
+            [m] => counted(robots, m, space).is_some_and(|f| {
+                out.extend_from_slice(f);
+                true
+            }),
+            _ => false,
+        },
+        Derived::Mean => {
+            for m in &node.members {
+                let Some(f) = counted(robots, m, space) else {
+                    continue;
+                };
+                if out.is_empty() {
+                    out.resize(f.len(), 0.0);
+                }
+                out.iter_mut().zip(f).for_each(|(a, b)| *a += b);
+            }
+            if out.is_empty() {
+                return false;
+            }
+            normalize(out);
+            true
+        }
+        Derived::Explicit(f) => {
+            out.extend_from_slice(f);
+            true
         }
     }
 }

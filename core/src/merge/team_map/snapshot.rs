@@ -5,7 +5,9 @@
 //! What is saved is the state the deltas built, every index as it stands
 //! (bucket sums, row orders, tree shapes), so a loaded map goes on exactly as
 //! the saved one would have: the same global ids, the same scores, the same
-//! decisions. Two things are not saved: the thresholds and the matching
+//! decisions. A global node's features are saved as the rule that gives
+//! them back from its members' bit for bit (its only member's, or their unit
+//! mean; checked as it is saved), so each feature is saved once. Two things are not saved: the thresholds and the matching
 //! codec (the loader passes them, and [`TeamMap::basis`] says whether they
 //! are the ones the bytes were made under), and the cache of links (a
 //! function of the graphs; a replayed map starts without it too).
@@ -14,26 +16,28 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::fusion::member_feature;
 use super::{RobotState, TeamMap};
 use crate::codec::FeatureCodec;
 use crate::graph::RobotName;
+use crate::merge::global_map::{LoadedMap, SavedMap};
 use crate::merge::{GlobalMap, MergeConfig};
 
 /// Bumped whenever the saved form changes: older bytes are then refused.
-const FORMAT: u32 = 1;
+const FORMAT: u32 = 2;
 
 #[derive(Serialize)]
 struct Saved<'a> {
     format: u32,
     robots: &'a BTreeMap<RobotName, RobotState>,
-    map: &'a GlobalMap,
+    map: SavedMap<'a>,
     anchor: &'a Option<RobotName>,
 }
 
 #[derive(Deserialize)]
 struct Loaded {
     robots: BTreeMap<RobotName, RobotState>,
-    map: GlobalMap,
+    map: LoadedMap,
     anchor: Option<RobotName>,
 }
 
@@ -49,6 +53,9 @@ pub enum SnapshotError {
     /// Not a saved team map (cut short or damaged).
     #[error("not a saved team map: {0}")]
     Decode(#[from] postcard::Error),
+    /// Read back, but its parts do not fit together.
+    #[error("a saved team map whose parts do not fit: {0}")]
+    Inconsistent(String),
 }
 
 impl TeamMap {
@@ -70,10 +77,13 @@ impl TeamMap {
 
     /// The map's state as bytes ([`Self::load`] reads them back).
     pub fn save(&self) -> Result<Vec<u8>, SnapshotError> {
+        let robots = &self.robots;
         Ok(postcard::to_stdvec(&Saved {
             format: FORMAT,
-            robots: &self.robots,
-            map: &self.map,
+            robots,
+            map: self
+                .map
+                .saved(|n, space, how, out| member_feature(robots, n, space, how, out)),
             anchor: &self.anchor,
         })?)
     }
@@ -91,13 +101,68 @@ impl TeamMap {
             return Err(SnapshotError::Format { found });
         }
         let loaded: Loaded = postcard::from_bytes(rest)?;
+        let robots = loaded.robots;
+        let map = GlobalMap::from_saved(loaded.map, |n, space, how, out| {
+            member_feature(&robots, n, space, how, out)
+        })
+        .map_err(SnapshotError::Inconsistent)?;
         Ok(Self {
             config,
-            robots: loaded.robots,
-            map: loaded.map,
+            robots,
+            map,
             anchor: loaded.anchor,
             matching_codec: matching,
             links: BTreeMap::new(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::merge::AlignMode;
+    use crate::merge::global_map::{Derived, Space};
+    use crate::simulation::{Order, SimConfig, Simulation};
+
+    #[test]
+    fn every_global_feature_is_saved_as_the_rule_that_gives_it_back() {
+        let codec = crate::shipped::codec(crate::shipped::DEFAULT_CODEC)
+            .and_then(Result::ok)
+            .expect("the shipped codec");
+        let sim = Simulation::generate(
+            &crate::shipped::table(),
+            &SimConfig {
+                robots: 3,
+                ..SimConfig::default()
+            },
+        );
+        let mut team = TeamMap::with_matching_codec(MergeConfig::default(), codec);
+        for (_, d) in sim.arrivals(Order::Interleaved) {
+            team.apply(&d, AlignMode::Search).unwrap();
+        }
+        let robots = &team.robots;
+        let saved = team
+            .map
+            .saved(|n, space, how, out| member_feature(robots, n, space, how, out));
+        let rules: Vec<&Derived> = saved.query.iter().chain(&saved.matching).collect();
+        let fused = team.map.nodes().filter(|n| n.members.len() > 1).count();
+        assert!(fused > 5, "{fused} fused nodes");
+        assert!(rules.iter().any(|d| matches!(d, Derived::Mean)));
+        assert!(rules.iter().any(|d| matches!(d, Derived::Copy)));
+        assert!(
+            !rules.iter().any(|d| matches!(d, Derived::Explicit(_))),
+            "a feature saved as it is"
+        );
+        // And each rule gives the feature back bit for bit.
+        for (n, d) in team.map.nodes().zip(&saved.query) {
+            let mut back = Vec::new();
+            assert!(member_feature(robots, n, Space::Query, d, &mut back));
+            let held = team.map.feature(n.id).unwrap();
+            assert!(
+                back.iter()
+                    .zip(held)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+        }
     }
 }

@@ -1,4 +1,10 @@
 //! [`GlobalMap`]: the nodes fused from every aligned robot, in the global frame.
+//!
+//! `saved.rs`: its saved form, its features told by how they are had back.
+
+mod saved;
+
+pub(crate) use saved::{Derived, LoadedMap, SavedMap, Space};
 
 use std::collections::BTreeMap;
 
@@ -49,7 +55,7 @@ type Point = GeomWithData<[f32; 3], GlobalNodeId>;
 
 /// The global map: nodes, a spatial index over their centres, and edges
 /// counted by how many robot edges support them.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default)]
 pub struct GlobalMap {
     nodes: BTreeMap<GlobalNodeId, GlobalNode>,
     next_id: GlobalNodeId,
