@@ -56,7 +56,7 @@ pub struct ServiceConfig {
     /// Save the team map in the database every this many deltas (and at
     /// shutdown), so that a restart or a look at the past (`?at=`) loads
     /// the latest saved map before it and replays only the deltas after.
-    /// A saved map takes about 6 KB per node. 0: never save one, and
+    /// A saved map takes about 3.3 KB per node. 0: never save one, and
     /// always replay every delta.
     pub snapshot_every: usize,
     /// Saved maps kept, the newest; older ones are deleted. 0: every one is
