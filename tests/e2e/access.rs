@@ -248,24 +248,33 @@ async fn an_upload_cut_off_by_the_timeout_still_lands_whole() {
         request_timeout_ms: 1,
         ..ServiceConfig::default()
     };
-    let server = TestServer::start(&db, config).await;
     let a = &s.robots[0];
-    let r = reqwest::Client::new()
-        .post(format!("{}/v1/robots/robot_a/deltas", server.http_url))
-        .json(&JsonDelta::from_delta(&a.delta))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), StatusCode::REQUEST_TIMEOUT);
-    let body: serde_json::Value = r.json().await.unwrap();
-    assert_eq!(body["error"]["code"], "timeout");
-    // The request stopped waiting; the delta did not stop half-way.
-    server.stop().await;
-    let store = Store::open(&db).await.unwrap();
-    let stored = store.load().await.unwrap();
-    store.close().await;
-    assert_eq!(stored.len(), 1);
-    assert_eq!(stored[0].delta.nodes.len(), a.delta.nodes.len());
+    // The timer also runs while the body is still arriving, so on a busy
+    // machine an upload can time out before it was taken in at all (then
+    // nothing is stored, also whole). Try again until one was taken in.
+    for _ in 0..10 {
+        let server = TestServer::start(&db, config.clone()).await;
+        let r = reqwest::Client::new()
+            .post(format!("{}/v1/robots/robot_a/deltas", server.http_url))
+            .json(&JsonDelta::from_delta(&a.delta))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), StatusCode::REQUEST_TIMEOUT);
+        let body: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "timeout");
+        // The request stopped waiting; the delta did not stop half-way.
+        server.stop().await;
+        let store = Store::open(&db).await.unwrap();
+        let stored = store.load().await.unwrap();
+        store.close().await;
+        if let [only] = &stored[..] {
+            assert_eq!(only.delta.nodes.len(), a.delta.nodes.len());
+            return;
+        }
+        assert!(stored.is_empty(), "{} deltas stored", stored.len());
+    }
+    panic!("no upload of ten was taken in before its timeout");
 }
 
 /// Reads an SSE response until it ends: the text it sent, or None if it
