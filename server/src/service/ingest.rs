@@ -1,6 +1,7 @@
 //! One delta, from request bytes to a stored version: the accept path
-//! (`cograph_core::wire::accept_delta`: parse and check), then check against
-//! the robot's history (retry, conflict, gap), decode codes, merge
+//! (`cograph_core::wire::accept_delta`: parse and check) and decoding its
+//! codes, in the upload's task; then check against the robot's history
+//! (retry, conflict, gap), merge
 //! (the writer task, a batch at a time, the map's write lock taken for one
 //! delta at a time; every `snapshot_every` deltas the map is saved, under
 //! the read lock, to be stored with the delta), store with its batch in one
@@ -50,7 +51,9 @@ fn retry_later() -> ServiceError {
 
 /// A parsed delta waiting for the writer; its answer goes back on `reply`.
 pub(super) struct Job {
+    // Decoded (dense features), with the code each node came as.
     delta: GraphDelta,
+    codes: Vec<Option<Vec<i8>>>,
     hash: [u8; 32],
     bytes: usize,
     reply: Reply,
@@ -157,6 +160,9 @@ impl MapService {
         .into();
         self.spend_rate(&delta.robot)?;
         self.check_writable()?;
+        // Decoded here, in the upload's own task (on any core, many at
+        // once), not by the writer under the map's lock.
+        let (delta, codes) = self.decode(&delta)?;
         let (reply, answer) = oneshot::channel();
         let jobs = self
             .inner
@@ -168,6 +174,7 @@ impl MapService {
         // The writer applies and stores it, in order with the others.
         jobs.send(Job {
             delta,
+            codes,
             hash,
             bytes,
             reply,
@@ -233,7 +240,7 @@ impl MapService {
                 continue;
             }
             match self
-                .prepare(&mut state, job.delta, job.hash, job.bytes)
+                .prepare(&mut state, job.delta, job.codes, job.hash, job.bytes)
                 .await
             {
                 Ok(Step::Answered(receipt)) => {
@@ -354,12 +361,14 @@ impl MapService {
         }
     }
 
-    // Checks `delta` against the robot's history (including the deltas
-    // applied but not yet stored) and applies it to the team map.
+    // Checks `delta` (decoded; `codes`: the code each node came as) against
+    // the robot's history (including the deltas applied but not yet stored)
+    // and applies it to the team map.
     async fn prepare(
         &self,
         state: &mut State,
         delta: GraphDelta,
+        codes: Vec<Option<Vec<i8>>>,
         hash: [u8; 32],
         bytes: usize,
     ) -> Result<Step, ServiceError> {
@@ -412,7 +421,7 @@ impl MapService {
             }
             .into());
         }
-        let (dense, codes) = self.decode(&delta)?;
+        let dense = delta;
         state.team.check(&dense)?;
         let (closed, opened) = edge_changes(state, &dense);
         let outcome = state.team.apply(&dense, AlignMode::Search)?;
