@@ -49,6 +49,15 @@ pub struct MergeConfig {
     /// global ids), so the final alignments agree with the batch ones
     /// within this distance whatever the arrival order.
     pub realign_distance: f32,
+    /// The links between robots are judged again when a robot's evidence
+    /// changes: a node new, removed, relabelled, with a new feature, or
+    /// moved more than this (metres) from where its evidence last placed
+    /// it (and new explored cells, a new heading). Smaller moves (a
+    /// segmenter refining a box; the wire's 1 cm grid alone moves a still
+    /// object by up to √3 cm) would cost every delta one vote per other
+    /// robot; 0 judges again on every move. The final alignments then agree
+    /// with the batch ones within `realign_distance` plus this.
+    pub evidence_move: f32,
     /// A hypothesis is out of the vote when it puts at least this many more
     /// nodes where the other robot observed and mapped something else (or
     /// nothing) than the least contradicted hypothesis does ...
@@ -88,6 +97,7 @@ impl Default for MergeConfig {
             max_seed_pairs: 60,
             min_baseline: 1.0,
             realign_distance: 0.02,
+            evidence_move: 0.02,
             contradiction_min: 3,
             contradiction_ratio: 0.5,
             free_space_radius: 0.5,

@@ -22,7 +22,8 @@
 //!   and withdrawing robots) and keeps the global map in step.
 //!
 //! The alignments are a function of the robots' current graphs, whatever
-//! order their deltas came in (up to `realign_distance`); the global map is
+//! order their deltas came in (up to `realign_distance` plus
+//! `evidence_move`); the global map is
 //! a function of the deltas in their order of arrival and of the alignment
 //! decisions: replaying both ([`AlignMode::Replay`]) rebuilds exactly the
 //! same map.

@@ -1,8 +1,9 @@
 //! The merge's defining property: the alignments after all deltas are in do
 //! not depend on the order the deltas arrived in. Every robot ends within
-//! `realign_distance` (at every one of its nodes) of the alignment its final
-//! evidence gives, and aligned exactly when that evidence aligns it; so any
-//! two orders, the batch one included, agree within twice that.
+//! `realign_distance` plus `evidence_move` (at every one of its nodes) of
+//! the alignment its final graphs give, and aligned exactly when those
+//! align it; so any two orders, the batch one included, agree within twice
+//! that.
 
 use std::collections::BTreeMap;
 
@@ -89,7 +90,8 @@ proptest! {
         interleaving in any::<u64>(),
     ) {
         let sim = scene(seed, layout, heading_known, robots);
-        let slack = MergeConfig::default().realign_distance + 1e-3;
+        let config = MergeConfig::default();
+        let slack = config.realign_distance + config.evidence_move + 1e-3;
         let (batch, batch_evidence) = ingest(&sim, sim.arrivals(Order::Batch));
         check(&sim, "batch", &batch, &batch_evidence, slack);
         let mut runs: Vec<(String, Vec<_>)> = Order::ALL[1..]

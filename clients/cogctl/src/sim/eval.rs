@@ -184,10 +184,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
 
 // Robots whose final alignment in `got` differs from the batch run's: one
 // aligned and the other not, or some node of the robot more than twice
-// `realign_distance` apart under the two (each order ends within
-// `realign_distance` of what the final graphs give).
+// `realign_distance` plus `evidence_move` apart under the two (each order
+// ends within that of what the final graphs give).
 fn violations(sim: &Simulation, batch: &[Option<Transform>], got: &[Option<Transform>]) -> usize {
-    let tolerance = 2.0 * MergeConfig::default().realign_distance + 1e-3;
+    let config = MergeConfig::default();
+    let tolerance = 2.0 * (config.realign_distance + config.evidence_move) + 1e-3;
     (0..sim.robots.len())
         .filter(|&r| {
             match (

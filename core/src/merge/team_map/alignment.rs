@@ -2,7 +2,7 @@
 //! there, after every live delta:
 //!
 //! 1. the first robot (or the configured reference) anchors the global frame;
-//! 2. every link whose robots' graphs changed is judged again
+//! 2. every link whose robots' evidence changed is judged again
 //!    ([`super::links`]), several at once on rayon's pool: the same
 //!    acceptance rule for a first alignment and for every re-verification,
 //!    negative evidence included;
@@ -17,9 +17,10 @@
 //!    move past d_merge is a different place: `withdrawn`, then aligned
 //!    anew). Smaller moves keep the alignment.
 //!
-//! Because links are functions of the two graphs, step 3 is a function of
-//! the current graphs alone: the final alignments do not depend on the order
-//! the deltas came in (up to `realign_distance`). Every result is an
+//! Because links are functions of the robots' evidence, step 3 is a
+//! function of the current graphs alone (up to `evidence_move`): the final
+//! alignments do not depend on the order the deltas came in (up to
+//! `realign_distance` plus `evidence_move`). Every result is an
 //! [`AlignmentDecision`], stored, so that replay repeats it.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -59,27 +60,34 @@ impl TeamMap {
     }
 
     /// The alignments the robots' current graphs give (step 3 of the module
-    /// docs), without acting on them: after live search, every robot's
-    /// alignment is within `realign_distance` of this, whatever the order
-    /// its deltas came in. The anchor is at the identity.
-    pub fn evidence_alignments(&mut self) -> BTreeMap<RobotName, Transform> {
-        self.refresh_links();
-        let mut out: BTreeMap<RobotName, Transform> = self
+    /// docs, every node's evidence taken where its graph has it now),
+    /// without acting on them: after live search, every robot's alignment
+    /// is within `realign_distance` plus `evidence_move` of this, whatever
+    /// the order its deltas came in. The anchor is at the identity.
+    pub fn evidence_alignments(&self) -> BTreeMap<RobotName, Transform> {
+        let mut settled = self.clone();
+        for r in settled.robots.values_mut() {
+            r.settle();
+        }
+        settled.refresh_links();
+        let mut out: BTreeMap<RobotName, Transform> = settled
             .anchor
             .iter()
             .map(|a| (a.clone(), Transform::IDENTITY))
             .collect();
         out.extend(
-            self.spanning_tree()
+            settled
+                .spanning_tree()
                 .into_iter()
                 .map(|p| (p.robot, p.transform)),
         );
         out
     }
 
-    // Every link brought up to date: those whose graphs changed are judged
-    // again, on every core (each is a function of its two graphs alone, so
-    // the order they are judged in cannot matter).
+    // Every link brought up to date: those whose robots' evidence changed
+    // are judged again, on every core (each is a function of its two
+    // robots' evidence alone, so the order they are judged in cannot
+    // matter).
     fn refresh_links(&mut self) {
         let names: Vec<RobotName> = self.robots.keys().cloned().collect();
         let mut stale = Vec::new();

@@ -33,17 +33,17 @@ impl TeamMap {
     ) -> usize {
         let back = t.inverse();
         let mut conflicts = 0;
-        for n in source.graph.nodes().values() {
-            let q = t.apply(n.position);
-            if self.observed(target, q) && !self.same_object_near(source, n.id, target, q) {
+        for (&id, &(_, p)) in &source.evidence_at {
+            let q = t.apply(p);
+            if self.observed(target, q) && !self.same_object_near(source, id, target, q) {
                 conflicts += 1;
             }
         }
         for id in self.nodes_in_footprint(source, target, t) {
-            let Some(n) = target.graph.nodes().get(&id) else {
+            let Some(p) = target.evidence_position(id) else {
                 continue;
             };
-            let q = back.apply(n.position);
+            let q = back.apply(p);
             if self.observed(source, q) && !self.same_object_near(target, id, source, q) {
                 conflicts += 1;
             }
@@ -76,8 +76,8 @@ impl TeamMap {
         let mut out: Vec<NodeId> = Vec::new();
         if source.graph.explored().is_empty() {
             let r = self.config.free_space_radius;
-            for n in source.graph.nodes().values() {
-                out.extend(within(&target.spatial, t.apply(n.position), r));
+            for &(_, p) in source.evidence_at.values() {
+                out.extend(within(&target.spatial, t.apply(p), r));
             }
         } else {
             // A cell's centre, and every point of the cell within half its

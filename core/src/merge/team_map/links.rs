@@ -1,14 +1,16 @@
 //! The evidence between two robots' graphs: where one robot's frame sits in
 //! the other's, and whether that answer wins clearly.
 //!
-//! A [`PairLink`] is a function of the two graphs alone (never of the order
-//! their deltas came in, nor of the global map): the smaller graph's nodes
+//! A [`PairLink`] is a function of the two robots' evidence alone (each node
+//! where its evidence placed it, within `evidence_move` of its graph's
+//! centre; never of the order their deltas came in, nor of the global
+//! map): the smaller graph's nodes
 //! search the larger's for their best feature matches, the matches vote
 //! ([`PlaceRecognizer`]), and negative evidence ([`super::evidence`]) weighs
 //! the hypotheses. That is what makes the team's alignments order
 //! independent: they are read off the links.
 //!
-//! The matches are cached with the graph versions they are of: when only
+//! The matches are cached with the evidence versions they are of: when only
 //! the searching side changed, only its changed nodes search again.
 
 use std::collections::BTreeMap;
@@ -38,7 +40,7 @@ pub(super) struct Verdict {
 pub(super) struct PairLink {
     // Whether `lo`'s nodes search `hi`'s (the smaller graph searches).
     source_is_lo: bool,
-    // Graph versions (source, target) that `matches` and `verdict` are of.
+    // Evidence versions (source, target) that `matches` and `verdict` are of.
     versions: (u64, u64),
     // Source node → its best matches among the target's nodes (id, cosine).
     matches: BTreeMap<NodeId, Vec<(u64, f32)>>,
@@ -48,7 +50,7 @@ pub(super) struct PairLink {
 
 impl TeamMap {
     /// Whether the cached link between `lo` and `hi` (lower name first) is
-    /// of their current graphs.
+    /// of their current evidence.
     pub(super) fn link_is_fresh(&self, key: &(RobotName, RobotName)) -> bool {
         let (Some(lo), Some(hi)) = (self.robots.get(&key.0), self.robots.get(&key.1)) else {
             return true;
@@ -60,14 +62,11 @@ impl TeamMap {
     }
 
     // Which side searches (the smaller graph), and the (source, target)
-    // graph versions.
+    // evidence versions.
     fn sides(lo: &RobotState, hi: &RobotState) -> (bool, (u64, u64)) {
         let source_is_lo = lo.graph.nodes().len() <= hi.graph.nodes().len();
         let (source, target) = if source_is_lo { (lo, hi) } else { (hi, lo) };
-        (
-            source_is_lo,
-            (source.graph.version(), target.graph.version()),
-        )
+        (source_is_lo, (source.evidence, target.evidence))
     }
 
     /// The link between `lo` and `hi` (lower name first) judged on their
@@ -113,7 +112,13 @@ impl TeamMap {
             .graph
             .nodes()
             .values()
-            .filter(|n| since == 0 || source.changed_at.get(&n.id).is_none_or(|&v| v > since))
+            .filter(|n| {
+                since == 0
+                    || source
+                        .evidence_at
+                        .get(&n.id)
+                        .is_none_or(|&(v, _)| v > since)
+            })
             .filter_map(|n| {
                 let feature = source.matching(n.id)?;
                 Some((
@@ -171,20 +176,20 @@ impl TeamMap {
     ) -> Verdict {
         let mut corr = Vec::new();
         for (id, hits) in matches {
-            let Some(node) = source.graph.nodes().get(id) else {
+            let Some(local) = source.evidence_position(*id) else {
                 continue;
             };
             for &(t, cos) in hits {
-                let tn = NodeId::try_from(t)
+                let at = NodeId::try_from(t)
                     .ok()
-                    .and_then(|t| target.graph.nodes().get(&t));
-                if let Some(tn) = tn {
+                    .and_then(|t| target.evidence_position(t));
+                if let Some(target_position) = at {
                     corr.push(Correspondence {
                         source: u64::from(*id),
                         target: t,
                         cos,
-                        local: node.position,
-                        target_position: tn.position,
+                        local,
+                        target_position,
                     });
                 }
             }
@@ -249,5 +254,99 @@ impl TeamMap {
             score,
             attempt: (rec.matched_pairs, best.inliers, runner_up),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::graph::GraphDelta;
+    use crate::merge::{AlignMode, MergeConfig};
+    use crate::simulation::{Order, SimConfig, Simulation};
+
+    // A team of two robots with every delta in, the second robot, and its
+    // nodes as it sent them.
+    fn team(config: MergeConfig) -> (TeamMap, RobotName, Vec<crate::graph::Node>) {
+        let sim = Simulation::generate(
+            &crate::shipped::table(),
+            &SimConfig {
+                robots: 2,
+                ..SimConfig::default()
+            },
+        );
+        let mut team = TeamMap::new(config);
+        for (_, d) in sim.arrivals(Order::Batch) {
+            team.apply(&d, AlignMode::Search).unwrap();
+        }
+        (team, sim.robots[1].robot.clone(), sim.final_delta(1).nodes)
+    }
+
+    // The robot's next delta: every node again as sent (the same feature),
+    // moved by `dx` along x, the first relabelled to `label` when given.
+    fn again(
+        team: &TeamMap,
+        robot: &RobotName,
+        sent: &[crate::graph::Node],
+        dx: f32,
+        label: Option<&str>,
+    ) -> GraphDelta {
+        let graph = team.robot(robot).unwrap().graph();
+        let mut d = GraphDelta::new(robot.clone(), graph.version() + 1);
+        for (i, n) in sent.iter().enumerate() {
+            let mut n = n.clone();
+            n.position[0] += dx;
+            if let (0, Some(l)) = (i, label) {
+                n.label = l.to_owned();
+            }
+            d.nodes.push(n);
+        }
+        d
+    }
+
+    // The robot's evidence version and whether its link is cached fresh.
+    fn evidence(team: &TeamMap, robot: &RobotName) -> (u64, bool) {
+        let names: Vec<RobotName> = team.robots.keys().cloned().collect();
+        (
+            team.robots[robot].evidence,
+            team.link_is_fresh(&(names[0].clone(), names[1].clone())),
+        )
+    }
+
+    #[test]
+    fn a_move_within_evidence_move_leaves_the_links_and_a_larger_one_judges_again() {
+        let (mut team, robot, sent) = team(MergeConfig::default());
+        let (before, fresh) = evidence(&team, &robot);
+        assert!(fresh);
+        // A few millimetres: the graph takes it, the evidence does not.
+        let d = again(&team, &robot, &sent, 0.005, None);
+        team.apply(&d, AlignMode::Search).unwrap();
+        assert_eq!(team.robot(&robot).unwrap().graph().version(), d.seq);
+        assert_eq!(evidence(&team, &robot), (before, true));
+        // Past evidence_move from where the evidence placed each node.
+        let d = again(&team, &robot, &sent, 0.025, None);
+        team.apply(&d, AlignMode::Search).unwrap();
+        assert_eq!(evidence(&team, &robot), (d.seq, true));
+        // A new label is new evidence, however still the node.
+        let d = again(&team, &robot, &sent, 0.025, Some("a label nobody uses"));
+        team.apply(&d, AlignMode::Search).unwrap();
+        assert_eq!(evidence(&team, &robot).0, d.seq);
+        // A removal too.
+        let graph = team.robot(&robot).unwrap().graph();
+        let mut d = GraphDelta::new(robot.clone(), graph.version() + 1);
+        d.removed_nodes.push(*graph.nodes().keys().next().unwrap());
+        team.apply(&d, AlignMode::Search).unwrap();
+        assert_eq!(evidence(&team, &robot).0, d.seq);
+    }
+
+    #[test]
+    fn with_evidence_move_zero_every_move_judges_again() {
+        let config = MergeConfig {
+            evidence_move: 0.0,
+            ..MergeConfig::default()
+        };
+        let (mut team, robot, sent) = team(config);
+        let d = again(&team, &robot, &sent, 0.005, None);
+        team.apply(&d, AlignMode::Search).unwrap();
+        assert_eq!(evidence(&team, &robot), (d.seq, true));
     }
 }

@@ -4,7 +4,8 @@
 //! - this file: the types, and [`TeamMap::apply`], which applies a delta and
 //!   keeps the global map in step with it;
 //! - [`links`]: the evidence between two robots' graphs (their feature
-//!   matches, cached; the vote; the verdict), a function of the two graphs;
+//!   matches, cached; the vote; the verdict), a function of the two robots'
+//!   evidence (their graphs, each node's centre within `evidence_move`);
 //! - [`evidence`]: negative evidence, what a hypothesis puts where the other
 //!   robot mapped something else;
 //! - [`alignment`]: the alignments the links give (a spanning tree from the
@@ -231,40 +232,97 @@ pub struct RobotState {
     // bucketed by label: what other robots' nodes search (links), and the
     // one copy of each node's matching feature ([`RobotState::matching`]).
     index: MatchIndex,
-    // Node centres in its own frame: what negative evidence looks up.
+    // Node centres in its own frame as the evidence holds them
+    // (`evidence_at`): what negative evidence looks up.
     spatial: RTree<GeomWithData<[f32; 3], NodeId>>,
-    // The graph version at which each node last changed: which cached
-    // matches of a link are stale.
-    changed_at: BTreeMap<NodeId, u64>,
+    // Per node, the graph version at which its evidence last changed and
+    // its centre then: what the links read. A node's evidence changes when
+    // it is new, its label or matching feature changes, or it has moved
+    // more than `evidence_move` from that centre; a smaller move (a
+    // segmenter refining a box by millimetres) leaves every link as it is.
+    evidence_at: BTreeMap<NodeId, (u64, [f32; 3])>,
+    // The graph version of the robot's latest evidence change (a node's, a
+    // removal, new explored cells, a new heading): links are cached by it.
+    evidence: u64,
     // The kind of the latest decision about it (live or replayed).
     last_decision: Option<AlignmentKind>,
 }
 
 impl RobotState {
     // Applies a checked delta to the graph and keeps the matching features,
-    // their index, the spatial index and the change versions in step.
-    fn apply(&mut self, delta: &GraphDelta, matching: Vec<Vec<f32>>) -> Result<(), GraphError> {
-        let moved: Vec<(NodeId, [f32; 3])> = delta
+    // their index, and the evidence (`evidence_at`, `spatial`, `evidence`)
+    // in step. `heading_changed`: the delta sent a different heading.
+    fn apply(
+        &mut self,
+        delta: &GraphDelta,
+        matching: Vec<Vec<f32>>,
+        evidence_move: f32,
+        heading_changed: bool,
+    ) -> Result<(), GraphError> {
+        // What the evidence held before: new evidence per node is decided
+        // against it, after the graph took the delta whole.
+        let before: Vec<Option<String>> = delta
             .nodes
             .iter()
-            .map(|n| n.id)
-            .chain(delta.removed_nodes.iter().copied())
-            .filter_map(|id| self.graph.nodes().get(&id).map(|n| (id, n.position)))
+            .map(|n| self.graph.nodes().get(&n.id).map(|o| o.label.clone()))
             .collect();
+        let explored = self.graph.explored().len();
         self.graph.apply(delta)?;
-        for (id, p) in moved {
-            self.spatial.remove(&GeomWithData::new(p, id));
-        }
+        let mut changed = heading_changed
+            || !delta.removed_nodes.is_empty()
+            || self.graph.explored().len() != explored;
         for id in &delta.removed_nodes {
             self.index.remove(u64::from(*id));
-            self.changed_at.remove(id);
+            if let Some((_, p)) = self.evidence_at.remove(id) {
+                self.spatial.remove(&GeomWithData::new(p, *id));
+            }
         }
-        for (n, m) in delta.nodes.iter().zip(matching) {
+        for ((n, m), label) in delta.nodes.iter().zip(matching).zip(before) {
+            let same = label.as_deref() == Some(n.label.as_str())
+                && self.index.get(u64::from(n.id)) == Some(m.as_slice());
+            let anchor = self.evidence_at.get(&n.id).map(|&(_, p)| p);
+            let near = anchor.is_some_and(|p| distance(p, n.position) <= evidence_move);
             self.index.upsert(u64::from(n.id), &n.label, &m);
+            if same && near {
+                continue;
+            }
+            if let Some(p) = anchor {
+                self.spatial.remove(&GeomWithData::new(p, n.id));
+            }
             self.spatial.insert(GeomWithData::new(n.position, n.id));
-            self.changed_at.insert(n.id, delta.seq);
+            self.evidence_at.insert(n.id, (delta.seq, n.position));
+            changed = true;
+        }
+        if changed {
+            self.evidence = delta.seq;
         }
         Ok(())
+    }
+
+    // Every node's evidence taken where the graph has it now, as a new
+    // version: what a robot whose nodes never moved would hold.
+    fn settle(&mut self) {
+        let version = self.graph.version() + 1;
+        self.evidence_at = self
+            .graph
+            .nodes()
+            .values()
+            .map(|n| (n.id, (version, n.position)))
+            .collect();
+        self.spatial = RTree::bulk_load(
+            self.graph
+                .nodes()
+                .values()
+                .map(|n| GeomWithData::new(n.position, n.id))
+                .collect(),
+        );
+        self.evidence = version;
+    }
+
+    // Node `id`'s centre as the evidence holds it (within `evidence_move`
+    // of the graph's).
+    fn evidence_position(&self, id: NodeId) -> Option<[f32; 3]> {
+        self.evidence_at.get(&id).map(|&(_, p)| p)
     }
 
     // Node `id`'s feature in the matching space.
@@ -318,7 +376,7 @@ pub struct TeamMap {
     // one class are far apart (median cosine 0.51), decoded ones close (0.99).
     matching_codec: Option<FeatureCodec>,
     // The evidence between each pair of robots (lower name first), cached
-    // with the graph versions it is of. Only live search uses it: replay
+    // with the evidence versions it is of. Only live search uses it: replay
     // has the decisions.
     links: BTreeMap<(RobotName, RobotName), links::PairLink>,
 }
@@ -485,9 +543,11 @@ impl TeamMap {
                 assigned: BTreeMap::new(),
                 index: MatchIndex::default(),
                 spatial: RTree::new(),
-                changed_at: BTreeMap::new(),
+                evidence_at: BTreeMap::new(),
+                evidence: 0,
                 last_decision: None,
             });
+        let heading_changed = delta.heading.is_some() && delta.heading != state.heading;
         if delta.heading.is_some() {
             state.heading = delta.heading;
         }
@@ -503,7 +563,7 @@ impl TeamMap {
             self.unmap_delta(&delta, &mut out);
         }
         if let Some(state) = self.robots.get_mut(&robot) {
-            state.apply(&delta, matching)?;
+            state.apply(&delta, matching, self.config.evidence_move, heading_changed)?;
         }
         if aligned {
             self.remap_delta(&delta, &fresh_edges, &mut out);
@@ -574,4 +634,9 @@ impl TeamMap {
             self.map_edge(robot, e, &mut out.changes);
         }
     }
+}
+
+// Euclidean distance between two points.
+fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f32>().sqrt()
 }

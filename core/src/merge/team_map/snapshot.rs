@@ -24,7 +24,7 @@ use crate::merge::global_map::{LoadedMap, SavedMap};
 use crate::merge::{GlobalMap, MergeConfig};
 
 /// Bumped whenever the saved form changes: older bytes are then refused.
-const FORMAT: u32 = 2;
+const FORMAT: u32 = 3;
 
 #[derive(Serialize)]
 struct Saved<'a> {
