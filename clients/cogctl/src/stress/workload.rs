@@ -1,7 +1,7 @@
 //! The delta streams the drills send: a simulated team in one house, each
 //! robot sending the objects of its rooms in deltas of a fixed size, then
-//! re-observations of what it already has (positions moved by a few
-//! millimetres), as a robot's segmenter refines its map. Deltas are coded
+//! re-observations of what it already has (positions a few millimetres
+//! from where each was first sent), as a robot's segmenter refines its map. Deltas are coded
 //! with the default codec and encoded as protobuf before a drill starts, so
 //! the drill measures the service, not the encoder.
 
@@ -114,11 +114,13 @@ fn dense_stream(
             if !ids.insert(id) {
                 continue;
             }
-            let node = sent.get_mut(&id).expect("known ids are sent");
+            // Around where it was first sent, as a segmenter's estimate of
+            // a still object scatters (it does not wander off).
+            let mut node = sent.get(&id).expect("known ids are sent").clone();
             for p in &mut node.position {
                 *p += rng.random_range(-0.004..0.004);
             }
-            delta.nodes.push(node.clone());
+            delta.nodes.push(node);
         }
         for e in &edges {
             if !sent_edges.contains(e)
