@@ -259,12 +259,17 @@ impl RobotState {
         evidence_move: f32,
         heading_changed: bool,
     ) -> Result<(), GraphError> {
-        // What the evidence held before: new evidence per node is decided
-        // against it, after the graph took the delta whole.
-        let before: Vec<Option<String>> = delta
+        // Whether each node keeps the label it had: new evidence per node is
+        // decided against the graph before it took the delta whole.
+        let same_label: Vec<bool> = delta
             .nodes
             .iter()
-            .map(|n| self.graph.nodes().get(&n.id).map(|o| o.label.clone()))
+            .map(|n| {
+                self.graph
+                    .nodes()
+                    .get(&n.id)
+                    .is_some_and(|o| o.label == n.label)
+            })
             .collect();
         let explored = self.graph.explored().len();
         self.graph.apply(delta)?;
@@ -277,9 +282,8 @@ impl RobotState {
                 self.spatial.remove(&GeomWithData::new(p, *id));
             }
         }
-        for ((n, m), label) in delta.nodes.iter().zip(matching).zip(before) {
-            let same = label.as_deref() == Some(n.label.as_str())
-                && self.index.get(u64::from(n.id)) == Some(m.as_slice());
+        for ((n, m), same_label) in delta.nodes.iter().zip(matching).zip(same_label) {
+            let same = same_label && self.index.get(u64::from(n.id)) == Some(m.as_slice());
             let anchor = self.evidence_at.get(&n.id).map(|&(_, p)| p);
             let near = anchor.is_some_and(|p| distance(p, n.position) <= evidence_move);
             self.index.upsert(u64::from(n.id), &n.label, &m);
@@ -310,10 +314,9 @@ impl RobotState {
             .map(|n| (n.id, (version, n.position)))
             .collect();
         self.spatial = RTree::bulk_load(
-            self.graph
-                .nodes()
-                .values()
-                .map(|n| GeomWithData::new(n.position, n.id))
+            self.evidence_at
+                .iter()
+                .map(|(&id, &(_, p))| GeomWithData::new(p, id))
                 .collect(),
         );
         self.evidence = version;
