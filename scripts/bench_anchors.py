@@ -7,8 +7,10 @@ query: faiss-cpu on the vectors and queries `cogctl bench query` wrote, one
 query at a time. Each DIR holds base.f32, queries.f32 and cograph.json. For
 each it times faiss IndexFlatIP on one thread (the exact answer, and the
 ground truth for recall) and IndexHNSWFlat(32) at the smallest efSearch of
-16, 32, 64, 128, 256 that reaches recall@10 >= 0.95, then prints one markdown
-table with cograph's latency, its recall against Flat, and the ratios.
+16, 32, 64, 128, 256 that reaches recall@10 >= 0.95, then prints two markdown
+tables: cograph's exact queries beside Flat, and its ANN index (in-process,
+and the service's default answer over REST) beside HNSW, each with its
+recall against Flat and the ratios.
 
 sqlite: plain SQLite (Python's sqlite3) in DIR, on the service's own schema
 (migrations/*.sql) with WAL and synchronous=FULL, writing what the service
@@ -69,7 +71,8 @@ def bench(d):
     flat = faiss.IndexFlatIP(base.shape[1])
     flat.add(base)
     flat_ms, truth = timed(flat, queries, k)
-    ours = [list(r) + [-1] * (k - len(r)) for r in report["results"]]
+    pad = lambda rs: np.array([list(r) + [-1] * (k - len(r)) for r in rs])
+    ours = pad(report["results"])
     t = time.perf_counter()
     hnsw = faiss.IndexHNSWFlat(base.shape[1], 32, faiss.METRIC_INNER_PRODUCT)
     hnsw.add(base)
@@ -84,7 +87,16 @@ def bench(d):
         "nodes": report["nodes"],
         "cograph_p50_ms": report["p50_ms"],
         "cograph_p99_ms": report["p99_ms"],
-        "cograph_recall": recall(np.array(ours), truth),
+        "cograph_recall": recall(ours, truth),
+        "ann_used": report["ann_used"],
+        "ann_wait_s": report["ann_wait_seconds"],
+        "default_p50_ms": report["default_p50_ms"],
+        "default_p99_ms": report["default_p99_ms"],
+        "default_recall": recall(pad(report["default_results"]), truth),
+        "ann_p50_ms": report["engine_ann_p50_ms"],
+        "ann_p99_ms": report["engine_ann_p99_ms"],
+        "ann_recall": recall(pad(report["engine_ann_results"]), truth),
+        "ann_build_s": report["engine_ann_build_seconds"],
         "engine_p50_ms": report["engine_p50_ms"],
         "engine_p99_ms": report["engine_p99_ms"],
         "flat_p50_ms": pct(flat_ms, 50),
@@ -116,6 +128,21 @@ def table(rows):
             f"| {r['cograph_p50_ms'] / r['flat_p50_ms']:.2f}x, {r['engine_p50_ms'] / r['flat_p50_ms']:.2f}x "
             f"| {r['hnsw_p50_ms']:.3f} / {r['hnsw_p99_ms']:.3f} ms ({r['hnsw_ef']}, {r['hnsw_recall']:.3f}) "
             f"| {per_node} |"
+        )
+    out += [
+        "",
+        "| nodes | cograph ANN in-process p50 / p99 | recall@10 | build | faiss HNSW32 p50 / p99 "
+        "| recall@10 | build | ANN / HNSW p50 | service default over REST p50 / p99 (ANN used, recall) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        used = "yes" if r["ann_used"] else "no: exact"
+        out.append(
+            f"| {r['nodes']:,} | {r['ann_p50_ms']:.3f} / {r['ann_p99_ms']:.3f} ms | {r['ann_recall']:.3f} "
+            f"| {r['ann_build_s']:.1f} s | {r['hnsw_p50_ms']:.3f} / {r['hnsw_p99_ms']:.3f} ms "
+            f"| {r['hnsw_recall']:.3f} (efSearch {r['hnsw_ef']}) | {r['hnsw_build_s']:.1f} s "
+            f"| {r['ann_p50_ms'] / r['hnsw_p50_ms']:.2f}x "
+            f"| {r['default_p50_ms']:.2f} / {r['default_p99_ms']:.2f} ms ({used}, {r['default_recall']:.3f}) |"
         )
     return "\n".join(out)
 

@@ -119,6 +119,7 @@ fn main() {
                         robot: None,
                         near: None,
                         scan: Default::default(),
+                        only: None,
                     });
                     let pos = hits
                         .iter()

@@ -146,6 +146,7 @@ async fn main() {
                 robot: None,
                 near: None,
                 at: None,
+                exact: false,
             };
             let t = Instant::now();
             service.query(q).await.unwrap();

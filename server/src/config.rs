@@ -63,6 +63,68 @@ pub struct ServiceConfig {
     /// kept (time travel then loads a saved map near any time, at the cost
     /// of the database's size).
     pub snapshot_keep: usize,
+    /// The ANN index that answers queries on large maps (`[ann]`).
+    pub ann: AnnConfig,
+}
+
+/// The ANN index: an HNSW graph over the global nodes that follows the map
+/// in the background and proposes candidates, which the exact scan ranks.
+/// A query uses it when the map holds at least `min_nodes` nodes, the query
+/// has no `robot`, `near` or `at`, and it did not ask for `exact`; every
+/// other query scans every row.
+///
+/// ```toml
+/// [ann]
+/// min_nodes = 50000
+/// ef_search = 96
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AnnConfig {
+    /// Nodes from which the index is built and used. 0: never.
+    pub min_nodes: usize,
+    /// Links per point and layer (HNSW's M), 2 to 128.
+    pub m: usize,
+    /// Candidates explored when a node is inserted.
+    pub ef_construction: usize,
+    /// Candidates explored by a query (more: better recall, slower).
+    pub ef_search: usize,
+    /// How often the index catches up with the map, ms: a node added since
+    /// is not proposed until then (it is found by an `exact` query).
+    pub follow_ms: u64,
+}
+
+impl Default for AnnConfig {
+    fn default() -> Self {
+        let p = cograph_core::merge::AnnParams::default();
+        Self {
+            min_nodes: 50_000,
+            m: p.m,
+            ef_construction: p.ef_construction,
+            ef_search: p.ef_search,
+            follow_ms: 250,
+        }
+    }
+}
+
+impl AnnConfig {
+    /// The index's parameters, or why they cannot be used; None when the
+    /// index is off.
+    pub fn params(&self) -> Result<Option<cograph_core::merge::AnnParams>, String> {
+        if self.min_nodes == 0 {
+            return Ok(None);
+        }
+        let p = cograph_core::merge::AnnParams {
+            m: self.m,
+            ef_construction: self.ef_construction,
+            ef_search: self.ef_search,
+        };
+        p.check().map_err(|e| format!("[ann] {e}"))?;
+        if self.follow_ms == 0 {
+            return Err("[ann] follow_ms must be positive".into());
+        }
+        Ok(Some(p))
+    }
 }
 
 impl Default for ServiceConfig {
@@ -81,6 +143,7 @@ impl Default for ServiceConfig {
             text_model: None,
             snapshot_every: 1000,
             snapshot_keep: 4,
+            ann: AnnConfig::default(),
         }
     }
 }

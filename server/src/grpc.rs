@@ -332,6 +332,7 @@ impl map_service_server::MapService for GrpcMapService {
                 k: q.k.map_or(5, |k| k as usize),
                 robot: q.robot,
                 near,
+                exact: q.exact,
             })
             .await?;
         Ok(Response::new(pb::QueryReply {

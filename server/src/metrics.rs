@@ -35,6 +35,9 @@ pub struct ServiceMetrics {
     query_seconds: Histogram,
     global_nodes: Gauge,
     robots: Family<Labels, Gauge>,
+    ann_nodes: Gauge,
+    ann_points: Gauge,
+    ann_queries: Counter,
 }
 
 impl Default for ServiceMetrics {
@@ -50,6 +53,9 @@ impl Default for ServiceMetrics {
             query_seconds: latency(),
             global_nodes: Gauge::default(),
             robots: Family::default(),
+            ann_nodes: Gauge::default(),
+            ann_points: Gauge::default(),
+            ann_queries: Counter::default(),
             registry: Registry::default(),
         };
         registry.register(
@@ -89,6 +95,21 @@ impl Default for ServiceMetrics {
             m.global_nodes.clone(),
         );
         registry.register("robots", "Robots, by alignment state", m.robots.clone());
+        registry.register(
+            "ann_nodes",
+            "Nodes the ANN index holds (as of its last follow)",
+            m.ann_nodes.clone(),
+        );
+        registry.register(
+            "ann_points",
+            "Points in the ANN index's graph, dead ones (nodes removed or changed) included",
+            m.ann_points.clone(),
+        );
+        registry.register(
+            "ann_queries",
+            "Queries ranked over the ANN index's candidates instead of every row",
+            m.ann_queries.clone(),
+        );
         Self { registry, ..m }
     }
 }
@@ -126,6 +147,17 @@ impl ServiceMetrics {
             ])
             .inc();
         self.query_seconds.observe(took.as_secs_f64());
+    }
+
+    /// The ANN index caught up: `live` nodes, `points` in its graph.
+    pub fn ann_followed(&self, live: usize, points: usize) {
+        self.ann_nodes.set(live as i64);
+        self.ann_points.set(points as i64);
+    }
+
+    /// One query ranked over the ANN index's candidates.
+    pub fn ann_queried(&self) {
+        self.ann_queries.inc();
     }
 
     /// The text exposition, with the gauges set to `global_nodes` and the

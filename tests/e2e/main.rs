@@ -3,6 +3,7 @@
 
 mod access;
 mod alignment_history;
+mod ann;
 mod conformance;
 mod fail_closed;
 mod manifests;

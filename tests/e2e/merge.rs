@@ -83,6 +83,7 @@ async fn two_robots_align_fuse_answer_queries_and_survive_a_restart() {
                 robot: None,
                 near: None,
                 at: None,
+                exact: false,
             };
             let r = c.query(&q).await.unwrap();
             first += usize::from(r.results[0].label == o.label);

@@ -204,6 +204,7 @@ async fn each_bad_delta_is_refused_whole_and_changes_nothing() {
             robot: None,
             near: None,
             at: None,
+            exact: false,
         })
         .await
         .unwrap_err();
@@ -243,6 +244,7 @@ async fn metrics_count_deltas_refusals_alignments_and_queries() {
         robot: None,
         near: None,
         at: None,
+        exact: false,
     })
     .await
     .unwrap();

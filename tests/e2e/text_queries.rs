@@ -15,6 +15,7 @@ fn text_query(text: &str, k: usize) -> QueryRequest {
         robot: None,
         near: None,
         at: None,
+        exact: false,
     }
 }
 

@@ -99,6 +99,7 @@ async fn grpc_uploads_lists_queries_and_streams_changes() {
             robot: None,
             near: None,
             at: None,
+            exact: false,
         })
         .await
         .unwrap();
@@ -172,6 +173,7 @@ async fn the_map_and_queries_answer_as_they_were_at_a_past_time() {
         robot: None,
         near: None,
         at: Some(between.clone()),
+        exact: false,
     };
     let past = c.query(&q).await.unwrap();
     assert_eq!(past.results.len(), a.seen.len());

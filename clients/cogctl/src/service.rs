@@ -139,6 +139,10 @@ pub struct QueryArgs {
     /// Only nodes within a ball: `x,y,z,radius` in metres, global frame.
     #[arg(long, value_parser = parse_near)]
     pub near: Option<Near>,
+    /// Rank every node, even on a map large enough that the service ranks
+    /// only its ANN index's candidates.
+    #[arg(long)]
+    pub exact: bool,
     /// Print the service's JSON answer.
     #[arg(long)]
     pub json: bool,
@@ -368,6 +372,7 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
         robot: args.robot,
         near: args.near,
         at: None,
+        exact: args.exact,
     };
     let rt = runtime()?;
     let mut answer = rt.block_on(client.query(&q));

@@ -15,6 +15,8 @@
 //!   [`place_recognition::wins_clearly`], the acceptance rule.
 //! - [`query_index`]: [`QueryIndex`], the global nodes' query features as
 //!   chunked rows (exact and int8) that a query scans from a snapshot.
+//! - [`ann_index`] (feature `ann`): [`AnnIndex`], an HNSW graph that
+//!   follows the query index and proposes candidates on a large map.
 //! - [`global_map`]: [`GlobalMap`], the fused nodes, their members and edges,
 //!   and ranked queries over them.
 //! - [`team_map`]: [`TeamMap`], which applies deltas, judges the links
@@ -28,6 +30,8 @@
 //! decisions: replaying both ([`AlignMode::Replay`]) rebuilds exactly the
 //! same map.
 
+#[cfg(feature = "ann")]
+pub mod ann_index;
 pub mod config;
 pub mod feature_index;
 pub mod global_map;
@@ -37,12 +41,14 @@ pub mod query_index;
 pub mod team_map;
 pub mod transform;
 
+#[cfg(feature = "ann")]
+pub use ann_index::{AnnIndex, AnnParams, FollowStats, proposals};
 pub use config::MergeConfig;
 pub use feature_index::FeatureIndex;
 pub use global_map::{GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, QueryHit, QueryPlan};
 pub use match_index::{MatchIndex, MatchQuery};
 pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recognition};
-pub use query_index::{QueryIndex, QueryRows, ScanMode};
+pub use query_index::{QueryIndex, QueryRows, RowChanges, ScanMode, SeenRows};
 pub use team_map::{
     AlignMode, Alignment, AlignmentDecision, AlignmentKind, IngestOutcome, MapChanges, MergeError,
     RobotState, SnapshotError, TeamMap,

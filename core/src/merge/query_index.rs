@@ -5,7 +5,9 @@
 //!   [`QueryRows`] snapshot is a clone of the chunk list (a few thousand
 //!   pointer copies at 1e6 nodes), so a query scans it with no lock held while
 //!   the writer goes on; a write to a chunk a snapshot still holds copies
-//!   that chunk first (`Arc::make_mut`), and only that one.
+//!   that chunk first (`Arc::make_mut`), and only that one. Every write
+//!   stamps its chunk, so that a follower (the ANN index) finds what changed
+//!   by comparing stamps, without holding the rows.
 //! - Each row is kept twice: exact (f32) and as int8 codes with a per-row
 //!   scale. A query scans the codes (a quarter of the memory traffic), keeps a
 //!   short list in a bounded heap, and re-ranks the short list exactly, so its
@@ -18,6 +20,7 @@
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 
 use multiversion::multiversion;
 
@@ -33,6 +36,11 @@ const SHORTLIST_FACTOR: usize = 4;
 /// The smallest short list.
 const MIN_SHORTLIST: usize = 64;
 
+// The short list of a top-`k` quantized scan, re-ranked exactly.
+fn shortlist(k: usize) -> usize {
+    (k * SHORTLIST_FACTOR).max(MIN_SHORTLIST)
+}
+
 /// How a query scores the rows.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum ScanMode {
@@ -45,11 +53,33 @@ pub enum ScanMode {
 
 #[derive(Clone, Debug, Default)]
 struct Chunk {
+    // Taken from `STAMPS` at every write: a chunk whose stamp a follower
+    // saw is the same rows ([`QueryRows::changes_since`]).
+    stamp: u64,
     ids: Vec<u64>,
     exact: Vec<f32>,
     codes: Vec<i8>,
     // code * scale ≈ exact, row by row.
     scales: Vec<f32>,
+}
+
+/// Stamps of chunk writes, unique in the process (so that a chunk of one
+/// index never passes for a chunk of another, such as a rebuilt map's).
+static STAMPS: AtomicU64 = AtomicU64::new(1);
+
+// The chunk `c` of `chunks`, to write (copied first when a snapshot holds
+// it), with a new stamp.
+fn write(chunks: &mut [Arc<Chunk>], c: usize) -> &mut Chunk {
+    let ch = Arc::make_mut(&mut chunks[c]);
+    ch.stamp = STAMPS.fetch_add(1, AtomicOrdering::Relaxed);
+    ch
+}
+
+/// What a follower of an index last saw of it: each chunk's stamp and ids
+/// ([`QueryRows::changes_since`]); holds no rows.
+#[derive(Clone, Debug, Default)]
+pub struct SeenRows {
+    chunks: Vec<(u64, Vec<u64>)>,
 }
 
 /// An immutable view of the rows: what a query scans.
@@ -65,6 +95,17 @@ pub struct QueryRows {
 pub struct QueryIndex {
     rows: QueryRows,
     slot_of: HashMap<u64, usize>,
+}
+
+/// The rows written and removed since a follower last looked
+/// ([`QueryRows::changes_since`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RowChanges {
+    /// Slots (in these rows) of every row that may have changed: the rows
+    /// of the chunks written since.
+    pub slots: Vec<usize>,
+    /// Ids that are gone, sorted.
+    pub gone: Vec<u64>,
 }
 
 /// A scored row.
@@ -231,7 +272,7 @@ impl QueryRows {
         if c == self.chunks.len() {
             self.chunks.push(Arc::new(Chunk::default()));
         }
-        let ch = Arc::make_mut(&mut self.chunks[c]);
+        let ch = write(&mut self.chunks, c);
         ch.ids.push(id);
         ch.exact.resize(ch.exact.len() + dim, 0.0);
         ch.codes.resize(ch.codes.len() + dim, 0);
@@ -243,7 +284,7 @@ impl QueryRows {
     fn set(&mut self, slot: usize, feature: &[f32]) {
         let dim = self.dim;
         let (c, r) = Self::at(slot);
-        let ch = Arc::make_mut(&mut self.chunks[c]);
+        let ch = write(&mut self.chunks, c);
         ch.exact[r * dim..(r + 1) * dim].copy_from_slice(feature);
         ch.scales[r] = quantize(feature, &mut ch.codes[r * dim..(r + 1) * dim]);
     }
@@ -263,7 +304,7 @@ impl QueryRows {
                 src.scales[lr],
             );
             let (c, r) = Self::at(slot);
-            let ch = Arc::make_mut(&mut self.chunks[c]);
+            let ch = write(&mut self.chunks, c);
             ch.ids[r] = id;
             ch.exact[r * dim..(r + 1) * dim].copy_from_slice(&exact);
             ch.codes[r * dim..(r + 1) * dim].copy_from_slice(&codes);
@@ -271,7 +312,7 @@ impl QueryRows {
             id
         });
         let (lc, _) = Self::at(last);
-        let ch = Arc::make_mut(&mut self.chunks[lc]);
+        let ch = write(&mut self.chunks, lc);
         ch.ids.pop();
         ch.exact.truncate(ch.exact.len() - dim);
         ch.codes.truncate(ch.codes.len() - dim);
@@ -281,6 +322,50 @@ impl QueryRows {
         }
         self.len -= 1;
         moved
+    }
+
+    /// The row in `slot`: its id and exact feature; None past the end.
+    pub fn row(&self, slot: usize) -> Option<(u64, &[f32])> {
+        (slot < self.len).then(|| {
+            let (c, r) = Self::at(slot);
+            (self.chunks[c].ids[r], self.exact(slot))
+        })
+    }
+
+    /// What changed since `seen` (what a follower saw of this index or of
+    /// an earlier one), and `seen` brought up to these rows. Only chunks
+    /// written since are read: a chunk with the stamp `seen` holds is the
+    /// same rows.
+    pub fn changes_since(&self, seen: &mut SeenRows) -> RowChanges {
+        let mut slots = Vec::new();
+        let mut before = std::collections::HashSet::new();
+        let mut after = std::collections::HashSet::new();
+        for c in 0..self.chunks.len().max(seen.chunks.len()) {
+            let (new, was) = (self.chunks.get(c), seen.chunks.get(c));
+            if let (Some(a), Some(b)) = (new, was)
+                && a.stamp == b.0
+            {
+                continue;
+            }
+            if let Some((_, ids)) = was {
+                before.extend(ids.iter().copied());
+            }
+            if let Some(ch) = new {
+                slots.extend((0..ch.ids.len()).map(|r| c * CHUNK_ROWS + r));
+                after.extend(ch.ids.iter().copied());
+                let entry = (ch.stamp, ch.ids.clone());
+                match seen.chunks.get_mut(c) {
+                    Some(e) => *e = entry,
+                    None => seen.chunks.push(entry),
+                }
+            }
+        }
+        seen.chunks.truncate(self.chunks.len());
+        // A row that moved went from one written chunk to another, so an id
+        // of a written chunk before that is in none after has been removed.
+        let mut gone: Vec<u64> = before.difference(&after).copied().collect();
+        gone.sort_unstable();
+        RowChanges { slots, gone }
     }
 
     /// The `k` rows most similar to `query` (unit norm, the rows' length),
@@ -298,8 +383,7 @@ impl QueryRows {
         let best = match mode {
             ScanMode::Exact => self.scan_exact(query, k, slots),
             ScanMode::Quantized => {
-                let short =
-                    self.scan_codes(query, (k * SHORTLIST_FACTOR).max(MIN_SHORTLIST), slots);
+                let short = self.scan_codes(query, shortlist(k), slots);
                 let mut top = TopK::new(k);
                 for (s, slot) in short {
                     let score = dot(query, self.exact(slot));
@@ -519,6 +603,38 @@ mod tests {
             .map(|s| s.id)
             .collect();
         assert_eq!(got, vec![7, 9]);
+    }
+
+    #[test]
+    fn changes_since_reads_only_written_chunks_and_finds_removals() {
+        let mut idx = QueryIndex::default();
+        for id in 0..(2 * CHUNK_ROWS as u64 + 10) {
+            idx.upsert(id, &[1.0, id as f32]);
+        }
+        let mut seen = SeenRows::default();
+        let first = idx.snapshot().changes_since(&mut seen);
+        assert_eq!(first.slots.len(), idx.len());
+        assert!(first.gone.is_empty());
+        assert_eq!(
+            idx.snapshot().changes_since(&mut seen),
+            RowChanges::default()
+        );
+        // A change in the first chunk; a removal from the second, whose place
+        // the last row (third chunk) takes.
+        idx.upsert(3, &[0.0, 1.0]);
+        idx.remove(CHUNK_ROWS as u64 + 1);
+        let next = idx.snapshot().changes_since(&mut seen);
+        assert_eq!(next.gone, vec![CHUNK_ROWS as u64 + 1]);
+        assert_eq!(next.slots.len(), idx.len(), "all three chunks were written");
+        // Another index with the same rows is not mistaken for this one.
+        let mut other = QueryIndex::default();
+        for id in 0..idx.len() as u64 {
+            other.upsert(id, &[1.0, 0.0]);
+        }
+        assert_eq!(
+            other.snapshot().changes_since(&mut seen).slots.len(),
+            idx.len()
+        );
     }
 
     #[test]

@@ -259,6 +259,10 @@ pub struct QueryRequest {
     /// versions and alignment history.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub at: Option<String>,
+    /// Rank every row, never only the candidates of the ANN index (which
+    /// large maps use by default; see the service's `[ann]` config).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub exact: bool,
 }
 
 fn default_k() -> usize {
@@ -321,6 +325,10 @@ pub struct ServiceInfo {
     pub thresholds: MergeConfig,
     /// Largest accepted request body, bytes.
     pub body_limit: usize,
+    /// Map size (nodes) from which a query ranks only the ANN index's
+    /// candidates, unless it asks for `exact`; 0: never.
+    #[serde(default)]
+    pub ann_min_nodes: usize,
 }
 
 /// Every error body: `{"error": {"code", "field", "message"}}`.

@@ -81,5 +81,6 @@ pub fn map_query(q: &QueryRequest, dim: usize, max_k: usize) -> Result<MapQuery,
         robot,
         near,
         scan: ScanMode::default(),
+        only: None,
     })
 }

@@ -174,7 +174,7 @@ proptest! {
         near_sane in proptest::option::of((proptest::array::uniform3(-30.0f32..30.0), 0.0f32..20.0)),
     ) {
         let near = near_sane.or(near).map(|(center, radius)| cograph_core::wire::api::Near { center, radius });
-        take_query(&QueryRequest { embedding, text: None, k, robot, near, at: None });
+        take_query(&QueryRequest { embedding, text: None, k, robot, near, at: None, exact: false });
     }
 }
 
@@ -188,6 +188,7 @@ fn a_good_query_ranks_the_map_within_k() {
         robot: Some("robot_a".into()),
         near: None,
         at: None,
+        exact: false,
     };
     let mq = map_query(&q, DIM, 1000).unwrap();
     let hits = map().query(&mq);

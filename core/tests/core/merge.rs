@@ -90,6 +90,7 @@ fn a_class_name_query_finds_its_object_first() {
             robot: None,
             near: None,
             scan: Default::default(),
+            only: None,
         };
         let hit = team.map().query(&q)[0];
         assert_eq!(team.map().node(hit.node).unwrap().label, o.label);

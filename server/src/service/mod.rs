@@ -4,10 +4,12 @@
 //! - [`codecs`]: the codecs the service decodes.
 //! - [`ingest`]: one delta, from bytes to a stored version.
 //! - [`views`]: the team map rendered as the API's JSON model.
+//! - [`ann`]: the ANN index's follower, and when a query uses it.
 //! - [`changes`]: the change feed behind gRPC `WatchMap` and `GET /v1/events`.
 //! - [`replay`]: the map rebuilt from the database (restart, time travel, a
 //!   failed write), a chunk of stored deltas at a time.
 
+mod ann;
 mod changes;
 pub mod codecs;
 mod ingest;
@@ -105,6 +107,9 @@ struct Inner {
     // Deltas per second per robot; None when unlimited.
     rate: Option<governor::DefaultKeyedRateLimiter<RobotName>>,
     metrics: ServiceMetrics,
+    // The HNSW graph that proposes query candidates on a large map (`[ann]`;
+    // None when off); it follows the map in a task of its own.
+    ann: Option<Arc<cograph_core::merge::AnnIndex>>,
 }
 
 /// The map service; cheap to clone (one shared state).
@@ -131,6 +136,9 @@ pub enum StartError {
     /// The configured text model does not load.
     #[error("text_model: {0}")]
     TextModel(#[from] crate::text::TextError),
+    /// A setting cannot be used.
+    #[error("config: {0}")]
+    Config(String),
 }
 
 impl MapService {
@@ -151,6 +159,11 @@ impl MapService {
             }
             None => None,
         };
+        let ann = config
+            .ann
+            .params()
+            .map_err(StartError::Config)?
+            .map(|p| Arc::new(cograph_core::merge::AnnIndex::new(p)));
         let state = replay::rebuild(&config, &codecs, &store, None).await?;
         let rules = AcceptRules {
             body_limit: config.body_limit,
@@ -185,12 +198,14 @@ impl MapService {
                 stopped: std::sync::Mutex::new(None),
                 uploads: tokio_util::task::TaskTracker::new(),
                 metrics: ServiceMetrics::default(),
+                ann,
             }),
         };
         let writer = tokio::spawn(service.clone().write_loop(queue));
         if let Ok(mut w) = service.inner.writer.lock() {
             *w = Some(writer);
         }
+        service.start_ann();
         Ok(service)
     }
 
@@ -432,7 +447,11 @@ impl MapService {
         if let Some(text) = q.text.take() {
             q.embedding = self.embed_text(text, !q.embedding.is_empty()).await?;
         }
-        let mq = cograph_core::wire::map_query(&q, self.feature_dim(), self.inner.config.max_k)?;
+        let mut mq =
+            cograph_core::wire::map_query(&q, self.feature_dim(), self.inner.config.max_k)?;
+        if q.at.is_none() {
+            self.propose(&mut mq, q.exact).await?;
+        }
         let plan = |team: &TeamMap| {
             if let Some(r) = &mq.robot
                 && team.robot(r).is_none()
@@ -514,6 +533,11 @@ impl MapService {
             matching_codec: c.matching_codec.clone(),
             thresholds: c.merge.clone(),
             body_limit: c.body_limit,
+            ann_min_nodes: if self.inner.ann.is_some() {
+                c.ann.min_nodes
+            } else {
+                0
+            },
         }
     }
 }

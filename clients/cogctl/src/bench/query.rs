@@ -1,14 +1,18 @@
 //! `cogctl bench query`: fills a server's map with `--nodes` clustered
 //! nodes (one robot, raw features, 1 m apart so none fuse), then asks
-//! `--queries` top-k queries over REST one at a time. It writes, for the
-//! anchors to run on the very same vectors:
+//! `--queries` top-k queries over REST one at a time, each twice: `exact`
+//! (every row ranked) and as the service answers by default (over its ANN
+//! index's candidates once the map is large enough: it first waits for the
+//! index to hold every node). Then the same queries on the service's query
+//! engine and on an ANN index of its own in this process. It writes, for
+//! the anchors to run on the very same vectors:
 //!
 //! - `base.f32`: the nodes' features as the service holds them (each delta's
 //!   bytes through the service's own accept path, then normalised as the
 //!   team map does), row i = node i, little-endian f32;
 //! - `queries.f32`: the queries;
 //! - `cograph.json`: the answers (node ids per query), latency p50/p99 and
-//!   the fill rate.
+//!   the fill rate, for each way of answering.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -17,7 +21,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use clap::Args;
 use cograph_core::graph::{Feature, GraphDelta, Node, RobotName};
-use cograph_core::merge::{QueryIndex, ScanMode};
+use cograph_core::merge::{AnnIndex, AnnParams, QueryIndex, ScanMode};
 use cograph_core::shipped;
 use cograph_core::wire::api::QueryRequest;
 use cograph_core::wire::{AcceptRules, DeltaBody, accept_delta, encode_delta};
@@ -57,6 +61,10 @@ pub struct QueryBenchArgs {
     /// Folder for base.f32, queries.f32 and cograph.json (made if missing).
     #[arg(long)]
     pub out: PathBuf,
+    /// Longest wait for the service's ANN index to hold every node before
+    /// the queries, seconds (it builds in the background).
+    #[arg(long, default_value_t = 3600)]
+    pub ann_wait: u64,
 }
 
 /// What `cogctl bench query` measured (`cograph.json`).
@@ -72,18 +80,40 @@ pub struct QueryBenchReport {
     pub fill_seconds: f64,
     /// Nodes stored per second while filling.
     pub fill_nodes_per_second: f64,
-    /// Query latency over REST, median, ms.
+    /// Query latency over REST with `exact`, median, ms.
     pub p50_ms: f64,
     /// 99th percentile, ms.
     pub p99_ms: f64,
+    /// Whether the service answered the default queries from its ANN index
+    /// (the map is at least its `ann_min_nodes`).
+    pub ann_used: bool,
+    /// Seconds from the end of the fill until the service's ANN index held
+    /// every node (when used).
+    pub ann_wait_seconds: Option<f64>,
+    /// Query latency over REST as the service answers by default, median, ms.
+    pub default_p50_ms: f64,
+    /// 99th percentile, ms.
+    pub default_p99_ms: f64,
+    /// The default queries' answers.
+    pub default_results: Vec<Vec<cograph_core::graph::NodeId>>,
     /// The same queries on the service's query engine in this process, over
     /// the same rows (no HTTP, no JSON), median, ms.
     pub engine_p50_ms: f64,
     /// 99th percentile, ms.
     pub engine_p99_ms: f64,
+    /// The ANN index (the service's default parameters) built in this
+    /// process over the same rows: seconds to build it.
+    pub engine_ann_build_seconds: f64,
+    /// Its queries (candidates, then the exact ranking of those), median, ms.
+    pub engine_ann_p50_ms: f64,
+    /// 99th percentile, ms.
+    pub engine_ann_p99_ms: f64,
+    /// Its answers.
+    pub engine_ann_results: Vec<Vec<cograph_core::graph::NodeId>>,
     /// The server's resident memory after the queries (with --server-pid).
     pub server_rss_bytes: Option<u64>,
-    /// Each timed query's answer: node ids (= rows of base.f32), best first.
+    /// Each timed `exact` query's answer: node ids (= rows of base.f32),
+    /// best first.
     pub results: Vec<Vec<cograph_core::graph::NodeId>>,
 }
 
@@ -115,60 +145,78 @@ pub fn run(a: QueryBenchArgs) -> anyhow::Result<()> {
         &a.out.join("queries.f32"),
         queries[WARMUP..].iter().map(|q| q.1.as_slice()),
     )?;
-    let mut ms = Vec::with_capacity(a.queries);
-    let mut results = Vec::with_capacity(a.queries);
+    let min = rt.block_on(client.info())?.ann_min_nodes;
+    let ann_used = min > 0 && a.nodes >= min;
+    let ann_wait_seconds = if ann_used {
+        Some(rt.block_on(wait_for_ann(&client, a.nodes, a.ann_wait))?)
+    } else {
+        None
+    };
+    let mut exact = Timed::default();
+    let mut default = Timed::default();
     let bar = crate::robot::bar(queries.len(), "queries")?;
     for (i, (_, q)) in queries.iter().enumerate() {
-        let req = QueryRequest {
-            embedding: q.clone(),
-            text: None,
-            k: a.k,
-            robot: None,
-            near: None,
-            at: None,
-        };
-        let started = Instant::now();
-        let answer = rt.block_on(client.query(&req))?;
-        let took = started.elapsed().as_secs_f64() * 1e3;
-        bar.inc(1);
-        if i < WARMUP {
-            continue;
+        for (timed, exact_flag) in [(&mut exact, true), (&mut default, false)] {
+            let req = QueryRequest {
+                embedding: q.clone(),
+                text: None,
+                k: a.k,
+                robot: None,
+                near: None,
+                at: None,
+                exact: exact_flag,
+            };
+            let started = Instant::now();
+            let answer = rt.block_on(client.query(&req))?;
+            let took = started.elapsed().as_secs_f64() * 1e3;
+            if i >= WARMUP {
+                let ids = answer.results.iter().filter_map(|r| r.members.first());
+                timed.push(took, ids.map(|m| m.node).collect());
+            }
         }
-        ms.push(took);
-        results.push(
-            answer
-                .results
-                .iter()
-                .filter_map(|r| r.members.first().map(|m| m.node))
-                .collect(),
-        );
+        bar.inc(1);
     }
     bar.finish_and_clear();
-    ms.sort_by(f64::total_cmp);
-    let engine = engine_ms(&a, dim, &queries[WARMUP..])?;
+    let rows = load_rows(&a, dim)?;
+    let engine = engine_ms(&rows, a.k, &queries[WARMUP..]);
+    let ann = engine_ann(&rows, a.k, &queries[WARMUP..]);
     let report = QueryBenchReport {
         nodes: a.nodes,
         dim,
         k: a.k,
         fill_seconds,
         fill_nodes_per_second: a.nodes as f64 / fill_seconds,
-        p50_ms: percentile(&ms, 0.5),
-        p99_ms: percentile(&ms, 0.99),
+        p50_ms: exact.percentile(0.5),
+        p99_ms: exact.percentile(0.99),
+        ann_used,
+        ann_wait_seconds,
+        default_p50_ms: default.percentile(0.5),
+        default_p99_ms: default.percentile(0.99),
+        default_results: default.results,
         engine_p50_ms: percentile(&engine, 0.5),
         engine_p99_ms: percentile(&engine, 0.99),
+        engine_ann_build_seconds: ann.1,
+        engine_ann_p50_ms: ann.0.percentile(0.5),
+        engine_ann_p99_ms: ann.0.percentile(0.99),
+        engine_ann_results: ann.0.results,
         server_rss_bytes: a.server_pid.and_then(rss_bytes),
-        results,
+        results: exact.results,
     };
     println!(
-        "{} nodes: filled in {:.1} s ({:.0} nodes/s); query p50 {:.2} ms, p99 {:.2} ms over \
-         REST, {:.2} ms, {:.2} ms in-process",
+        "{} nodes: filled in {:.1} s ({:.0} nodes/s); exact query p50 {:.2} ms, p99 {:.2} ms \
+         over REST, {:.2} ms, {:.2} ms in-process; default query (ANN {}) p50 {:.2} ms over \
+         REST; ANN in-process p50 {:.3} ms, built in {:.1} s",
         report.nodes,
         report.fill_seconds,
         report.fill_nodes_per_second,
         report.p50_ms,
         report.p99_ms,
         report.engine_p50_ms,
-        report.engine_p99_ms
+        report.engine_p99_ms,
+        if report.ann_used { "on" } else { "off" },
+        report.default_p50_ms,
+        report.engine_ann_p50_ms,
+        report.engine_ann_build_seconds,
     );
     std::fs::write(a.out.join("cograph.json"), serde_json::to_vec(&report)?)?;
     Ok(())
@@ -233,13 +281,59 @@ async fn fill(
     Ok((started.elapsed().as_secs_f64(), rules.dim))
 }
 
-// The queries' latencies (sorted, ms) on a `QueryIndex` of base.f32 built
-// in this process: the service's scan without the transport.
-fn engine_ms(
-    a: &QueryBenchArgs,
-    dim: usize,
-    queries: &[(usize, Vec<f32>)],
-) -> anyhow::Result<Vec<f64>> {
+/// Latencies (ms) and answers of one way of querying.
+#[derive(Default)]
+struct Timed {
+    ms: Vec<f64>,
+    results: Vec<Vec<cograph_core::graph::NodeId>>,
+}
+
+impl Timed {
+    fn push(&mut self, ms: f64, ids: Vec<cograph_core::graph::NodeId>) {
+        self.ms.push(ms);
+        self.results.push(ids);
+    }
+
+    fn percentile(&self, q: f64) -> f64 {
+        let mut ms = self.ms.clone();
+        ms.sort_by(f64::total_cmp);
+        percentile(&ms, q)
+    }
+}
+
+// Waits until the service's ANN index holds `nodes` nodes (its
+// `cograph_ann_nodes` gauge); the seconds waited.
+async fn wait_for_ann(
+    client: &cograph_client::Client,
+    nodes: usize,
+    limit: u64,
+) -> anyhow::Result<f64> {
+    let started = Instant::now();
+    let spinner = indicatif::ProgressBar::new_spinner();
+    loop {
+        let metrics = client.metrics().await?;
+        let held = metrics
+            .lines()
+            .find_map(|l| l.strip_prefix("cograph_ann_nodes "))
+            .and_then(|v| v.trim().parse::<f64>().ok())
+            .unwrap_or(0.0) as usize;
+        spinner.set_message(format!(
+            "the service's ANN index holds {held} of {nodes} nodes"
+        ));
+        spinner.tick();
+        if held >= nodes {
+            spinner.finish_and_clear();
+            return Ok(started.elapsed().as_secs_f64());
+        }
+        if started.elapsed().as_secs() >= limit {
+            bail!("the service's ANN index holds {held} of {nodes} nodes after {limit} s");
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+    }
+}
+
+// base.f32 as a `QueryIndex`, row i = id i.
+fn load_rows(a: &QueryBenchArgs, dim: usize) -> anyhow::Result<QueryIndex> {
     let base = std::fs::read(a.out.join("base.f32"))?;
     let mut index = QueryIndex::default();
     for (i, row) in base.chunks_exact(dim * 4).enumerate() {
@@ -249,17 +343,52 @@ fn engine_ms(
             .collect();
         index.upsert(i as u64, &f);
     }
+    Ok(index)
+}
+
+// The queries' latencies (sorted, ms) on the rows: the service's scan
+// without the transport.
+fn engine_ms(index: &QueryIndex, k: usize, queries: &[(usize, Vec<f32>)]) -> Vec<f64> {
     let rows = index.snapshot();
     let mut ms: Vec<f64> = queries
         .iter()
         .map(|(_, q)| {
             let started = Instant::now();
-            std::hint::black_box(rows.top_k(q, a.k, None, ScanMode::default()));
+            std::hint::black_box(rows.top_k(q, k, None, ScanMode::default()));
             started.elapsed().as_secs_f64() * 1e3
         })
         .collect();
     ms.sort_by(f64::total_cmp);
-    Ok(ms)
+    ms
+}
+
+// An ANN index of the rows with the service's default parameters, and the
+// queries as the service runs them over it (its candidates, then the
+// exact ranking of those); and the seconds its build took.
+fn engine_ann(index: &QueryIndex, k: usize, queries: &[(usize, Vec<f32>)]) -> (Timed, f64) {
+    let rows = index.snapshot();
+    let ann = AnnIndex::new(AnnParams::default());
+    let started = Instant::now();
+    ann.follow(&rows);
+    let build = started.elapsed().as_secs_f64();
+    let mut timed = Timed::default();
+    for (_, q) in queries {
+        let started = Instant::now();
+        let slots: Vec<usize> = ann
+            .candidates(q, k)
+            .into_iter()
+            .filter_map(|id| index.slot(id))
+            .collect();
+        let hits = rows.top_k(q, k, Some(&slots), ScanMode::default());
+        let ms = started.elapsed().as_secs_f64() * 1e3;
+        timed.push(
+            ms,
+            hits.iter()
+                .map(|h| h.id as cograph_core::graph::NodeId)
+                .collect(),
+        );
+    }
+    (timed, build)
 }
 
 // VmRSS of process `pid`, from /proc.

@@ -315,6 +315,7 @@ impl Scene<'_> {
                     robot: None,
                     near: None,
                     at: None,
+                    exact: false,
                 })
                 .await?;
             let centres = answer.results.iter().map(|r| r.position).collect();

@@ -292,6 +292,7 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
                     robot: None,
                     near: None,
                     at: None,
+                    exact: false,
                 };
                 let (client, queries) = (client.clone(), queries.clone());
                 asked.push(tokio::spawn(async move {

@@ -140,11 +140,14 @@ class Client:
         robot: Optional[str] = None,
         near: Optional[Dict[str, Any]] = None,
         at: Optional[str] = None,
+        exact: bool = False,
     ) -> List[QueryHit]:
         """The ``k`` nodes nearest to words (``text``, embedded by the
         service's text model) or to an ``embedding`` (D floats), best first;
         optionally only ``robot``'s, only within ``near`` =
-        ``{"center": [x, y, z], "radius": r}``, or as the map was ``at``."""
+        ``{"center": [x, y, z], "radius": r}``, or as the map was ``at``.
+        ``exact`` ranks every node even where a large map would rank only
+        its ANN index's candidates."""
         if (text is None) == (embedding is None):
             raise ValueError("give exactly one of text and embedding")
         body: Dict[str, Any] = {"k": k}
@@ -158,6 +161,8 @@ class Client:
             body["near"] = near
         if at is not None:
             body["at"] = at
+        if exact:
+            body["exact"] = True
         j = self._answer(self._http.post("/v1/query", json=body))
         return [QueryHit.from_json(h) for h in j["results"]]
 

@@ -53,6 +53,11 @@ impl GlobalNode {
 
 type Point = GeomWithData<[f32; 3], GlobalNodeId>;
 
+// Squared distance, as the spatial index measures `within`.
+fn distance2(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a.iter().zip(&b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
 /// The global map: nodes, a spatial index over their centres, and edges
 /// counted by how many robot edges support them.
 #[derive(Clone, Debug, Default)]
@@ -88,6 +93,9 @@ pub struct MapQuery {
     pub near: Option<([f32; 3], f32)>,
     /// How the rows are scored.
     pub scan: ScanMode,
+    /// Only these nodes (the candidates an ANN index proposed); with the
+    /// filters above, the nodes that pass them all.
+    pub only: Option<Vec<GlobalNodeId>>,
 }
 
 /// A query ready to run without the map: the rows as they were when it was
@@ -200,23 +208,31 @@ impl GlobalMap {
                 .as_ref()
                 .is_none_or(|r| self.nodes.get(id).is_some_and(|n| n.has_member_of(r)))
         };
-        let slots = match (q.near, q.robot.is_some()) {
-            (Some((center, radius)), _) => Some(
-                self.within(center, radius)
-                    .into_iter()
-                    .filter(keep)
-                    .filter_map(|id| self.features.slot(id))
+        let ids: Option<Vec<GlobalNodeId>> = match (&q.only, q.near) {
+            (Some(only), near) => Some(
+                only.iter()
+                    .copied()
+                    .filter(|id| {
+                        near.is_none_or(|(center, radius)| {
+                            self.nodes
+                                .get(id)
+                                .is_some_and(|n| distance2(n.position, center) <= radius * radius)
+                        })
+                    })
                     .collect(),
             ),
-            (None, true) => Some(
-                self.nodes
-                    .keys()
-                    .filter(|id| keep(id))
-                    .filter_map(|&id| self.features.slot(id))
-                    .collect(),
-            ),
-            (None, false) => None,
+            (None, Some((center, radius))) => Some(self.within(center, radius)),
+            (None, None) => q
+                .robot
+                .is_some()
+                .then(|| self.nodes.keys().copied().collect()),
         };
+        let slots = ids.map(|ids| {
+            ids.into_iter()
+                .filter(keep)
+                .filter_map(|id| self.features.slot(id))
+                .collect()
+        });
         QueryPlan {
             rows: self.features.snapshot(),
             slots,
@@ -226,12 +242,22 @@ impl GlobalMap {
         }
     }
 
+    /// The query rows as they are now (what an ANN index follows).
+    pub fn query_rows(&self) -> QueryRows {
+        self.features.snapshot()
+    }
+
     /// The same ranking in the matching space: `q.embedding` must already be
     /// projected into it ([`super::TeamMap::query`] does that).
     pub fn query_matching(&self, q: &MapQuery) -> Vec<QueryHit> {
         let mut e = q.embedding.clone();
         normalize(&mut e);
-        let keep = |n: &&GlobalNode| q.robot.as_ref().is_none_or(|r| n.has_member_of(r));
+        let only: Option<std::collections::HashSet<GlobalNodeId>> =
+            q.only.as_ref().map(|o| o.iter().copied().collect());
+        let keep = |n: &&GlobalNode| {
+            q.robot.as_ref().is_none_or(|r| n.has_member_of(r))
+                && only.as_ref().is_none_or(|o| o.contains(&n.id))
+        };
         let score = |n: &GlobalNode| QueryHit {
             node: n.id,
             score: self.matching.get(n.id).map_or(-1.0, |f| dot(&e, f)),
