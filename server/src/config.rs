@@ -67,11 +67,11 @@ pub struct ServiceConfig {
     pub ann: AnnConfig,
 }
 
-/// The ANN index: an HNSW graph over the global nodes that follows the map
-/// in the background and proposes candidates, which the exact scan ranks.
-/// A query uses it when the map holds at least `min_nodes` nodes, the query
-/// has no `robot`, `near` or `at`, and it did not ask for `exact`; every
-/// other query scans every row.
+/// The ANN index (off by default): an HNSW graph over the global nodes that
+/// follows the map in the background and proposes candidates, which the
+/// exact scan ranks. A query uses it when the map holds at least
+/// `min_nodes` nodes, the query has no `robot`, `near` or `at`, and it did
+/// not ask for `exact`; every other query scans every row.
 ///
 /// ```toml
 /// [ann]
@@ -81,7 +81,10 @@ pub struct ServiceConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AnnConfig {
-    /// Nodes from which the index is built and used. 0: never.
+    /// Nodes from which the index is built and used; 0 (the default): never.
+    /// Measured on clustered features (README, *At scale*): recall@10 0.99
+    /// at 1e5 nodes, but 0.70 to 0.86 at 1e6 whatever `ef_search`, so it is
+    /// off unless asked for.
     pub min_nodes: usize,
     /// Links per point and layer (HNSW's M), 2 to 128.
     pub m: usize,
@@ -98,7 +101,7 @@ impl Default for AnnConfig {
     fn default() -> Self {
         let p = cograph_core::merge::AnnParams::default();
         Self {
-            min_nodes: 50_000,
+            min_nodes: 0,
             m: p.m,
             ef_construction: p.ef_construction,
             ef_search: p.ef_search,

@@ -145,14 +145,16 @@ async fn a_large_map_ranks_the_ann_candidates_and_finds_what_the_exact_scan_find
 #[test]
 fn ann_settings_out_of_range_are_refused() {
     let bad = AnnConfig {
+        min_nodes: 10,
         m: 300,
         ..AnnConfig::default()
     };
     assert!(bad.params().unwrap_err().contains("m = 300"));
-    let off = AnnConfig {
-        min_nodes: 0,
+    // Off by default.
+    assert_eq!(AnnConfig::default().params(), Ok(None));
+    let on = AnnConfig {
+        min_nodes: 10,
         ..AnnConfig::default()
     };
-    assert_eq!(off.params(), Ok(None));
-    assert!(AnnConfig::default().params().unwrap().is_some());
+    assert!(on.params().unwrap().is_some());
 }

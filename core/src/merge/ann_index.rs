@@ -272,11 +272,22 @@ impl AnnIndex {
         }
     }
 
-    /// The candidates for a top-`k` query: up to [`proposals`]`(k)` distinct
-    /// node ids whose codes are nearest `query` (unit norm, the rows'
-    /// length) by the graph, nearest first; empty before the first follow.
+    /// How many candidates a top-`k` query takes: every one the search
+    /// explored (`ef_search`), and at least twice `k`. Ranking them exactly
+    /// costs microseconds, and near-duplicate features (many views of one
+    /// object) are too close for the int8 codes to order: measured at 1e6
+    /// clustered nodes, 20 candidates of a search of 256 gave recall@10
+    /// 0.91.
+    pub fn proposals(&self, k: usize) -> usize {
+        (2 * k).max(self.params.ef_search)
+    }
+
+    /// The candidates for a top-`k` query: up to [`Self::proposals`]
+    /// distinct node ids whose codes are nearest `query` (unit norm, the
+    /// rows' length) by the graph, nearest first; empty before the first
+    /// follow.
     pub fn candidates(&self, query: &[f32], k: usize) -> Vec<u64> {
-        let n = proposals(k);
+        let n = self.proposals(k);
         let Some(g) = self.graph.read().ok().and_then(|g| g.clone()) else {
             return Vec::new();
         };
@@ -298,14 +309,6 @@ impl AnnIndex {
             .take(n)
             .collect()
     }
-}
-
-/// How many candidates a top-`k` query takes from the index: twice `k`
-/// (at least 20), so that the exact ranking of them has room to reorder.
-/// Measured on clustered features at 1e5 nodes (`ef_search` 32): recall@10
-/// 0.98, against 0.99 for 64 candidates at a third more time.
-pub fn proposals(k: usize) -> usize {
-    (2 * k).max(20)
 }
 
 fn insert<'a>(g: &Graph, rows: impl ExactSizeIterator<Item = (u64, &'a [i8])>) {
@@ -411,7 +414,7 @@ mod tests {
         // A removed node is never proposed once followed.
         for q in &queries {
             let c = ann.candidates(q, 20);
-            assert_eq!(c.len(), proposals(20));
+            assert_eq!(c.len(), ann.proposals(20));
             assert!(c.iter().all(|id| idx.slot(*id).is_some()), "{c:?}");
         }
     }

@@ -42,7 +42,7 @@ pub mod team_map;
 pub mod transform;
 
 #[cfg(feature = "ann")]
-pub use ann_index::{AnnIndex, AnnParams, FollowStats, proposals};
+pub use ann_index::{AnnIndex, AnnParams, FollowStats};
 pub use config::MergeConfig;
 pub use feature_index::FeatureIndex;
 pub use global_map::{GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, QueryHit, QueryPlan};
