@@ -76,7 +76,7 @@ pub struct ServiceConfig {
 /// ```toml
 /// [ann]
 /// min_nodes = 50000
-/// ef_search = 96
+/// ef_search = 64
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -157,4 +157,16 @@ fn ann_settings_out_of_range_are_refused() {
         ..AnnConfig::default()
     };
     assert!(on.params().unwrap().is_some());
+    // The config file's `[ann]` table, with defaults for what it leaves out.
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("cograph.toml");
+    std::fs::write(&file, "[ann]\nmin_nodes = 5000\nef_search = 64\n").unwrap();
+    let read = ServiceConfig::from_file(&file).unwrap().ann;
+    assert_eq!((read.min_nodes, read.ef_search), (5000, 64));
+    assert_eq!(read.m, AnnConfig::default().m);
+    std::fs::write(&file, "[ann]\nef = 64\n").unwrap();
+    assert!(
+        ServiceConfig::from_file(&file).is_err(),
+        "unknown keys are refused"
+    );
 }

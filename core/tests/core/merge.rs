@@ -98,6 +98,42 @@ fn a_class_name_query_finds_its_object_first() {
 }
 
 #[test]
+fn only_ranks_the_listed_nodes_each_once_and_within_the_other_filters() {
+    let t = table();
+    let s = scene(3);
+    let mut team = team();
+    ingest_all(&mut team, &s);
+    let map = team.map();
+    let ids: Vec<u64> = map.nodes().map(|n| n.id).collect();
+    assert!(ids.len() >= 4);
+    let query = |only: Option<Vec<u64>>, near: Option<([f32; 3], f32)>| MapQuery {
+        embedding: t.embedding(0).to_vec(),
+        k: ids.len(),
+        robot: None,
+        near,
+        scan: Default::default(),
+        only,
+    };
+    let hits = |q: &MapQuery| -> Vec<u64> { map.query(q).iter().map(|h| h.node).collect() };
+    // A listed node twice, and one that does not exist.
+    let listed = vec![ids[1], ids[3], ids[1], u64::MAX];
+    let mut got = hits(&query(Some(listed), None));
+    got.sort_unstable();
+    assert_eq!(got, vec![ids[1], ids[3]]);
+    // With `near`, the listed nodes inside the ball only.
+    let at = map.node(ids[1]).unwrap().position;
+    let inside = map.within(at, 0.01);
+    let got = hits(&query(Some(vec![ids[1], ids[3]]), Some((at, 0.01))));
+    assert_eq!(
+        got,
+        inside
+            .into_iter()
+            .filter(|&i| i == ids[1] || i == ids[3])
+            .collect::<Vec<_>>()
+    );
+}
+
+#[test]
 fn removals_and_updates_reach_the_global_nodes() {
     let s = scene(2);
     let mut team = team();

@@ -209,18 +209,21 @@ impl GlobalMap {
                 .is_none_or(|r| self.nodes.get(id).is_some_and(|n| n.has_member_of(r)))
         };
         let ids: Option<Vec<GlobalNodeId>> = match (&q.only, q.near) {
-            (Some(only), near) => Some(
-                only.iter()
-                    .copied()
-                    .filter(|id| {
-                        near.is_none_or(|(center, radius)| {
-                            self.nodes
-                                .get(id)
-                                .is_some_and(|n| distance2(n.position, center) <= radius * radius)
+            (Some(only), near) => {
+                // Each node once, whatever the list repeats.
+                let only: std::collections::BTreeSet<GlobalNodeId> = only.iter().copied().collect();
+                Some(
+                    only.into_iter()
+                        .filter(|id| {
+                            near.is_none_or(|(center, radius)| {
+                                self.nodes.get(id).is_some_and(|n| {
+                                    distance2(n.position, center) <= radius * radius
+                                })
+                            })
                         })
-                    })
-                    .collect(),
-            ),
+                        .collect(),
+                )
+            }
             (None, Some((center, radius))) => Some(self.within(center, radius)),
             (None, None) => q
                 .robot
