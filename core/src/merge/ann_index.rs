@@ -13,9 +13,9 @@
 //!   the exact one of the node as it is, so a lagging graph costs recall
 //!   (a node added since the last follow is not proposed), never a wrong
 //!   score.
-//! - The graph holds the int8 codes (a quarter of the f32 rows) and
-//!   compares them by cosine in one pass (`multiversion`, chosen at run
-//!   time).
+//! - The graph holds the rows as int8 codes on one scale (a quarter of the
+//!   f32 rows) and compares them by their dot product, with the query
+//!   scan's own SIMD loop (`query_index::dots_i8_one`).
 
 use std::collections::{HashMap, HashSet};
 use std::hash::{Hash, Hasher};
@@ -24,9 +24,8 @@ use std::sync::{Arc, Mutex, RwLock};
 
 use hnsw_rs::anndists::dist::Distance;
 use hnsw_rs::hnsw::Hnsw;
-use multiversion::multiversion;
 
-use super::query_index::{QueryRows, SeenRows};
+use super::query_index::{QueryRows, SeenRows, dots_i8_one};
 
 /// HNSW parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -94,31 +93,8 @@ impl Distance<i8> for CosineI8 {
     fn eval(&self, a: &[i8], b: &[i8]) -> f32 {
         // Never below 0 (`hnsw_rs` asserts it), which rounding could give
         // a pair of nearly equal rows.
-        (1.0 - dot_i8(a, b) as f32 / (ANN_SCALE * ANN_SCALE)).max(0.0)
+        (1.0 - dots_i8_one(a, b) as f32 / (ANN_SCALE * ANN_SCALE)).max(0.0)
     }
-}
-
-// a·b in i32 (exact: 127² × a dimension far below 2^17). Pairs of i16
-// products are summed before they are widened, the shape of AVX2's
-// `vpmaddwd`.
-#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
-fn dot_i8(a: &[i8], b: &[i8]) -> i32 {
-    let mut acc = [0i32; 16];
-    let (ca, cb) = (a.chunks_exact(32), b.chunks_exact(32));
-    let tail: i32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(&x, &y)| x as i32 * y as i32)
-        .sum();
-    for (x, y) in ca.zip(cb) {
-        for j in 0..16 {
-            let p0 = x[2 * j] as i16 * y[2 * j] as i16;
-            let p1 = x[2 * j + 1] as i16 * y[2 * j + 1] as i16;
-            acc[j] += p0 as i32 + p1 as i32;
-        }
-    }
-    acc.iter().sum::<i32>() + tail
 }
 
 type Graph = Hnsw<'static, i8, CosineI8>;

@@ -433,9 +433,8 @@ impl QueryRows {
                 for &slot in slots.iter().filter(|&&s| s < self.len) {
                     let (c, r) = Self::at(slot);
                     let ch = &self.chunks[c];
-                    let mut d = [0i32];
-                    dots_i8(&q, &ch.codes[r * self.dim..(r + 1) * self.dim], &mut d);
-                    let score = d[0] as f32 * ch.scales[r];
+                    let d = dots_i8_one(&q, &ch.codes[r * self.dim..(r + 1) * self.dim]);
+                    let score = d as f32 * ch.scales[r];
                     top.offer(
                         Scored {
                             id: ch.ids[r],
@@ -476,6 +475,13 @@ fn quantize(x: &[f32], codes: &mut [i8]) -> f32 {
         *c = (v / scale).round().clamp(-127.0, 127.0) as i8;
     }
     scale
+}
+
+/// The dot product of two int8 rows (exact in i32), by the scan's own loop.
+pub(crate) fn dots_i8_one(a: &[i8], b: &[i8]) -> i32 {
+    let mut d = [0i32];
+    dots_i8(a, b, &mut d);
+    d[0]
 }
 
 // `out[r]` = the int8 query's dot product with int8 row r (exact in i32:
