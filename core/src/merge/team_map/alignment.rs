@@ -5,11 +5,13 @@
 //! 2. every link whose robots' evidence changed is judged again
 //!    ([`super::links`]), several at once on rayon's pool: the same
 //!    acceptance rule for a first alignment and for every re-verification,
-//!    negative evidence included;
+//!    negative evidence included. Only the pairs of a robot whose evidence
+//!    changed since the last search are looked at (`SearchCache`);
 //! 3. the alignments are read off the accepted links: a maximum-score
 //!    spanning tree grown from the anchor (ties by name), each robot's
-//!    transform composed along its path. Robots the tree does not reach are
-//!    pending; accepted links among them are their pending groups;
+//!    transform composed along its path, grown again only when a link's
+//!    accepted alignment or score changed. Robots the tree does not reach
+//!    are pending; accepted links among them are their pending groups;
 //! 4. the difference from the current alignments becomes decisions, in a
 //!    fixed order: withdrawals first (name order), then in tree order each
 //!    new alignment (`recognized`, or `joined` when its link's robot aligned
@@ -28,6 +30,21 @@ use std::collections::{BTreeMap, BTreeSet};
 use super::{Alignment, AlignmentDecision, AlignmentKind, IngestOutcome, TeamMap};
 use crate::graph::RobotName;
 use crate::merge::Transform;
+
+/// What live search keeps between deltas beside the links themselves, so
+/// that a delta costs work in proportion to what it changed, not to the
+/// number of robot pairs. Not saved: an empty cache makes the next search
+/// look at every pair again.
+#[derive(Clone, Debug, Default)]
+pub(super) struct SearchCache {
+    // Each robot's evidence version when its links were last brought up to
+    // date: a link between two robots that both still have theirs is fresh.
+    judged_at: BTreeMap<RobotName, u64>,
+    // The spanning tree the links give and the anchor it grew from; dropped
+    // whenever a link's accepted alignment or score changes (the tree is a
+    // function of those, the robots' names and the anchor alone).
+    tree: Option<(RobotName, Vec<Placement>)>,
+}
 
 /// One robot's place in the spanning tree.
 #[derive(Clone, Debug)]
@@ -54,8 +71,12 @@ impl TeamMap {
             }
         }
         self.refresh_links();
-        let tree = self.spanning_tree();
+        let tree = match self.cache.tree.take() {
+            Some((anchor, tree)) if self.anchor.as_ref() == Some(&anchor) => tree,
+            _ => self.spanning_tree(),
+        };
         self.follow(&tree, out);
+        self.cache.tree = self.anchor.clone().map(|a| (a, tree));
         self.report_attempts();
     }
 
@@ -87,17 +108,36 @@ impl TeamMap {
     // Every link brought up to date: those whose robots' evidence changed
     // are judged again, on every core (each is a function of its two
     // robots' evidence alone, so the order they are judged in cannot
-    // matter).
+    // matter). Only pairs with a robot whose evidence changed since the
+    // last refresh are looked at: the others' links are fresh already.
     fn refresh_links(&mut self) {
-        let names: Vec<RobotName> = self.robots.keys().cloned().collect();
-        let mut stale = Vec::new();
+        let names: Vec<&RobotName> = self.robots.keys().collect();
+        let changed: Vec<bool> = names
+            .iter()
+            .map(|n| self.cache.judged_at.get(*n) != Some(&self.robots[*n].evidence))
+            .collect();
+        if !changed.contains(&true) {
+            return;
+        }
+        let mut keys = Vec::new();
         for (i, a) in names.iter().enumerate() {
-            for b in &names[i + 1..] {
-                let key = (a.clone(), b.clone());
-                if !self.link_is_fresh(&key) {
-                    let cached = self.links.remove(&key);
-                    stale.push((key, cached));
+            for (j, b) in names.iter().enumerate().skip(i + 1) {
+                if changed[i] || changed[j] {
+                    keys.push(((*a).clone(), (*b).clone()));
                 }
+            }
+        }
+        let evidence: Vec<(RobotName, u64)> = names
+            .iter()
+            .zip(&changed)
+            .filter(|(_, c)| **c)
+            .map(|(n, _)| ((*n).clone(), self.robots[*n].evidence))
+            .collect();
+        let mut stale = Vec::new();
+        for key in keys {
+            if !self.link_is_fresh(&key) {
+                let cached = self.links.remove(&key);
+                stale.push((key, cached));
             }
         }
         let judged: Vec<_> = {
@@ -106,16 +146,21 @@ impl TeamMap {
             stale
                 .into_par_iter()
                 .map(|(key, cached)| {
+                    let before = cached.as_ref().and_then(|c| c.verdict.in_tree());
                     let link = this.judged_link(&key, cached);
-                    (key, link)
+                    (key, before, link)
                 })
                 .collect()
         };
-        for (key, link) in judged {
+        for (key, before, link) in judged {
+            if link.as_ref().and_then(|l| l.verdict.in_tree()) != before {
+                self.cache.tree = None;
+            }
             if let Some(link) = link {
                 self.links.insert(key, link);
             }
         }
+        self.cache.judged_at.extend(evidence);
     }
 
     // The accepted link between `a` and `b` as `a`'s frame → `b`'s.
@@ -263,6 +308,9 @@ impl TeamMap {
 
     // How far `to` puts any of `robot`'s nodes from where `from` does.
     fn moved(&self, robot: &RobotName, from: &Transform, to: &Transform) -> f32 {
+        if from == to {
+            return 0.0;
+        }
         self.robots.get(robot).map_or(0.0, |s| {
             from.disagreement(to, s.graph.nodes().values().map(|n| n.position))
         })
@@ -270,6 +318,9 @@ impl TeamMap {
 
     // A pending robot reports its best link's vote (by score).
     fn report_attempts(&mut self) {
+        if self.robots.values().all(|s| s.alignment.is_some()) {
+            return;
+        }
         let mut best: BTreeMap<RobotName, (f32, (usize, usize, usize))> = BTreeMap::new();
         for ((a, b), link) in &self.links {
             let v = &link.verdict;
@@ -343,5 +394,68 @@ impl TeamMap {
         if let Some(s) = self.robots.get_mut(&d.robot) {
             s.last_decision = Some(d.kind);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::merge::{AlignMode, MergeConfig};
+    use crate::simulation::{Order, SimConfig, Simulation};
+
+    /// The search cache only saves work: a team that forgets it before
+    /// every delta takes the same decisions and builds the same map, while
+    /// the team that keeps it looks again only at the pairs of the one
+    /// robot whose evidence a delta changed.
+    #[test]
+    fn the_search_cache_changes_no_decision() {
+        let sim = Simulation::generate(
+            &crate::shipped::table(),
+            &SimConfig {
+                robots: 5,
+                ..SimConfig::default()
+            },
+        );
+        let mut kept = TeamMap::new(MergeConfig::default());
+        let mut forgot = kept.clone();
+        for (_, d) in sim.arrivals(Order::Interleaved) {
+            forgot.cache = SearchCache::default();
+            let fresh = forgot.apply(&d, AlignMode::Search).unwrap();
+            let before = kept.cache.judged_at.clone();
+            let cached = kept.apply(&d, AlignMode::Search).unwrap();
+            assert_eq!(cached, fresh, "delta {} of {}", d.seq, d.robot);
+            // Only the delta's own robot can have new evidence.
+            let changed = kept
+                .cache
+                .judged_at
+                .iter()
+                .filter(|(r, v)| before.get(*r) != Some(v))
+                .count();
+            assert!(changed <= 1, "{changed} robots judged again");
+        }
+        let nodes = |t: &TeamMap| {
+            t.map
+                .nodes()
+                .map(|n| {
+                    let bits =
+                        |f: Option<&[f32]>| f.map(|f| f.iter().map(|x| x.to_bits()).collect());
+                    (
+                        n.clone(),
+                        bits(t.map.feature(n.id)),
+                        bits(t.map.match_feature(n.id)),
+                    )
+                })
+                .collect::<Vec<(_, Option<Vec<u32>>, Option<Vec<u32>>)>>()
+        };
+        assert_eq!(nodes(&kept), nodes(&forgot));
+        let edges = |t: &TeamMap| t.map.edges().collect::<Vec<_>>();
+        assert_eq!(edges(&kept), edges(&forgot));
+        assert!(
+            kept.robots
+                .values()
+                .filter(|s| s.alignment.is_some())
+                .count()
+                >= 4
+        );
     }
 }

@@ -35,6 +35,14 @@ pub(super) struct Verdict {
     pub attempt: (usize, usize, usize),
 }
 
+impl Verdict {
+    /// What the spanning tree reads of it: the accepted alignment and its
+    /// score (none when not accepted).
+    pub(super) fn in_tree(&self) -> Option<(Alignment, f32)> {
+        self.accepted.map(|a| (a, self.score))
+    }
+}
+
 /// The cached evidence between two robots.
 #[derive(Clone, Debug)]
 pub(super) struct PairLink {

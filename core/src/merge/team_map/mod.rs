@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{GlobalMap, GlobalNodeId, MapQuery, MatchIndex, MergeConfig, Transform};
 use crate::codec::FeatureCodec;
-use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, NodeId, RobotName};
+use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, Node, NodeId, RobotName};
 use crate::vector::normalize;
 
 /// How a robot's frame was tied to the global frame, and on what evidence.
@@ -377,11 +377,14 @@ pub struct TeamMap {
     // Features are compared after a pass through this codec (encode, then
     // decode), so that raw and coded nodes of one object agree: raw views of
     // one class are far apart (median cosine 0.51), decoded ones close (0.99).
+    // A node sent again with the feature its graph holds keeps its pass.
     matching_codec: Option<FeatureCodec>,
     // The evidence between each pair of robots (lower name first), cached
     // with the evidence versions it is of. Only live search uses it: replay
     // has the decisions.
     links: BTreeMap<(RobotName, RobotName), links::PairLink>,
+    // What live search keeps between deltas beside the links.
+    cache: alignment::SearchCache,
 }
 
 impl TeamMap {
@@ -394,6 +397,7 @@ impl TeamMap {
             anchor: None,
             matching_codec: None,
             links: BTreeMap::new(),
+            cache: alignment::SearchCache::default(),
         }
     }
 
@@ -406,27 +410,50 @@ impl TeamMap {
         }
     }
 
-    // Each node's feature in the matching space, in `nodes` order.
+    // Each node's feature in the matching space, in `nodes` order. A node
+    // the robot sends again with the very feature its graph holds keeps the
+    // matching feature it has: a re-observation costs no codec pass.
     fn matching_features(&self, delta: &GraphDelta) -> Vec<Vec<f32>> {
-        let dense: Vec<&[f32]> = delta
+        let state = self.robots.get(&delta.robot);
+        let known = |n: &Node| -> Option<Vec<f32>> {
+            let state = state?;
+            let held = state.graph.nodes().get(&n.id)?;
+            (held.feature == n.feature).then(|| state.matching(n.id).map(<[f32]>::to_vec))?
+        };
+        let mut out: Vec<Option<Vec<f32>>> = delta.nodes.iter().map(known).collect();
+        let fresh: Vec<&[f32]> = delta
             .nodes
             .iter()
-            .filter_map(|n| match &n.feature {
+            .zip(&out)
+            .filter(|(_, m)| m.is_none())
+            .filter_map(|(n, _)| match &n.feature {
                 Feature::Dense(f) => Some(f.as_slice()),
                 Feature::Code(_) => None,
             })
             .collect();
-        let plain = || dense.iter().map(|f| f.to_vec()).collect();
+        let mut fresh = self.project(&fresh).into_iter();
+        for m in &mut out {
+            if m.is_none() {
+                *m = fresh.next();
+            }
+        }
+        out.into_iter().flatten().collect()
+    }
+
+    // `features` in the matching space: through the matching codec when
+    // there is one and they fit it, as they are otherwise.
+    fn project(&self, features: &[&[f32]]) -> Vec<Vec<f32>> {
+        let plain = || features.iter().map(|f| f.to_vec()).collect();
         let Some(codec) = &self.matching_codec else {
             return plain();
         };
-        if dense.is_empty() || dense.iter().any(|f| f.len() != codec.dim()) {
+        if features.is_empty() || features.iter().any(|f| f.len() != codec.dim()) {
             return plain();
         }
-        let flat: Vec<f32> = dense.iter().flat_map(|f| f.iter().copied()).collect();
+        let flat: Vec<f32> = features.iter().flat_map(|f| f.iter().copied()).collect();
         let decoded = codec
-            .encode_batch(&flat, dense.len())
-            .and_then(|c| codec.decode_batch(codec.tag(), &c, dense.len()));
+            .encode_batch(&flat, features.len())
+            .and_then(|c| codec.decode_batch(codec.tag(), &c, features.len()));
         match decoded {
             Ok(d) => d.chunks_exact(codec.dim()).map(<[f32]>::to_vec).collect(),
             Err(_) => plain(),
@@ -642,4 +669,48 @@ impl TeamMap {
 // Euclidean distance between two points.
 fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
     (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f32>().sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulation::{SimConfig, Simulation};
+
+    /// A node sent again with the feature its graph holds keeps its
+    /// matching feature bit for bit (no codec pass, whatever the delta's
+    /// size); a node sent with a new feature gets that feature's projection.
+    #[test]
+    fn a_node_sent_again_with_its_feature_keeps_its_matching_feature() {
+        let codec = crate::shipped::codec(crate::shipped::DEFAULT_CODEC)
+            .and_then(Result::ok)
+            .expect("the shipped codec");
+        let sim = Simulation::generate(&crate::shipped::table(), &SimConfig::default());
+        let first = sim.final_delta(0);
+        assert!(
+            first.nodes.len() >= 20,
+            "a delta the codec's GEMM path takes"
+        );
+        let mut team = TeamMap::with_matching_codec(MergeConfig::default(), codec);
+        team.apply(&first, AlignMode::Search).unwrap();
+        let robot = first.robot.clone();
+        let held = |team: &TeamMap, id| team.robots[&robot].matching(id).unwrap().to_vec();
+        let (a, b) = (first.nodes[0].clone(), first.nodes[1].clone());
+        let (before_a, before_b) = (held(&team, a.id), held(&team, b.id));
+        // One node again, moved; the other with another node's feature.
+        let mut again = GraphDelta::new(robot.clone(), 2);
+        let mut moved = a.clone();
+        moved.position[0] += 0.003;
+        let mut changed = b.clone();
+        changed.feature = first.nodes[2].feature.clone();
+        again.nodes = vec![moved, changed.clone()];
+        team.apply(&again, AlignMode::Search).unwrap();
+        let bits = |f: &[f32]| f.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&held(&team, a.id)), bits(&before_a));
+        assert_ne!(bits(&held(&team, b.id)), bits(&before_b));
+        let Feature::Dense(mut f) = changed.feature else {
+            panic!("the simulator sends dense features")
+        };
+        normalize(&mut f);
+        assert_eq!(bits(&held(&team, b.id)), bits(&team.project(&[&f])[0]));
+    }
 }

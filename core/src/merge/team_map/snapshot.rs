@@ -113,6 +113,7 @@ impl TeamMap {
             anchor: loaded.anchor,
             matching_codec: matching,
             links: BTreeMap::new(),
+            cache: Default::default(),
         })
     }
 }
