@@ -249,3 +249,110 @@ async fn the_stored_history_reads_the_same_in_chunks_of_any_size() {
     history.close().await.unwrap();
     store.close().await;
 }
+
+/// A database written before migration 0008 (version rows keyed by node
+/// first) reads the same after it: every version of every robot's graph,
+/// and the map a restart rebuilds.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn versions_stored_under_the_old_key_read_the_same_after_the_migration() {
+    let t = table();
+    let s = scene(&t, 33);
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("c.db");
+    let server = TestServer::start(&db, ServiceConfig::default()).await;
+    let c = &server.client;
+    // Two robots, three versions each: a move and a removal among them.
+    for r in &s.robots[..2] {
+        c.push_protobuf(r.robot.as_str(), coded_protobuf(&r.delta))
+            .await
+            .unwrap();
+        let mut d2 = GraphDelta::new(r.robot.clone(), 2);
+        let mut moved = r.delta.nodes[0].clone();
+        moved.position[1] += 0.3;
+        d2.nodes = vec![moved];
+        c.push_protobuf(r.robot.as_str(), coded_protobuf(&d2))
+            .await
+            .unwrap();
+        let mut d3 = GraphDelta::new(r.robot.clone(), 3);
+        d3.removed_nodes = vec![r.delta.nodes[1].id];
+        c.push_protobuf(r.robot.as_str(), coded_protobuf(&d3))
+            .await
+            .unwrap();
+    }
+    async fn every_version(
+        c: &cograph_client::Client,
+        robots: &[cograph_core::scenario::RobotView],
+    ) -> Vec<cograph_core::wire::api::RobotGraphView> {
+        let mut out = Vec::new();
+        for r in robots {
+            for v in 1..=3 {
+                out.push(c.robot_graph(r.robot.as_str(), Some(v)).await.unwrap());
+            }
+        }
+        out
+    }
+    let before = (
+        every_version(c, &s.robots[..2]).await,
+        c.map(true).await.unwrap(),
+    );
+    server.stop().await;
+
+    // Back to the key before 0008, as an older database has it.
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap();
+    let key = "SELECT sql FROM sqlite_master WHERE name = 'node_versions'";
+    let sql: String = sqlx::query_scalar(key).fetch_one(&pool).await.unwrap();
+    assert!(
+        sql.contains("PRIMARY KEY (robot, from_version, node)"),
+        "{sql}"
+    );
+    sqlx::raw_sql(
+        "CREATE TABLE old (robot TEXT NOT NULL REFERENCES robots(name), node INTEGER NOT NULL,
+           from_version INTEGER NOT NULL, to_version INTEGER, x REAL NOT NULL, y REAL NOT NULL,
+           z REAL NOT NULL, sx REAL NOT NULL, sy REAL NOT NULL, sz REAL NOT NULL,
+           label TEXT NOT NULL, code BLOB, feature BLOB NOT NULL,
+           PRIMARY KEY (robot, node, from_version));
+         INSERT INTO old SELECT * FROM node_versions;
+         DROP TABLE node_versions;
+         ALTER TABLE old RENAME TO node_versions;
+         CREATE INDEX node_versions_by_version ON node_versions (robot, from_version);
+         CREATE INDEX node_versions_by_end ON node_versions (robot, to_version) WHERE to_version IS NOT NULL;
+         CREATE INDEX node_versions_open ON node_versions (robot, node) WHERE to_version IS NULL;
+         DELETE FROM _sqlx_migrations WHERE version = 8;",
+    )
+    .execute(&pool)
+    .await
+    .unwrap();
+    pool.close().await;
+
+    let server = TestServer::start(&db, ServiceConfig::default()).await;
+    let c = &server.client;
+    let after = (
+        every_version(c, &s.robots[..2]).await,
+        c.map(true).await.unwrap(),
+    );
+    assert_eq!(after, before);
+    assert_eq!(after.0[2].nodes.len(), s.robots[0].delta.nodes.len() - 1);
+    // And the robots write on under the new key.
+    let r = &s.robots[0];
+    let mut d4 = GraphDelta::new(r.robot.clone(), 4);
+    d4.nodes = vec![r.delta.nodes[2].clone()];
+    c.push_protobuf(r.robot.as_str(), coded_protobuf(&d4))
+        .await
+        .unwrap();
+    assert_eq!(
+        c.robot_graph(r.robot.as_str(), None).await.unwrap().version,
+        4
+    );
+    server.stop().await;
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .unwrap();
+    let sql: String = sqlx::query_scalar(key).fetch_one(&pool).await.unwrap();
+    assert!(
+        sql.contains("PRIMARY KEY (robot, from_version, node)"),
+        "{sql}"
+    );
+    pool.close().await;
+}
