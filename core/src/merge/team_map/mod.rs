@@ -582,6 +582,15 @@ impl TeamMap {
             state.heading = delta.heading;
         }
         let aligned = state.alignment.is_some();
+        // Nodes sent exactly as the graph holds them (a still object seen
+        // again on the wire's centimetre grid): nothing about them changes,
+        // so they stay fused where they are, under the same global ids.
+        let unchanged: HashSet<NodeId> = delta
+            .nodes
+            .iter()
+            .filter(|n| state.graph.nodes().get(&n.id) == Some(*n))
+            .map(|n| n.id)
+            .collect();
         // Added edges the graph lacked (or drops first): the ones to map anew.
         let fresh_edges: Vec<Edge> = delta
             .added_edges
@@ -590,13 +599,13 @@ impl TeamMap {
             .copied()
             .collect();
         if aligned {
-            self.unmap_delta(&delta, &mut out);
+            self.unmap_delta(&delta, &unchanged, &mut out);
         }
         if let Some(state) = self.robots.get_mut(&robot) {
             state.apply(&delta, matching, self.config.evidence_move, heading_changed)?;
         }
         if aligned {
-            self.remap_delta(&delta, &fresh_edges, &mut out);
+            self.remap_delta(&delta, &unchanged, &fresh_edges, &mut out);
         }
         match mode {
             AlignMode::Search => self.search(&robot, &mut out),
@@ -611,8 +620,14 @@ impl TeamMap {
     }
 
     // Before an aligned robot's delta: takes the nodes it removes or updates
-    // out of their global nodes, and the edges they touch off the map.
-    fn unmap_delta(&mut self, delta: &GraphDelta, out: &mut IngestOutcome) {
+    // (all it sends but the `unchanged`) out of their global nodes, and the
+    // edges they touch off the map.
+    fn unmap_delta(
+        &mut self,
+        delta: &GraphDelta,
+        unchanged: &HashSet<NodeId>,
+        out: &mut IngestOutcome,
+    ) {
         let robot = &delta.robot;
         let Some(state) = self.robots.get(robot) else {
             return;
@@ -621,7 +636,7 @@ impl TeamMap {
             .nodes
             .iter()
             .map(|n| n.id)
-            .filter(|id| state.graph.nodes().contains_key(id))
+            .filter(|id| state.graph.nodes().contains_key(id) && !unchanged.contains(id))
             .chain(delta.removed_nodes.iter().copied())
             .collect();
         let mut unmapped: BTreeSet<Edge> = delta.removed_edges.iter().copied().collect();
@@ -640,18 +655,32 @@ impl TeamMap {
         }
     }
 
-    // After an aligned robot's delta: fuses its new and updated nodes and
-    // maps the edges that touch them, and its new edges.
-    fn remap_delta(&mut self, delta: &GraphDelta, fresh_edges: &[Edge], out: &mut IngestOutcome) {
+    // After an aligned robot's delta: fuses its new and updated nodes (all
+    // it sends but the `unchanged`) and maps the edges that touch them, and
+    // its new edges.
+    fn remap_delta(
+        &mut self,
+        delta: &GraphDelta,
+        unchanged: &HashSet<NodeId>,
+        fresh_edges: &[Edge],
+        out: &mut IngestOutcome,
+    ) {
         let robot = &delta.robot;
+        let touched: HashSet<NodeId> = delta
+            .nodes
+            .iter()
+            .map(|n| n.id)
+            .filter(|id| !unchanged.contains(id))
+            .collect();
         for n in &delta.nodes {
-            let fused = self.fuse(robot, n.id, &mut out.changes);
-            out.count(fused);
+            if touched.contains(&n.id) {
+                let fused = self.fuse(robot, n.id, &mut out.changes);
+                out.count(fused);
+            }
         }
         let Some(state) = self.robots.get(robot) else {
             return;
         };
-        let touched: HashSet<NodeId> = delta.nodes.iter().map(|n| n.id).collect();
         let mut remapped: BTreeSet<Edge> = fresh_edges.iter().copied().collect();
         remapped.extend(
             state
@@ -712,5 +741,34 @@ mod tests {
         };
         normalize(&mut f);
         assert_eq!(bits(&held(&team, b.id)), bits(&team.project(&[&f])[0]));
+    }
+
+    /// A node sent again exactly as the graph holds it changes nothing: no
+    /// global node is made, merged or announced, and it keeps its global
+    /// id; the same node moved is fused again.
+    #[test]
+    fn a_node_sent_again_unchanged_changes_nothing() {
+        let sim = Simulation::generate(&crate::shipped::table(), &SimConfig::default());
+        let first = sim.final_delta(0);
+        let mut team = TeamMap::new(MergeConfig::default());
+        team.apply(&first, AlignMode::Search).unwrap();
+        let robot = first.robot.clone();
+        assert!(team.robots[&robot].alignment().is_some(), "the anchor");
+        let n = first.nodes[0].clone();
+        let gid = team.robots[&robot].global_node_of(n.id).unwrap();
+        let mut again = GraphDelta::new(robot.clone(), 2);
+        again.nodes = vec![n.clone()];
+        let out = team.apply(&again, AlignMode::Search).unwrap();
+        assert_eq!((out.created, out.merged), (0, 0));
+        assert!(out.changes.is_empty(), "{:?}", out.changes);
+        assert_eq!(team.robots[&robot].global_node_of(n.id), Some(gid));
+        assert_eq!(team.robots[&robot].graph().version(), 2);
+        let mut moved = n;
+        moved.position[0] += 0.01;
+        let mut d3 = GraphDelta::new(robot.clone(), 3);
+        d3.nodes = vec![moved];
+        let out = team.apply(&d3, AlignMode::Search).unwrap();
+        assert_eq!(out.created + out.merged, 1);
+        assert!(!out.changes.is_empty());
     }
 }
