@@ -3,7 +3,9 @@
 -- delta's new rows now go side by side at the end of its robot's range of
 -- the key instead of each beside its node's earlier versions, one page
 -- apiece. At 64 robots that was most of what a commit wrote to the WAL.
--- SQLite cannot change a table's key in place: the table is copied.
+-- The key leads with (robot, from_version), so the index on those two
+-- (`node_versions_by_version`) goes. SQLite cannot change a table's key in
+-- place: the table is copied.
 
 CREATE TABLE node_versions_by_key (
     robot        TEXT NOT NULL REFERENCES robots(name),
@@ -26,6 +28,5 @@ INSERT INTO node_versions_by_key
     FROM node_versions ORDER BY robot, from_version, node;
 DROP TABLE node_versions;
 ALTER TABLE node_versions_by_key RENAME TO node_versions;
-CREATE INDEX node_versions_by_version ON node_versions (robot, from_version);
 CREATE INDEX node_versions_by_end ON node_versions (robot, to_version) WHERE to_version IS NOT NULL;
 CREATE INDEX node_versions_open ON node_versions (robot, node) WHERE to_version IS NULL;

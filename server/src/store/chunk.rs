@@ -216,15 +216,18 @@ impl History {
         }
         // The rows that the chunk's deltas started, and those they ended,
         // each found through the index on that version (named: without
-        // statistics the planner took the primary key's robot prefix and
-        // read all of a robot's rows for every delta).
+        // statistics the planner took a primary key's robot prefix and read
+        // all of a robot's rows for every delta). Node rows started at a
+        // version are found by their primary key, which leads with
+        // (robot, from_version).
         let joined = |rows: &str, on: &str, cols: &str| {
-            let index = match on {
-                "from_version" => format!("{rows}_by_version"),
-                _ => format!("{rows}_by_end"),
+            let index = match (rows, on) {
+                ("node_versions", "from_version") => String::new(),
+                (_, "from_version") => format!(" INDEXED BY {rows}_by_version"),
+                _ => format!(" INDEXED BY {rows}_by_end"),
             };
             format!(
-                "SELECT {cols} FROM deltas d JOIN {rows} v INDEXED BY {index}
+                "SELECT {cols} FROM deltas d JOIN {rows} v{index}
                  ON v.robot = d.robot AND v.{on} = d.seq
                  WHERE d.ingest_order BETWEEN ? AND ? AND d.received_at <= ?"
             )
