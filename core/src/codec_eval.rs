@@ -1,12 +1,13 @@
 //! Codec evaluation, the analog of the paper's Fig. 4a: for each description
 //! row of an embedding table, the rank of its true class among all class-name
-//! rows, for raw features, decoded features (every node coded), and as
-//! delivered (validation on: nodes that fail it go raw).
+//! rows, for raw features, decoded features (every node coded at one tier),
+//! and as delivered (validation on: each node at the cheapest tier that
+//! passes, raw where none does).
 
 use serde::{Deserialize, Serialize};
 
 use crate::codec::dense::matmul_transposed;
-use crate::codec::{CodecError, CompressionPolicy, Compressor, FeatureCodec};
+use crate::codec::{CodecError, CodecLadder, CompressionPolicy, Compressor};
 use crate::retrieval::RetrievalScores;
 use crate::table::{Domain, EmbeddingTable, RowKind};
 use crate::vector::rank_of;
@@ -27,26 +28,43 @@ pub enum RowSelection {
     HeldOut,
 }
 
+/// One tier on one split.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TierSplit {
+    /// The tier's id.
+    pub id: String,
+    /// Bytes per code.
+    pub code_len: usize,
+    /// Fraction of the split's rows sent at this tier.
+    pub share: f64,
+    /// Ranking by this tier's decoded features, every row coded at it.
+    pub decoded: RetrievalScores,
+    /// Ranking of the rows sent at this tier, as delivered.
+    pub delivered: RetrievalScores,
+}
+
 /// Scores of one split.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SplitReport {
     /// Rows in the split.
     pub n: usize,
-    /// Fraction of the split's rows that validation sends raw.
+    /// Fraction of the split's rows that no tier passes (sent raw).
     pub fallback_rate: f64,
     /// Mean bytes per node of a typical delta of this split's nodes as
     /// delivered (see [`delivered_bytes_per_node`]).
     pub delivered_bytes_per_node: f64,
     /// Ranking by the raw features.
     pub raw: RetrievalScores,
-    /// Ranking by the decoded features, every row coded.
+    /// Ranking by the first tier's decoded features, every row coded.
     pub decoded: RetrievalScores,
-    /// Ranking as delivered: decoded where validation passed, raw elsewhere.
+    /// Ranking as delivered: each row at its tier, raw where none passed.
     pub delivered: RetrievalScores,
+    /// Each tier, cheapest first.
+    pub tiers: Vec<TierSplit>,
 }
 
 /// The three splits of the report.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Splits {
     /// Descriptions of indoor classes.
     pub indoor: SplitReport,
@@ -56,12 +74,16 @@ pub struct Splits {
     pub name_free: SplitReport,
 }
 
-/// A codec's evaluation on one table.
+/// A ladder's evaluation on one table.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CodecReport {
-    /// The codec's id.
+    /// The ladder's id.
     pub codec: String,
-    /// Fraction of evaluated rows that validation sends raw.
+    /// The rule validation used.
+    pub policy: CompressionPolicy,
+    /// Feature bytes of a node sent raw.
+    pub raw_bytes: usize,
+    /// Fraction of evaluated rows that no tier passes.
     pub fallback_rate: f64,
     /// Mean bytes per node of the node columns as delivered (see
     /// [`delivered_bytes_per_node`]).
@@ -70,36 +92,49 @@ pub struct CodecReport {
     pub splits: Splits,
 }
 
-/// Bytes per node of a coded node and of a raw one on the wire, counting the
-/// feature only: a code is k bytes, a raw feature D bytes plus a 4-byte scale
-/// (the other columns cost the same either way; see the wire tests).
-pub fn feature_bytes(codec: &FeatureCodec) -> (f64, f64) {
-    (codec.code_len() as f64, codec.dim() as f64 + 4.0)
+/// Feature bytes of a raw node on the wire: D int8 bytes plus a 4-byte scale.
+pub fn raw_feature_bytes(dim: usize) -> f64 {
+    dim as f64 + 4.0
 }
 
-/// Mean bytes per node when `fallback_rate` of nodes go raw, with `base`
-/// bytes of non-feature columns per node.
-pub fn delivered_bytes_per_node(codec: &FeatureCodec, fallback_rate: f64, base: f64) -> f64 {
-    let (coded, raw) = feature_bytes(codec);
-    base + (1.0 - fallback_rate) * coded + fallback_rate * raw
+/// Mean bytes per node of a delta whose nodes went at the tiers of `ladder`
+/// with the shares `tier_share` (the rest raw), with `base` bytes of
+/// non-feature columns per node. Each block of a tier other than the first
+/// costs its framing (see [`TIER_BLOCK_FRAMING_BYTES`]) over a 50-node delta.
+pub fn delivered_bytes_per_node(ladder: &CodecLadder, tier_share: &[f64], base: f64) -> f64 {
+    let coded: f64 = tier_share.iter().sum();
+    let features: f64 = ladder
+        .tiers()
+        .iter()
+        .zip(tier_share)
+        .map(|(t, &s)| s * t.code_len() as f64)
+        .sum();
+    let extra_blocks = tier_share.iter().skip(1).filter(|&&s| s > 0.0).count() as f64;
+    base + features
+        + (1.0 - coded).max(0.0) * raw_feature_bytes(ladder.dim())
+        + extra_blocks * TIER_BLOCK_FRAMING_BYTES / 50.0
 }
 
 /// Bytes per node of the non-feature columns of a typical 50-node delta
 /// (id, position, size, label, framing), as measured by the wire's byte-count
-/// test; used to turn the fallback rate into delivered bytes.
+/// test; used to turn the tier mix into delivered bytes.
 pub const TYPICAL_NODE_OVERHEAD_BYTES: f64 = 11.75;
 
-/// Evaluates `codec` on `table` under `policy`.
+/// Framing of one more block of coded nodes in a delta (its field tags and
+/// lengths), as measured by the wire's byte-count test.
+pub const TIER_BLOCK_FRAMING_BYTES: f64 = 13.0;
+
+/// Evaluates `ladder` on `table` under `policy`.
 pub fn evaluate(
-    codec: &FeatureCodec,
+    ladder: &CodecLadder,
     table: &EmbeddingTable,
     policy: CompressionPolicy,
     selection: RowSelection,
 ) -> Result<CodecReport, CodecError> {
     let d = table.dim;
-    if d != codec.dim() {
+    if d != ladder.dim() {
         return Err(CodecError::Dimension {
-            expected: codec.dim(),
+            expected: ladder.dim(),
             got: d,
         });
     }
@@ -125,68 +160,102 @@ pub fn evaluate(
         features.extend_from_slice(table.embedding(r));
     }
     let n = rows.len();
-    let compressor = Compressor::new(codec, policy);
-    let (codes, keep) = compressor.encode_checked(&features, n)?;
-    let decoded = codec.decode_batch(codec.tag(), &codes, n)?;
-    let raw_scores = matmul_transposed(&features, n, &names, c, d);
-    let dec_scores = matmul_transposed(&decoded, n, &names, c, d);
+    let chosen = Compressor::new(ladder, policy).encode_checked(&features, n)?;
+    let rank_rows = |f: &[f32]| -> Vec<usize> {
+        let scores = matmul_transposed(f, n, &names, c, d);
+        rows.iter()
+            .enumerate()
+            .map(|(j, &r)| {
+                let target = candidate_class
+                    .iter()
+                    .position(|&k| k == table.rows[r].class);
+                target.map_or(usize::MAX, |t| rank_of(&scores[j * c..(j + 1) * c], t))
+            })
+            .collect()
+    };
+    let raw = rank_rows(&features);
+    // Per tier: every row coded at it, decoded as the service would.
+    let mut decoded = Vec::with_capacity(ladder.tiers().len());
+    for t in ladder.tiers() {
+        let codes = t.encode(&features, n)?;
+        decoded.push(rank_rows(&t.decode_trusted(&codes, n)));
+    }
+    let tier_of: Vec<Option<usize>> = chosen.iter().map(|c| c.as_ref().map(|(t, _)| *t)).collect();
+    let delivered: Vec<usize> = (0..n)
+        .map(|j| tier_of[j].map_or(raw[j], |t| decoded[t][j]))
+        .collect();
 
-    let mut ranks: [Vec<[usize; 4]>; 3] = Default::default();
+    let mut members: [Vec<usize>; 3] = Default::default();
     for (j, &r) in rows.iter().enumerate() {
         let row = &table.rows[r];
-        let Some(target) = candidate_class.iter().position(|&k| k == row.class) else {
+        if raw[j] == usize::MAX {
             continue;
-        };
-        let raw = rank_of(&raw_scores[j * c..(j + 1) * c], target);
-        let dec = rank_of(&dec_scores[j * c..(j + 1) * c], target);
-        let delivered = if keep[j] { dec } else { raw };
-        let entry = [raw, dec, delivered, usize::from(!keep[j])];
+        }
         match table.classes[row.class].domain {
-            Domain::Indoor => ranks[0].push(entry),
-            Domain::Other => ranks[1].push(entry),
+            Domain::Indoor => members[0].push(j),
+            Domain::Other => members[1].push(j),
         }
         if row.name_free {
-            ranks[2].push(entry);
+            members[2].push(j);
         }
     }
-    let split = |rs: &[[usize; 4]]| {
-        let col = |i: usize| rs.iter().map(|e| e[i]).collect::<Vec<_>>();
-        let raw_count: usize = col(3).iter().sum();
-        let fallback_rate = if rs.is_empty() {
-            0.0
-        } else {
-            raw_count as f64 / rs.len() as f64
+    let split = |js: &[usize]| -> SplitReport {
+        let pick = |ranks: &[usize], js: &[usize]| -> RetrievalScores {
+            RetrievalScores::from_ranks(&js.iter().map(|&j| ranks[j]).collect::<Vec<_>>(), c)
         };
+        let share = |count: usize| {
+            if js.is_empty() {
+                0.0
+            } else {
+                count as f64 / js.len() as f64
+            }
+        };
+        let tiers: Vec<TierSplit> = ladder
+            .tiers()
+            .iter()
+            .enumerate()
+            .map(|(t, tier)| {
+                let at: Vec<usize> = js
+                    .iter()
+                    .copied()
+                    .filter(|&j| tier_of[j] == Some(t))
+                    .collect();
+                TierSplit {
+                    id: tier.tag().id.clone(),
+                    code_len: tier.code_len(),
+                    share: share(at.len()),
+                    decoded: pick(&decoded[t], js),
+                    delivered: pick(&delivered, &at),
+                }
+            })
+            .collect();
+        let shares: Vec<f64> = tiers.iter().map(|t| t.share).collect();
         SplitReport {
-            n: rs.len(),
-            fallback_rate,
+            n: js.len(),
+            fallback_rate: share(js.iter().filter(|&&j| tier_of[j].is_none()).count()),
             delivered_bytes_per_node: delivered_bytes_per_node(
-                codec,
-                fallback_rate,
+                ladder,
+                &shares,
                 TYPICAL_NODE_OVERHEAD_BYTES,
             ),
-            raw: RetrievalScores::from_ranks(&col(0), c),
-            decoded: RetrievalScores::from_ranks(&col(1), c),
-            delivered: RetrievalScores::from_ranks(&col(2), c),
+            raw: pick(&raw, js),
+            decoded: pick(&decoded[0], js),
+            delivered: pick(&delivered, js),
+            tiers,
         }
     };
-    let fallback_rate = if n == 0 {
-        0.0
-    } else {
-        keep.iter().filter(|&&k| !k).count() as f64 / n as f64
-    };
+    let all: Vec<usize> = (0..n).filter(|&j| raw[j] != usize::MAX).collect();
+    let whole = split(&all);
     Ok(CodecReport {
-        codec: codec.id().to_owned(),
-        fallback_rate,
-        delivered_bytes_per_node: delivered_bytes_per_node(
-            codec,
-            fallback_rate,
-            TYPICAL_NODE_OVERHEAD_BYTES,
-        ),
+        codec: ladder.id().to_owned(),
+        policy,
+        raw_bytes: raw_feature_bytes(d) as usize,
+        fallback_rate: whole.fallback_rate,
+        delivered_bytes_per_node: whole.delivered_bytes_per_node,
         splits: Splits {
-            indoor: split(&ranks[0]),
-            other: split(&ranks[1]),
-            name_free: split(&ranks[2]),
+            indoor: split(&members[0]),
+            other: split(&members[1]),
+            name_free: split(&members[2]),
         },
     })
 }

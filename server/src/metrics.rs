@@ -29,6 +29,7 @@ pub struct ServiceMetrics {
     accepted: Family<Labels, Counter>,
     rejected: Family<Labels, Counter>,
     bytes: Family<Labels, Counter>,
+    nodes: Family<Labels, Counter>,
     alignments: Family<Labels, Counter>,
     queries: Family<Labels, Counter>,
     ingest_seconds: Histogram,
@@ -47,6 +48,7 @@ impl Default for ServiceMetrics {
             accepted: Family::default(),
             rejected: Family::default(),
             bytes: Family::default(),
+            nodes: Family::default(),
             alignments: Family::default(),
             queries: Family::default(),
             ingest_seconds: latency(),
@@ -72,6 +74,11 @@ impl Default for ServiceMetrics {
             "bytes_received",
             "Request bytes of accepted deltas, by robot",
             m.bytes.clone(),
+        );
+        registry.register(
+            "nodes_received",
+            "Nodes of accepted deltas, by robot and by the feature tier they came at (raw: uncoded)",
+            m.nodes.clone(),
         );
         registry.register(
             "alignment_decisions",
@@ -122,6 +129,15 @@ impl ServiceMetrics {
             .get_or_create(&labels("robot", robot))
             .inc_by(bytes as u64);
         self.ingest_seconds.observe(took.as_secs_f64());
+    }
+
+    /// `n` nodes of an accepted delta from `robot` came at `tier`.
+    pub fn nodes_received(&self, robot: &str, tier: &str, n: u64) {
+        let l = vec![
+            ("robot".to_owned(), robot.to_owned()),
+            ("tier".to_owned(), tier.to_owned()),
+        ];
+        self.nodes.get_or_create(&l).inc_by(n);
     }
 
     /// One delta refused, for `reason`.

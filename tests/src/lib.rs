@@ -32,11 +32,11 @@ pub fn scene(table: &EmbeddingTable, seed: u64) -> Scene {
     )
 }
 
-/// `delta` coded with the default codec (validated as `cogctl encode` does)
+/// `delta` coded with the default ladder (validated as `cogctl encode` does)
 /// and encoded as protobuf.
 pub fn coded_protobuf(delta: &GraphDelta) -> Vec<u8> {
-    let codec = shipped::codec(shipped::DEFAULT_CODEC)
-        .expect("default codec shipped")
+    let codec = shipped::ladder(shipped::DEFAULT_LADDER)
+        .expect("default ladder shipped")
         .expect("loads");
     let mut d = delta.clone();
     Compressor::new(&codec, CompressionPolicy::default())

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use cograph_core::codec::{CompressionPolicy, Compressor};
+use cograph_core::codec::{CodecLadder, CompressionPolicy, CompressionStats, Compressor};
 use cograph_core::graph::RobotName;
 use cograph_core::vocabulary::LabelVocabulary;
 use cograph_core::wire::{JsonDelta, encode_delta};
@@ -18,13 +18,16 @@ use crate::codec::registry;
 pub struct EncodeArgs {
     /// The JSON delta (`-` for stdin).
     pub file: PathBuf,
-    /// A shipped codec id or a codec file.
-    #[arg(long, default_value = registry::DEFAULT_CODEC)]
+    /// A shipped ladder or codec id, or a codec file.
+    #[arg(long, default_value = registry::DEFAULT_LADDER)]
     pub codec: String,
-    /// Validation rule: keep a code when the raw top-1 label is within the
-    /// decoded top-T; 0 codes every node.
+    /// Validation rule: keep a tier's code when the raw top-L labels are
+    /// within the decoded top-T; 0 codes every node at the first tier.
     #[arg(long, default_value_t = CompressionPolicy::default().max_rank)]
     pub validate_threshold: usize,
+    /// Validation rule: how many of the raw feature's best labels (L) must survive.
+    #[arg(long, default_value_t = CompressionPolicy::default().labels)]
+    pub validate_labels: usize,
     /// Robot name, when the JSON has no `robot` field (wins over it when both are given).
     #[arg(long)]
     pub robot: Option<String>,
@@ -62,30 +65,37 @@ pub fn encode_json(
     json: JsonDelta,
     robot: Option<&str>,
     codec: &str,
-    validate_threshold: usize,
+    policy: CompressionPolicy,
     vocabulary: Option<&std::path::Path>,
 ) -> anyhow::Result<Vec<u8>> {
     let robot = robot.map(RobotName::new).transpose()?;
     let mut delta = json.into_delta(robot)?;
-    let codec = registry::load(codec)?;
-    delta.validate(Some(codec.dim()), None)?;
-    let stats = Compressor::new(
-        &codec,
-        CompressionPolicy {
-            max_rank: validate_threshold,
-        },
-    )
-    .compress(&mut delta)?;
+    let ladder = registry::load_ladder(codec)?;
+    delta.validate(Some(ladder.dim()), None)?;
+    let stats = Compressor::new(&ladder, policy).compress(&mut delta)?;
     let vocabulary = load_vocabulary(vocabulary)?;
     let bytes = encode_delta(&delta, &vocabulary)?;
     eprintln!(
-        "{} nodes: {} coded, {} raw; {} bytes",
+        "{} nodes: {}; {} bytes",
         delta.nodes.len(),
-        stats.coded,
-        stats.raw,
+        tier_mix(&ladder, &stats),
         bytes.len()
     );
     Ok(bytes)
+}
+
+/// `3 at minilm-indoor-k3 (3 B), 1 at minilm-wpca-16 (16 B), 1 raw`: what a
+/// compression sent at each tier.
+pub fn tier_mix(ladder: &CodecLadder, stats: &CompressionStats) -> String {
+    let mut parts: Vec<String> = ladder
+        .tiers()
+        .iter()
+        .zip(&stats.tiers)
+        .filter(|(_, n)| **n > 0)
+        .map(|(t, n)| format!("{n} at {} ({} B)", t.tag().id, t.code_len()))
+        .collect();
+    parts.push(format!("{} raw", stats.raw));
+    parts.join(", ")
 }
 
 /// Runs `cogctl encode`.
@@ -95,7 +105,10 @@ pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
         json,
         args.robot.as_deref(),
         &args.codec,
-        args.validate_threshold,
+        CompressionPolicy {
+            max_rank: args.validate_threshold,
+            labels: args.validate_labels,
+        },
         args.vocabulary.as_deref(),
     )?;
     std::io::stdout()

@@ -41,12 +41,15 @@ pub struct PushArgs {
     /// Code and validate the features as `cogctl encode` does and send protobuf.
     #[arg(long)]
     pub compress: bool,
-    /// Codec for `--compress`: a shipped id or a file.
-    #[arg(long, default_value = shipped::DEFAULT_CODEC)]
+    /// Ladder (or codec) for `--compress`: a shipped id or a file.
+    #[arg(long, default_value = shipped::DEFAULT_LADDER)]
     pub codec: String,
     /// Validation rule for `--compress` (see `cogctl encode --help`).
     #[arg(long, default_value_t = cograph_core::codec::CompressionPolicy::default().max_rank)]
     pub validate_threshold: usize,
+    /// Validation rule for `--compress` (see `cogctl encode --help`).
+    #[arg(long, default_value_t = cograph_core::codec::CompressionPolicy::default().labels)]
+    pub validate_labels: usize,
     /// Print the answers as JSON.
     #[arg(long)]
     pub json: bool,
@@ -251,7 +254,10 @@ pub fn push(args: PushArgs) -> anyhow::Result<()> {
                 json,
                 Some(&args.robot),
                 &args.codec,
-                args.validate_threshold,
+                cograph_core::codec::CompressionPolicy {
+                    max_rank: args.validate_threshold,
+                    labels: args.validate_labels,
+                },
                 None,
             )?;
             rt.block_on(client.push_protobuf(&args.robot, bytes))

@@ -5,16 +5,24 @@
 //!   and written from bytes.
 //! - [`dense`]: a batched linear layer in plain Rust (BatchNorm folded in).
 //! - [`feature_codec`]: [`FeatureCodec`], encode and decode, one or batched.
-//! - [`validation`]: [`CompressionPolicy`] and [`Compressor`], which decide per
-//!   node whether the code keeps what a query needs, else send it raw.
+//! - [`transform`]: [`TransformBasis`] and [`TransformCodec`], the transform
+//!   codes of the middle tiers.
+//! - [`ladder`]: [`CodecLadder`], the tiers a node may travel at, named on the
+//!   wire as one codec.
+//! - [`validation`]: [`CompressionPolicy`] and [`Compressor`], which pick per
+//!   node the cheapest tier whose code keeps what a query needs, else raw.
 
 pub mod dense;
 mod error;
 pub mod feature_codec;
+pub mod ladder;
+pub mod transform;
 pub mod validation;
 pub mod weights;
 
 pub use error::CodecError;
 pub use feature_codec::FeatureCodec;
-pub use validation::{CompressionPolicy, CompressionStats, Compressor};
+pub use ladder::{CodecLadder, Tier, TierCounts, tier_counts};
+pub use transform::{TransformBasis, TransformCodec};
+pub use validation::{CompressionPolicy, CompressionStats, Compressor, TierCode};
 pub use weights::{BatchNormWeights, CodecWeights, LinearWeights};

@@ -1,88 +1,150 @@
-//! Pre-compression validation: send a node's code only when the decoded
-//! feature still answers queries like the raw one, else send it raw.
+//! Pre-compression validation: send each node at the cheapest tier of the
+//! ladder whose decoded feature still answers queries like the raw one, raw
+//! only when no tier does.
 //!
 //! The paper thresholds the round-trip cosine. With a 3-number code that
 //! cosine sits at 0.55 to 0.65 for most rows on our data, so any threshold
 //! sends nearly all or nearly nothing raw. What a query needs is the ranking
-//! against the label vocabulary, so the rule is: the raw feature's best label
-//! must be among the decoded feature's `max_rank` best labels.
+//! against the label vocabulary, so the rule is: each of the raw feature's
+//! `labels` best labels must be among the decoded feature's `max_rank` best.
+//! The same rule judges every tier.
 
 use serde::{Deserialize, Serialize};
 
 use super::dense::matmul_transposed;
-use super::{CodecError, FeatureCodec};
+use super::{CodecError, CodecLadder};
 use crate::graph::{Feature, GraphDelta};
 use crate::vector::{rank_of, top_k};
 
-/// Which nodes keep their code.
+/// Which nodes keep a code, and at which tier.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CompressionPolicy {
-    /// A code is kept when the raw feature's top-1 label is within the decoded
-    /// feature's top `max_rank`; 0 turns validation off (every node coded).
+    /// A tier's code is kept when each of the raw feature's top `labels`
+    /// labels is within the decoded feature's top `max_rank`; 0 turns
+    /// validation off (every node coded at the first tier).
     pub max_rank: usize,
+    /// How many of the raw feature's best labels must survive.
+    #[serde(default = "one")]
+    pub labels: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 impl Default for CompressionPolicy {
-    /// Raw top-1 within decoded top-10, chosen from `cogctl codec eval
-    /// --held-out --validate-threshold T` over T = 1..30 (README): the
-    /// smallest fallback at which indoor delivered top-5 still equals raw.
+    /// Raw top-2 within decoded top-5, chosen from `cogctl codec eval
+    /// --held-out` over the shipped ladder (README *Feature tiers*): the
+    /// loosest rule at which indoor and other-domain delivered top-5 stay
+    /// within a point of raw. The old rule (top-1 within top-10) let 7% of
+    /// other-domain nodes keep a 3-number code that lost them.
     fn default() -> Self {
-        Self { max_rank: 10 }
+        Self {
+            max_rank: 5,
+            labels: 2,
+        }
     }
 }
 
 /// What a compression did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CompressionStats {
-    /// Nodes that now carry a code.
+    /// Nodes that now carry a code (the sum of `tiers`).
     pub coded: usize,
-    /// Nodes that failed validation and stay raw.
+    /// Nodes that failed validation at every tier and stay raw.
     pub raw: usize,
+    /// Nodes coded at each tier of the ladder, cheapest first.
+    pub tiers: Vec<usize>,
 }
 
-/// Encodes a delta's dense features with one codec under one policy.
+impl CompressionStats {
+    /// Adds `other`'s counts to these.
+    pub fn add(&mut self, other: &CompressionStats) {
+        self.coded += other.coded;
+        self.raw += other.raw;
+        if self.tiers.len() < other.tiers.len() {
+            self.tiers.resize(other.tiers.len(), 0);
+        }
+        for (a, b) in self.tiers.iter_mut().zip(&other.tiers) {
+            *a += b;
+        }
+    }
+}
+
+/// A node's code and the tier that made it; `None` in
+/// [`Compressor::encode_checked`]'s answer means raw.
+pub type TierCode = Option<(usize, Vec<i8>)>;
+
+/// Encodes a delta's dense features with one ladder under one policy.
 #[derive(Clone, Debug)]
 pub struct Compressor<'a> {
-    codec: &'a FeatureCodec,
+    ladder: &'a CodecLadder,
     policy: CompressionPolicy,
 }
 
 impl<'a> Compressor<'a> {
-    /// A compressor of `codec` under `policy`.
-    pub fn new(codec: &'a FeatureCodec, policy: CompressionPolicy) -> Self {
-        Self { codec, policy }
+    /// A compressor of `ladder` under `policy`.
+    pub fn new(ladder: &'a CodecLadder, policy: CompressionPolicy) -> Self {
+        Self { ladder, policy }
     }
 
-    /// Codes `rows` features and says for each whether its code passes.
+    /// Codes `rows` features (`rows × D`), each at the cheapest tier whose
+    /// code passes; `None` where none does.
     pub fn encode_checked(
         &self,
         features: &[f32],
         rows: usize,
-    ) -> Result<(Vec<i8>, Vec<bool>), CodecError> {
-        let codes = self.codec.encode_batch(features, rows)?;
+    ) -> Result<Vec<TierCode>, CodecError> {
+        self.ladder.check_features(features, rows)?;
+        let d = self.ladder.dim();
+        let tiers = self.ladder.tiers();
         if self.policy.max_rank == 0 || rows == 0 {
-            return Ok((codes, vec![true; rows]));
+            let codes = tiers[0].encode(features, rows)?;
+            let k = tiers[0].code_len();
+            return Ok((0..rows)
+                .map(|i| Some((0, codes[i * k..(i + 1) * k].to_vec())))
+                .collect());
         }
-        let decoded = self.codec.decode_trusted(&codes, rows);
-        let (d, v) = (self.codec.dim(), self.codec.vocabulary());
+        let v = self.ladder.vocabulary();
         let c = v.len() / d;
         let raw_scores = matmul_transposed(features, rows, v, c, d);
-        let dec_scores = matmul_transposed(&decoded, rows, v, c, d);
-        let keep = (0..rows)
-            .map(|i| {
-                let raw = &raw_scores[i * c..(i + 1) * c];
-                let dec = &dec_scores[i * c..(i + 1) * c];
-                top_k(raw, 1)
-                    .first()
-                    .is_none_or(|&best| rank_of(dec, best) <= self.policy.max_rank)
-            })
+        let wanted: Vec<Vec<usize>> = raw_scores
+            .chunks_exact(c)
+            .map(|s| top_k(s, self.policy.labels.max(1)))
             .collect();
-        Ok((codes, keep))
+        let mut out: Vec<TierCode> = vec![None; rows];
+        let mut pending: Vec<usize> = (0..rows).collect();
+        for (t, tier) in tiers.iter().enumerate() {
+            if pending.is_empty() {
+                break;
+            }
+            let x: Vec<f32> = pending
+                .iter()
+                .flat_map(|&i| features[i * d..(i + 1) * d].iter().copied())
+                .collect();
+            let codes = tier.encode(&x, pending.len())?;
+            let scores = tier.vocabulary_scores(&codes, pending.len());
+            let k = tier.code_len();
+            let mut still = Vec::new();
+            for (j, &i) in pending.iter().enumerate() {
+                let dec = &scores[j * c..(j + 1) * c];
+                if wanted[i]
+                    .iter()
+                    .all(|&label| rank_of(dec, label) <= self.policy.max_rank)
+                {
+                    out[i] = Some((t, codes[j * k..(j + 1) * k].to_vec()));
+                } else {
+                    still.push(i);
+                }
+            }
+            pending = still;
+        }
+        Ok(out)
     }
 
-    /// Replaces each dense feature of `delta` by its code where the code
-    /// passes validation, and names the codec in the delta. Nodes already
-    /// coded are left alone.
+    /// Replaces each dense feature of `delta` by its code at the cheapest
+    /// tier that passes validation, and names the ladder in the delta. Nodes
+    /// already coded are left alone.
     pub fn compress(&self, delta: &mut GraphDelta) -> Result<CompressionStats, CodecError> {
         let has_codes = delta
             .nodes
@@ -90,17 +152,17 @@ impl<'a> Compressor<'a> {
             .any(|n| matches!(n.feature, Feature::Code(_)));
         if let Some(t) = &delta.codec
             && has_codes
-            && t != self.codec.tag()
+            && t != self.ladder.tag()
         {
-            // Codes of two codecs cannot share a delta.
+            // Codes of two ladders cannot share a delta.
             return Err(CodecError::WrongCodec {
-                expected_id: self.codec.id().to_owned(),
-                expected_fingerprint: self.codec.fingerprint(),
+                expected_id: self.ladder.id().to_owned(),
+                expected_fingerprint: self.ladder.fingerprint(),
                 got_id: t.id.clone(),
                 got_fingerprint: t.fingerprint,
             });
         }
-        let d = self.codec.dim();
+        let d = self.ladder.dim();
         let dense: Vec<usize> = (0..delta.nodes.len())
             .filter(|&i| matches!(delta.nodes[i].feature, Feature::Dense(_)))
             .collect();
@@ -116,15 +178,19 @@ impl<'a> Compressor<'a> {
                 features.extend_from_slice(f);
             }
         }
-        let (codes, keep) = self.encode_checked(&features, dense.len())?;
-        let k = self.codec.code_len();
-        let mut stats = CompressionStats::default();
-        for (j, &i) in dense.iter().enumerate() {
-            if keep[j] {
-                delta.nodes[i].feature = Feature::Code(codes[j * k..(j + 1) * k].to_vec());
-                stats.coded += 1;
-            } else {
-                stats.raw += 1;
+        let chosen = self.encode_checked(&features, dense.len())?;
+        let mut stats = CompressionStats {
+            tiers: vec![0; self.ladder.tiers().len()],
+            ..Default::default()
+        };
+        for (&i, choice) in dense.iter().zip(chosen) {
+            match choice {
+                Some((t, code)) => {
+                    delta.nodes[i].feature = Feature::Code(code);
+                    stats.tiers[t] += 1;
+                    stats.coded += 1;
+                }
+                None => stats.raw += 1,
             }
         }
         let any_coded = delta
@@ -132,7 +198,7 @@ impl<'a> Compressor<'a> {
             .iter()
             .any(|n| matches!(n.feature, Feature::Code(_)));
         if any_coded {
-            delta.codec = Some(self.codec.tag().clone());
+            delta.codec = Some(self.ladder.tag().clone());
         }
         Ok(stats)
     }

@@ -75,11 +75,7 @@ impl CodecWeights {
     pub fn to_bytes(&self) -> Result<Vec<u8>, CodecError> {
         let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
         let mut push = |name: String, shape: Vec<usize>, data: &[f32]| {
-            tensors.push((
-                name,
-                shape,
-                data.iter().flat_map(|x| x.to_le_bytes()).collect(),
-            ));
+            tensors.push((name, shape, f32_bytes(data)));
         };
         for (i, (l, bn)) in self.encoder.iter().enumerate() {
             push(
@@ -110,15 +106,6 @@ impl CodecWeights {
         let c = self.vocabulary_labels.len();
         push("vocabulary".into(), vec![c, self.dim()], &self.vocabulary);
 
-        let views = tensors
-            .iter()
-            .map(|(n, s, d)| {
-                Ok((
-                    n.clone(),
-                    TensorView::new(Dtype::F32, s.clone(), d).map_err(file_err)?,
-                ))
-            })
-            .collect::<Result<Vec<_>, CodecError>>()?;
         let labels = serde_json::to_string(&self.vocabulary_labels).map_err(file_err)?;
         let meta = HashMap::from([
             ("format".to_owned(), FORMAT.to_owned()),
@@ -129,7 +116,7 @@ impl CodecWeights {
             ("training".to_owned(), self.training.to_string()),
             ("vocabulary_labels".to_owned(), labels),
         ]);
-        safetensors::serialize(views, Some(meta)).map_err(file_err)
+        write_f32(&tensors, meta)
     }
 
     /// Reads safetensors bytes, checking every shape.
@@ -156,22 +143,7 @@ impl CodecWeights {
         let vocabulary_labels: Vec<String> = serde_json::from_str(get("vocabulary_labels")?)
             .map_err(|_| CodecError::BadMetadata("vocabulary_labels"))?;
 
-        let tensor = |name: &str, shape: &[usize]| -> Result<Vec<f32>, CodecError> {
-            let t = st
-                .tensor(name)
-                .map_err(|_| CodecError::MissingTensor(name.to_owned()))?;
-            if t.dtype() != Dtype::F32 || t.shape() != shape {
-                return Err(CodecError::Shape(format!(
-                    "{name}: {:?} {:?}, expected F32 {shape:?}",
-                    t.dtype(),
-                    t.shape()
-                )));
-            }
-            Ok(t.data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect())
-        };
+        let tensor = |name: &str, shape: &[usize]| read_f32(&st, name, shape);
         let linear = |prefix: &str, inputs: usize| -> Result<LinearWeights, CodecError> {
             let wname = format!("{prefix}.weight");
             let t = st
@@ -248,6 +220,50 @@ impl CodecWeights {
     }
 }
 
-fn file_err(e: impl std::fmt::Display) -> CodecError {
+/// The F32 tensor `name` of `st`, checked to have `shape`.
+pub(super) fn read_f32(
+    st: &SafeTensors,
+    name: &str,
+    shape: &[usize],
+) -> Result<Vec<f32>, CodecError> {
+    let t = st
+        .tensor(name)
+        .map_err(|_| CodecError::MissingTensor(name.to_owned()))?;
+    if t.dtype() != Dtype::F32 || t.shape() != shape {
+        return Err(CodecError::Shape(format!(
+            "{name}: {:?} {:?}, expected F32 {shape:?}",
+            t.dtype(),
+            t.shape()
+        )));
+    }
+    Ok(t.data()
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect())
+}
+
+/// Serializes named F32 tensors and metadata to safetensors bytes.
+pub(super) fn write_f32(
+    tensors: &[(String, Vec<usize>, Vec<u8>)],
+    meta: HashMap<String, String>,
+) -> Result<Vec<u8>, CodecError> {
+    let views = tensors
+        .iter()
+        .map(|(n, s, d)| {
+            Ok((
+                n.clone(),
+                TensorView::new(Dtype::F32, s.clone(), d).map_err(file_err)?,
+            ))
+        })
+        .collect::<Result<Vec<_>, CodecError>>()?;
+    safetensors::serialize(views, Some(meta)).map_err(file_err)
+}
+
+/// Little-endian bytes of `data`, as a tensor holds them.
+pub(super) fn f32_bytes(data: &[f32]) -> Vec<u8> {
+    data.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+pub(super) fn file_err(e: impl std::fmt::Display) -> CodecError {
     CodecError::File(e.to_string())
 }

@@ -74,8 +74,12 @@ impl GraphDelta {
 
     /// Checks what needs no graph state: every node (see [`Node::validate`]),
     /// unique node ids, a finite heading, a codec named when any node is
-    /// coded, and codes of `code_len` components when given.
-    pub fn validate(&self, dim: Option<usize>, code_len: Option<usize>) -> Result<(), GraphError> {
+    /// coded, and codes of one of the `code_lens` (a ladder's tiers) when given.
+    pub fn validate(
+        &self,
+        dim: Option<usize>,
+        code_lens: Option<&[usize]>,
+    ) -> Result<(), GraphError> {
         if self.heading.is_some_and(|h| !h.is_finite()) {
             return Err(GraphError::HeadingNotFinite);
         }
@@ -96,12 +100,12 @@ impl GraphDelta {
                 if self.codec.is_none() {
                     return Err(GraphError::MissingCodec(node.id));
                 }
-                if let Some(k) = code_len
-                    && c.len() != k
+                if let Some(k) = code_lens
+                    && !k.contains(&c.len())
                 {
                     return Err(GraphError::CodeLength {
                         node: node.id,
-                        expected: k,
+                        expected: k.to_vec(),
                         got: c.len(),
                     });
                 }

@@ -54,12 +54,12 @@ pub enum GraphError {
     #[error("nodes[{0}].feature: zero norm")]
     ZeroFeature(NodeId),
     /// A code has the wrong number of components.
-    #[error("nodes[{node}].code: {got} components, the codec makes {expected}")]
+    #[error("nodes[{node}].code: {got} components, the codec makes {expected:?}")]
     CodeLength {
         /// The node id.
         node: NodeId,
-        /// Components the codec makes.
-        expected: usize,
+        /// Code lengths the codec's tiers make.
+        expected: Vec<usize>,
         /// Components sent.
         got: usize,
     },

@@ -39,23 +39,24 @@ impl DeltaBody<'_> {
     }
 }
 
-/// What a codec is to the accept path: its id, fingerprint and code length.
+/// What a codec (a ladder) is to the accept path: its id, fingerprint and
+/// the code length of each tier.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CodecFacts {
-    /// The codec's id, e.g. `minilm-indoor-k3`.
+    /// The ladder's id, e.g. `minilm-indoor-ladder` or `minilm-indoor-k3`.
     pub id: String,
     /// Its fingerprint, which a coded delta must name.
     pub fingerprint: u32,
-    /// Bytes per code.
-    pub code_len: usize,
+    /// Bytes per code of each tier, cheapest first.
+    pub code_lens: Vec<usize>,
 }
 
-impl From<&crate::codec::FeatureCodec> for CodecFacts {
-    fn from(c: &crate::codec::FeatureCodec) -> Self {
+impl From<&crate::codec::CodecLadder> for CodecFacts {
+    fn from(c: &crate::codec::CodecLadder) -> Self {
         Self {
             id: c.id().to_owned(),
             fingerprint: c.fingerprint(),
-            code_len: c.code_len(),
+            code_lens: c.tiers().iter().map(|t| t.code_len()).collect(),
         }
     }
 }
@@ -82,12 +83,13 @@ impl AcceptRules {
         self.codecs.iter().find(|c| c.id == id)
     }
 
-    /// The rules of a service with the shipped vocabulary and codecs and the
-    /// default limits: what the fuzz targets and property tests check against.
+    /// The rules of a service with the shipped vocabulary, ladders and codecs
+    /// and the default limits: what the fuzz targets and property tests check
+    /// against.
     pub fn shipped() -> Self {
-        let codecs = crate::shipped::CODECS
-            .iter()
-            .filter_map(|(_, bytes)| crate::codec::FeatureCodec::from_bytes(bytes).ok())
+        let codecs = crate::shipped::ladder_ids()
+            .into_iter()
+            .filter_map(|id| crate::shipped::ladder(id)?.ok())
             .map(|c| CodecFacts::from(&c))
             .collect();
         Self {
@@ -192,7 +194,7 @@ pub fn accept_delta(
                     ),
                 });
             }
-            Some(c.code_len)
+            Some(c.code_lens.as_slice())
         }
     };
     delta.validate(Some(rules.dim), code_len)?;

@@ -134,8 +134,12 @@ pub struct RobotSummary {
     pub edges: usize,
     /// Request bytes received over all its accepted deltas.
     pub bytes_received: u64,
-    /// Codec of its latest coded delta.
+    /// Codec (ladder) of its latest coded delta.
     pub codec: Option<String>,
+    /// Nodes received at each tier over all its deltas, by tier id (`raw`
+    /// for nodes sent raw): what its radio link carried.
+    #[serde(default)]
+    pub tiers: std::collections::BTreeMap<String, u64>,
 }
 
 /// `GET /v1/robots`.
@@ -295,18 +299,35 @@ pub struct QueryResponse {
     pub results: Vec<QueryResult>,
 }
 
-/// A codec the service decodes.
+/// A codec (a ladder of tiers) the service decodes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct CodecInfo {
     /// Id.
     pub id: String,
-    /// Weights checksum.
+    /// Checksum of its tiers' weights.
     pub fingerprint: u32,
     /// Feature dimension D.
     pub dim: usize,
-    /// Code length k.
+    /// Code length of its cheapest tier.
     pub code_len: usize,
+    /// Its tiers, cheapest first.
+    #[serde(default)]
+    pub tiers: Vec<TierInfo>,
+}
+
+/// One tier of a ladder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct TierInfo {
+    /// Id, e.g. `minilm-wpca-16`.
+    pub id: String,
+    /// Weights checksum.
+    pub fingerprint: u32,
+    /// Bytes per code.
+    pub code_len: usize,
+    /// `learned` or `transform`.
+    pub kind: String,
 }
 
 /// `GET /v1/info`.

@@ -47,7 +47,13 @@ pub fn decode_delta(
             got: msg.vocabulary_fingerprint,
         });
     }
-    let n_coded = msg.coded.as_ref().map_or(0, |c| c.id_deltas.len());
+    check_limit("tier_blocks", msg.tier_blocks.len(), MAX_TIER_BLOCKS)?;
+    let n_coded = msg.coded.as_ref().map_or(0, |c| c.id_deltas.len())
+        + msg
+            .tier_blocks
+            .iter()
+            .map(|c| c.id_deltas.len())
+            .sum::<usize>();
     let n_raw = msg.raw.as_ref().map_or(0, |c| c.id_deltas.len());
     check_limit("nodes", n_coded + n_raw, limits.max_nodes)?;
     check_limit(
@@ -88,11 +94,29 @@ pub fn decode_delta(
         extra: &msg.extra_labels,
     };
     let mut nodes = Vec::with_capacity(n_coded + n_raw);
-    if let Some(c) = &msg.coded {
+    if msg.coded.is_none() && !msg.tier_blocks.is_empty() {
+        return Err(WireError::MissingCodedBlock);
+    }
+    let coded = msg.coded.iter().map(|c| (c, Block::Coded));
+    let tiers = msg.tier_blocks.iter().map(|c| (c, Block::Tier));
+    let mut previous = 0;
+    for (c, block) in coded.chain(tiers) {
         if msg.codec.is_empty() {
             return Err(WireError::MissingCodec);
         }
-        read_columns(c, Block::Coded, &labels, &mut nodes)?;
+        let before = nodes.len();
+        read_columns(c, block, &labels, &mut nodes)?;
+        let width = match nodes[before..].first().map(|n| &n.feature) {
+            Some(Feature::Code(code)) => code.len(),
+            _ => 0,
+        };
+        if block == Block::Tier && width <= previous {
+            return Err(WireError::TierBlockOrder {
+                previous,
+                got: width,
+            });
+        }
+        previous = width;
     }
     if let Some(c) = &msg.raw {
         read_columns(c, Block::Raw, &labels, &mut nodes)?;
@@ -119,6 +143,9 @@ pub fn decode_delta(
     Ok(delta)
 }
 
+/// Most tier blocks a delta may carry: more than any ladder has tiers.
+const MAX_TIER_BLOCKS: usize = 15;
+
 fn check_limit(what: &'static str, got: usize, limit: usize) -> Result<(), WireError> {
     if got > limit {
         return Err(WireError::TooLarge { what, got, limit });
@@ -129,6 +156,7 @@ fn check_limit(what: &'static str, got: usize, limit: usize) -> Result<(), WireE
 #[derive(Clone, Copy, PartialEq)]
 enum Block {
     Coded,
+    Tier,
     Raw,
 }
 
@@ -142,6 +170,12 @@ impl Block {
             (Block::Coded, "label") => "coded.label",
             (Block::Coded, "scale") => "coded.raw_scale",
             (Block::Coded, _) => "coded.features",
+            (Block::Tier, "ids") => "tier_blocks[].id_deltas",
+            (Block::Tier, "position") => "tier_blocks[].position_cm",
+            (Block::Tier, "size") => "tier_blocks[].size_2cm",
+            (Block::Tier, "label") => "tier_blocks[].label",
+            (Block::Tier, "scale") => "tier_blocks[].raw_scale",
+            (Block::Tier, _) => "tier_blocks[].features",
             (Block::Raw, "ids") => "raw.id_deltas",
             (Block::Raw, "position") => "raw.position_cm",
             (Block::Raw, "size") => "raw.size_2cm",
@@ -216,7 +250,7 @@ fn read_columns(
         let s = &c.size_2cm[3 * i..3 * i + 3];
         let bytes = &c.features[width * i..width * (i + 1)];
         let feature = match block {
-            Block::Coded => Feature::Code(bytes.iter().map(|&b| b as i8).collect()),
+            Block::Coded | Block::Tier => Feature::Code(bytes.iter().map(|&b| b as i8).collect()),
             Block::Raw => Feature::Dense(dequantize_raw(c.raw_scale[i], bytes)),
         };
         out.push(Node {

@@ -9,21 +9,32 @@ use crate::graph::{Edge, Feature, GraphDelta, Node, NodeId};
 use crate::vocabulary::LabelVocabulary;
 
 /// Encodes `delta` as protobuf bytes. Labels in `vocabulary` go as indices,
-/// others once each as text; coded nodes and dense (raw) nodes go in separate
-/// column blocks, each sorted by id.
+/// others once each as text; coded nodes go in one column block per code
+/// length (the shortest in `coded`, the others in `tier_blocks`), dense (raw)
+/// nodes in another, each sorted by id.
 pub fn encode_delta(
     delta: &GraphDelta,
     vocabulary: &LabelVocabulary,
 ) -> Result<Vec<u8>, WireError> {
     delta.validate(None, None)?;
     let mut labels = LabelIndexer::new(vocabulary);
-    let (mut coded, mut raw): (Vec<&Node>, Vec<&Node>) = delta
-        .nodes
-        .iter()
-        .partition(|n| matches!(n.feature, Feature::Code(_)));
-    coded.sort_by_key(|n| n.id);
+    let mut by_width: std::collections::BTreeMap<usize, Vec<&Node>> = Default::default();
+    let mut raw: Vec<&Node> = Vec::new();
+    for n in &delta.nodes {
+        match &n.feature {
+            Feature::Code(c) => by_width.entry(c.len()).or_default().push(n),
+            Feature::Dense(_) => raw.push(n),
+        }
+    }
     raw.sort_by_key(|n| n.id);
-    let coded = columns(&coded, &mut labels)?;
+    let mut blocks = Vec::with_capacity(by_width.len());
+    for mut nodes in by_width.into_values() {
+        nodes.sort_by_key(|n| n.id);
+        blocks.extend(columns(&nodes, &mut labels)?);
+    }
+    let mut blocks = blocks.into_iter();
+    let coded = blocks.next();
+    let tier_blocks = blocks.collect();
     let raw = columns(&raw, &mut labels)?;
     let codec = delta.codec.as_ref();
     let msg = pb::GraphDelta {
@@ -44,6 +55,7 @@ pub fn encode_delta(
         }),
         added_edges: edge_list(&delta.added_edges),
         removed_edges: edge_list(&delta.removed_edges),
+        tier_blocks,
         explored_cells: {
             let mut cells = delta.explored.clone();
             cells.sort_unstable();
@@ -83,7 +95,8 @@ impl<'a> LabelIndexer<'a> {
     }
 }
 
-/// Node columns of `nodes` (sorted by id, all coded or all dense); None when empty.
+/// Node columns of `nodes` (sorted by id, all coded at one width or all
+/// dense); None when empty.
 fn columns(
     nodes: &[&Node],
     labels: &mut LabelIndexer,

@@ -75,6 +75,17 @@ pub enum WireError {
     /// A node carries a code but the delta names no codec.
     #[error("codec: coded nodes present but no codec named")]
     MissingCodec,
+    /// `tier_blocks` present without a `coded` block.
+    #[error("tier_blocks: present without a coded block")]
+    MissingCodedBlock,
+    /// A tier block's code length is not longer than the block before it.
+    #[error("tier_blocks: code length {got} after {previous}; each block's codes must be longer")]
+    TierBlockOrder {
+        /// The previous block's code length.
+        previous: usize,
+        /// This block's.
+        got: usize,
+    },
 }
 
 impl WireError {
@@ -90,6 +101,8 @@ impl WireError {
             Self::VocabularyMismatch { .. } => "vocabulary_fingerprint".into(),
             Self::TooLarge { what, .. } => (*what).into(),
             Self::MissingCodec => "codec".into(),
+            Self::MissingCodedBlock => "coded".into(),
+            Self::TierBlockOrder { .. } => "tier_blocks".into(),
         }
     }
 
@@ -106,6 +119,7 @@ impl WireError {
             Self::VocabularyMismatch { .. } => "vocabulary_mismatch",
             Self::TooLarge { .. } => "too_large",
             Self::MissingCodec => "missing_codec",
+            Self::MissingCodedBlock | Self::TierBlockOrder { .. } => "tier_block_order",
         }
     }
 }

@@ -1,8 +1,9 @@
 //! The codec: inference equals the unfolded network, the file round-trips,
-//! and bad input gets typed errors.
+//! bad input gets typed errors, and the ladder picks each node's tier.
 
 use cograph_core::codec::{
-    CodecError, CodecWeights, CompressionPolicy, Compressor, FeatureCodec, LinearWeights,
+    CodecError, CodecLadder, CodecWeights, CompressionPolicy, Compressor, FeatureCodec,
+    LinearWeights, Tier, TransformBasis,
 };
 use cograph_core::graph::{Feature, GraphDelta};
 use cograph_core::vector::{cosine, normalize};
@@ -153,7 +154,7 @@ fn shipped_codecs_load_with_their_recorded_shape() {
 
 #[test]
 fn compression_codes_what_passes_and_keeps_the_rest_raw() {
-    let codec = default_codec();
+    let codec = default_codec_ladder();
     let t = table();
     let mut r = rng(6);
     // Descriptions of classes mostly pass; random directions mostly fail.
@@ -174,7 +175,11 @@ fn compression_codes_what_passes_and_keeps_the_rest_raw() {
         });
     }
     let mut off = d.clone();
-    let all = Compressor::new(&codec, CompressionPolicy { max_rank: 0 })
+    let off_policy = CompressionPolicy {
+        max_rank: 0,
+        ..CompressionPolicy::default()
+    };
+    let all = Compressor::new(&codec, off_policy)
         .compress(&mut off)
         .unwrap();
     assert_eq!((all.coded, all.raw), (50, 0));
@@ -184,11 +189,16 @@ fn compression_codes_what_passes_and_keeps_the_rest_raw() {
     assert!(stats.raw > 0 && stats.coded > 0, "{stats:?}");
     assert_eq!(d.codec.as_ref(), Some(codec.tag()));
     // Every node kept raw really fails the rule, every coded one passes.
-    let (_, keep) = Compressor::new(&codec, policy)
+    let chosen = Compressor::new(&codec, policy)
         .encode_checked(&features.concat(), 50)
         .unwrap();
-    for (n, k) in d.nodes.iter().zip(keep) {
-        assert_eq!(matches!(n.feature, Feature::Code(_)), k, "node {}", n.id);
+    for (n, k) in d.nodes.iter().zip(chosen) {
+        assert_eq!(
+            matches!(n.feature, Feature::Code(_)),
+            k.is_some(),
+            "node {}",
+            n.id
+        );
     }
     // Raw nodes keep their feature untouched.
     for (n, f) in d.nodes.iter().zip(&features) {
@@ -196,4 +206,161 @@ fn compression_codes_what_passes_and_keeps_the_rest_raw() {
             assert_eq!(g, f);
         }
     }
+}
+
+// Description rows of the shipped table: captions of views, what robots see.
+fn description_features(n: usize) -> Vec<f32> {
+    let t = table();
+    (0..t.rows.len())
+        .filter(|&i| t.rows[i].kind == cograph_core::table::RowKind::Description)
+        .step_by(3)
+        .take(n)
+        .flat_map(|i| t.embedding(i).to_vec())
+        .collect()
+}
+
+#[test]
+fn the_ladder_sends_each_node_at_the_cheapest_tier_that_passes() {
+    let ladder = default_ladder();
+    let policy = CompressionPolicy::default();
+    let n = 200;
+    let x = description_features(n);
+    let chosen = Compressor::new(&ladder, policy)
+        .encode_checked(&x, n)
+        .unwrap();
+    // Each tier alone, to ask whether it would pass a node.
+    let alone: Vec<CodecLadder> = ladder
+        .tiers()
+        .iter()
+        .map(|t| CodecLadder::new("alone", vec![t.clone()]).unwrap())
+        .collect();
+    let passes = |tier: usize, row: usize| {
+        Compressor::new(&alone[tier], policy)
+            .encode_checked(&x[row * 384..(row + 1) * 384], 1)
+            .unwrap()[0]
+            .is_some()
+    };
+    let mut used = vec![0; ladder.tiers().len()];
+    for (row, c) in chosen.iter().enumerate() {
+        let Some((tier, code)) = c else {
+            assert!((0..ladder.tiers().len()).all(|t| !passes(t, row)));
+            continue;
+        };
+        used[*tier] += 1;
+        assert_eq!(code.len(), ladder.tiers()[*tier].code_len());
+        assert!(passes(*tier, row), "row {row} at tier {tier} fails it");
+        assert!(
+            (0..*tier).all(|t| !passes(t, row)),
+            "row {row} at tier {tier}, a cheaper one passes"
+        );
+    }
+    assert!(used[0] > 0 && used[1] > 0, "tier use {used:?}");
+}
+
+#[test]
+fn a_coded_delta_decodes_to_what_each_tier_makes_of_its_nodes() {
+    let ladder = default_ladder();
+    let n = 60;
+    let x = description_features(n);
+    let mut d = GraphDelta::new(robot("r"), 1);
+    for i in 0..n {
+        d.nodes.push(cograph_core::graph::Node {
+            id: i as u32,
+            position: [0.0; 3],
+            size: [0.1; 3],
+            label: "sofa".into(),
+            feature: Feature::Dense(x[i * 384..(i + 1) * 384].to_vec()),
+        });
+    }
+    let stats = Compressor::new(&ladder, CompressionPolicy::default())
+        .compress(&mut d)
+        .unwrap();
+    assert_eq!(stats.coded, stats.tiers.iter().sum::<usize>());
+    assert_eq!(stats.coded + stats.raw, n);
+    assert_eq!(d.codec.as_ref(), Some(ladder.tag()));
+    let v = vocabulary();
+    let wire = cograph_core::wire::encode_delta(&d, &v).unwrap();
+    let back =
+        cograph_core::wire::decode_delta(&wire, &v, &cograph_core::wire::DecodeLimits::default())
+            .unwrap();
+    let codes: Vec<&[i8]> = back
+        .nodes
+        .iter()
+        .filter_map(|n| match &n.feature {
+            Feature::Code(c) => Some(c.as_slice()),
+            Feature::Dense(_) => None,
+        })
+        .collect();
+    assert_eq!(codes.len(), stats.coded);
+    let decoded = ladder.decode_codes(ladder.tag(), &codes).unwrap();
+    let mut coded = back
+        .nodes
+        .iter()
+        .filter(|n| matches!(n.feature, Feature::Code(_)));
+    for f in &decoded {
+        let node = coded.next().unwrap();
+        let Feature::Code(code) = &node.feature else {
+            unreachable!()
+        };
+        let tier = ladder.tier_of_len(code.len()).unwrap();
+        let i = node.id as usize;
+        let expected = ladder.round_trip(tier, &x[i * 384..(i + 1) * 384]).unwrap();
+        assert!(cosine(f, &expected) > 0.9999, "node {i} at tier {tier}");
+    }
+    // A code of a length no tier makes, or under another ladder, is refused.
+    assert!(matches!(
+        ladder.decode_codes(ladder.tag(), &[&[0i8; 5][..]]),
+        Err(CodecError::CodeLength { got: 5, .. })
+    ));
+    let single: CodecLadder = default_codec().into();
+    assert!(matches!(
+        single.decode_codes(ladder.tag(), &codes),
+        Err(CodecError::WrongCodec { .. })
+    ));
+}
+
+#[test]
+fn a_transform_file_round_trips_and_keeps_its_tiers() {
+    let t = table();
+    let rows: Vec<usize> = (0..t.rows.len()).step_by(2).collect();
+    let x: Vec<f32> = rows.iter().flat_map(|&i| t.embedding(i).to_vec()).collect();
+    let names: Vec<usize> = t.name_rows().into_iter().flatten().collect();
+    let labels = names
+        .iter()
+        .map(|&r| t.classes[t.rows[r].class].name.clone())
+        .collect();
+    let vocab = names
+        .iter()
+        .flat_map(|&r| t.embedding(r).to_vec())
+        .collect();
+    let basis =
+        TransformBasis::fit("test-wpca", &x, rows.len(), labels, vocab, 2.0, vec![8, 24]).unwrap();
+    let back = TransformBasis::from_bytes(&basis.to_bytes().unwrap()).unwrap();
+    assert_eq!(back, basis);
+    let tiers = back.codecs().unwrap();
+    assert_eq!(
+        tiers
+            .iter()
+            .map(|c| (c.tag().id.as_str(), c.code_len()))
+            .collect::<Vec<_>>(),
+        [("test-wpca-8", 8), ("test-wpca-24", 24)]
+    );
+    for c in &tiers {
+        assert!(c.bits().iter().sum::<u32>() as usize <= 8 * c.code_len());
+    }
+    // More bytes, closer to the feature.
+    let ladder =
+        CodecLadder::new("test", tiers.into_iter().map(Tier::Transform).collect()).unwrap();
+    let f = t.embedding(1);
+    let near = |tier| cosine(&ladder.round_trip(tier, f).unwrap(), f);
+    assert!(
+        near(1) > near(0) && near(0) > 0.8,
+        "{} {}",
+        near(0),
+        near(1)
+    );
+    // A damaged file is an error, not a panic.
+    let mut bytes = basis.to_bytes().unwrap();
+    bytes.truncate(bytes.len() / 2);
+    assert!(TransformBasis::from_bytes(&bytes).is_err());
 }

@@ -1,7 +1,9 @@
 //! Shared test data: the shipped vocabulary, table and codecs, and generators
 //! of deltas.
 
-use cograph_core::codec::{BatchNormWeights, CodecWeights, FeatureCodec, LinearWeights};
+use cograph_core::codec::{
+    BatchNormWeights, CodecLadder, CodecWeights, FeatureCodec, LinearWeights,
+};
 use cograph_core::graph::{Edge, Feature, GraphDelta, Node, RobotName};
 use cograph_core::table::EmbeddingTable;
 use cograph_core::vocabulary::LabelVocabulary;
@@ -26,6 +28,18 @@ pub fn vocabulary() -> LabelVocabulary {
 
 pub fn default_codec() -> FeatureCodec {
     FeatureCodec::from_bytes(DEFAULT_CODEC).expect("shipped codec loads")
+}
+
+/// The default codec alone, as a ladder of one tier.
+pub fn default_codec_ladder() -> CodecLadder {
+    default_codec().into()
+}
+
+/// The shipped default ladder robots send with.
+pub fn default_ladder() -> CodecLadder {
+    cograph_core::shipped::ladder(cograph_core::shipped::DEFAULT_LADDER)
+        .expect("shipped")
+        .expect("the default ladder loads")
 }
 
 pub fn robot(name: &str) -> RobotName {

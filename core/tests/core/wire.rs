@@ -1,11 +1,12 @@
 //! The wire format: round trips, byte count, and typed errors on bad input.
 
-use cograph_core::codec_eval::TYPICAL_NODE_OVERHEAD_BYTES;
+use cograph_core::codec_eval::{TIER_BLOCK_FRAMING_BYTES, TYPICAL_NODE_OVERHEAD_BYTES};
 use cograph_core::graph::{CodecTag, Edge, Feature, GraphDelta, GraphError, Node};
 use cograph_core::vocabulary::LabelVocabulary;
 use cograph_core::wire::{DecodeLimits, WireError, decode_delta, encode_delta};
 use cograph_proto::v1 as pb;
 use prost::Message;
+use rand::Rng;
 
 use super::fixtures::*;
 
@@ -147,15 +148,19 @@ fn a_label_outside_the_vocabulary_travels_once_as_text() {
 /// The headline number: bytes per coded node of a 50-node delta, protobuf
 /// framing included (README, "Wire format").
 #[test]
-fn a_coded_node_costs_at_most_22_bytes_in_a_50_node_delta() {
+fn a_coded_node_costs_at_most_16_bytes_in_a_50_node_delta() {
     let v = vocabulary();
     let mut per_node = Vec::new();
     let mut per_node_edges = Vec::new();
     for seed in 0..20 {
         let mut r = rng(100 + seed);
-        let d = house_delta(&mut r, 50, 1000 * seed as u32, 3, false);
+        // Named as robots name it: the default ladder, whose id is longer.
+        let ladder = Some(default_ladder().tag().clone());
+        let mut d = house_delta(&mut r, 50, 1000 * seed as u32, 3, false);
+        d.codec = ladder.clone();
         per_node.push(encode_delta(&d, &v).unwrap().len() as f64 / 50.0);
-        let d = house_delta(&mut r, 50, 1000 * seed as u32, 3, true);
+        let mut d = house_delta(&mut r, 50, 1000 * seed as u32, 3, true);
+        d.codec = ladder;
         per_node_edges.push(encode_delta(&d, &v).unwrap().len() as f64 / 50.0);
     }
     let mean = per_node.iter().sum::<f64>() / per_node.len() as f64;
@@ -164,13 +169,89 @@ fn a_coded_node_costs_at_most_22_bytes_in_a_50_node_delta() {
     println!(
         "bytes per coded node, 50-node delta: mean {mean:.2}, max {max:.2}; with 49 edges: mean {mean_edges:.2}"
     );
-    assert!(max <= 22.0, "max {max} bytes per node");
+    assert!(max <= 16.0, "max {max} bytes per node");
     // The codec evaluation turns fallback rates into bytes with this constant:
     // it must stay the measured cost of everything but the code.
     assert!(
         (mean - 3.0 - TYPICAL_NODE_OVERHEAD_BYTES).abs() < 1.0,
         "overhead constant stale: {mean}"
     );
+}
+
+#[test]
+fn nodes_of_several_tiers_travel_in_one_block_per_code_length() {
+    let v = vocabulary();
+    let mut framing = Vec::new();
+    for seed in 0..10 {
+        let mut r = rng(300 + seed);
+        let mut d = house_delta(&mut r, 50, 0, 3, false);
+        d.codec = Some(default_ladder().tag().clone());
+        let one_block = encode_delta(&d, &v).unwrap().len() as f64;
+        // Every fifth node at 16 bytes, every seventh at 32.
+        let mut grown = 0.0;
+        for (i, n) in d.nodes.iter_mut().enumerate() {
+            let width = match i {
+                _ if i % 5 == 1 => 16,
+                _ if i % 7 == 2 => 32,
+                _ => continue,
+            };
+            n.feature = Feature::Code((0..width).map(|_| r.random_range(-127i8..=127)).collect());
+            grown += (width - 3) as f64;
+        }
+        let tiered = encode_delta(&d, &v).unwrap();
+        framing.push((tiered.len() as f64 - one_block - grown) / 2.0);
+        let msg = pb::GraphDelta::decode(tiered.as_slice()).unwrap();
+        let widths: Vec<usize> = msg
+            .tier_blocks
+            .iter()
+            .map(|b| b.features.len() / b.id_deltas.len())
+            .collect();
+        assert_eq!(widths, [16, 32], "blocks by ascending code length");
+        // With a raw node too, every node comes back with its own code.
+        d.nodes[3].feature = Feature::Dense(unit(&mut r, 384));
+        let got = round_trip(&d);
+        assert_close(&d, &got);
+        for n in &d.nodes {
+            let g = got.nodes.iter().find(|g| g.id == n.id).unwrap();
+            if let Feature::Code(c) = &n.feature {
+                assert_eq!(g.feature, Feature::Code(c.clone()), "node {}", n.id);
+            }
+        }
+    }
+    let mean = framing.iter().sum::<f64>() / framing.len() as f64;
+    println!("framing per extra tier block of a 50-node delta: mean {mean:.1} bytes");
+    // The codec evaluation charges each extra block this constant.
+    assert!(
+        (mean - TIER_BLOCK_FRAMING_BYTES).abs() < 4.0,
+        "tier block framing constant stale: {mean:.1}"
+    );
+}
+
+#[test]
+fn tier_blocks_must_grow_and_follow_a_coded_block() {
+    let v = vocabulary();
+    let mut r = rng(8);
+    let mut d = house_delta(&mut r, 6, 0, 3, false);
+    d.codec = Some(default_ladder().tag().clone());
+    d.nodes[4].feature = Feature::Code(vec![1; 16]);
+    d.nodes[5].feature = Feature::Code(vec![2; 32]);
+    let bytes = encode_delta(&d, &v).unwrap();
+    let mut msg = pb::GraphDelta::decode(bytes.as_slice()).unwrap();
+    let limits = DecodeLimits::default();
+    msg.tier_blocks.swap(0, 1);
+    assert!(matches!(
+        decode_delta(&msg.encode_to_vec(), &v, &limits),
+        Err(WireError::TierBlockOrder {
+            previous: 32,
+            got: 16
+        })
+    ));
+    msg.tier_blocks.swap(0, 1);
+    msg.coded = None;
+    assert!(matches!(
+        decode_delta(&msg.encode_to_vec(), &v, &limits),
+        Err(WireError::MissingCodedBlock)
+    ));
 }
 
 #[test]
@@ -367,7 +448,7 @@ fn a_raw_feature_of_the_wrong_dimension_is_caught_by_the_team_check() {
     let mut d = house_delta(&mut r, 2, 0, 3, false);
     d.nodes[0].feature = Feature::Dense(unit(&mut r, 100));
     let got = round_trip(&d);
-    let err = got.validate(Some(384), Some(3)).unwrap_err();
+    let err = got.validate(Some(384), Some(&[3])).unwrap_err();
     assert_eq!(
         err,
         GraphError::FeatureDimension {

@@ -1,64 +1,87 @@
-//! [`CodecRegistry`]: the codecs the service decodes, by id.
+//! [`CodecRegistry`]: the ladders the service decodes, by id.
 
 use std::collections::BTreeMap;
 
-use cograph_core::codec::{CodecError, FeatureCodec};
+use cograph_core::codec::{CodecError, CodecLadder, FeatureCodec, Tier};
 use cograph_core::graph::{Feature, GraphDelta};
 use cograph_core::shipped;
 
-/// Replaces the code of every coded node of `delta` with the feature `codec`
-/// decodes it to, all in one batch: how a delta is decoded on ingest and
-/// again on replay.
-pub fn decode_nodes(codec: &FeatureCodec, delta: &mut GraphDelta) -> Result<(), CodecError> {
+/// Replaces the code of every coded node of `delta` with the feature the
+/// ladder's tier of that code length decodes it to, each tier in one batch:
+/// how a delta is decoded on ingest and again on replay.
+pub fn decode_nodes(ladder: &CodecLadder, delta: &mut GraphDelta) -> Result<(), CodecError> {
     let coded: Vec<usize> = (0..delta.nodes.len())
         .filter(|&i| matches!(delta.nodes[i].feature, Feature::Code(_)))
         .collect();
     if coded.is_empty() {
         return Ok(());
     }
-    let flat: Vec<i8> = coded
+    let codes: Vec<&[i8]> = coded
         .iter()
-        .flat_map(|&i| match &delta.nodes[i].feature {
-            Feature::Code(code) => code.clone(),
-            Feature::Dense(_) => Vec::new(),
+        .map(|&i| match &delta.nodes[i].feature {
+            Feature::Code(code) => code.as_slice(),
+            Feature::Dense(_) => &[],
         })
         .collect();
-    let decoded = codec.decode_batch(codec.tag(), &flat, coded.len())?;
-    let dim = codec.dim();
-    for (k, &i) in coded.iter().enumerate() {
-        delta.nodes[i].feature = Feature::Dense(decoded[k * dim..(k + 1) * dim].to_vec());
+    let decoded = ladder.decode_codes(ladder.tag(), &codes)?;
+    for (&i, f) in coded.iter().zip(decoded) {
+        delta.nodes[i].feature = Feature::Dense(f);
     }
     Ok(())
 }
 
-/// Codecs by id: the shipped ones.
+/// Ladders by id: the shipped ones, each learned codec also as a ladder of
+/// its own (what deltas made before ladders name).
 #[derive(Clone, Debug)]
 pub struct CodecRegistry {
-    codecs: BTreeMap<String, FeatureCodec>,
+    ladders: BTreeMap<String, CodecLadder>,
 }
 
 impl CodecRegistry {
-    /// The codecs shipped in `data/codecs/`.
-    pub fn shipped() -> Result<Self, cograph_core::codec::CodecError> {
-        let mut codecs = BTreeMap::new();
-        for (id, bytes) in shipped::CODECS {
-            codecs.insert((*id).to_owned(), FeatureCodec::from_bytes(bytes)?);
+    /// The ladders and codecs shipped in `data/codecs/`.
+    pub fn shipped() -> Result<Self, CodecError> {
+        let mut ladders = BTreeMap::new();
+        for id in shipped::ladder_ids() {
+            if let Some(l) = shipped::ladder(id) {
+                ladders.insert(id.to_owned(), l?);
+            }
         }
-        Ok(Self { codecs })
+        Ok(Self { ladders })
     }
 
-    /// The codec `id`.
-    pub fn get(&self, id: &str) -> Option<&FeatureCodec> {
-        self.codecs.get(id)
+    /// The ladder `id`.
+    pub fn get(&self, id: &str) -> Option<&CodecLadder> {
+        self.ladders.get(id)
     }
 
-    /// All codecs by id.
-    pub fn iter(&self) -> impl Iterator<Item = &FeatureCodec> {
-        self.codecs.values()
+    /// The learned codec `id`, for the merge's matching space.
+    pub fn learned(&self, id: &str) -> Option<&FeatureCodec> {
+        self.ladders.get(id)?.tiers().iter().find_map(|t| match t {
+            Tier::Learned(c) if c.id() == id => Some(c),
+            _ => None,
+        })
+    }
+
+    /// All ladders by id.
+    pub fn iter(&self) -> impl Iterator<Item = &CodecLadder> {
+        self.ladders.values()
     }
 
     /// Known ids, for error messages.
     pub fn ids(&self) -> Vec<&str> {
-        self.codecs.keys().map(String::as_str).collect()
+        self.ladders.keys().map(String::as_str).collect()
+    }
+
+    /// The name of what made a code of `len` bytes under ladder `codec`: the
+    /// tier's id; `raw` for 0 (a raw node); `{len} B` when the ladder is
+    /// unknown.
+    pub fn tier_name(&self, codec: Option<&str>, len: usize) -> String {
+        if len == 0 {
+            return "raw".into();
+        }
+        codec
+            .and_then(|c| self.get(c))
+            .and_then(|l| l.tier_of_len(len).map(|t| l.tiers()[t].tag().id.clone()))
+            .unwrap_or_else(|| format!("{len} B"))
     }
 }

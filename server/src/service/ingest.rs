@@ -9,6 +9,7 @@
 
 use std::collections::BTreeSet;
 
+use cograph_core::codec::tier_counts;
 use cograph_core::graph::{Edge, Feature, GraphDelta};
 use cograph_core::merge::AlignMode;
 use cograph_core::wire::api::UploadReceipt;
@@ -348,6 +349,15 @@ impl MapService {
         for (p, reply) in prepared {
             let meta = state.meta.entry(p.dense.robot.clone()).or_default();
             meta.bytes_received += p.bytes as u64;
+            let counts = tier_counts(p.codes.iter().map(|c| c.as_deref()));
+            let codec = p.dense.codec.as_ref().map(|c| c.id.as_str());
+            meta.count(&inner.codecs, codec, &counts);
+            for (&len, &n) in &counts {
+                let tier = inner.codecs.tier_name(codec, len);
+                inner
+                    .metrics
+                    .nodes_received(p.dense.robot.as_str(), &tier, n);
+            }
             if let Some(c) = &p.dense.codec {
                 meta.codec = Some(c.id.clone());
             }

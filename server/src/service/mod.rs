@@ -20,11 +20,12 @@ pub mod views;
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
+use cograph_core::codec::TierCounts;
 use cograph_core::graph::RobotName;
 use cograph_core::merge::TeamMap;
 use cograph_core::wire::api::{
     AlignmentHistory, CodecInfo, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
-    RobotList, ServiceInfo,
+    RobotList, ServiceInfo, TierInfo,
 };
 use cograph_core::wire::{AcceptRules, CodecFacts, DecodeLimits};
 use tokio::sync::{RwLock, broadcast};
@@ -48,6 +49,17 @@ type InFlight = ([u8; 32], String);
 struct RobotMeta {
     bytes_received: u64,
     codec: Option<String>,
+    // Nodes received at each tier, by tier id (`raw` for raw nodes).
+    tiers: BTreeMap<String, u64>,
+}
+
+impl RobotMeta {
+    // Counts a delta's nodes: `counts` by code length, under ladder `codec`.
+    fn count(&mut self, codecs: &CodecRegistry, codec: Option<&str>, counts: &TierCounts) {
+        for (&len, &n) in counts {
+            *self.tiers.entry(codecs.tier_name(codec, len)).or_default() += n;
+        }
+    }
 }
 
 /// What the lock guards: the team map and what goes with it.
@@ -145,7 +157,7 @@ impl MapService {
     /// A service over `store`, with the global map rebuilt from it.
     pub async fn open(config: ServiceConfig, store: Store) -> Result<Self, StartError> {
         let codecs = CodecRegistry::shipped()?;
-        if codecs.get(&config.matching_codec).is_none() {
+        if codecs.learned(&config.matching_codec).is_none() {
             return Err(StartError::UnknownMatchingCodec(
                 config.matching_codec.clone(),
                 codecs.ids().join(", "),
@@ -173,7 +185,9 @@ impl MapService {
             },
             vocabulary: cograph_core::shipped::vocabulary(),
             codecs: codecs.iter().map(CodecFacts::from).collect(),
-            dim: codecs.get(&config.matching_codec).map_or(0, |c| c.dim()),
+            dim: codecs
+                .learned(&config.matching_codec)
+                .map_or(0, |c| c.dim()),
         };
         let (changes, _) = broadcast::channel(1024);
         let (jobs, queue) = tokio::sync::mpsc::channel(1024);
@@ -310,7 +324,7 @@ impl MapService {
                 .keys()
                 .filter_map(|name| {
                     let meta = s.meta.get(name).cloned().unwrap_or_default();
-                    views::robot_summary(&s.team, name, meta.bytes_received, meta.codec)
+                    views::robot_summary(&s.team, name, meta.bytes_received, meta.codec, meta.tiers)
                 })
                 .collect(),
         }
@@ -527,7 +541,17 @@ impl MapService {
                     id: k.id().into(),
                     fingerprint: k.fingerprint(),
                     dim: k.dim(),
-                    code_len: k.code_len(),
+                    code_len: k.tiers()[0].code_len(),
+                    tiers: k
+                        .tiers()
+                        .iter()
+                        .map(|t| TierInfo {
+                            id: t.tag().id.clone(),
+                            fingerprint: t.tag().fingerprint,
+                            code_len: t.code_len(),
+                            kind: t.kind().into(),
+                        })
+                        .collect(),
                 })
                 .collect(),
             matching_codec: c.matching_codec.clone(),

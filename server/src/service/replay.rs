@@ -18,8 +18,8 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::SystemTime;
 
-use cograph_core::codec::FeatureCodec;
-use cograph_core::graph::RobotName;
+use cograph_core::codec::{FeatureCodec, TierCounts, tier_counts};
+use cograph_core::graph::{Feature, RobotName};
 use cograph_core::merge::{AlignMode, TeamMap};
 
 use super::{CodecRegistry, RobotMeta, StartError, State, codecs};
@@ -34,24 +34,28 @@ pub(super) async fn rebuild(
     store: &Store,
     until: Option<SystemTime>,
 ) -> Result<State, StartError> {
-    let matching = codecs.get(&config.matching_codec).cloned().ok_or_else(|| {
-        StartError::UnknownMatchingCodec(config.matching_codec.clone(), String::new())
-    })?;
+    let matching = codecs
+        .learned(&config.matching_codec)
+        .cloned()
+        .ok_or_else(|| {
+            StartError::UnknownMatchingCodec(config.matching_codec.clone(), String::new())
+        })?;
     let started = std::time::Instant::now();
     let empty = TeamMap::with_matching_codec(config.merge.clone(), matching.clone());
-    let (start, after) = match saved_map(config, &empty.basis(), matching, store, until).await? {
-        Some(loaded) => loaded,
-        None => (
-            State {
-                team: empty,
-                meta: BTreeMap::new(),
-                change_seq: 0,
-                since_snapshot: 0,
-                digest: [0; 32],
-            },
-            0,
-        ),
-    };
+    let (start, after) =
+        match saved_map(config, codecs, &empty.basis(), matching, store, until).await? {
+            Some(loaded) => loaded,
+            None => (
+                State {
+                    team: empty,
+                    meta: BTreeMap::new(),
+                    change_seq: 0,
+                    since_snapshot: 0,
+                    digest: [0; 32],
+                },
+                0,
+            ),
+        };
     let mut state = Some(start);
     let codecs = Arc::new(codecs.clone());
     // The chunk being replayed; it hands the state back when done.
@@ -92,6 +96,7 @@ pub(super) async fn rebuild(
 // its last delta; None when there is none (or snapshots are off).
 async fn saved_map(
     config: &ServiceConfig,
+    codecs: &CodecRegistry,
     basis: &str,
     matching: FeatureCodec,
     store: &Store,
@@ -133,13 +138,15 @@ async fn saved_map(
         for t in store.robot_totals(info.order).await? {
             let robot = RobotName::new(t.robot.clone())
                 .map_err(|_| StoreError::Corrupt(format!("robot name {:?}", t.robot)))?;
-            meta.insert(
-                robot,
-                RobotMeta {
-                    bytes_received: t.bytes,
-                    codec: t.codec,
-                },
-            );
+            let mut m = RobotMeta {
+                bytes_received: t.bytes,
+                codec: t.codec,
+                ..RobotMeta::default()
+            };
+            for (codec, len, n) in &t.tiers {
+                m.count(codecs, codec.as_deref(), &TierCounts::from([(*len, *n)]));
+            }
+            meta.insert(robot, m);
         }
         tracing::debug!(
             snapshot = info.order,
@@ -167,6 +174,10 @@ fn replay_into(
     deltas: Vec<StoredDelta>,
 ) -> Result<(), StartError> {
     for mut d in deltas {
+        let counts = tier_counts(d.delta.nodes.iter().map(|n| match &n.feature {
+            Feature::Code(c) => Some(c.as_slice()),
+            Feature::Dense(_) => None,
+        }));
         decode_stored(codecs, &mut d)?;
         state
             .team
@@ -176,6 +187,7 @@ fn replay_into(
             })?;
         let m: &mut RobotMeta = state.meta.entry(d.delta.robot.clone()).or_default();
         m.bytes_received += d.bytes;
+        m.count(codecs, d.codec.as_deref(), &counts);
         if d.codec.is_some() {
             m.codec = d.codec;
         }
@@ -192,7 +204,7 @@ fn decode_stored(codecs: &CodecRegistry, d: &mut StoredDelta) -> Result<(), Star
         .delta
         .nodes
         .iter()
-        .any(|n| matches!(n.feature, cograph_core::graph::Feature::Code(_)));
+        .any(|n| matches!(n.feature, Feature::Code(_)));
     if !coded {
         return Ok(());
     }

@@ -1,5 +1,7 @@
 //! The team map rendered as the API's JSON model ([`cograph_core::wire::api`]).
 
+use std::collections::BTreeMap;
+
 use cograph_core::graph::{Feature, Node, RobotName};
 use cograph_core::merge::{GlobalMap, GlobalNode, QueryHit, TeamMap};
 use cograph_core::wire::JsonNode;
@@ -72,6 +74,7 @@ pub fn robot_summary(
     name: &RobotName,
     bytes_received: u64,
     codec: Option<String>,
+    tiers: BTreeMap<String, u64>,
 ) -> Option<RobotSummary> {
     let r = team.robot(name)?;
     Some(RobotSummary {
@@ -82,6 +85,7 @@ pub fn robot_summary(
         edges: r.graph().edges().len(),
         bytes_received,
         codec,
+        tiers,
     })
 }
 

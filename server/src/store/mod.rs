@@ -14,6 +14,7 @@ mod tokens;
 use std::path::Path;
 use std::time::Duration;
 
+use cograph_core::codec::tier_counts;
 use cograph_core::graph::{Edge, Feature, GraphDelta, NodeId, RobotName};
 use cograph_core::merge::AlignmentDecision;
 use sqlx::sqlite::{
@@ -242,8 +243,8 @@ impl Store {
             .execute(&mut **tx)
             .await?;
         let order: i64 = sqlx::query(
-            "INSERT INTO deltas (robot, seq, content_hash, codec, heading, explored, bytes, receipt, received_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ingest_order",
+            "INSERT INTO deltas (robot, seq, content_hash, codec, heading, explored, bytes, receipt, received_at, tier_counts)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ingest_order",
         )
         .bind(robot)
         .bind(v)
@@ -254,6 +255,9 @@ impl Store {
         .bind(w.bytes as i64)
         .bind(&w.receipt)
         .bind(at)
+        .bind(rows::tier_counts_json(&tier_counts(
+            w.codes.iter().map(|c| c.as_deref()),
+        )))
         .fetch_one(&mut **tx)
         .await?
         .try_get(0)?;

@@ -24,6 +24,15 @@ pub struct StoredNode {
     pub feature: Vec<f32>,
 }
 
+/// A delta's tier counts as the `deltas.tier_counts` column holds them.
+pub(super) fn tier_counts_json(counts: &cograph_core::codec::TierCounts) -> String {
+    let map: serde_json::Map<String, serde_json::Value> = counts
+        .iter()
+        .map(|(len, n)| (len.to_string(), (*n).into()))
+        .collect();
+    serde_json::Value::Object(map).to_string()
+}
+
 /// A feature as little-endian f32 bytes.
 pub(super) fn feature_blob(f: &[f32]) -> Vec<u8> {
     f.iter().flat_map(|x| x.to_le_bytes()).collect()

@@ -51,6 +51,8 @@ pub struct RobotTotals {
     pub bytes: u64,
     /// The codec its latest coded delta named.
     pub codec: Option<String>,
+    /// Nodes its deltas carried: (the delta's codec, code length (0 raw), nodes).
+    pub tiers: Vec<(Option<String>, usize, u64)>,
 }
 
 /// The digest of a history one delta longer: SHA-256(digest before ‖ the
@@ -230,15 +232,36 @@ impl Store {
         .bind(order)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter()
+        let mut totals = rows
+            .iter()
             .map(|r| {
                 Ok(RobotTotals {
                     robot: r.try_get("robot")?,
                     bytes: r.try_get::<i64, _>("bytes")? as u64,
                     codec: r.try_get("codec")?,
+                    tiers: Vec::new(),
                 })
             })
-            .collect()
+            .collect::<Result<Vec<_>, StoreError>>()?;
+        let tiers = sqlx::query(
+            "SELECT d.robot, d.codec, CAST(j.key AS INTEGER) AS len, SUM(j.value) AS n
+             FROM deltas d, json_each(d.tier_counts) j
+             WHERE d.ingest_order <= ?1 GROUP BY d.robot, d.codec, len",
+        )
+        .bind(order)
+        .fetch_all(&self.pool)
+        .await?;
+        for r in &tiers {
+            let robot: String = r.try_get("robot")?;
+            if let Some(t) = totals.iter_mut().find(|t| t.robot == robot) {
+                t.tiers.push((
+                    r.try_get("codec")?,
+                    r.try_get::<i64, _>("len")?.max(0) as usize,
+                    r.try_get::<i64, _>("n")?.max(0) as u64,
+                ));
+            }
+        }
+        Ok(totals)
     }
 }
 

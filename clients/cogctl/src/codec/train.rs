@@ -41,6 +41,16 @@ pub enum TrainDomain {
     General,
 }
 
+/// What `cogctl codec train` makes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrainKind {
+    /// A learned k-number code (encoder and decoder MLPs, candle).
+    Learned,
+    /// The basis of the transform tiers of a ladder (closed form).
+    Transform,
+}
+
 /// Options of `cogctl codec train`.
 #[derive(Args, Clone, Debug, Serialize)]
 pub struct TrainConfig {

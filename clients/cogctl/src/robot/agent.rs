@@ -63,9 +63,9 @@ pub fn run(a: AgentArgs) -> anyhow::Result<()> {
         .enable_all()
         .build()
         .context("starting the async runtime")?;
-    let codec = shipped::codec(shipped::DEFAULT_CODEC)
-        .context("the default codec is shipped")?
-        .context("loading the default codec")?;
+    let codec = shipped::ladder(shipped::DEFAULT_LADDER)
+        .context("the default ladder is shipped")?
+        .context("loading the default ladder")?;
     let vocabulary = shipped::vocabulary();
     let give_up = a.give_up_after.map(Duration::from_secs_f64);
     let progress = bar(set.len(), "frames")?;

@@ -12,7 +12,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use cograph_client::Client;
-use cograph_core::codec::{CompressionPolicy, Compressor, FeatureCodec};
+use cograph_core::codec::{CodecLadder, CompressionPolicy, Compressor};
 use cograph_core::graph::{GraphDelta, RobotName};
 use cograph_core::merge::{MergeConfig, Transform};
 use cograph_core::shipped;
@@ -54,7 +54,7 @@ pub struct EvalArgs {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 enum Variant {
-    /// Coded and validated by the default codec (`cogctl push --compress`).
+    /// Coded and validated by the default ladder (`cogctl push --compress`).
     Coded,
     /// Dense features, as the paper's COGraph-512.
     Raw,
@@ -86,9 +86,9 @@ struct Run {
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.seeds >= 1, "--seeds must be at least 1");
     let table = shipped::table();
-    let codec = shipped::codec(shipped::DEFAULT_CODEC)
-        .context("the default codec is shipped")?
-        .context("loading the default codec")?;
+    let codec = shipped::ladder(shipped::DEFAULT_LADDER)
+        .context("the default ladder is shipped")?
+        .context("loading the default ladder")?;
     let vocabulary = shipped::vocabulary();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -229,7 +229,7 @@ fn alignments_of(sim: &Simulation, robots: &RobotList) -> Vec<Option<Transform>>
 struct Scene<'a> {
     sim: &'a Simulation,
     table: &'a EmbeddingTable,
-    codec: &'a FeatureCodec,
+    codec: &'a CodecLadder,
     vocabulary: &'a LabelVocabulary,
 }
 

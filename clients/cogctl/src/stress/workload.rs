@@ -48,9 +48,9 @@ pub fn workload(robots: usize, deltas: usize, nodes: usize, seed: u64) -> anyhow
         ..SimConfig::default()
     };
     let sim = Simulation::generate(&table, &config);
-    let codec = shipped::codec(shipped::DEFAULT_CODEC)
-        .context("the default codec is shipped")?
-        .context("the default codec loads")?;
+    let codec = shipped::ladder(shipped::DEFAULT_LADDER)
+        .context("the default ladder is shipped")?
+        .context("the default ladder loads")?;
     let compressor = Compressor::new(&codec, CompressionPolicy::default());
     let vocabulary = shipped::vocabulary();
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);

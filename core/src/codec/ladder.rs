@@ -1,0 +1,327 @@
+//! [`CodecLadder`]: the feature tiers a robot may send a node at, cheapest
+//! first, named on the wire as one codec.
+//!
+//! A ladder is what a delta's codec tag names. Its tiers have distinct code
+//! lengths, so a code's length says which tier made it and a delta names the
+//! ladder once, whatever mix of tiers its nodes use. A single learned codec
+//! is a ladder of one tier under the codec's own id and fingerprint, so
+//! deltas made before ladders existed decode as they always did.
+
+use super::{CodecError, FeatureCodec, TransformCodec};
+use crate::graph::CodecTag;
+use crate::vector::normalize;
+
+/// Nodes by the length of the code they travelled as, 0 for a raw node: a
+/// delta's tier mix (the ladder it names says which tier each length is).
+pub type TierCounts = std::collections::BTreeMap<usize, u64>;
+
+/// Counts `codes` (each node's code as sent, `None` for raw) by length.
+pub fn tier_counts<'a>(codes: impl IntoIterator<Item = Option<&'a [i8]>>) -> TierCounts {
+    let mut counts = TierCounts::new();
+    for c in codes {
+        *counts.entry(c.map_or(0, <[i8]>::len)).or_default() += 1;
+    }
+    counts
+}
+
+/// One rung of a ladder.
+#[derive(Clone, Debug)]
+pub enum Tier {
+    /// A learned k-number code ([`FeatureCodec`]).
+    Learned(FeatureCodec),
+    /// A transform code over a fitted basis ([`TransformCodec`]).
+    Transform(TransformCodec),
+}
+
+impl Tier {
+    /// What names the tier.
+    pub fn tag(&self) -> &CodecTag {
+        match self {
+            Tier::Learned(c) => c.tag(),
+            Tier::Transform(c) => c.tag(),
+        }
+    }
+
+    /// Bytes per code.
+    pub fn code_len(&self) -> usize {
+        match self {
+            Tier::Learned(c) => c.code_len(),
+            Tier::Transform(c) => c.code_len(),
+        }
+    }
+
+    /// Feature dimension D.
+    pub fn dim(&self) -> usize {
+        match self {
+            Tier::Learned(c) => c.dim(),
+            Tier::Transform(c) => c.dim(),
+        }
+    }
+
+    /// `learned` or `transform`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Tier::Learned(_) => "learned",
+            Tier::Transform(_) => "transform",
+        }
+    }
+
+    /// `C × D` unit-norm embeddings of the validation vocabulary.
+    pub fn vocabulary(&self) -> &[f32] {
+        match self {
+            Tier::Learned(c) => c.vocabulary(),
+            Tier::Transform(c) => c.vocabulary(),
+        }
+    }
+
+    /// Labels of the validation vocabulary.
+    pub fn vocabulary_labels(&self) -> &[String] {
+        match self {
+            Tier::Learned(c) => c.vocabulary_labels(),
+            Tier::Transform(c) => c.vocabulary_labels(),
+        }
+    }
+
+    /// Codes `rows` features (`rows × D`, checked by the ladder).
+    pub(crate) fn encode(&self, features: &[f32], rows: usize) -> Result<Vec<i8>, CodecError> {
+        match self {
+            Tier::Learned(c) => c.encode_batch(features, rows),
+            Tier::Transform(c) => Ok(c.encode_trusted(features, rows)),
+        }
+    }
+
+    /// Scores `rows` codes of this tier against its validation vocabulary
+    /// (`rows × C`), each row up to a positive factor.
+    pub(crate) fn vocabulary_scores(&self, codes: &[i8], rows: usize) -> Vec<f32> {
+        match self {
+            Tier::Learned(c) => {
+                let d = c.dim();
+                let v = c.vocabulary();
+                super::dense::matmul_transposed(
+                    &c.decode_trusted(codes, rows),
+                    rows,
+                    v,
+                    v.len() / d,
+                    d,
+                )
+            }
+            Tier::Transform(c) => c.vocabulary_scores(codes, rows),
+        }
+    }
+
+    /// Decodes `rows` codes of this tier (`rows × code_len`).
+    pub(crate) fn decode_trusted(&self, codes: &[i8], rows: usize) -> Vec<f32> {
+        match self {
+            Tier::Learned(c) => c.decode_trusted(codes, rows),
+            Tier::Transform(c) => c.decode_trusted(codes, rows),
+        }
+    }
+}
+
+/// Tiers cheapest first, under one id and fingerprint.
+#[derive(Clone, Debug)]
+pub struct CodecLadder {
+    tag: CodecTag,
+    tiers: Vec<Tier>,
+}
+
+impl From<FeatureCodec> for CodecLadder {
+    /// The ladder of one learned codec, named as the codec.
+    fn from(codec: FeatureCodec) -> Self {
+        Self {
+            tag: codec.tag().clone(),
+            tiers: vec![Tier::Learned(codec)],
+        }
+    }
+}
+
+impl CodecLadder {
+    /// A ladder `id` of `tiers`, which must share one dimension and have
+    /// strictly increasing code lengths. Its fingerprint covers every tier's
+    /// id and fingerprint.
+    pub fn new(id: &str, tiers: Vec<Tier>) -> Result<Self, CodecError> {
+        let Some(first) = tiers.first() else {
+            return Err(CodecError::Shape(format!("ladder {id}: no tier")));
+        };
+        let dim = first.dim();
+        for w in tiers.windows(2) {
+            if w[1].code_len() <= w[0].code_len() {
+                return Err(CodecError::Shape(format!(
+                    "ladder {id}: tier {} ({} bytes) after {} ({} bytes); code lengths must grow",
+                    w[1].tag().id,
+                    w[1].code_len(),
+                    w[0].tag().id,
+                    w[0].code_len()
+                )));
+            }
+        }
+        if let Some(t) = tiers.iter().find(|t| t.dim() != dim) {
+            return Err(CodecError::Dimension {
+                expected: dim,
+                got: t.dim(),
+            });
+        }
+        // One rule judges every tier, so every tier ranks the same labels.
+        let same_vocabulary = |t: &Tier| {
+            t.vocabulary_labels() == first.vocabulary_labels()
+                && t.vocabulary()
+                    .iter()
+                    .zip(first.vocabulary())
+                    .all(|(a, b)| (a - b).abs() < 1e-4)
+        };
+        if let Some(t) = tiers.iter().find(|t| !same_vocabulary(t)) {
+            return Err(CodecError::Shape(format!(
+                "ladder {id}: tier {} validates against another vocabulary than {}",
+                t.tag().id,
+                first.tag().id
+            )));
+        }
+        let mut h = crc32fast::Hasher::new();
+        h.update(id.as_bytes());
+        for t in &tiers {
+            h.update(t.tag().id.as_bytes());
+            h.update(&t.tag().fingerprint.to_le_bytes());
+        }
+        Ok(Self {
+            tag: CodecTag {
+                id: id.to_owned(),
+                fingerprint: h.finalize(),
+            },
+            tiers,
+        })
+    }
+
+    /// What a delta carries to name this ladder.
+    pub fn tag(&self) -> &CodecTag {
+        &self.tag
+    }
+
+    /// The ladder's id.
+    pub fn id(&self) -> &str {
+        &self.tag.id
+    }
+
+    /// The ladder's fingerprint.
+    pub fn fingerprint(&self) -> u32 {
+        self.tag.fingerprint
+    }
+
+    /// Feature dimension D.
+    pub fn dim(&self) -> usize {
+        self.tiers[0].dim()
+    }
+
+    /// The tiers, cheapest first.
+    pub fn tiers(&self) -> &[Tier] {
+        &self.tiers
+    }
+
+    /// The vocabulary validation ranks against: the first tier's.
+    pub fn vocabulary(&self) -> &[f32] {
+        self.tiers[0].vocabulary()
+    }
+
+    /// Which tier makes codes of `len` bytes.
+    pub fn tier_of_len(&self, len: usize) -> Option<usize> {
+        self.tiers.iter().position(|t| t.code_len() == len)
+    }
+
+    /// Checks `rows × D` features: the dimension, and every value finite.
+    pub(crate) fn check_features(&self, features: &[f32], rows: usize) -> Result<(), CodecError> {
+        let dim = self.dim();
+        if features.len() != rows * dim {
+            return Err(CodecError::Dimension {
+                expected: dim,
+                got: features.len().checked_div(rows).unwrap_or(features.len()),
+            });
+        }
+        if !features.iter().all(|x| x.is_finite()) {
+            return Err(CodecError::NotFinite);
+        }
+        Ok(())
+    }
+
+    /// Decodes codes made by `made_by`, each by the tier of its length, to
+    /// unit-norm features (in the order given); codes of one tier are decoded
+    /// in one batch.
+    pub fn decode_codes(
+        &self,
+        made_by: &CodecTag,
+        codes: &[&[i8]],
+    ) -> Result<Vec<Vec<f32>>, CodecError> {
+        if made_by != &self.tag {
+            return Err(CodecError::WrongCodec {
+                expected_id: self.tag.id.clone(),
+                expected_fingerprint: self.tag.fingerprint,
+                got_id: made_by.id.clone(),
+                got_fingerprint: made_by.fingerprint,
+            });
+        }
+        let mut out = vec![Vec::new(); codes.len()];
+        let mut by_tier: Vec<Vec<usize>> = vec![Vec::new(); self.tiers.len()];
+        for (i, c) in codes.iter().enumerate() {
+            let t = self
+                .tier_of_len(c.len())
+                .ok_or_else(|| CodecError::CodeLength {
+                    expected: self.tiers[0].code_len(),
+                    got: c.len(),
+                })?;
+            by_tier[t].push(i);
+        }
+        let dim = self.dim();
+        for (tier, members) in self.tiers.iter().zip(&by_tier) {
+            if members.is_empty() {
+                continue;
+            }
+            let flat: Vec<i8> = members.iter().flat_map(|&i| codes[i].to_vec()).collect();
+            let decoded = tier.decode_trusted(&flat, members.len());
+            for (k, &i) in members.iter().enumerate() {
+                out[i] = decoded[k * dim..(k + 1) * dim].to_vec();
+            }
+        }
+        Ok(out)
+    }
+
+    /// Encodes one feature at tier `tier` and decodes it again: the feature
+    /// as the service would see it (tests and evaluation).
+    pub fn round_trip(&self, tier: usize, feature: &[f32]) -> Result<Vec<f32>, CodecError> {
+        self.check_features(feature, 1)?;
+        let t = self.tiers.get(tier).ok_or(CodecError::CodeLength {
+            expected: self.tiers.len(),
+            got: tier,
+        })?;
+        let mut f = t.decode_trusted(&t.encode(feature, 1)?, 1);
+        normalize(&mut f);
+        Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::codec::dense::matmul_transposed;
+
+    #[test]
+    fn validation_scores_rank_as_the_decoded_features_do() {
+        let ladder = crate::shipped::ladder(crate::shipped::DEFAULT_LADDER)
+            .unwrap()
+            .unwrap();
+        let t = crate::shipped::table();
+        let rows = 40;
+        let x: Vec<f32> = (0..rows)
+            .flat_map(|i| t.embedding(i * 37).to_vec())
+            .collect();
+        let (d, v) = (ladder.dim(), ladder.vocabulary());
+        let c = v.len() / d;
+        for tier in ladder.tiers() {
+            let codes = tier.encode(&x, rows).unwrap();
+            let fast = tier.vocabulary_scores(&codes, rows);
+            let slow = matmul_transposed(&tier.decode_trusted(&codes, rows), rows, v, c, d);
+            for (f, s) in fast.chunks_exact(c).zip(slow.chunks_exact(c)) {
+                // Equal up to the row's positive factor: the same order.
+                let order = |r: &[f32]| crate::vector::top_k(r, 10);
+                assert_eq!(order(f), order(s), "tier {}", tier.tag().id);
+            }
+        }
+    }
+}
