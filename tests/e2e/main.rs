@@ -13,5 +13,6 @@ mod python_client;
 mod rejections;
 mod snapshots;
 mod text_queries;
+mod tiers;
 mod versions_and_grpc;
 mod web_map;
