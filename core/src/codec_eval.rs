@@ -103,11 +103,10 @@ pub fn raw_feature_bytes(dim: usize) -> f64 {
 /// costs its framing (see [`TIER_BLOCK_FRAMING_BYTES`]) over a 50-node delta.
 pub fn delivered_bytes_per_node(ladder: &CodecLadder, tier_share: &[f64], base: f64) -> f64 {
     let coded: f64 = tier_share.iter().sum();
-    let features: f64 = ladder
-        .tiers()
+    let features: f64 = tier_share
         .iter()
-        .zip(tier_share)
-        .map(|(t, &s)| s * t.code_len() as f64)
+        .enumerate()
+        .map(|(t, &s)| s * ladder.code_len(t) as f64)
         .sum();
     let extra_blocks = tier_share.iter().skip(1).filter(|&&s| s > 0.0).count() as f64;
     base + features
@@ -222,7 +221,7 @@ pub fn evaluate(
                     .collect();
                 TierSplit {
                     id: tier.tag().id.clone(),
-                    code_len: tier.code_len(),
+                    code_len: ladder.code_len(t),
                     share: share(at.len()),
                     decoded: pick(&decoded[t], js),
                     delivered: pick(&delivered, &at),

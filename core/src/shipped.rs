@@ -21,7 +21,8 @@ pub const TRANSFORMS: &[(&str, &[u8])] = &[(
     include_bytes!("../../data/codecs/minilm-wpca.safetensors"),
 )];
 
-/// Shipped ladders: id and the ids of their tiers, cheapest first.
+/// Shipped ladders: id and the ids of their tiers, cheapest first. Every
+/// shipped ladder is anchored (see [`CodecLadder`]).
 pub const LADDERS: &[(&str, &[&str])] = &[(
     "minilm-indoor-ladder",
     &[
@@ -127,7 +128,7 @@ pub fn ladder(id: &str) -> Option<Result<CodecLadder, CodecError>> {
                 })
             })
             .collect();
-        return Some(tiers.and_then(|t| CodecLadder::new(id, t)));
+        return Some(tiers.and_then(|t| CodecLadder::new(id, t, true)));
     }
     codec(id).map(|c| c.map(CodecLadder::from))
 }

@@ -50,6 +50,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             label: n.label.clone(),
             feature: view(&n.label, n.feature.as_deref()),
             code: None,
+            code_bytes: None,
         });
     }
     for (id, label, p) in [
@@ -64,6 +65,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             label: label.into(),
             feature: view(label, None),
             code: None,
+            code_bytes: None,
         });
     }
     let b = JsonDelta {

@@ -50,7 +50,8 @@ fn encode_writes_a_protobuf_delta_that_decodes_to_the_input() {
             .iter()
             .all(|n| matches!(n.feature, Feature::Code(ref c) if c.len() == 3))
     );
-    assert_eq!(d.codec.as_ref().unwrap().id, "minilm-indoor-k3");
+    // The default ladder; validation off codes every node at its first tier.
+    assert_eq!(d.codec.as_ref().unwrap().id, "minilm-indoor-ladder");
     assert_eq!(d.added_edges.len(), 6);
     // Well under the 22 bytes per node of the paper even for this small delta.
     assert!(out.stdout.len() < 22 * 7 + 40, "{} bytes", out.stdout.len());

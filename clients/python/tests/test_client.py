@@ -27,6 +27,8 @@ def test_robots_and_the_map(client):
     robots = {r.robot: r for r in client.robots()}
     a = robots["robot_a"]
     assert a.version == 1 and a.alignment.aligned and a.nodes > 0 and a.bytes_received > 0
+    # Uploaded as JSON with raw features: every node counted at the raw tier.
+    assert a.tiers == {"raw": a.nodes}
     m = client.map()
     assert len(m.nodes) == a.nodes
     assert all(n.robots == ["robot_a"] for n in m.nodes)

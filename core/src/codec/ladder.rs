@@ -6,6 +6,15 @@
 //! ladder once, whatever mix of tiers its nodes use. A single learned codec
 //! is a ladder of one tier under the codec's own id and fingerprint, so
 //! deltas made before ladders existed decode as they always did.
+//!
+//! In an *anchored* ladder every code above the first tier starts with the
+//! node's first-tier code (its anchor), then the tier's own bytes. The merge
+//! compares features in the first tier's space (the service's matching
+//! codec); a feature decoded from a transform code and projected there again
+//! lands elsewhere than the raw feature would for a tenth of the nodes (the
+//! nodes that go to a higher tier are those near the 3-number code's
+//! boundaries), which cost alignments. The anchor gives the merge the very
+//! code the raw feature has, for 3 bytes.
 
 use super::{CodecError, FeatureCodec, TransformCodec};
 use crate::graph::CodecTag;
@@ -123,6 +132,8 @@ impl Tier {
 pub struct CodecLadder {
     tag: CodecTag,
     tiers: Vec<Tier>,
+    // Codes above the first tier start with the first tier's code.
+    anchored: bool,
 }
 
 impl From<FeatureCodec> for CodecLadder {
@@ -131,27 +142,37 @@ impl From<FeatureCodec> for CodecLadder {
         Self {
             tag: codec.tag().clone(),
             tiers: vec![Tier::Learned(codec)],
+            anchored: false,
         }
     }
 }
 
 impl CodecLadder {
-    /// A ladder `id` of `tiers`, which must share one dimension and have
-    /// strictly increasing code lengths. Its fingerprint covers every tier's
-    /// id and fingerprint.
-    pub fn new(id: &str, tiers: Vec<Tier>) -> Result<Self, CodecError> {
+    /// A ladder `id` of `tiers`, which must share one dimension and
+    /// vocabulary and have strictly increasing code lengths; `anchored`: each
+    /// code above the first tier carries the first tier's code ahead of its
+    /// own. Its fingerprint covers every tier's id and fingerprint.
+    pub fn new(id: &str, tiers: Vec<Tier>, anchored: bool) -> Result<Self, CodecError> {
         let Some(first) = tiers.first() else {
             return Err(CodecError::Shape(format!("ladder {id}: no tier")));
         };
         let dim = first.dim();
-        for w in tiers.windows(2) {
-            if w[1].code_len() <= w[0].code_len() {
+        let len = |i: usize| {
+            tiers[i].code_len()
+                + if anchored && i > 0 {
+                    first.code_len()
+                } else {
+                    0
+                }
+        };
+        for i in 1..tiers.len() {
+            if len(i) <= len(i - 1) {
                 return Err(CodecError::Shape(format!(
                     "ladder {id}: tier {} ({} bytes) after {} ({} bytes); code lengths must grow",
-                    w[1].tag().id,
-                    w[1].code_len(),
-                    w[0].tag().id,
-                    w[0].code_len()
+                    tiers[i].tag().id,
+                    len(i),
+                    tiers[i - 1].tag().id,
+                    len(i - 1)
                 )));
             }
         }
@@ -178,6 +199,7 @@ impl CodecLadder {
         }
         let mut h = crc32fast::Hasher::new();
         h.update(id.as_bytes());
+        h.update(&[u8::from(anchored)]);
         for t in &tiers {
             h.update(t.tag().id.as_bytes());
             h.update(&t.tag().fingerprint.to_le_bytes());
@@ -188,6 +210,7 @@ impl CodecLadder {
                 fingerprint: h.finalize(),
             },
             tiers,
+            anchored,
         })
     }
 
@@ -221,9 +244,51 @@ impl CodecLadder {
         self.tiers[0].vocabulary()
     }
 
+    /// Whether codes above the first tier start with the first tier's code.
+    pub fn anchored(&self) -> bool {
+        self.anchored
+    }
+
+    /// Bytes of a code of tier `tier` on the wire (its anchor included).
+    pub fn code_len(&self, tier: usize) -> usize {
+        self.anchor_len(tier) + self.tiers[tier].code_len()
+    }
+
+    /// Code lengths of the tiers, cheapest first.
+    pub fn code_lens(&self) -> Vec<usize> {
+        (0..self.tiers.len()).map(|t| self.code_len(t)).collect()
+    }
+
+    // Bytes of the anchor ahead of a tier's own code.
+    fn anchor_len(&self, tier: usize) -> usize {
+        if self.anchored && tier > 0 {
+            self.tiers[0].code_len()
+        } else {
+            0
+        }
+    }
+
     /// Which tier makes codes of `len` bytes.
     pub fn tier_of_len(&self, len: usize) -> Option<usize> {
-        self.tiers.iter().position(|t| t.code_len() == len)
+        (0..self.tiers.len()).find(|&t| self.code_len(t) == len)
+    }
+
+    /// The first-tier code a code carries ahead of its own bytes (anchored
+    /// ladders, tiers above the first); `None` otherwise.
+    pub fn anchor_of<'c>(&self, code: &'c [i8]) -> Option<&'c [i8]> {
+        let t = self.tier_of_len(code.len())?;
+        (self.anchor_len(t) > 0).then(|| &code[..self.anchor_len(t)])
+    }
+
+    /// Joins a node's first-tier code and its code at `tier` into the code
+    /// the wire carries.
+    pub(crate) fn join(&self, tier: usize, first: &[i8], own: &[i8]) -> Vec<i8> {
+        let mut code = Vec::with_capacity(self.code_len(tier));
+        if self.anchor_len(tier) > 0 {
+            code.extend_from_slice(first);
+        }
+        code.extend_from_slice(own);
+        code
     }
 
     /// Checks `rows × D` features: the dimension, and every value finite.
@@ -263,7 +328,7 @@ impl CodecLadder {
             let t = self
                 .tier_of_len(c.len())
                 .ok_or_else(|| CodecError::CodeLength {
-                    expected: self.tiers[0].code_len(),
+                    expected: self.code_len(0),
                     got: c.len(),
                 })?;
             by_tier[t].push(i);
@@ -273,7 +338,11 @@ impl CodecLadder {
             if members.is_empty() {
                 continue;
             }
-            let flat: Vec<i8> = members.iter().flat_map(|&i| codes[i].to_vec()).collect();
+            let skip = tier.code_len();
+            let flat: Vec<i8> = members
+                .iter()
+                .flat_map(|&i| codes[i][codes[i].len() - skip..].to_vec())
+                .collect();
             let decoded = tier.decode_trusted(&flat, members.len());
             for (k, &i) in members.iter().enumerate() {
                 out[i] = decoded[k * dim..(k + 1) * dim].to_vec();
@@ -298,7 +367,6 @@ impl CodecLadder {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::codec::dense::matmul_transposed;
 
     #[test]

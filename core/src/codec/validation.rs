@@ -114,6 +114,8 @@ impl<'a> Compressor<'a> {
             .collect();
         let mut out: Vec<TierCode> = vec![None; rows];
         let mut pending: Vec<usize> = (0..rows).collect();
+        // Each row's first-tier code: the anchor of its code at a higher tier.
+        let mut first: Vec<i8> = Vec::new();
         for (t, tier) in tiers.iter().enumerate() {
             if pending.is_empty() {
                 break;
@@ -125,6 +127,10 @@ impl<'a> Compressor<'a> {
             let codes = tier.encode(&x, pending.len())?;
             let scores = tier.vocabulary_scores(&codes, pending.len());
             let k = tier.code_len();
+            if t == 0 {
+                first = codes.clone();
+            }
+            let k0 = tiers[0].code_len();
             let mut still = Vec::new();
             for (j, &i) in pending.iter().enumerate() {
                 let dec = &scores[j * c..(j + 1) * c];
@@ -132,7 +138,8 @@ impl<'a> Compressor<'a> {
                     .iter()
                     .all(|&label| rank_of(dec, label) <= self.policy.max_rank)
                 {
-                    out[i] = Some((t, codes[j * k..(j + 1) * k].to_vec()));
+                    let own = &codes[j * k..(j + 1) * k];
+                    out[i] = Some((t, self.ladder.join(t, &first[i * k0..(i + 1) * k0], own)));
                 } else {
                     still.push(i);
                 }

@@ -63,8 +63,8 @@ pub enum GraphError {
         /// Components sent.
         got: usize,
     },
-    /// A JSON node must carry exactly one of `feature` and `code`.
-    #[error("nodes[{0}]: needs exactly one of feature and code")]
+    /// A JSON node must carry exactly one of `feature`, `code` and `code_bytes`.
+    #[error("nodes[{0}]: needs exactly one of feature, code and code_bytes")]
     FeatureOrCode(NodeId),
     /// A node carries a code but the delta names no codec.
     #[error("codec: node {0} carries a code but the delta names no codec")]

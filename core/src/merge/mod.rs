@@ -50,7 +50,7 @@ pub use match_index::{MatchIndex, MatchQuery};
 pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recognition};
 pub use query_index::{QueryIndex, QueryRows, RowChanges, ScanMode, SeenRows};
 pub use team_map::{
-    AlignMode, Alignment, AlignmentDecision, AlignmentKind, IngestOutcome, MapChanges, MergeError,
-    RobotState, SnapshotError, TeamMap,
+    AlignMode, Alignment, AlignmentDecision, AlignmentKind, Anchors, IngestOutcome, MapChanges,
+    MergeError, RobotState, SnapshotError, TeamMap,
 };
 pub use transform::Transform;

@@ -56,7 +56,7 @@ impl From<&crate::codec::CodecLadder> for CodecFacts {
         Self {
             id: c.id().to_owned(),
             fingerprint: c.fingerprint(),
-            code_lens: c.tiers().iter().map(|t| t.code_len()).collect(),
+            code_lens: c.code_lens(),
         }
     }
 }

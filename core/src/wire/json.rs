@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::codec::feature_codec::{CODE_SCALE, quantize_code};
+use crate::codec::feature_codec::quantize_code;
 use crate::graph::{CodecTag, Edge, Feature, GraphDelta, GraphError, Node, NodeId, RobotName};
 
 /// A delta as JSON.
@@ -74,8 +74,10 @@ impl JsonCodec {
     }
 }
 
-/// A node as JSON: exactly one of `feature` (D floats) and `code` (k floats
-/// from the encoder).
+/// A node as JSON: exactly one of `feature` (D floats), `code` (k floats
+/// from a learned encoder, normalised and quantized here) and `code_bytes`
+/// (a code as the wire carries it, any tier of a ladder: a transform tier's
+/// code is packed bits, which floats would not keep).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
@@ -91,20 +93,21 @@ pub struct JsonNode {
     /// The raw feature.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub feature: Option<Vec<f32>>,
-    /// The code, as floats.
+    /// A learned code, as floats.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub code: Option<Vec<f32>>,
+    /// A code's bytes as sent (two's-complement int8).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub code_bytes: Option<Vec<i8>>,
 }
 
 impl JsonNode {
-    /// The JSON form of `n`; a code as floats (byte / 127).
+    /// The JSON form of `n`; a code as its bytes (`code_bytes`), which
+    /// read back to the same code whatever tier made it.
     pub fn from_node(n: &Node) -> Self {
-        let (feature, code) = match &n.feature {
+        let (feature, code_bytes) = match &n.feature {
             Feature::Dense(f) => (Some(f.clone()), None),
-            Feature::Code(c) => (
-                None,
-                Some(c.iter().map(|&b| b as f32 / CODE_SCALE).collect()),
-            ),
+            Feature::Code(c) => (None, Some(c.clone())),
         };
         Self {
             id: n.id,
@@ -112,13 +115,14 @@ impl JsonNode {
             size: n.size,
             label: n.label.clone(),
             feature,
-            code,
+            code: None,
+            code_bytes,
         }
     }
 }
 
 impl JsonDelta {
-    /// The JSON form of `delta`; codes as floats (byte / 127).
+    /// The JSON form of `delta`; codes as their bytes.
     pub fn from_delta(delta: &GraphDelta) -> Self {
         let pair = |e: &Edge| [e.low(), e.high()];
         Self {
@@ -176,9 +180,10 @@ impl JsonDelta {
             .nodes
             .into_iter()
             .map(|n| {
-                let feature = match (n.feature, n.code) {
-                    (Some(f), None) => Feature::Dense(f),
-                    (None, Some(mut c)) => {
+                let feature = match (n.feature, n.code, n.code_bytes) {
+                    (Some(f), None, None) => Feature::Dense(f),
+                    (None, None, Some(b)) => Feature::Code(b),
+                    (None, Some(mut c), None) => {
                         if !c.iter().all(|x| x.is_finite()) {
                             return Err(GraphError::NotFinite {
                                 node: n.id,

@@ -232,7 +232,7 @@ fn the_ladder_sends_each_node_at_the_cheapest_tier_that_passes() {
     let alone: Vec<CodecLadder> = ladder
         .tiers()
         .iter()
-        .map(|t| CodecLadder::new("alone", vec![t.clone()]).unwrap())
+        .map(|t| CodecLadder::new("alone", vec![t.clone()], false).unwrap())
         .collect();
     let passes = |tier: usize, row: usize| {
         Compressor::new(&alone[tier], policy)
@@ -247,7 +247,7 @@ fn the_ladder_sends_each_node_at_the_cheapest_tier_that_passes() {
             continue;
         };
         used[*tier] += 1;
-        assert_eq!(code.len(), ladder.tiers()[*tier].code_len());
+        assert_eq!(code.len(), ladder.code_len(*tier));
         assert!(passes(*tier, row), "row {row} at tier {tier} fails it");
         assert!(
             (0..*tier).all(|t| !passes(t, row)),
@@ -349,8 +349,12 @@ fn a_transform_file_round_trips_and_keeps_its_tiers() {
         assert!(c.bits().iter().sum::<u32>() as usize <= 8 * c.code_len());
     }
     // More bytes, closer to the feature.
-    let ladder =
-        CodecLadder::new("test", tiers.into_iter().map(Tier::Transform).collect()).unwrap();
+    let ladder = CodecLadder::new(
+        "test",
+        tiers.into_iter().map(Tier::Transform).collect(),
+        false,
+    )
+    .unwrap();
     let f = t.embedding(1);
     let near = |tier| cosine(&ladder.round_trip(tier, f).unwrap(), f);
     assert!(

@@ -3,7 +3,8 @@
 use std::collections::BTreeMap;
 
 use cograph_core::codec::{CodecError, CodecLadder, FeatureCodec, Tier};
-use cograph_core::graph::{Feature, GraphDelta};
+use cograph_core::graph::{Feature, GraphDelta, Node};
+use cograph_core::merge::Anchors;
 use cograph_core::shipped;
 
 /// Replaces the code of every coded node of `delta` with the feature the
@@ -28,6 +29,24 @@ pub fn decode_nodes(ladder: &CodecLadder, delta: &mut GraphDelta) -> Result<(), 
         delta.nodes[i].feature = Feature::Dense(f);
     }
     Ok(())
+}
+
+/// The anchors the coded nodes of a delta carried (`codes`: each node's code
+/// as sent, in `nodes` order) under `ladder`: what the merge compares those
+/// nodes by. Used on ingest and again on replay, so both decide alike.
+pub fn anchors(ladder: Option<&CodecLadder>, nodes: &[Node], codes: &[Option<Vec<i8>>]) -> Anchors {
+    let Some(ladder) = ladder.filter(|l| l.anchored()) else {
+        return Anchors::default();
+    };
+    let codes = nodes
+        .iter()
+        .zip(codes)
+        .filter_map(|(n, c)| Some((n.id, ladder.anchor_of(c.as_deref()?)?.to_vec())))
+        .collect();
+    Anchors {
+        codec: Some(ladder.tiers()[0].tag().clone()),
+        codes,
+    }
 }
 
 /// Ladders by id: the shipped ones, each learned codec also as a ladder of

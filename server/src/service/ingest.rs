@@ -434,7 +434,11 @@ impl MapService {
         let dense = delta;
         state.team.check(&dense)?;
         let (closed, opened) = edge_changes(state, &dense);
-        let outcome = state.team.apply(&dense, AlignMode::Search)?;
+        let ladder = dense.codec.as_ref().and_then(|c| inner.codecs.get(&c.id));
+        let anchors = super::codecs::anchors(ladder, &dense.nodes, &codes);
+        let outcome = state
+            .team
+            .apply_anchored(&dense, AlignMode::Search, &anchors)?;
         inner.metrics.decided(&outcome.decisions);
         let receipt = UploadReceipt {
             robot: dense.robot.to_string(),

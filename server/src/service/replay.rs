@@ -174,14 +174,22 @@ fn replay_into(
     deltas: Vec<StoredDelta>,
 ) -> Result<(), StartError> {
     for mut d in deltas {
-        let counts = tier_counts(d.delta.nodes.iter().map(|n| match &n.feature {
-            Feature::Code(c) => Some(c.as_slice()),
-            Feature::Dense(_) => None,
-        }));
+        let sent: Vec<Option<Vec<i8>>> = d
+            .delta
+            .nodes
+            .iter()
+            .map(|n| match &n.feature {
+                Feature::Code(c) => Some(c.clone()),
+                Feature::Dense(_) => None,
+            })
+            .collect();
+        let counts = tier_counts(sent.iter().map(|c| c.as_deref()));
+        let ladder = d.codec.as_deref().and_then(|id| codecs.get(id));
+        let anchors = codecs::anchors(ladder, &d.delta.nodes, &sent);
         decode_stored(codecs, &mut d)?;
         state
             .team
-            .apply(&d.delta, AlignMode::Replay(d.decisions))
+            .apply_anchored(&d.delta, AlignMode::Replay(d.decisions), &anchors)
             .map_err(|e| {
                 StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq))
             })?;

@@ -64,6 +64,8 @@ class Robot:
     edges: int
     bytes_received: int
     codec: Optional[str]
+    #: Nodes received at each feature tier, by tier id ("raw": sent uncoded).
+    tiers: Dict[str, int]
 
     @classmethod
     def from_json(cls, j: Dict[str, Any]) -> "Robot":
@@ -75,6 +77,7 @@ class Robot:
             edges=j["edges"],
             bytes_received=j["bytes_received"],
             codec=j.get("codec"),
+            tiers=dict(j.get("tiers", {})),
         )
 
 

@@ -176,6 +176,19 @@ impl MapChanges {
     }
 }
 
+/// First-tier codes some nodes of a delta carried ahead of their own code
+/// (the higher tiers of an anchored [`crate::codec::CodecLadder`]), by node
+/// id, and the codec that made them. When that codec is the matching codec,
+/// such a node is compared by its anchor decoded: what its raw feature
+/// would project to, not what its decoded feature projects to.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Anchors {
+    /// The codec of the anchors.
+    pub codec: Option<crate::graph::CodecTag>,
+    /// Anchor codes by node id.
+    pub codes: BTreeMap<NodeId, Vec<i8>>,
+}
+
 /// The result of one accepted delta.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IngestOutcome {
@@ -411,9 +424,10 @@ impl TeamMap {
     }
 
     // Each node's feature in the matching space, in `nodes` order. A node
-    // the robot sends again with the very feature its graph holds keeps the
-    // matching feature it has: a re-observation costs no codec pass.
-    fn matching_features(&self, delta: &GraphDelta) -> Vec<Vec<f32>> {
+    // that carried an anchor of the matching codec is its anchor decoded. A
+    // node the robot sends again with the very feature its graph holds keeps
+    // the matching feature it has: a re-observation costs no codec pass.
+    fn matching_features(&self, delta: &GraphDelta, anchors: &Anchors) -> Vec<Vec<f32>> {
         let state = self.robots.get(&delta.robot);
         let known = |n: &Node| -> Option<Vec<f32>> {
             let state = state?;
@@ -421,6 +435,7 @@ impl TeamMap {
             (held.feature == n.feature).then(|| state.matching(n.id).map(<[f32]>::to_vec))?
         };
         let mut out: Vec<Option<Vec<f32>>> = delta.nodes.iter().map(known).collect();
+        self.decode_anchors(delta, anchors, &mut out);
         let fresh: Vec<&[f32]> = delta
             .nodes
             .iter()
@@ -438,6 +453,31 @@ impl TeamMap {
             }
         }
         out.into_iter().flatten().collect()
+    }
+
+    // Fills `out` (in `delta.nodes` order) with the decoded anchors of the
+    // nodes that carried one of the matching codec.
+    fn decode_anchors(&self, delta: &GraphDelta, anchors: &Anchors, out: &mut [Option<Vec<f32>>]) {
+        let Some(codec) = &self.matching_codec else {
+            return;
+        };
+        if anchors.codes.is_empty() || anchors.codec.as_ref() != Some(codec.tag()) {
+            return;
+        }
+        let at: Vec<usize> = (0..delta.nodes.len())
+            .filter(|&i| anchors.codes.contains_key(&delta.nodes[i].id))
+            .collect();
+        let flat: Vec<i8> = at
+            .iter()
+            .flat_map(|&i| anchors.codes[&delta.nodes[i].id].iter().copied())
+            .collect();
+        // Anchors of another length than the codec's are not its codes.
+        let Ok(decoded) = codec.decode_batch(codec.tag(), &flat, at.len()) else {
+            return;
+        };
+        for (k, &i) in at.iter().enumerate() {
+            out[i] = Some(decoded[k * codec.dim()..(k + 1) * codec.dim()].to_vec());
+        }
     }
 
     // `features` in the matching space: through the matching codec when
@@ -541,6 +581,17 @@ impl TeamMap {
         delta: &GraphDelta,
         mode: AlignMode,
     ) -> Result<IngestOutcome, MergeError> {
+        self.apply_anchored(delta, mode, &Anchors::default())
+    }
+
+    /// [`Self::apply`], with the anchors some of the delta's nodes carried
+    /// (their matching features, decoded by the matching codec).
+    pub fn apply_anchored(
+        &mut self,
+        delta: &GraphDelta,
+        mode: AlignMode,
+        anchors: &Anchors,
+    ) -> Result<IngestOutcome, MergeError> {
         self.check(delta)?;
         let mut delta = delta.clone();
         // Node order must not matter (the wire format groups coded and raw
@@ -552,7 +603,7 @@ impl TeamMap {
                 normalize(f);
             }
         }
-        let matching = self.matching_features(&delta);
+        let matching = self.matching_features(&delta, anchors);
         let robot = delta.robot.clone();
         let mut out = IngestOutcome {
             robot: robot.clone(),
@@ -741,6 +792,59 @@ mod tests {
         };
         normalize(&mut f);
         assert_eq!(bits(&held(&team, b.id)), bits(&team.project(&[&f])[0]));
+    }
+
+    /// A node sent at a higher tier of an anchored ladder is compared by its
+    /// anchor: bit for bit the matching feature its raw feature gets, where
+    /// the decoded tier feature, projected again, lands elsewhere.
+    #[test]
+    fn a_node_at_a_higher_tier_is_matched_by_its_anchor() {
+        use crate::codec::{CompressionPolicy, Compressor};
+        let codec = crate::shipped::codec(crate::shipped::DEFAULT_CODEC)
+            .and_then(Result::ok)
+            .expect("the shipped codec");
+        let ladder = crate::shipped::ladder(crate::shipped::DEFAULT_LADDER)
+            .and_then(Result::ok)
+            .expect("the shipped ladder");
+        let sim = Simulation::generate(&crate::shipped::table(), &SimConfig::default());
+        let raw = sim.final_delta(0);
+        let mut coded = raw.clone();
+        let stats = Compressor::new(&ladder, CompressionPolicy::default())
+            .compress(&mut coded)
+            .unwrap();
+        assert!(stats.tiers[1..].iter().sum::<usize>() > 0, "{stats:?}");
+        // The service's decode: each tier's code to its feature, the anchors aside.
+        let mut anchors = Anchors {
+            codec: Some(codec.tag().clone()),
+            ..Anchors::default()
+        };
+        let mut dense = coded.clone();
+        for n in &mut dense.nodes {
+            if let Feature::Code(c) = &n.feature {
+                if let Some(a) = ladder.anchor_of(c) {
+                    anchors.codes.insert(n.id, a.to_vec());
+                }
+                let f = ladder.decode_codes(ladder.tag(), &[c.as_slice()]).unwrap();
+                n.feature = Feature::Dense(f[0].clone());
+            }
+        }
+        dense.codec = None;
+        let mut from_raw = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
+        from_raw.apply(&raw, AlignMode::Search).unwrap();
+        let mut anchored = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
+        anchored
+            .apply_anchored(&dense, AlignMode::Search, &anchors)
+            .unwrap();
+        let mut plain = TeamMap::with_matching_codec(MergeConfig::default(), codec);
+        plain.apply(&dense, AlignMode::Search).unwrap();
+        let robot = raw.robot.clone();
+        let held = |t: &TeamMap, id| t.robots[&robot].matching(id).unwrap().to_vec();
+        let mut moved = 0;
+        for id in anchors.codes.keys() {
+            assert_eq!(held(&anchored, *id), held(&from_raw, *id), "node {id}");
+            moved += usize::from(held(&plain, *id) != held(&from_raw, *id));
+        }
+        assert!(moved > 0, "without anchors some tier nodes would match elsewhere");
     }
 
     /// A node sent again exactly as the graph holds it changes nothing: no
