@@ -85,7 +85,7 @@ async fn grpc_uploads_lists_queries_and_streams_changes() {
     assert_eq!(robots.robots.len(), 1);
     assert_eq!(
         robots.robots[0].codec.as_deref(),
-        Some(shipped::DEFAULT_CODEC)
+        Some(shipped::DEFAULT_LADDER)
     );
     let map = g.map(false).await.unwrap();
     assert_eq!(map.nodes.len(), a.seen.len());

@@ -307,6 +307,10 @@ pub fn robots(args: ListArgs) -> anyhow::Result<()> {
             r.bytes_received,
             alignment(&r.alignment)
         );
+        if !r.tiers.is_empty() {
+            let mix: Vec<String> = r.tiers.iter().map(|(t, n)| format!("{t} {n}")).collect();
+            println!("{:<16} nodes by tier: {}", "", mix.join(", "));
+        }
     }
     Ok(())
 }

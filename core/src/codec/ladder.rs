@@ -13,8 +13,8 @@
 //! codec); a feature decoded from a transform code and projected there again
 //! lands elsewhere than the raw feature would for a tenth of the nodes (the
 //! nodes that go to a higher tier are those near the 3-number code's
-//! boundaries), which cost alignments. The anchor gives the merge the very
-//! code the raw feature has, for 3 bytes.
+//! boundaries), which cost alignments. With the anchor, for 3 bytes, the
+//! merge compares such a node as if it had come at the first tier.
 
 use super::{CodecError, FeatureCodec, TransformCodec};
 use crate::graph::CodecTag;

@@ -33,14 +33,16 @@ fn one() -> usize {
 }
 
 impl Default for CompressionPolicy {
-    /// Raw top-2 within decoded top-5, chosen from `cogctl codec eval
-    /// --held-out` over the shipped ladder (README *Feature tiers*): the
-    /// loosest rule at which indoor and other-domain delivered top-5 stay
-    /// within a point of raw. The old rule (top-1 within top-10) let 7% of
-    /// other-domain nodes keep a 3-number code that lost them.
+    /// Raw top-2 within decoded top-8, chosen from `cogctl codec eval
+    /// --held-out` over the shipped ladder (README *Pre-compression
+    /// validation*): indoor and other-domain delivered top-5 stay within a
+    /// point of raw, and half the indoor nodes keep the 3-number code, whose
+    /// decoded features a map's class-name queries find first more often. The
+    /// old rule (top-1 within top-10) let 7% of other-domain nodes keep a
+    /// 3-number code that lost them.
     fn default() -> Self {
         Self {
-            max_rank: 5,
+            max_rank: 8,
             labels: 2,
         }
     }

@@ -179,8 +179,9 @@ impl MapChanges {
 /// First-tier codes some nodes of a delta carried ahead of their own code
 /// (the higher tiers of an anchored [`crate::codec::CodecLadder`]), by node
 /// id, and the codec that made them. When that codec is the matching codec,
-/// such a node is compared by its anchor decoded: what its raw feature
-/// would project to, not what its decoded feature projects to.
+/// such a node is compared as if it had come at the first tier (its anchor
+/// decoded, then projected like every feature), not by its decoded feature
+/// projected, which lands elsewhere for the nodes near the code's boundaries.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Anchors {
     /// The codec of the anchors.
@@ -424,7 +425,7 @@ impl TeamMap {
     }
 
     // Each node's feature in the matching space, in `nodes` order. A node
-    // that carried an anchor of the matching codec is its anchor decoded. A
+    // that carried an anchor of the matching codec is matched by it. A
     // node the robot sends again with the very feature its graph holds keeps
     // the matching feature it has: a re-observation costs no codec pass.
     fn matching_features(&self, delta: &GraphDelta, anchors: &Anchors) -> Vec<Vec<f32>> {
@@ -475,8 +476,11 @@ impl TeamMap {
         let Ok(decoded) = codec.decode_batch(codec.tag(), &flat, at.len()) else {
             return;
         };
-        for (k, &i) in at.iter().enumerate() {
-            out[i] = Some(decoded[k * codec.dim()..(k + 1) * codec.dim()].to_vec());
+        // Then as a node that came at the first tier: its decoded feature
+        // projected, as `matching_features` treats every dense feature.
+        let features: Vec<&[f32]> = decoded.chunks_exact(codec.dim()).collect();
+        for (&i, m) in at.iter().zip(self.project(&features)) {
+            out[i] = Some(m);
         }
     }
 
@@ -795,8 +799,9 @@ mod tests {
     }
 
     /// A node sent at a higher tier of an anchored ladder is compared by its
-    /// anchor: bit for bit the matching feature its raw feature gets, where
-    /// the decoded tier feature, projected again, lands elsewhere.
+    /// anchor: bit for bit the matching feature it would have had sent at
+    /// the first tier, where the decoded tier feature, projected again,
+    /// lands elsewhere.
     #[test]
     fn a_node_at_a_higher_tier_is_matched_by_its_anchor() {
         use crate::codec::{CompressionPolicy, Compressor};
@@ -829,8 +834,15 @@ mod tests {
             }
         }
         dense.codec = None;
+        // The same nodes as if each had come at the first tier.
+        let mut first = dense.clone();
+        for n in &mut first.nodes {
+            if let Some(a) = anchors.codes.get(&n.id) {
+                n.feature = Feature::Dense(codec.decode(codec.tag(), a).unwrap());
+            }
+        }
         let mut from_raw = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
-        from_raw.apply(&raw, AlignMode::Search).unwrap();
+        from_raw.apply(&first, AlignMode::Search).unwrap();
         let mut anchored = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
         anchored
             .apply_anchored(&dense, AlignMode::Search, &anchors)
@@ -844,7 +856,10 @@ mod tests {
             assert_eq!(held(&anchored, *id), held(&from_raw, *id), "node {id}");
             moved += usize::from(held(&plain, *id) != held(&from_raw, *id));
         }
-        assert!(moved > 0, "without anchors some tier nodes would match elsewhere");
+        assert!(
+            moved > 0,
+            "without anchors some tier nodes would match elsewhere"
+        );
     }
 
     /// A node sent again exactly as the graph holds it changes nothing: no
