@@ -106,7 +106,7 @@ pub fn tier(id: &str) -> Option<Result<Tier, CodecError>> {
             Ok(codecs.into_iter().find(|c| c.tag().id == id))
         });
         match found {
-            Ok(Some(c)) => return Some(Ok(Tier::Transform(c))),
+            Ok(Some(c)) => return Some(Ok(Tier::Transform(Box::new(c)))),
             Ok(None) => continue,
             Err(e) => return Some(Err(e)),
         }

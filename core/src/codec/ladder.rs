@@ -38,8 +38,9 @@ pub fn tier_counts<'a>(codes: impl IntoIterator<Item = Option<&'a [i8]>>) -> Tie
 pub enum Tier {
     /// A learned k-number code ([`FeatureCodec`]).
     Learned(FeatureCodec),
-    /// A transform code over a fitted basis ([`TransformCodec`]).
-    Transform(TransformCodec),
+    /// A transform code over a fitted basis ([`TransformCodec`]); boxed, as
+    /// it holds four layers to the learned codec's two lists.
+    Transform(Box<TransformCodec>),
 }
 
 impl Tier {

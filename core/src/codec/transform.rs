@@ -489,7 +489,7 @@ mod tests {
         let sigma: Vec<f32> = (0..64).map(|i| 0.5f32.powf(i as f32 / 8.0)).collect();
         let b = allocate_bits(&sigma, 128);
         let total: u32 = b.iter().sum();
-        assert!(total <= 128 && total >= 120, "{total} bits of 128: {b:?}");
+        assert!((120..=128).contains(&total), "{total} bits of 128: {b:?}");
         assert!(b.windows(2).all(|w| w[0] >= w[1]), "{b:?}");
         assert!(b[0] > *b.last().unwrap());
     }

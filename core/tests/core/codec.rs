@@ -351,7 +351,10 @@ fn a_transform_file_round_trips_and_keeps_its_tiers() {
     // More bytes, closer to the feature.
     let ladder = CodecLadder::new(
         "test",
-        tiers.into_iter().map(Tier::Transform).collect(),
+        tiers
+            .into_iter()
+            .map(|c| Tier::Transform(Box::new(c)))
+            .collect(),
         false,
     )
     .unwrap();

@@ -35,6 +35,10 @@ pub fn load_ladder(id_or_path: &str) -> anyhow::Result<CodecLadder> {
     }
     let basis = TransformBasis::from_bytes(&bytes)
         .with_context(|| format!("{id_or_path} is neither a codec file nor a transform file"))?;
-    let tiers = basis.codecs()?.into_iter().map(Tier::Transform).collect();
+    let tiers = basis
+        .codecs()?
+        .into_iter()
+        .map(|c| Tier::Transform(Box::new(c)))
+        .collect();
     Ok(CodecLadder::new(&basis.id, tiers, false)?)
 }

@@ -799,8 +799,8 @@ mod tests {
     }
 
     /// A node sent at a higher tier of an anchored ladder is compared by its
-    /// anchor: bit for bit the matching feature it would have had sent at
-    /// the first tier, where the decoded tier feature, projected again,
+    /// anchor: the matching feature it would have had sent at the first tier
+    /// (to float rounding), where the decoded tier feature, projected again,
     /// lands elsewhere.
     #[test]
     fn a_node_at_a_higher_tier_is_matched_by_its_anchor() {
@@ -852,9 +852,12 @@ mod tests {
         let robot = raw.robot.clone();
         let held = |t: &TeamMap, id| t.robots[&robot].matching(id).unwrap().to_vec();
         let mut moved = 0;
+        // Batches of other sizes take other kernels: equal to float rounding.
+        let cos = |a: &[f32], b: &[f32]| crate::vector::cosine(a, b);
         for id in anchors.codes.keys() {
-            assert_eq!(held(&anchored, *id), held(&from_raw, *id), "node {id}");
-            moved += usize::from(held(&plain, *id) != held(&from_raw, *id));
+            let want = held(&from_raw, *id);
+            assert!(cos(&held(&anchored, *id), &want) > 0.99999, "node {id}");
+            moved += usize::from(cos(&held(&plain, *id), &want) < 0.999);
         }
         assert!(
             moved > 0,
