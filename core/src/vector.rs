@@ -51,9 +51,15 @@ pub fn cosine(a: &[f32], b: &[f32]) -> f32 {
 
 /// Indices of the `k` largest scores, best first (ties broken by index).
 pub fn top_k(scores: &[f32], k: usize) -> Vec<usize> {
+    let order = |a: &usize, b: &usize| scores[*b].total_cmp(&scores[*a]).then(a.cmp(b));
     let mut idx: Vec<usize> = (0..scores.len()).collect();
-    idx.sort_by(|&a, &b| scores[b].total_cmp(&scores[a]).then(a.cmp(&b)));
-    idx.truncate(k);
+    // Select the k best first: validation asks for 2 of 355 labels per
+    // node, and a full sort per node was most of its cost.
+    if k < idx.len() {
+        idx.select_nth_unstable_by(k, order);
+        idx.truncate(k);
+    }
+    idx.sort_by(order);
     idx
 }
 

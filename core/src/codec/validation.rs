@@ -35,8 +35,8 @@ fn one() -> usize {
 impl Default for CompressionPolicy {
     /// Raw top-2 within decoded top-8, chosen from `cogctl codec eval
     /// --held-out` over the shipped ladder (README *Pre-compression
-    /// validation*): indoor and other-domain delivered top-5 stay within a
-    /// point of raw, and half the indoor nodes keep the 3-number code, whose
+    /// validation*): indoor delivered top-5 stays at raw's, other-domain
+    /// within two points, and half the indoor nodes keep the 3-number code, whose
     /// decoded features a map's class-name queries find first more often. The
     /// old rule (top-1 within top-10) let 7% of other-domain nodes keep a
     /// 3-number code that lost them.
@@ -57,20 +57,6 @@ pub struct CompressionStats {
     pub raw: usize,
     /// Nodes coded at each tier of the ladder, cheapest first.
     pub tiers: Vec<usize>,
-}
-
-impl CompressionStats {
-    /// Adds `other`'s counts to these.
-    pub fn add(&mut self, other: &CompressionStats) {
-        self.coded += other.coded;
-        self.raw += other.raw;
-        if self.tiers.len() < other.tiers.len() {
-            self.tiers.resize(other.tiers.len(), 0);
-        }
-        for (a, b) in self.tiers.iter_mut().zip(&other.tiers) {
-            *a += b;
-        }
-    }
 }
 
 /// A node's code and the tier that made it; `None` in
