@@ -91,8 +91,9 @@ pub fn tier_mix(ladder: &CodecLadder, stats: &CompressionStats) -> String {
         .tiers()
         .iter()
         .zip(&stats.tiers)
-        .filter(|(_, n)| **n > 0)
-        .map(|(t, n)| format!("{n} at {} ({} B)", t.tag().id, t.code_len()))
+        .enumerate()
+        .filter(|(_, (_, n))| **n > 0)
+        .map(|(i, (t, n))| format!("{n} at {} ({} B)", t.tag().id, ladder.code_len(i)))
         .collect();
     parts.push(format!("{} raw", stats.raw));
     parts.join(", ")

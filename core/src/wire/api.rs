@@ -324,7 +324,7 @@ pub struct TierInfo {
     pub id: String,
     /// Weights checksum.
     pub fingerprint: u32,
-    /// Bytes per code.
+    /// Bytes per code on the wire (an anchored tier's anchor included).
     pub code_len: usize,
     /// `learned` or `transform`.
     pub kind: String,

@@ -541,14 +541,15 @@ impl MapService {
                     id: k.id().into(),
                     fingerprint: k.fingerprint(),
                     dim: k.dim(),
-                    code_len: k.tiers()[0].code_len(),
+                    code_len: k.code_len(0),
                     tiers: k
                         .tiers()
                         .iter()
-                        .map(|t| TierInfo {
+                        .enumerate()
+                        .map(|(i, t)| TierInfo {
                             id: t.tag().id.clone(),
                             fingerprint: t.tag().fingerprint,
-                            code_len: t.code_len(),
+                            code_len: k.code_len(i),
                             kind: t.kind().into(),
                         })
                         .collect(),

@@ -131,7 +131,8 @@ pub fn run(cmd: CodecCommand) -> anyhow::Result<()> {
                 let tiers: Vec<String> = l
                     .tiers()
                     .iter()
-                    .map(|t| format!("{} ({} B)", t.tag().id, t.code_len()))
+                    .enumerate()
+                    .map(|(i, t)| format!("{} ({} B)", t.tag().id, l.code_len(i)))
                     .collect();
                 println!(
                     "{id}\tD={} fingerprint={:08x} tiers: {}",
@@ -144,12 +145,18 @@ pub fn run(cmd: CodecCommand) -> anyhow::Result<()> {
         }
         CodecCommand::Info { codec } => {
             let l = registry::load_ladder(&codec)?;
-            let tiers: Vec<serde_json::Value> = l.tiers().iter().map(tier_info).collect();
+            let tiers: Vec<serde_json::Value> = l
+                .tiers()
+                .iter()
+                .enumerate()
+                .map(|(i, t)| tier_info(t, l.code_len(i)))
+                .collect();
             let info = serde_json::json!({
                 "id": l.id(),
                 "dim": l.dim(),
                 "fingerprint": format!("{:08x}", l.fingerprint()),
-                "code_len": l.tiers()[0].code_len(),
+                "code_len": l.code_len(0),
+                "anchored": l.anchored(),
                 "tiers": tiers,
             });
             println!("{}", serde_json::to_string_pretty(&info)?);
@@ -158,12 +165,14 @@ pub fn run(cmd: CodecCommand) -> anyhow::Result<()> {
     }
 }
 
-/// One tier as `cogctl codec info` shows it.
-fn tier_info(t: &Tier) -> serde_json::Value {
+/// One tier as `cogctl codec info` shows it: `code_len` on the wire (its
+/// anchor included), `own_len` its own code.
+fn tier_info(t: &Tier, code_len: usize) -> serde_json::Value {
     let mut v = serde_json::json!({
         "id": t.tag().id,
         "kind": t.kind(),
-        "code_len": t.code_len(),
+        "code_len": code_len,
+        "own_len": t.code_len(),
         "fingerprint": format!("{:08x}", t.tag().fingerprint),
         "vocabulary_labels": t.vocabulary_labels().len(),
     });
