@@ -1,5 +1,7 @@
-//! The feature codec: an MLP encoder squeezes a D-dim feature into a k-number
-//! code, quantized to int8, and the matching decoder expands it back.
+//! The feature codecs: an MLP encoder squeezes a D-dim feature into a
+//! k-number code, quantized to int8, and the matching decoder expands it
+//! back; transform codes of 16 to 128 bytes keep more; a ladder of them sends
+//! each node at the cheapest that keeps its ranking.
 //!
 //! - [`weights`]: the safetensors file format (weights plus metadata), read
 //!   and written from bytes.

@@ -94,30 +94,7 @@ pub fn decode_delta(
         extra: &msg.extra_labels,
     };
     let mut nodes = Vec::with_capacity(n_coded + n_raw);
-    if msg.coded.is_none() && !msg.tier_blocks.is_empty() {
-        return Err(WireError::MissingCodedBlock);
-    }
-    let coded = msg.coded.iter().map(|c| (c, Block::Coded));
-    let tiers = msg.tier_blocks.iter().map(|c| (c, Block::Tier));
-    let mut previous = 0;
-    for (c, block) in coded.chain(tiers) {
-        if msg.codec.is_empty() {
-            return Err(WireError::MissingCodec);
-        }
-        let before = nodes.len();
-        read_columns(c, block, &labels, &mut nodes)?;
-        let width = match nodes[before..].first().map(|n| &n.feature) {
-            Some(Feature::Code(code)) => code.len(),
-            _ => 0,
-        };
-        if block == Block::Tier && width <= previous {
-            return Err(WireError::TierBlockOrder {
-                previous,
-                got: width,
-            });
-        }
-        previous = width;
-    }
+    read_coded_blocks(&msg, &labels, &mut nodes)?;
     if let Some(c) = &msg.raw {
         read_columns(c, Block::Raw, &labels, &mut nodes)?;
     }
@@ -141,6 +118,40 @@ pub fn decode_delta(
     };
     delta.validate(None, None)?;
     Ok(delta)
+}
+
+/// Reads `coded`, then each tier block, whose code lengths must grow: a
+/// block's length names its tier of the ladder `msg.codec`.
+fn read_coded_blocks(
+    msg: &pb::GraphDelta,
+    labels: &Labels,
+    nodes: &mut Vec<Node>,
+) -> Result<(), WireError> {
+    if msg.coded.is_none() && !msg.tier_blocks.is_empty() {
+        return Err(WireError::MissingCodedBlock);
+    }
+    let coded = msg.coded.iter().map(|c| (c, Block::Coded));
+    let tiers = msg.tier_blocks.iter().map(|c| (c, Block::Tier));
+    let mut previous = 0;
+    for (c, block) in coded.chain(tiers) {
+        if msg.codec.is_empty() {
+            return Err(WireError::MissingCodec);
+        }
+        let before = nodes.len();
+        read_columns(c, block, labels, nodes)?;
+        let width = match nodes[before..].first().map(|n| &n.feature) {
+            Some(Feature::Code(code)) => code.len(),
+            _ => 0,
+        };
+        if block == Block::Tier && width <= previous {
+            return Err(WireError::TierBlockOrder {
+                previous,
+                got: width,
+            });
+        }
+        previous = width;
+    }
+    Ok(())
 }
 
 /// Most tier blocks a delta may carry: more than any ladder has tiers.
