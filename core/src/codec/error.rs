@@ -1,3 +1,5 @@
+use crate::graph::CodecTag;
+
 /// Why a codec cannot be loaded or cannot handle a value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CodecError {
@@ -46,4 +48,16 @@ pub enum CodecError {
     /// A feature holds NaN or infinity.
     #[error("feature holds NaN or infinity")]
     NotFinite,
+}
+
+impl CodecError {
+    /// A code named `got` was given to the codec named `expected`.
+    pub fn wrong_codec(expected: &CodecTag, got: &CodecTag) -> Self {
+        Self::WrongCodec {
+            expected_id: expected.id.clone(),
+            expected_fingerprint: expected.fingerprint,
+            got_id: got.id.clone(),
+            got_fingerprint: got.fingerprint,
+        }
+    }
 }

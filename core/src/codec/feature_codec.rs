@@ -162,12 +162,7 @@ impl FeatureCodec {
         rows: usize,
     ) -> Result<Vec<f32>, CodecError> {
         if made_by != &self.tag {
-            return Err(CodecError::WrongCodec {
-                expected_id: self.tag.id.clone(),
-                expected_fingerprint: self.tag.fingerprint,
-                got_id: made_by.id.clone(),
-                got_fingerprint: made_by.fingerprint,
-            });
+            return Err(CodecError::wrong_codec(&self.tag, made_by));
         }
         if codes.len() != rows * self.code_len {
             return Err(CodecError::CodeLength {

@@ -316,12 +316,7 @@ impl CodecLadder {
         codes: &[&[i8]],
     ) -> Result<Vec<Vec<f32>>, CodecError> {
         if made_by != &self.tag {
-            return Err(CodecError::WrongCodec {
-                expected_id: self.tag.id.clone(),
-                expected_fingerprint: self.tag.fingerprint,
-                got_id: made_by.id.clone(),
-                got_fingerprint: made_by.fingerprint,
-            });
+            return Err(CodecError::wrong_codec(&self.tag, made_by));
         }
         let mut out = vec![Vec::new(); codes.len()];
         let mut by_tier: Vec<Vec<usize>> = vec![Vec::new(); self.tiers.len()];

@@ -17,11 +17,9 @@
 
 use std::collections::HashMap;
 
-use safetensors::tensor::SafeTensors;
-
 use super::CodecError;
 use super::dense::Dense;
-use super::weights::{f32_bytes, file_err, read_f32, write_f32};
+use super::weights::{f32_bytes, file_err, open, read_f32, write_f32};
 use crate::graph::CodecTag;
 use crate::vector::normalize;
 
@@ -181,13 +179,8 @@ impl TransformBasis {
 
     /// Reads safetensors bytes, checking every shape.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, CodecError> {
-        let st = SafeTensors::deserialize(bytes).map_err(file_err)?;
-        let (_, header) = SafeTensors::read_metadata(bytes).map_err(file_err)?;
-        let meta = header.metadata().clone().unwrap_or_default();
+        let (st, meta) = open(bytes, TRANSFORM_FORMAT)?;
         let get = |k: &'static str| meta.get(k).ok_or(CodecError::BadMetadata(k));
-        if get("format")? != TRANSFORM_FORMAT {
-            return Err(CodecError::BadMetadata("format"));
-        }
         let parse = |k: &'static str| -> Result<serde_json::Value, CodecError> {
             serde_json::from_str(get(k)?).map_err(|_| CodecError::BadMetadata(k))
         };

@@ -150,12 +150,7 @@ impl<'a> Compressor<'a> {
             && t != self.ladder.tag()
         {
             // Codes of two ladders cannot share a delta.
-            return Err(CodecError::WrongCodec {
-                expected_id: self.ladder.id().to_owned(),
-                expected_fingerprint: self.ladder.fingerprint(),
-                got_id: t.id.clone(),
-                got_fingerprint: t.fingerprint,
-            });
+            return Err(CodecError::wrong_codec(self.ladder.tag(), t));
         }
         let d = self.ladder.dim();
         let dense: Vec<usize> = (0..delta.nodes.len())

@@ -121,13 +121,8 @@ impl CodecWeights {
 
     /// Reads safetensors bytes, checking every shape.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, CodecError> {
-        let st = SafeTensors::deserialize(bytes).map_err(file_err)?;
-        let (_, header) = SafeTensors::read_metadata(bytes).map_err(file_err)?;
-        let meta = header.metadata().clone().unwrap_or_default();
+        let (st, meta) = open(bytes, FORMAT)?;
         let get = |k: &'static str| meta.get(k).ok_or(CodecError::BadMetadata(k));
-        if get("format")? != FORMAT {
-            return Err(CodecError::BadMetadata("format"));
-        }
         let id = get("id")?.clone();
         let dim: usize = get("dim")?
             .parse()
@@ -218,6 +213,21 @@ impl CodecWeights {
             vocabulary,
         })
     }
+}
+
+/// The tensors and metadata of a safetensors file whose `format` entry is
+/// `format`.
+pub(super) fn open<'a>(
+    bytes: &'a [u8],
+    format: &str,
+) -> Result<(SafeTensors<'a>, HashMap<String, String>), CodecError> {
+    let st = SafeTensors::deserialize(bytes).map_err(file_err)?;
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(file_err)?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    if meta.get("format").map(String::as_str) != Some(format) {
+        return Err(CodecError::BadMetadata("format"));
+    }
+    Ok((st, meta))
 }
 
 /// The F32 tensor `name` of `st`, checked to have `shape`.

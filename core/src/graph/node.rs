@@ -19,6 +19,16 @@ pub enum Feature {
     Code(Vec<i8>),
 }
 
+impl Feature {
+    /// The code, when the feature travels as one.
+    pub fn code(&self) -> Option<&[i8]> {
+        match self {
+            Feature::Code(c) => Some(c),
+            Feature::Dense(_) => None,
+        }
+    }
+}
+
 /// An object node of a COGraph.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Node {

@@ -283,14 +283,7 @@ fn a_coded_delta_decodes_to_what_each_tier_makes_of_its_nodes() {
     let back =
         cograph_core::wire::decode_delta(&wire, &v, &cograph_core::wire::DecodeLimits::default())
             .unwrap();
-    let codes: Vec<&[i8]> = back
-        .nodes
-        .iter()
-        .filter_map(|n| match &n.feature {
-            Feature::Code(c) => Some(c.as_slice()),
-            Feature::Dense(_) => None,
-        })
-        .collect();
+    let codes: Vec<&[i8]> = back.nodes.iter().filter_map(|n| n.feature.code()).collect();
     assert_eq!(codes.len(), stats.coded);
     let decoded = ladder.decode_codes(ladder.tag(), &codes).unwrap();
     let mut coded = back

@@ -10,7 +10,7 @@
 use std::collections::BTreeSet;
 
 use cograph_core::codec::tier_counts;
-use cograph_core::graph::{Edge, Feature, GraphDelta};
+use cograph_core::graph::{Edge, GraphDelta};
 use cograph_core::merge::AlignMode;
 use cograph_core::wire::api::UploadReceipt;
 use cograph_core::wire::{DeltaBody, accept_delta};
@@ -513,13 +513,11 @@ impl MapService {
             super::codecs::decode_nodes(c, &mut dense)
                 .map_err(|e| ServiceError::invalid("bad_code", "codec", e.to_string()))?;
         }
-        let mut codes = Vec::with_capacity(delta.nodes.len());
-        for n in &delta.nodes {
-            codes.push(match &n.feature {
-                Feature::Code(c) => Some(c.clone()),
-                Feature::Dense(_) => None,
-            });
-        }
+        let codes = delta
+            .nodes
+            .iter()
+            .map(|n| n.feature.code().map(<[i8]>::to_vec))
+            .collect();
         Ok((dense, codes))
     }
 }

@@ -178,10 +178,7 @@ fn replay_into(
             .delta
             .nodes
             .iter()
-            .map(|n| match &n.feature {
-                Feature::Code(c) => Some(c.clone()),
-                Feature::Dense(_) => None,
-            })
+            .map(|n| n.feature.code().map(<[i8]>::to_vec))
             .collect();
         let counts = tier_counts(sent.iter().map(|c| c.as_deref()));
         let ladder = d.codec.as_deref().and_then(|id| codecs.get(id));

@@ -112,6 +112,24 @@ pub struct TrainConfig {
 
 const BN_EPS: f64 = 1e-5;
 
+/// The rows a codec of `cfg` trains on: its domain's, held-out
+/// descriptions left out unless `use_held_out`. Learned codecs and
+/// transform bases alike.
+pub fn training_rows(table: &EmbeddingTable, cfg: &TrainConfig) -> Vec<usize> {
+    let in_domain = |class: usize| match cfg.domain {
+        TrainDomain::General => true,
+        TrainDomain::Indoor => table.classes[class].domain == Domain::Indoor,
+        TrainDomain::Other => table.classes[class].domain == Domain::Other,
+    };
+    (0..table.rows.len())
+        .filter(|&i| {
+            let r = &table.rows[i];
+            in_domain(r.class)
+                && (cfg.use_held_out || r.kind != RowKind::Description || !is_held_out(&r.text))
+        })
+        .collect()
+}
+
 /// Trains a codec on `table` and returns its weights.
 pub fn train(table: &EmbeddingTable, cfg: &TrainConfig) -> anyhow::Result<CodecWeights> {
     if cfg.code_len == 0 || cfg.batch < 2 || cfg.epochs == 0 {
@@ -122,18 +140,7 @@ pub fn train(table: &EmbeddingTable, cfg: &TrainConfig) -> anyhow::Result<CodecW
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let d = table.dim;
 
-    let in_domain = |class: usize| match cfg.domain {
-        TrainDomain::General => true,
-        TrainDomain::Indoor => table.classes[class].domain == Domain::Indoor,
-        TrainDomain::Other => table.classes[class].domain == Domain::Other,
-    };
-    let train_rows: Vec<usize> = (0..table.rows.len())
-        .filter(|&i| {
-            let r = &table.rows[i];
-            in_domain(r.class)
-                && (cfg.use_held_out || r.kind != RowKind::Description || !is_held_out(&r.text))
-        })
-        .collect();
+    let train_rows = training_rows(table, cfg);
     if train_rows.len() < cfg.batch {
         bail!(
             "only {} training rows for a batch of {}",

@@ -10,11 +10,10 @@ use std::time::Instant;
 
 use anyhow::bail;
 use cograph_core::codec::TransformBasis;
-use cograph_core::codec_eval::is_held_out;
-use cograph_core::table::{Domain, EmbeddingTable, RowKind};
+use cograph_core::table::EmbeddingTable;
 use indicatif::ProgressBar;
 
-use super::train::{TrainConfig, TrainDomain};
+use super::train::{TrainConfig, training_rows};
 
 /// Fits the basis `cfg.id` with the byte budgets `tiers` and range `clip`.
 pub fn fit(
@@ -31,18 +30,7 @@ pub fn fit(
     }
     let started = Instant::now();
     let d = table.dim;
-    let in_domain = |class: usize| match cfg.domain {
-        TrainDomain::General => true,
-        TrainDomain::Indoor => table.classes[class].domain == Domain::Indoor,
-        TrainDomain::Other => table.classes[class].domain == Domain::Other,
-    };
-    let rows: Vec<usize> = (0..table.rows.len())
-        .filter(|&i| {
-            let r = &table.rows[i];
-            in_domain(r.class)
-                && (cfg.use_held_out || r.kind != RowKind::Description || !is_held_out(&r.text))
-        })
-        .collect();
+    let rows = training_rows(table, cfg);
     if rows.len() < 2 * d {
         bail!(
             "only {} rows to fit a {d}-dimensional basis; need at least {}",
