@@ -49,6 +49,13 @@ fn bench(c: &mut Criterion) {
     g.bench_function("decode", |b| {
         b.iter(|| codec.decode(codec.tag(), black_box(&code)).unwrap())
     });
+    // A code not seen before: the decoder runs (the one above is looked up).
+    g.bench_function("decode (new code)", |b| {
+        b.iter(|| {
+            codec.forget_decoded();
+            codec.decode(codec.tag(), black_box(&code)).unwrap()
+        })
+    });
     g.finish();
 
     let mut g = c.benchmark_group("codec/batched");
@@ -61,6 +68,14 @@ fn bench(c: &mut Criterion) {
         });
         g.bench_with_input(BenchmarkId::new("decode", n), &n, |b, &n| {
             b.iter(|| {
+                codec
+                    .decode_batch(codec.tag(), black_box(&codes), n)
+                    .unwrap()
+            })
+        });
+        g.bench_with_input(BenchmarkId::new("decode (new codes)", n), &n, |b, &n| {
+            b.iter(|| {
+                codec.forget_decoded();
                 codec
                     .decode_batch(codec.tag(), black_box(&codes), n)
                     .unwrap()

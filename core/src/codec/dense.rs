@@ -72,12 +72,27 @@ impl Dense {
     /// When `x` is not `rows × inputs` long: the GEMM below reads that many
     /// floats through a raw pointer, so the check holds in release builds.
     pub fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        self.forward_with(x, rows, rows >= GEMM_MIN_ROWS)
+    }
+
+    /// As [`Self::forward`], but each row's result is the same in any batch:
+    /// always the axpy path, whose sums run in one order whatever the row
+    /// count (the GEMM rounds otherwise), so a row can be computed once and
+    /// kept.
+    ///
+    /// # Panics
+    /// When `x` is not `rows × inputs` long.
+    pub fn forward_rowwise(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        self.forward_with(x, rows, false)
+    }
+
+    fn forward_with(&self, x: &[f32], rows: usize, gemm: bool) -> Vec<f32> {
         assert_eq!(x.len(), rows * self.inputs, "input rows × width");
         let mut y = Vec::with_capacity(rows * self.outputs);
         for _ in 0..rows {
             y.extend_from_slice(&self.bias);
         }
-        if rows < GEMM_MIN_ROWS {
+        if !gemm {
             axpy_forward(&self.weight_t, self.inputs, self.outputs, x, &mut y);
         } else {
             self.gemm_forward(x, rows, &mut y);

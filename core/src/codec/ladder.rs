@@ -274,11 +274,15 @@ impl CodecLadder {
         (0..self.tiers.len()).find(|&t| self.code_len(t) == len)
     }
 
-    /// The first-tier code a code carries ahead of its own bytes (anchored
-    /// ladders, tiers above the first); `None` otherwise.
+    /// The first-tier code a code carries: the code itself at the first
+    /// tier, the bytes ahead of its own at a higher tier of an anchored
+    /// ladder; `None` otherwise (a higher tier of a ladder without anchors,
+    /// or no tier's length).
     pub fn anchor_of<'c>(&self, code: &'c [i8]) -> Option<&'c [i8]> {
-        let t = self.tier_of_len(code.len())?;
-        (self.anchor_len(t) > 0).then(|| &code[..self.anchor_len(t)])
+        match self.tier_of_len(code.len())? {
+            0 => Some(code),
+            t => (self.anchor_len(t) > 0).then(|| &code[..self.anchor_len(t)]),
+        }
     }
 
     /// Joins a node's first-tier code and its code at `tier` into the code

@@ -84,6 +84,39 @@ fn folded_inference_matches_the_unfolded_network() {
     assert!(mismatched_codes <= 1);
 }
 
+/// A code decodes to one feature bit for bit: alone, in a batch of any size
+/// (the GEMM's threshold included), looked up or decoded afresh. What the
+/// decoded-codes memo and replay's equality with live ingest rest on.
+#[test]
+fn a_code_decodes_to_the_same_bits_in_any_batch() {
+    let codec = default_codec();
+    let mut r = rng(7);
+    let xs: Vec<f32> = (0..40).flat_map(|_| unit(&mut r, codec.dim())).collect();
+    let codes = codec.encode_batch(&xs, 40).unwrap();
+    let k = codec.code_len();
+    let bits = |f: &[f32]| f.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+    let alone: Vec<Vec<u32>> = codes
+        .chunks_exact(k)
+        .map(|c| {
+            codec.forget_decoded();
+            bits(&codec.decode(codec.tag(), c).unwrap())
+        })
+        .collect();
+    for rows in [1usize, 5, 16, 40] {
+        for cold in [true, false] {
+            if cold {
+                codec.forget_decoded();
+            }
+            let got = codec
+                .decode_batch(codec.tag(), &codes[..rows * k], rows)
+                .unwrap();
+            for (i, f) in got.chunks_exact(codec.dim()).enumerate() {
+                assert_eq!(bits(f), alone[i], "row {i} of {rows}, cold {cold}");
+            }
+        }
+    }
+}
+
 #[test]
 fn the_codec_file_round_trips_and_fingerprints_its_weights() {
     let w = random_weights(3);

@@ -31,11 +31,12 @@ pub fn decode_nodes(ladder: &CodecLadder, delta: &mut GraphDelta) -> Result<(), 
     Ok(())
 }
 
-/// The anchors the coded nodes of a delta carried (`codes`: each node's code
-/// as sent, in `nodes` order) under `ladder`: what the merge compares those
-/// nodes by. Used on ingest and again on replay, so both decide alike.
+/// The first-tier codes the coded nodes of a delta carried (`codes`: each
+/// node's code as sent, in `nodes` order) under `ladder`: what the merge
+/// compares those nodes by. Used on ingest and again on replay, so both
+/// decide alike.
 pub fn anchors(ladder: Option<&CodecLadder>, nodes: &[Node], codes: &[Option<Vec<i8>>]) -> Anchors {
-    let Some(ladder) = ladder.filter(|l| l.anchored()) else {
+    let Some(ladder) = ladder else {
         return Anchors::default();
     };
     let codes = nodes

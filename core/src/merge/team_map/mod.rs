@@ -176,12 +176,13 @@ impl MapChanges {
     }
 }
 
-/// First-tier codes some nodes of a delta carried ahead of their own code
-/// (the higher tiers of an anchored [`crate::codec::CodecLadder`]), by node
-/// id, and the codec that made them. When that codec is the matching codec,
-/// such a node is compared as if it had come at the first tier (its anchor
-/// decoded, then projected like every feature), not by its decoded feature
-/// projected, which lands elsewhere for the nodes near the code's boundaries.
+/// The first-tier codes the coded nodes of a delta carried, by node id (a
+/// first-tier code itself, or the anchor ahead of a higher tier's code in an
+/// anchored [`crate::codec::CodecLadder`]), and the codec that made them.
+/// When that codec is the matching codec, such a node is compared by its
+/// code decoded: what a raw feature encoded by it would be compared by, with
+/// no second codec pass. Its decoded tier feature, projected, would land
+/// elsewhere for the nodes near the code's boundaries.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Anchors {
     /// The codec of the anchors.
@@ -425,9 +426,9 @@ impl TeamMap {
     }
 
     // Each node's feature in the matching space, in `nodes` order. A node
-    // that carried an anchor of the matching codec is matched by it. A
+    // that carried a code of the matching codec is matched by it decoded. A
     // node the robot sends again with the very feature its graph holds keeps
-    // the matching feature it has: a re-observation costs no codec pass.
+    // the matching feature it has. Only raw features are projected.
     fn matching_features(&self, delta: &GraphDelta, anchors: &Anchors) -> Vec<Vec<f32>> {
         let state = self.robots.get(&delta.robot);
         let known = |n: &Node| -> Option<Vec<f32>> {
@@ -457,7 +458,8 @@ impl TeamMap {
     }
 
     // Fills `out` (in `delta.nodes` order) with the decoded anchors of the
-    // nodes that carried one of the matching codec.
+    // nodes that carried one of the matching codec: already in its decoded
+    // space, so not projected again.
     fn decode_anchors(&self, delta: &GraphDelta, anchors: &Anchors, out: &mut [Option<Vec<f32>>]) {
         let Some(codec) = &self.matching_codec else {
             return;
@@ -476,11 +478,8 @@ impl TeamMap {
         let Ok(decoded) = codec.decode_batch(codec.tag(), &flat, at.len()) else {
             return;
         };
-        // Then as a node that came at the first tier: its decoded feature
-        // projected, as `matching_features` treats every dense feature.
-        let features: Vec<&[f32]> = decoded.chunks_exact(codec.dim()).collect();
-        for (&i, m) in at.iter().zip(self.project(&features)) {
-            out[i] = Some(m);
+        for (&i, m) in at.iter().zip(decoded.chunks_exact(codec.dim())) {
+            out[i] = Some(m.to_vec());
         }
     }
 
@@ -798,13 +797,14 @@ mod tests {
         assert_eq!(bits(&held(&team, b.id)), bits(&team.project(&[&f])[0]));
     }
 
-    /// A node sent at a higher tier of an anchored ladder is compared by its
-    /// anchor: the matching feature it would have had sent at the first tier
-    /// (to float rounding), where the decoded tier feature, projected again,
-    /// lands elsewhere.
+    /// A coded node is compared by its first-tier code decoded, whatever
+    /// tier it came at: a node at a higher tier of an anchored ladder
+    /// matches as the same node sent at the first tier, bit for bit, and as
+    /// its raw feature (which encodes to that code) does; its decoded tier
+    /// feature, projected again, lands elsewhere.
     #[test]
-    fn a_node_at_a_higher_tier_is_matched_by_its_anchor() {
-        use crate::codec::{CompressionPolicy, Compressor};
+    fn a_coded_node_is_matched_by_its_first_tier_code() {
+        use crate::codec::{CodecLadder, CompressionPolicy, Compressor};
         let codec = crate::shipped::codec(crate::shipped::DEFAULT_CODEC)
             .and_then(Result::ok)
             .expect("the shipped codec");
@@ -818,50 +818,70 @@ mod tests {
             .compress(&mut coded)
             .unwrap();
         assert!(stats.tiers[1..].iter().sum::<usize>() > 0, "{stats:?}");
-        // The service's decode: each tier's code to its feature, the anchors aside.
-        let mut anchors = Anchors {
-            codec: Some(codec.tag().clone()),
-            ..Anchors::default()
-        };
-        let mut dense = coded.clone();
-        for n in &mut dense.nodes {
-            if let Feature::Code(c) = &n.feature {
-                if let Some(a) = ladder.anchor_of(c) {
-                    anchors.codes.insert(n.id, a.to_vec());
+        // The service's decode: each code to its tier's feature, the
+        // first-tier codes aside.
+        let decode = |delta: &GraphDelta, ladder: &CodecLadder| {
+            let mut anchors = Anchors {
+                codec: Some(codec.tag().clone()),
+                ..Anchors::default()
+            };
+            let mut dense = delta.clone();
+            for n in &mut dense.nodes {
+                if let Feature::Code(c) = &n.feature {
+                    anchors
+                        .codes
+                        .insert(n.id, ladder.anchor_of(c).unwrap().to_vec());
+                    let f = ladder.decode_codes(ladder.tag(), &[c.as_slice()]).unwrap();
+                    n.feature = Feature::Dense(f[0].clone());
                 }
-                let f = ladder.decode_codes(ladder.tag(), &[c.as_slice()]).unwrap();
-                n.feature = Feature::Dense(f[0].clone());
             }
-        }
-        dense.codec = None;
+            dense.codec = None;
+            (dense, anchors)
+        };
+        let (dense, anchors) = decode(&coded, &ladder);
+        let higher: Vec<NodeId> = coded
+            .nodes
+            .iter()
+            .filter(|n| n.feature.code().is_some_and(|c| c.len() > codec.code_len()))
+            .map(|n| n.id)
+            .collect();
         // The same nodes as if each had come at the first tier.
-        let mut first = dense.clone();
+        let mut first = coded.clone();
         for n in &mut first.nodes {
             if let Some(a) = anchors.codes.get(&n.id) {
-                n.feature = Feature::Dense(codec.decode(codec.tag(), a).unwrap());
+                n.feature = Feature::Code(a.clone());
             }
         }
-        let mut from_raw = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
-        from_raw.apply(&first, AlignMode::Search).unwrap();
-        let mut anchored = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
-        anchored
-            .apply_anchored(&dense, AlignMode::Search, &anchors)
-            .unwrap();
-        let mut plain = TeamMap::with_matching_codec(MergeConfig::default(), codec);
-        plain.apply(&dense, AlignMode::Search).unwrap();
+        let (first, first_anchors) = decode(&first, &ladder);
+        let team = |delta: &GraphDelta, anchors: &Anchors| {
+            let mut t = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
+            t.apply_anchored(delta, AlignMode::Search, anchors).unwrap();
+            t
+        };
+        let at_first = team(&first, &first_anchors);
+        let anchored = team(&dense, &anchors);
+        let plain = team(&dense, &Anchors::default());
+        let from_raw = team(&raw, &Anchors::default());
         let robot = raw.robot.clone();
         let held = |t: &TeamMap, id| t.robots[&robot].matching(id).unwrap().to_vec();
-        let mut moved = 0;
-        // Batches of other sizes take other kernels: equal to float rounding.
         let cos = |a: &[f32], b: &[f32]| crate::vector::cosine(a, b);
-        for id in anchors.codes.keys() {
-            let want = held(&from_raw, *id);
-            assert!(cos(&held(&anchored, *id), &want) > 0.99999, "node {id}");
+        let (mut moved, mut as_raw) = (0, 0);
+        for id in &higher {
+            let want = held(&at_first, *id);
+            assert_eq!(held(&anchored, *id), want, "node {id}");
             moved += usize::from(cos(&held(&plain, *id), &want) < 0.999);
+            as_raw += usize::from(cos(&held(&from_raw, *id), &want) > 0.99999);
         }
         assert!(
             moved > 0,
             "without anchors some tier nodes would match elsewhere"
+        );
+        // The raw features are encoded in another batch than the robot's, so
+        // a code may round otherwise now and then.
+        assert!(
+            as_raw * 10 >= higher.len() * 9,
+            "{as_raw} of {} match as raw",
+            higher.len()
         );
     }
 

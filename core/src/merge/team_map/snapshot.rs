@@ -23,8 +23,10 @@ use crate::graph::RobotName;
 use crate::merge::global_map::{LoadedMap, SavedMap};
 use crate::merge::{GlobalMap, MergeConfig};
 
-/// Bumped whenever the saved form changes: older bytes are then refused.
-const FORMAT: u32 = 3;
+/// Bumped whenever the saved form changes, or what the same deltas build
+/// (4: coded nodes matched by their first-tier code, not projected): older
+/// bytes are then refused, and the map is replayed under the new rule.
+const FORMAT: u32 = 4;
 
 #[derive(Serialize)]
 struct Saved<'a> {
