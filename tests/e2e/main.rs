@@ -14,5 +14,6 @@ mod rejections;
 mod snapshots;
 mod text_queries;
 mod tiers;
+mod unchanged;
 mod versions_and_grpc;
 mod web_map;

@@ -2,7 +2,7 @@
 //! so that comparing a batch of new nodes with the whole map is one blocked
 //! matrix product (`matrixmultiply`'s GEMM) instead of a loop of dot products.
 
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 use serde::{Deserialize, Serialize};
 

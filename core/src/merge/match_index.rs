@@ -5,7 +5,7 @@
 //! the whole map. Labels travel as indices into the team's shared
 //! vocabulary, so one class is one bucket on every robot.
 
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 use serde::{Deserialize, Serialize};
 
@@ -49,6 +49,24 @@ impl MatchIndex {
 
     /// Inserts or replaces `id`'s feature under `label`.
     pub fn upsert(&mut self, id: u64, label: &str, feature: &[f32]) {
+        // The same label, others in the bucket: replaced in its row, the sum
+        // changed as a removal and an insertion would change it (a bucket of
+        // one is dropped and made again, as before).
+        if self.label_of.get(&id).is_some_and(|l| l == label)
+            && let Some(bucket) = self.buckets.get_mut(label)
+            && bucket.features.len() > 1
+            && let Some(old) = bucket.features.get(id)
+            && old.len() == feature.len()
+        {
+            bucket.sum.iter_mut().zip(old).for_each(|(a, b)| *a -= b);
+            bucket
+                .sum
+                .iter_mut()
+                .zip(feature)
+                .for_each(|(a, b)| *a += b);
+            bucket.features.upsert(id, feature);
+            return;
+        }
         self.remove(id);
         let bucket = self.buckets.entry(label.to_owned()).or_default();
         if bucket.features.upsert(id, feature) {
@@ -127,7 +145,7 @@ impl MatchIndex {
             })
             .collect();
         // Bucket → the queries that search it.
-        let mut plan: HashMap<&str, Vec<usize>> = HashMap::new();
+        let mut plan: HashMap<&str, Vec<usize>> = HashMap::default();
         for (qi, q) in queries.iter().enumerate() {
             let chosen: Vec<&str> = if probe == 0 {
                 self.buckets.keys().map(String::as_str).collect()

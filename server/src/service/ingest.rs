@@ -88,6 +88,8 @@ struct Prepared {
     closed: Vec<Edge>,
     opened: Vec<Edge>,
     decisions: Vec<cograph_core::merge::AlignmentDecision>,
+    // Nodes sent as the graph held them: their stored rows stay.
+    unchanged: Vec<cograph_core::graph::NodeId>,
     // The change to announce once stored (numbered then).
     event: Option<MapChange>,
     // The map right after it, saved, to store with it.
@@ -105,6 +107,7 @@ impl Prepared {
             closed_edges: &self.closed,
             opened_edges: &self.opened,
             decisions: &self.decisions,
+            unchanged: &self.unchanged,
             snapshot: self.snapshot.as_ref(),
         }
     }
@@ -489,6 +492,7 @@ impl MapService {
             closed,
             opened,
             decisions: outcome.decisions,
+            unchanged: outcome.unchanged,
             event,
             snapshot: None,
         })))

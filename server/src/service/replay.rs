@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::SystemTime;
 
-use cograph_core::codec::{FeatureCodec, TierCounts, tier_counts};
+use cograph_core::codec::{FeatureCodec, TierCounts};
 use cograph_core::graph::{Feature, RobotName};
 use cograph_core::merge::{AlignMode, TeamMap};
 
@@ -180,7 +180,7 @@ fn replay_into(
             .iter()
             .map(|n| n.feature.code().map(<[i8]>::to_vec))
             .collect();
-        let counts = tier_counts(sent.iter().map(|c| c.as_deref()));
+        let counts = std::mem::take(&mut d.tier_counts);
         let ladder = d.codec.as_deref().and_then(|id| codecs.get(id));
         let anchors = codecs::anchors(ladder, &d.delta.nodes, &sent);
         decode_stored(codecs, &mut d)?;

@@ -50,6 +50,7 @@ impl ChunkBuilder {
                 .try_get::<Vec<u8>, _>("content_hash")?
                 .try_into()
                 .map_err(|_| StoreError::Corrupt("content hash".into()))?,
+            tier_counts: rows::tier_counts_from_json(row.try_get("tier_counts")?)?,
         });
         Ok(())
     }
@@ -194,7 +195,7 @@ impl History {
     pub async fn next_chunk(&mut self) -> Result<Option<Vec<StoredDelta>>, StoreError> {
         let (after, limit, until) = (self.after, self.limit, self.until.as_str());
         let deltas = sqlx::query(
-            "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at, content_hash FROM deltas
+            "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at, content_hash, tier_counts FROM deltas
              WHERE ingest_order > ? AND received_at <= ? ORDER BY ingest_order LIMIT ?",
         )
         .bind(after)

@@ -69,6 +69,10 @@ pub struct DeltaWrite<'a> {
     pub opened_edges: &'a [Edge],
     /// Alignments decided while applying it.
     pub decisions: &'a [AlignmentDecision],
+    /// Nodes of `delta` sent exactly as the robot's graph held them
+    /// (ascending; `IngestOutcome::unchanged`): their open rows stay as they
+    /// are, neither closed nor written again.
+    pub unchanged: &'a [NodeId],
     /// The team map right after it, to store with it.
     pub snapshot: Option<&'a SnapshotWrite>,
 }
@@ -90,6 +94,9 @@ pub struct StoredDelta {
     pub received_at: std::time::SystemTime,
     /// SHA-256 of its content, as stored.
     pub content_hash: [u8; 32],
+    /// Its nodes by code length as sent (0: raw), the unchanged ones too
+    /// (which `delta` lacks: their rows were kept, not written again).
+    pub tier_counts: cograph_core::codec::TierCounts,
 }
 
 /// A robot's graph at one version, as stored.
@@ -263,10 +270,11 @@ impl Store {
         .try_get(0)?;
         // Rows go in a few statements per delta, not one per node: each
         // statement is a round trip to SQLite's thread.
+        let kept = |id: &NodeId| w.unchanged.binary_search(id).is_ok();
         let touched: Vec<i64> = d
             .removed_nodes
             .iter()
-            .chain(d.nodes.iter().map(|n| &n.id))
+            .chain(d.nodes.iter().map(|n| &n.id).filter(|id| !kept(id)))
             .map(|&id| id as i64)
             .collect();
         for chunk in touched.chunks(ROWS_PER_STATEMENT) {
@@ -283,7 +291,7 @@ impl Store {
             q.build().execute(&mut **tx).await?;
         }
         let mut rows = Vec::with_capacity(d.nodes.len());
-        for (n, code) in d.nodes.iter().zip(w.codes) {
+        for (n, code) in d.nodes.iter().zip(w.codes).filter(|(n, _)| !kept(&n.id)) {
             let Feature::Dense(f) = &n.feature else {
                 return Err(StoreError::Corrupt(format!(
                     "node {} reached the store coded",

@@ -33,6 +33,18 @@ pub(super) fn tier_counts_json(counts: &cograph_core::codec::TierCounts) -> Stri
     serde_json::Value::Object(map).to_string()
 }
 
+/// The `deltas.tier_counts` column read back.
+pub(super) fn tier_counts_from_json(
+    json: &str,
+) -> Result<cograph_core::codec::TierCounts, StoreError> {
+    let bad = || StoreError::Corrupt(format!("tier counts {json:?}"));
+    let map: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_str(json).map_err(|_| bad())?;
+    map.iter()
+        .map(|(len, n)| Ok((len.parse().map_err(|_| bad())?, n.as_u64().ok_or_else(bad)?)))
+        .collect()
+}
+
 /// A feature as little-endian f32 bytes.
 pub(super) fn feature_blob(f: &[f32]) -> Vec<u8> {
     f.iter().flat_map(|x| x.to_le_bytes()).collect()

@@ -308,20 +308,19 @@ impl GlobalMap {
         self.nodes.get_mut(&id).map(|n| &mut n.members)
     }
 
-    /// Sets what a node's members add up to, moving it in the index.
+    /// Sets what a node's members add up to but its query feature
+    /// ([`Self::set_feature`]), moving it in the index.
     pub(crate) fn set_summary(
         &mut self,
         id: GlobalNodeId,
         position: [f32; 3],
         size: [f32; 3],
         label: String,
-        feature: &[f32],
         match_feature: &[f32],
     ) {
         let Some(n) = self.nodes.get_mut(&id) else {
             return;
         };
-        self.features.upsert(id, feature);
         self.matching.upsert(id, &label, match_feature);
         if n.position != position {
             self.index.remove(&Point::new(n.position, id));
@@ -330,6 +329,13 @@ impl GlobalMap {
         }
         n.size = size;
         n.label = label;
+    }
+
+    /// Sets a node's query feature.
+    pub(crate) fn set_feature(&mut self, id: GlobalNodeId, feature: &[f32]) {
+        if self.nodes.contains_key(&id) {
+            self.features.upsert(id, feature);
+        }
     }
 
     /// Removes a node (its edges must already be gone).

@@ -161,7 +161,8 @@ impl TeamMap {
     }
 
     // Recomputes a global node from its members: mean centre and size,
-    // unit mean feature, majority label (ties: the earliest member's).
+    // unit mean matching feature, majority label (ties: the earliest
+    // member's); its query feature is due once the delta is done.
     fn refresh(&mut self, g: GlobalNodeId) {
         let Some(node) = self.map.node(g) else {
             return;
@@ -192,13 +193,16 @@ impl TeamMap {
             }
             n += 1;
         }
-        let mean = |space| {
-            let mut f = Vec::new();
-            member_feature(&self.robots, node, space, &Derived::Mean, &mut f).then_some(f)
-        };
-        let (Some(feature), Some(matching)) = (mean(Space::Query), mean(Space::Matching)) else {
+        let mut matching = Vec::new();
+        if !member_feature(
+            &self.robots,
+            node,
+            Space::Matching,
+            &Derived::Mean,
+            &mut matching,
+        ) {
             return;
-        };
+        }
         let mut label = labels[0];
         for &l in &labels[1..] {
             if l.1 > label.1 {
@@ -212,9 +216,30 @@ impl TeamMap {
             pos.map(|x| (x / k) as f32),
             size.map(|x| (x / k) as f32),
             label,
-            &feature,
             &matching,
         );
+        self.query_stale.insert(g);
+    }
+
+    // The query features due, each the unit mean of its node's members once
+    // the delta is done: what a refresh after the last change gives, as the
+    // members count alike in both spaces.
+    pub(super) fn refresh_query_features(&mut self) {
+        let mut feature = Vec::new();
+        for g in std::mem::take(&mut self.query_stale) {
+            let Some(node) = self.map.node(g) else {
+                continue;
+            };
+            if member_feature(
+                &self.robots,
+                node,
+                Space::Query,
+                &Derived::Mean,
+                &mut feature,
+            ) {
+                self.map.set_feature(g, &feature);
+            }
+        }
     }
 
     fn global_edge(&self, robot: &RobotName, e: Edge) -> Option<(GlobalNodeId, GlobalNodeId)> {

@@ -20,7 +20,9 @@ mod snapshot;
 
 pub use snapshot::SnapshotError;
 
-use std::collections::{BTreeMap, BTreeSet, HashSet};
+use std::collections::{BTreeMap, BTreeSet};
+
+use rustc_hash::FxHashSet as HashSet;
 
 use rstar::RTree;
 use rstar::primitives::GeomWithData;
@@ -208,6 +210,11 @@ pub struct IngestOutcome {
     pub decisions: Vec<AlignmentDecision>,
     /// What changed in the global map.
     pub changes: MapChanges,
+    /// The delta's nodes sent exactly as the robot's graph held them, with
+    /// the matching feature they had (ascending): nothing about them
+    /// changed, so the store keeps their rows as they are, and a replay
+    /// without them builds the same map.
+    pub unchanged: Vec<NodeId>,
 }
 
 impl IngestOutcome {
@@ -301,7 +308,12 @@ impl RobotState {
             let same = same_label && self.index.get(u64::from(n.id)) == Some(m.as_slice());
             let anchor = self.evidence_at.get(&n.id).map(|&(_, p)| p);
             let near = anchor.is_some_and(|p| distance(p, n.position) <= evidence_move);
-            self.index.upsert(u64::from(n.id), &n.label, &m);
+            // The same feature under the same label is left as it is: an
+            // upsert would move the bucket's sum by rounding, so a replay
+            // without the unchanged nodes would build another one.
+            if !same {
+                self.index.upsert(u64::from(n.id), &n.label, &m);
+            }
             if same && near {
                 continue;
             }
@@ -389,10 +401,11 @@ pub struct TeamMap {
     map: GlobalMap,
     // The robot whose frame is the global frame, once one is aligned.
     anchor: Option<RobotName>,
-    // Features are compared after a pass through this codec (encode, then
-    // decode), so that raw and coded nodes of one object agree: raw views of
-    // one class are far apart (median cosine 0.51), decoded ones close (0.99).
-    // A node sent again with the feature its graph holds keeps its pass.
+    // Features are compared in this codec's decoded space, so that raw and
+    // coded nodes of one object agree: raw views of one class are far apart
+    // (median cosine 0.51), decoded ones close (0.99). A raw feature takes a
+    // pass through it (encode, then decode); a coded node is its first-tier
+    // code decoded.
     matching_codec: Option<FeatureCodec>,
     // The evidence between each pair of robots (lower name first), cached
     // with the evidence versions it is of. Only live search uses it: replay
@@ -400,6 +413,10 @@ pub struct TeamMap {
     links: BTreeMap<(RobotName, RobotName), links::PairLink>,
     // What live search keeps between deltas beside the links.
     cache: alignment::SearchCache,
+    // Global nodes whose query feature is due: refreshed once when a delta
+    // is done, however often its fusion touched them (only matching
+    // features steer fusion). Empty between deltas.
+    query_stale: BTreeSet<GlobalNodeId>,
 }
 
 impl TeamMap {
@@ -413,6 +430,7 @@ impl TeamMap {
             matching_codec: None,
             links: BTreeMap::new(),
             cache: alignment::SearchCache::default(),
+            query_stale: BTreeSet::new(),
         }
     }
 
@@ -436,8 +454,13 @@ impl TeamMap {
             let held = state.graph.nodes().get(&n.id)?;
             (held.feature == n.feature).then(|| state.matching(n.id).map(<[f32]>::to_vec))?
         };
-        let mut out: Vec<Option<Vec<f32>>> = delta.nodes.iter().map(known).collect();
+        let mut out: Vec<Option<Vec<f32>>> = vec![None; delta.nodes.len()];
         self.decode_anchors(delta, anchors, &mut out);
+        for (m, n) in out.iter_mut().zip(&delta.nodes) {
+            if m.is_none() {
+                *m = known(n);
+            }
+        }
         let fresh: Vec<&[f32]> = delta
             .nodes
             .iter()
@@ -615,6 +638,7 @@ impl TeamMap {
             merged: 0,
             decisions: Vec::new(),
             changes: MapChanges::default(),
+            unchanged: Vec::new(),
         };
         let state = self
             .robots
@@ -637,14 +661,20 @@ impl TeamMap {
         }
         let aligned = state.alignment.is_some();
         // Nodes sent exactly as the graph holds them (a still object seen
-        // again on the wire's centimetre grid): nothing about them changes,
-        // so they stay fused where they are, under the same global ids.
-        let unchanged: HashSet<NodeId> = delta
+        // again on the wire's centimetre grid), matched as before: nothing
+        // about them changes, so they stay fused where they are, under the
+        // same global ids.
+        out.unchanged = delta
             .nodes
             .iter()
-            .filter(|n| state.graph.nodes().get(&n.id) == Some(*n))
-            .map(|n| n.id)
+            .zip(&matching)
+            .filter(|(n, m)| {
+                state.graph.nodes().get(&n.id) == Some(*n)
+                    && state.matching(n.id) == Some(m.as_slice())
+            })
+            .map(|(n, _)| n.id)
             .collect();
+        let unchanged: HashSet<NodeId> = out.unchanged.iter().copied().collect();
         // Added edges the graph lacked (or drops first): the ones to map anew.
         let fresh_edges: Vec<Edge> = delta
             .added_edges
@@ -670,6 +700,7 @@ impl TeamMap {
                 }
             }
         }
+        self.refresh_query_features();
         Ok(out)
     }
 

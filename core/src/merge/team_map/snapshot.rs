@@ -116,6 +116,7 @@ impl TeamMap {
             matching_codec: matching,
             links: BTreeMap::new(),
             cache: Default::default(),
+            query_stale: Default::default(),
         })
     }
 }
@@ -142,6 +143,18 @@ mod tests {
         let mut team = TeamMap::with_matching_codec(MergeConfig::default(), codec);
         for (_, d) in sim.arrivals(Order::Interleaved) {
             team.apply(&d, AlignMode::Search).unwrap();
+            // After every delta, not only the last: a query feature left
+            // behind by fusion would be saved as it is.
+            let robots = &team.robots;
+            let saved = team
+                .map
+                .saved(|n, space, how, out| member_feature(robots, n, space, how, out));
+            assert!(
+                !saved
+                    .query
+                    .iter()
+                    .any(|d| matches!(d, Derived::Explicit(_)))
+            );
         }
         let robots = &team.robots;
         let saved = team
