@@ -205,21 +205,26 @@ def sqlite_rate(path, per_tx, seconds):
     return rate
 
 
-def sqlite_table(seconds, d):
+def sqlite_table(seconds, d, service=None):
     path = str(pathlib.Path(d) / "plain-sqlite.db")
     one = sqlite_rate(path, 1, seconds)
     sixteen = sqlite_rate(path, 16, seconds)
     for suffix in ("", "-wal", "-shm"):
         if os.path.exists(path + suffix):
             os.remove(path + suffix)
-    return "\n".join(
-        [
-            "| plain SQLite, the service's schema, WAL, synchronous=FULL | deltas/s |",
-            "|---|---|",
-            f"| one transaction per delta | {one:.0f} |",
-            f"| 16 deltas per transaction | {sixteen:.0f} |",
+    lines = [
+        "| plain SQLite, the service's schema, WAL, synchronous=FULL | deltas/s |",
+        "|---|---|",
+        f"| one transaction per delta | {one:.0f} |",
+        f"| 16 deltas per transaction | {sixteen:.0f} |",
+    ]
+    if service is not None:
+        lines += [
+            "",
+            f"the service's {service:.1f} deltas/s is {service / one:.2f}x plain SQLite's "
+            f"one-transaction rate and {service / sixteen:.2f}x its 16-per-transaction rate",
         ]
-    )
+    return "\n".join(lines)
 
 
 def main():
@@ -231,9 +236,10 @@ def main():
     s = sub.add_parser("sqlite", help="plain SQLite's delta rate on this disk")
     s.add_argument("--seconds", type=float, default=20)
     s.add_argument("--dir", type=pathlib.Path, required=True)
+    s.add_argument("--service-rate", type=float, help="the service's deltas/s, for the ratio")
     a = p.parse_args()
     if a.part == "sqlite":
-        print(sqlite_table(a.seconds, a.dir))
+        print(sqlite_table(a.seconds, a.dir, a.service_rate))
         return
     faiss.omp_set_num_threads(1)
     rows = [bench(d) for d in a.dirs]

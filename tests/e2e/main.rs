@@ -16,4 +16,5 @@ mod text_queries;
 mod tiers;
 mod unchanged;
 mod versions_and_grpc;
+mod wal;
 mod web_map;

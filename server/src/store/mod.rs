@@ -12,6 +12,7 @@ mod snapshot;
 mod tokens;
 
 use std::path::Path;
+use std::sync::Arc;
 use std::time::Duration;
 
 use cograph_core::codec::tier_counts;
@@ -131,12 +132,62 @@ const ROWS_PER_STATEMENT: usize = 500;
 /// Deltas per chunk of [`Store::history`] when the whole history is loaded.
 pub const LOAD_CHUNK: usize = 1000;
 
+/// How often the WAL is copied back into the database.
+const CHECKPOINT_EVERY: Duration = Duration::from_millis(250);
+
+// Copies the WAL back into the database every CHECKPOINT_EVERY, beside the
+// commits (a passive checkpoint waits for no writer and stops none), until
+// the pool closes (which checkpoints once more) or the last handle on the
+// store is dropped (`stop`).
+async fn checkpoints(pool: SqlitePool, stop: tokio_util::sync::CancellationToken) {
+    let mut tick = tokio::time::interval(CHECKPOINT_EVERY);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = stop.cancelled() => return,
+            _ = tick.tick() => {}
+        }
+        if pool.is_closed() {
+            return;
+        }
+        if let Err(e) = checkpoint(&pool).await {
+            if pool.is_closed() {
+                return;
+            }
+            // The next tick tries again; the WAL only grows meanwhile.
+            tracing::warn!("checkpointing the WAL failed: {e}");
+        }
+    }
+}
+
+/// WAL frames a checkpoint may leave behind and still restart the WAL.
+const RESTART_BELOW_FRAMES: i64 = 512;
+
+// One checkpoint. A passive one copies what it can while commits go on,
+// but under steady writes never catches the WAL's end, so the WAL would
+// only grow; once it is within RESTART_BELOW_FRAMES of it, a restart (which
+// holds writers off while it copies that little) lets the next commit write
+// the WAL from its start.
+async fn checkpoint(pool: &SqlitePool) -> Result<(), sqlx::Error> {
+    let (_, log, done): (i64, i64, i64) = sqlx::query_as("PRAGMA wal_checkpoint(PASSIVE)")
+        .fetch_one(pool)
+        .await?;
+    if log > 0 && log - done < RESTART_BELOW_FRAMES {
+        sqlx::query("PRAGMA wal_checkpoint(RESTART)")
+            .execute(pool)
+            .await?;
+    }
+    Ok(())
+}
+
 /// The SQLite database.
 #[derive(Clone, Debug)]
 pub struct Store {
     pool: SqlitePool,
     // How the pool connects, for a connection of its own (`history`).
     options: SqliteConnectOptions,
+    // Stops the checkpoints when the last handle goes.
+    _checkpoints: Arc<tokio_util::sync::DropGuard>,
 }
 
 pub(crate) fn now() -> String {
@@ -165,6 +216,10 @@ impl Store {
             // cache made each insert re-read B-tree pages from the OS.
             .pragma("cache_size", "-65536")
             .pragma("mmap_size", "268435456")
+            // No commit checkpoints the WAL: one that did took 40 to 70 ms
+            // every few seconds, the slowest answers at 16 robots x 10 Hz.
+            // A task of its own does it ([`checkpoints`]).
+            .pragma("wal_autocheckpoint", "0")
             .busy_timeout(Duration::from_secs(5))
             .foreign_keys(true);
         let pool = SqlitePoolOptions::new()
@@ -172,7 +227,13 @@ impl Store {
             .connect_with(options.clone())
             .await?;
         sqlx::migrate!("../migrations").run(&pool).await?;
-        Ok(Self { pool, options })
+        let stop = tokio_util::sync::CancellationToken::new();
+        tokio::spawn(checkpoints(pool.clone(), stop.clone()));
+        Ok(Self {
+            pool,
+            options,
+            _checkpoints: Arc::new(stop.drop_guard()),
+        })
     }
 
     /// `PRAGMA integrity_check` of the database at `path`, opened on its own
