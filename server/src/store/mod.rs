@@ -139,25 +139,44 @@ const CHECKPOINT_EVERY: Duration = Duration::from_millis(250);
 // commits (a passive checkpoint waits for no writer and stops none), until
 // the pool closes (which checkpoints once more) or the last handle on the
 // store is dropped (`stop`).
-async fn checkpoints(pool: SqlitePool, stop: tokio_util::sync::CancellationToken) {
+async fn checkpoints(
+    pool: SqlitePool,
+    options: SqliteConnectOptions,
+    stop: tokio_util::sync::CancellationToken,
+) {
+    // A connection of its own that never waits for a lock: a restart that
+    // waited for a writer would hold the next ones off meanwhile (and they
+    // give up after the busy timeout); this one backs off to passive.
+    let own = SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(options.busy_timeout(Duration::ZERO))
+        .await;
+    let own = match own {
+        Ok(p) => p,
+        Err(e) => {
+            tracing::warn!("no connection to checkpoint the WAL with: {e}");
+            return;
+        }
+    };
     let mut tick = tokio::time::interval(CHECKPOINT_EVERY);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tokio::select! {
-            _ = stop.cancelled() => return,
+            _ = stop.cancelled() => break,
             _ = tick.tick() => {}
         }
         if pool.is_closed() {
-            return;
+            break;
         }
-        if let Err(e) = checkpoint(&pool).await {
+        if let Err(e) = checkpoint(&own).await {
             if pool.is_closed() {
-                return;
+                break;
             }
             // The next tick tries again; the WAL only grows meanwhile.
             tracing::warn!("checkpointing the WAL failed: {e}");
         }
     }
+    own.close().await;
 }
 
 /// WAL frames a checkpoint may leave behind and still restart the WAL.
@@ -165,9 +184,10 @@ const RESTART_BELOW_FRAMES: i64 = 512;
 
 // One checkpoint. A passive one copies what it can while commits go on,
 // but under steady writes never catches the WAL's end, so the WAL would
-// only grow; once it is within RESTART_BELOW_FRAMES of it, a restart (which
-// holds writers off while it copies that little) lets the next commit write
-// the WAL from its start.
+// only grow; once it is within RESTART_BELOW_FRAMES of it, a restart lets
+// the next commit write the WAL from its start. On a connection that does
+// not wait, the restart goes ahead only when no writer is at work, and then
+// copies only what commits added since the passive one.
 async fn checkpoint(pool: &SqlitePool) -> Result<(), sqlx::Error> {
     let (_, log, done): (i64, i64, i64) = sqlx::query_as("PRAGMA wal_checkpoint(PASSIVE)")
         .fetch_one(pool)
@@ -228,7 +248,7 @@ impl Store {
             .await?;
         sqlx::migrate!("../migrations").run(&pool).await?;
         let stop = tokio_util::sync::CancellationToken::new();
-        tokio::spawn(checkpoints(pool.clone(), stop.clone()));
+        tokio::spawn(checkpoints(pool.clone(), options.clone(), stop.clone()));
         Ok(Self {
             pool,
             options,
