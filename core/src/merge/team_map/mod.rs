@@ -435,7 +435,8 @@ impl TeamMap {
     }
 
     /// An empty team map that compares features in the decoded space of
-    /// `codec` (each feature encoded and decoded before it is compared).
+    /// `codec`: a raw feature encoded and decoded, a coded node's first-tier
+    /// code decoded.
     pub fn with_matching_codec(config: MergeConfig, codec: FeatureCodec) -> Self {
         Self {
             matching_codec: Some(codec),
