@@ -5,7 +5,7 @@
 
 use cograph_core::simulation::{SimConfig, Simulation};
 use cograph_server::ServiceConfig;
-use cograph_tests::{TestServer, coded_protobuf, table};
+use cograph_tests::{TestServer, coded_protobuf, snapshots_off, table};
 
 async fn rows(db: &std::path::Path) -> (i64, i64) {
     let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
@@ -76,14 +76,7 @@ async fn a_node_sent_again_unchanged_keeps_its_row_and_replays_the_same() {
     server.stop().await;
     // A full replay (snapshots off) reads the second delta without the kept
     // nodes, and counts them by tier all the same.
-    let replayed = TestServer::start(
-        &db,
-        ServiceConfig {
-            snapshot_every: 0,
-            ..ServiceConfig::default()
-        },
-    )
-    .await;
+    let replayed = TestServer::start(&db, snapshots_off()).await;
     let c = &replayed.client;
     assert_eq!(c.map(true).await.unwrap(), live.0);
     let tiers = |l: &cograph_core::wire::api::RobotList| {

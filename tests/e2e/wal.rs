@@ -4,21 +4,13 @@
 
 use cograph_core::simulation::{SimConfig, Simulation};
 use cograph_core::wire::JsonDelta;
-use cograph_server::ServiceConfig;
-use cograph_tests::{TestServer, table};
+use cograph_tests::{TestServer, snapshots_off, table};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_wal_stays_small_under_steady_writes() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("cograph.db");
-    let server = TestServer::start(
-        &db,
-        ServiceConfig {
-            snapshot_every: 0,
-            ..ServiceConfig::default()
-        },
-    )
-    .await;
+    let server = TestServer::start(&db, snapshots_off()).await;
     let sim = Simulation::generate(&table(), &SimConfig::default());
     let mut delta = sim.final_delta(0);
     let robot = delta.robot.to_string();
