@@ -1,6 +1,6 @@
 //! The WAL is checkpointed beside the commits, not by them: under steady
 //! writes it still stays small (a passive checkpoint alone never reaches
-//! the WAL's end, so it would only grow).
+//! the WAL's end, so it would only grow), and a clean stop empties it.
 
 use cograph_core::simulation::{SimConfig, Simulation};
 use cograph_core::wire::JsonDelta;
@@ -32,6 +32,9 @@ async fn the_wal_stays_small_under_steady_writes() {
         largest = largest.max(std::fs::metadata(&wal).map_or(0, |m| m.len()));
     }
     server.stop().await;
+    // A clean stop leaves nothing in the WAL for the next start to recover.
+    let left = std::fs::metadata(&wal).map_or(0, |m| m.len());
+    assert_eq!(left, 0, "the WAL held {left} bytes after the stop");
     assert!(written > 32 << 20, "{written} bytes of features written");
     assert!(largest < 16 << 20, "the WAL reached {largest} bytes");
 }

@@ -208,6 +208,9 @@ pub struct Store {
     options: SqliteConnectOptions,
     // Stops the checkpoints when the last handle goes.
     _checkpoints: Arc<tokio_util::sync::DropGuard>,
+    // The checkpoint task, and what stops it, for `close`.
+    checkpointer: Arc<std::sync::Mutex<Option<tokio::task::JoinHandle<()>>>>,
+    stop: tokio_util::sync::CancellationToken,
 }
 
 pub(crate) fn now() -> String {
@@ -248,10 +251,12 @@ impl Store {
             .await?;
         sqlx::migrate!("../migrations").run(&pool).await?;
         let stop = tokio_util::sync::CancellationToken::new();
-        tokio::spawn(checkpoints(pool.clone(), options.clone(), stop.clone()));
+        let checkpointer = tokio::spawn(checkpoints(pool.clone(), options.clone(), stop.clone()));
         Ok(Self {
             pool,
             options,
+            checkpointer: Arc::new(std::sync::Mutex::new(Some(checkpointer))),
+            stop: stop.clone(),
             _checkpoints: Arc::new(stop.drop_guard()),
         })
     }
@@ -277,8 +282,23 @@ impl Store {
             .join("; "))
     }
 
-    /// Closes the pool, checkpointing the WAL.
+    /// Stops the checkpoint task, copies the whole WAL into the database
+    /// and empties it, and closes the pool: the next start then opens no
+    /// WAL to recover (a large map's saved state leaves hundreds of MB in it,
+    /// which a start would read and copy while loading the map).
     pub async fn close(&self) {
+        self.stop.cancel();
+        let task = self.checkpointer.lock().ok().and_then(|mut t| t.take());
+        if let Some(task) = task {
+            let _ = task.await;
+        }
+        if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)")
+            .execute(&self.pool)
+            .await
+        {
+            // The next start recovers the WAL instead; nothing is lost.
+            tracing::warn!("emptying the WAL at close failed: {e}");
+        }
         self.pool.close().await;
     }
 
