@@ -29,6 +29,13 @@ const GEMM_MIN_QUERIES: usize = 8;
 const BLOCK: usize = 2048;
 
 impl FeatureIndex {
+    /// Room for `more` rows of `dim` values without growing (a bulk load).
+    pub fn reserve(&mut self, more: usize, dim: usize) {
+        self.rows.reserve(more * dim);
+        self.ids.reserve(more);
+        self.row_of.reserve(more);
+    }
+
     /// Number of features held.
     pub fn len(&self) -> usize {
         self.ids.len()

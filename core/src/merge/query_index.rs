@@ -272,7 +272,15 @@ impl QueryRows {
         let slot = self.len;
         let (c, _) = Self::at(slot);
         if c == self.chunks.len() {
-            self.chunks.push(Arc::new(Chunk::default()));
+            // Whole at once: grown row by row, a chunk was copied a few
+            // times over as it filled.
+            self.chunks.push(Arc::new(Chunk {
+                stamp: 0,
+                ids: Vec::with_capacity(CHUNK_ROWS),
+                exact: Vec::with_capacity(CHUNK_ROWS * dim),
+                codes: Vec::with_capacity(CHUNK_ROWS * dim),
+                scales: Vec::with_capacity(CHUNK_ROWS),
+            }));
         }
         let ch = write(&mut self.chunks, c);
         ch.ids.push(id);
@@ -465,7 +473,10 @@ impl QueryRows {
     }
 }
 
-// int8 codes of `x` with one scale (code * scale ≈ x); the scale.
+// int8 codes of `x` with one scale (code * scale ≈ x); the scale. Compiled
+// per instruction set too: the baseline rounds by calling `roundf` per
+// value, which was most of the cost of loading a large map's rows.
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
 fn quantize(x: &[f32], codes: &mut [i8]) -> f32 {
     let max = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
     if max == 0.0 || !max.is_finite() {
@@ -517,6 +528,20 @@ mod tests {
         let mut v: Vec<f32> = (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect();
         crate::vector::normalize(&mut v);
         v
+    }
+
+    #[test]
+    fn codes_round_half_away_from_zero_on_every_instruction_set() {
+        // max 127, so the scale is 1 and each value is its own code: the
+        // halves tell rounding to even (or truncation) from `f32::round`,
+        // whichever loop the CPU runs. 40 values: past the vector width.
+        let mut x: Vec<f32> = vec![127.0, 2.5, -2.5, 0.5, -0.5, 126.5, -3.5, 1.49, -0.49];
+        x.extend((0..31).map(|i| i as f32 - 15.5));
+        let mut codes = vec![0i8; x.len()];
+        assert_eq!(quantize(&x, &mut codes), 1.0);
+        let want: Vec<i8> = x.iter().map(|v| v.round() as i8).collect();
+        assert_eq!(codes, want);
+        assert_eq!(&codes[1..7], &[3, -3, 1, -1, 127, -4]);
     }
 
     // The plain answer: every row scored exactly, sorted whole.

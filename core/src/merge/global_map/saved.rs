@@ -172,6 +172,7 @@ impl GlobalMap {
             let mut buf = Vec::new();
             for b in &l.buckets {
                 let mut rows = FeatureIndex::default();
+                rows.reserve(b.ids.len(), b.sum.len());
                 for &id in &b.ids {
                     back(id, Space::Matching, &mut buf)?;
                     rows.upsert(id, &buf);
