@@ -25,6 +25,42 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
+/// `out[i * n + j]` = the dot product of row `i` of `a` (`m` rows) with row
+/// `j` of `b` (`n` rows), both row-major with `dim` columns: one blocked
+/// matrix product (`matrixmultiply`'s GEMM), not `m * n` calls of [`dot`].
+/// Its sums round differently from [`dot`]'s.
+///
+/// # Panics
+/// When a slice is shorter than its shape says.
+pub fn dots_abt(a: &[f32], m: usize, b: &[f32], n: usize, dim: usize, out: &mut [f32]) {
+    assert!(a.len() >= m * dim && b.len() >= n * dim && out.len() >= m * n);
+    if m == 0 || n == 0 {
+        return;
+    }
+    // SAFETY: the assert above, in release builds too, says `a` holds m × dim
+    // floats, `b` n × dim and `out` m × n; the strides below describe exactly
+    // those row-major shapes (b read transposed), so every access is in
+    // bounds.
+    unsafe {
+        matrixmultiply::sgemm(
+            m,
+            dim,
+            n,
+            1.0,
+            a.as_ptr(),
+            dim as isize,
+            1,
+            b.as_ptr(),
+            1,
+            dim as isize,
+            0.0,
+            out.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
 /// Euclidean distance between two points.
 pub fn distance(a: [f32; 3], b: [f32; 3]) -> f32 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()

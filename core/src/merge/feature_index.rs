@@ -146,28 +146,7 @@ impl FeatureIndex {
         for start in (0..self.ids.len()).step_by(BLOCK) {
             let n = BLOCK.min(self.ids.len() - start);
             let b = &self.rows[start * self.dim..(start + n) * self.dim];
-            // SAFETY: `a` is m × dim and `b` is n × dim, both row-major, and
-            // `scores` holds at least m × n floats; the strides below describe
-            // exactly those shapes (b read transposed), so every access is in
-            // bounds.
-            unsafe {
-                matrixmultiply::sgemm(
-                    m,
-                    self.dim,
-                    n,
-                    1.0,
-                    a.as_ptr(),
-                    self.dim as isize,
-                    1,
-                    b.as_ptr(),
-                    1,
-                    self.dim as isize,
-                    0.0,
-                    scores.as_mut_ptr(),
-                    n as isize,
-                    1,
-                );
-            }
+            crate::vector::dots_abt(&a, m, b, n, self.dim, &mut scores);
             for (qi, &q) in valid.iter().enumerate() {
                 let hits = &mut out[q];
                 for (j, &s) in scores[qi * n..(qi + 1) * n].iter().enumerate() {
