@@ -253,6 +253,11 @@ impl QueryRows {
         self.len
     }
 
+    /// The row length (0 before the first row).
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
     /// Whether there is no row.
     pub fn is_empty(&self) -> bool {
         self.len == 0
@@ -390,8 +395,12 @@ impl QueryRows {
         if query.len() != self.dim || self.len == 0 || k == 0 {
             return Vec::new();
         }
+        // A short list would hold every one of so few rows (an ANN index's
+        // candidates): score them exactly at once, the same answer.
+        let few = slots.is_some_and(|s| s.len() <= shortlist(k));
         let best = match mode {
             ScanMode::Exact => self.scan_exact(query, k, slots),
+            ScanMode::Quantized if few => self.scan_exact(query, k, slots),
             ScanMode::Quantized => {
                 let short = self.scan_codes(query, shortlist(k), slots);
                 let mut top = TopK::new(k);
@@ -500,7 +509,7 @@ pub(crate) fn dots_i8_one(a: &[i8], b: &[i8]) -> i32 {
 // `out[r]` = the int8 query's dot product with int8 row r (exact in i32:
 // 127² × a dimension far below 2^17 fits).
 #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
-fn dots_i8(q: &[i8], rows: &[i8], out: &mut [i32]) {
+pub(crate) fn dots_i8(q: &[i8], rows: &[i8], out: &mut [i32]) {
     for (row, o) in rows.chunks_exact(q.len()).zip(out) {
         let mut acc = [0i32; 32];
         let (cq, cr) = (q.chunks_exact(32), row.chunks_exact(32));
