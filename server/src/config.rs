@@ -67,7 +67,8 @@ pub struct ServiceConfig {
     pub ann: AnnConfig,
 }
 
-/// The ANN index (off by default): an HNSW graph over the global nodes that
+/// The ANN index (off by default): an inverted-file index (IVF: the rows in
+/// lists by their nearest k-means centroid) over the global nodes that
 /// follows the map in the background and proposes candidates, which the
 /// exact scan ranks. A query uses it when the map holds at least
 /// `min_nodes` nodes, the query has no `robot`, `near` or `at`, and it did
@@ -76,22 +77,22 @@ pub struct ServiceConfig {
 /// ```toml
 /// [ann]
 /// min_nodes = 50000
-/// ef_search = 64
+/// probe = 8
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AnnConfig {
     /// Nodes from which the index is built and used; 0 (the default): never.
-    /// Measured on clustered features (README, *At scale*): recall@10 0.99
-    /// at 1e5 nodes, but 0.70 to 0.86 at 1e6 whatever `ef_search`, so it is
-    /// off unless asked for.
+    /// It proposes candidates, so a query may miss a neighbour the exact
+    /// scan finds (README, *At scale*, has the recall measured): off unless
+    /// asked for.
     pub min_nodes: usize,
-    /// Links per point and layer (HNSW's M), 2 to 128.
-    pub m: usize,
-    /// Candidates explored when a node is inserted.
-    pub ef_construction: usize,
-    /// Candidates explored by a query (more: better recall, slower).
-    pub ef_search: usize,
+    /// Lists (centroids), at most 65,536; 0 (the default): about the square
+    /// root of the nodes, chosen again whenever they grow or shrink four
+    /// times over.
+    pub lists: usize,
+    /// Lists a query scans, the nearest to it (more: better recall, slower).
+    pub probe: usize,
     /// How often the index catches up with the map, ms: a node added since
     /// is not proposed until then (it is found by an `exact` query).
     pub follow_ms: u64,
@@ -102,9 +103,8 @@ impl Default for AnnConfig {
         let p = cograph_core::merge::AnnParams::default();
         Self {
             min_nodes: 0,
-            m: p.m,
-            ef_construction: p.ef_construction,
-            ef_search: p.ef_search,
+            lists: p.lists,
+            probe: p.probe,
             follow_ms: 250,
         }
     }
@@ -118,9 +118,8 @@ impl AnnConfig {
             return Ok(None);
         }
         let p = cograph_core::merge::AnnParams {
-            m: self.m,
-            ef_construction: self.ef_construction,
-            ef_search: self.ef_search,
+            lists: self.lists,
+            probe: self.probe,
         };
         p.check().map_err(|e| format!("[ann] {e}"))?;
         if self.follow_ms == 0 {

@@ -37,7 +37,7 @@ pub struct ServiceMetrics {
     global_nodes: Gauge,
     robots: Family<Labels, Gauge>,
     ann_nodes: Gauge,
-    ann_points: Gauge,
+    ann_lists: Gauge,
     ann_queries: Counter,
 }
 
@@ -56,7 +56,7 @@ impl Default for ServiceMetrics {
             global_nodes: Gauge::default(),
             robots: Family::default(),
             ann_nodes: Gauge::default(),
-            ann_points: Gauge::default(),
+            ann_lists: Gauge::default(),
             ann_queries: Counter::default(),
             registry: Registry::default(),
         };
@@ -108,9 +108,9 @@ impl Default for ServiceMetrics {
             m.ann_nodes.clone(),
         );
         registry.register(
-            "ann_points",
-            "Points in the ANN index's graph, dead ones (nodes removed or changed) included",
-            m.ann_points.clone(),
+            "ann_lists",
+            "Lists (k-means centroids) of the ANN index, as last trained",
+            m.ann_lists.clone(),
         );
         registry.register(
             "ann_queries",
@@ -165,10 +165,10 @@ impl ServiceMetrics {
         self.query_seconds.observe(took.as_secs_f64());
     }
 
-    /// The ANN index caught up: `live` nodes, `points` in its graph.
-    pub fn ann_followed(&self, live: usize, points: usize) {
+    /// The ANN index caught up: `live` nodes in `lists` lists.
+    pub fn ann_followed(&self, live: usize, lists: usize) {
         self.ann_nodes.set(live as i64);
-        self.ann_points.set(points as i64);
+        self.ann_lists.set(lists as i64);
     }
 
     /// One query ranked over the ANN index's candidates.

@@ -146,10 +146,10 @@ async fn a_large_map_ranks_the_ann_candidates_and_finds_what_the_exact_scan_find
 fn ann_settings_out_of_range_are_refused() {
     let bad = AnnConfig {
         min_nodes: 10,
-        m: 300,
+        probe: 0,
         ..AnnConfig::default()
     };
-    assert!(bad.params().unwrap_err().contains("m = 300"));
+    assert!(bad.params().unwrap_err().contains("probe"));
     // Off by default.
     assert_eq!(AnnConfig::default().params(), Ok(None));
     let on = AnnConfig {
@@ -160,10 +160,10 @@ fn ann_settings_out_of_range_are_refused() {
     // The config file's `[ann]` table, with defaults for what it leaves out.
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("cograph.toml");
-    std::fs::write(&file, "[ann]\nmin_nodes = 5000\nef_search = 64\n").unwrap();
+    std::fs::write(&file, "[ann]\nmin_nodes = 5000\nprobe = 8\n").unwrap();
     let read = ServiceConfig::from_file(&file).unwrap().ann;
-    assert_eq!((read.min_nodes, read.ef_search), (5000, 64));
-    assert_eq!(read.m, AnnConfig::default().m);
+    assert_eq!((read.min_nodes, read.probe), (5000, 8));
+    assert_eq!(read.lists, AnnConfig::default().lists);
     std::fs::write(&file, "[ann]\nef = 64\n").unwrap();
     assert!(
         ServiceConfig::from_file(&file).is_err(),

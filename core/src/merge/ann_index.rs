@@ -1,82 +1,101 @@
-//! [`AnnIndex`]: an HNSW graph (the `hnsw_rs` crate) over the global nodes'
-//! int8 query codes, which proposes candidates for a query on a large map;
-//! the exact scan then ranks only those ([`super::MapQuery::only`]).
+//! [`AnnIndex`]: an inverted-file index (IVF) over the global nodes' query
+//! rows, which proposes candidates for a query on a large map; the exact
+//! scan then ranks only those ([`super::MapQuery::only`]).
 //!
+//! - The rows are split into lists by the nearest of a few hundred to a few
+//!   thousand centroids (spherical k-means on a sample of the rows, about
+//!   the square root of their number). A search scores the centroids, scans
+//!   the `probe` nearest lists and proposes the rows nearest the query
+//!   there. Features of one class of object sit together, so their
+//!   neighbours are in few lists: on 1e6 clustered rows this finds the
+//!   exact neighbours that an HNSW graph (`hnsw_rs`) missed, whatever its
+//!   search width (see the README's *At scale*).
+//! - Each list holds its rows as int8 codes on one scale (a quarter of the
+//!   f32 rows), scanned with the query scan's own SIMD loop
+//!   (`query_index::dots_i8`).
 //! - It follows the [`QueryIndex`](super::QueryIndex) by snapshots
 //!   ([`AnnIndex::follow`]): only the chunks written since the last one are
-//!   read (known by their stamps, so it holds no rows of its own), a row whose codes changed is inserted again, and a removed one
-//!   is forgotten. HNSW cannot delete, so the graph keeps such dead points;
-//!   they only propose a node the exact scan no longer finds (or finds with
-//!   its new feature), and once they outnumber the live ones the graph is
-//!   built again from the rows and swapped in whole.
+//!   read (known by their stamps), a row whose values changed moves to its
+//!   nearest list again, a removed one leaves its list. The centroids are
+//!   trained again (and every row placed again, the lists swapped in whole)
+//!   when the rows have grown or shrunk four times over since, so that lists
+//!   stay about as long as there are lists.
 //! - Candidates are node ids, never scores: the score a query answers is
-//!   the exact one of the node as it is, so a lagging graph costs recall
+//!   the exact one of the node as it is, so a lagging index costs recall
 //!   (a node added since the last follow is not proposed), never a wrong
 //!   score.
-//! - The graph holds the rows as int8 codes on one scale (a quarter of the
-//!   f32 rows) and compares them by their dot product, with the query
-//!   scan's own SIMD loop (`query_index::dots_i8_one`).
 
-use std::collections::{HashMap, HashSet};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 use std::hash::{Hash, Hasher};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, RwLock};
+use std::sync::{Mutex, RwLock};
 
-use hnsw_rs::anndists::dist::Distance;
-use hnsw_rs::hnsw::Hnsw;
+use rayon::prelude::*;
+use rustc_hash::FxHashMap as HashMap;
 
-use super::query_index::{QueryRows, SeenRows, dots_i8_one};
+use super::query_index::{QueryRows, SeenRows, dots_i8};
+use crate::vector::dots_abt;
 
-/// HNSW parameters.
+/// IVF parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct AnnParams {
-    /// Links per point and layer (HNSW's M; layer 0 keeps twice as many).
-    pub m: usize,
-    /// Candidates explored when a point is inserted.
-    pub ef_construction: usize,
-    /// Candidates explored by a search (at least the number asked for).
-    pub ef_search: usize,
+    /// Lists (centroids); 0 chooses about the square root of the rows at
+    /// every training.
+    pub lists: usize,
+    /// Lists a search scans, the nearest to the query: this many, or as
+    /// many as hold [`MIN_SCAN_ROWS`] rows on average if that is more.
+    pub probe: usize,
 }
 
 impl Default for AnnParams {
     fn default() -> Self {
-        Self {
-            m: 16,
-            ef_construction: 100,
-            ef_search: 32,
-        }
+        Self { lists: 0, probe: 4 }
     }
 }
 
+/// Most lists: a search scores every centroid.
+pub const MAX_LISTS: usize = 65_536;
+
 impl AnnParams {
-    /// Why these parameters cannot be used, if so (`hnsw_rs` exits the
-    /// process on an M over 256; smaller bounds keep the graph sane).
+    /// Why these parameters cannot be used, if so.
     pub fn check(&self) -> Result<(), String> {
-        if !(2..=128).contains(&self.m) {
-            return Err(format!("m = {} must be within 2..=128", self.m));
+        if self.lists > MAX_LISTS {
+            return Err(format!(
+                "lists = {} must be at most {MAX_LISTS}",
+                self.lists
+            ));
         }
-        if self.ef_construction == 0 || self.ef_search == 0 {
-            return Err("ef_construction and ef_search must be positive".into());
+        if self.probe == 0 {
+            return Err("probe must be positive".into());
         }
         Ok(())
+    }
+
+    // The lists to train for `rows` rows.
+    fn lists_for(&self, rows: usize) -> usize {
+        let auto = ((rows as f64).sqrt().round() as usize).max(1);
+        let want = if self.lists == 0 { auto } else { self.lists };
+        // A list per SAMPLE_PER_LIST rows at most: k-means needs rows to
+        // place each centroid by.
+        want.min(rows / SAMPLE_PER_LIST).clamp(1, MAX_LISTS)
     }
 }
 
 /// What one [`AnnIndex::follow`] did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct FollowStats {
-    /// Points inserted (new rows and rows whose codes changed).
+    /// Rows placed in a list (new rows and rows whose values changed).
     pub inserted: usize,
     /// Rows forgotten (removed from the map).
     pub removed: usize,
-    /// Whether the graph was built again from every row.
+    /// Whether the centroids were trained again and every row placed.
     pub rebuilt: bool,
 }
 
-/// The graph's codes: every row on one scale ([`ANN_SCALE`]), so that the
-/// dot product of two codes is their cosine times a constant and a distance
-/// needs no norms (the rows are unit vectors, whose components stay well
-/// inside ±0.4; a larger one is clamped, which only blurs a candidate).
+/// The codes' one scale, so that the dot product of two codes is their
+/// cosine times a constant and needs no norms (the rows are unit vectors,
+/// whose components stay well inside ±0.4; a larger one is clamped, which
+/// only blurs a candidate).
 const ANN_SCALE: f32 = 127.0 / 0.4;
 
 fn ann_codes(x: &[f32]) -> Vec<i8> {
@@ -85,42 +104,91 @@ fn ann_codes(x: &[f32]) -> Vec<i8> {
         .collect()
 }
 
-/// 1 - the cosine of two code rows, up to the codes' rounding.
-#[derive(Clone, Copy, Debug, Default)]
-struct CosineI8;
+/// Rows of the training sample per list (faiss warns below 39).
+const SAMPLE_PER_LIST: usize = 64;
+/// k-means rounds.
+const KMEANS_ROUNDS: usize = 10;
+/// Rows scored against the centroids in one matrix product.
+const BLOCK: usize = 1024;
+/// The fewest rows a search scans (in lists of average length): on a
+/// smaller map the lists are short, and a query's neighbours are spread over
+/// more of them than `probe` (measured at 1e4 clustered rows in 100 lists:
+/// recall@10 0.85 scanning 4, 0.96 scanning 16).
+pub const MIN_SCAN_ROWS: usize = 2048;
+/// The fewest candidates a search proposes.
+const MIN_PROPOSALS: usize = 64;
 
-impl Distance<i8> for CosineI8 {
-    fn eval(&self, a: &[i8], b: &[i8]) -> f32 {
-        // Never below 0 (`hnsw_rs` asserts it), which rounding could give
-        // a pair of nearly equal rows.
-        (1.0 - dots_i8_one(a, b) as f32 / (ANN_SCALE * ANN_SCALE)).max(0.0)
+// Where a row is: its list, its place there, and a hash of its exact
+// values (what tells that it changed).
+#[derive(Clone, Copy, Debug)]
+struct Place {
+    list: u32,
+    row: u32,
+    print: u64,
+}
+
+// One list's rows.
+#[derive(Clone, Debug, Default)]
+struct List {
+    ids: Vec<u64>,
+    // ids.len() × dim codes on ANN_SCALE.
+    codes: Vec<i8>,
+}
+
+// The centroids and their lists.
+#[derive(Clone, Debug, Default)]
+struct Lists {
+    dim: usize,
+    // lists × dim, unit rows.
+    centroids: Vec<f32>,
+    // The centroids as codes on ANN_SCALE: what a search scores (a quarter
+    // of the memory to read).
+    centroid_codes: Vec<i8>,
+    lists: Vec<List>,
+    at: HashMap<u64, Place>,
+    // Rows when the centroids were trained.
+    trained_on: usize,
+}
+
+impl Lists {
+    fn insert(&mut self, id: u64, list: u32, codes: &[i8], print: u64) {
+        self.remove(id);
+        let l = &mut self.lists[list as usize];
+        let row = l.ids.len() as u32;
+        l.ids.push(id);
+        l.codes.extend_from_slice(codes);
+        self.at.insert(id, Place { list, row, print });
+    }
+
+    // Takes `id` out of its list (the list's last row moves into its place).
+    fn remove(&mut self, id: u64) {
+        let Some(p) = self.at.remove(&id) else {
+            return;
+        };
+        let dim = self.dim;
+        let l = &mut self.lists[p.list as usize];
+        let (r, last) = (p.row as usize, l.ids.len() - 1);
+        if r != last {
+            let moved = l.ids[last];
+            l.ids[r] = moved;
+            l.codes.copy_within(last * dim..(last + 1) * dim, r * dim);
+            if let Some(m) = self.at.get_mut(&moved) {
+                m.row = p.row;
+            }
+        }
+        l.ids.pop();
+        l.codes.truncate(last * dim);
     }
 }
 
-type Graph = Hnsw<'static, i8, CosineI8>;
-
-// What the follower knows: what it last saw of the rows (stamps and ids,
-// not the rows, so that a write does not copy a chunk for it), and the
-// points in the graph, live or dead.
-#[derive(Default)]
-struct Followed {
-    seen: SeenRows,
-    points: usize,
-}
-
-/// An HNSW graph that follows a [`QueryIndex`](super::QueryIndex).
+/// An IVF index that follows a [`QueryIndex`](super::QueryIndex).
 pub struct AnnIndex {
     params: AnnParams,
-    // Swapped whole when it is built again; a search holds its own `Arc`.
-    graph: RwLock<Option<Arc<Graph>>>,
-    // Each live row's fingerprint of its codes as the graph holds them: a
-    // search passes over the others (dead points). Written briefly by
-    // `follow`, read by searches.
-    live: RwLock<HashMap<u64, u64>>,
+    // Searches read it; a follow writes its changes briefly, or swaps in
+    // lists trained again.
+    lists: RwLock<Lists>,
     // Taken by `follow` only (one follower at a time).
-    followed: Mutex<Followed>,
-    // Points in the graph, live or dead (as `Followed::points`, for searches).
-    points: AtomicUsize,
+    seen: Mutex<SeenRows>,
 }
 
 impl std::fmt::Debug for AnnIndex {
@@ -128,23 +196,18 @@ impl std::fmt::Debug for AnnIndex {
         f.debug_struct("AnnIndex")
             .field("params", &self.params)
             .field("nodes", &self.len())
+            .field("lists", &self.lists())
             .finish()
     }
 }
-
-/// Rows at least this many are inserted on every core; fewer on one, so a
-/// follow beside ingest takes one core at most.
-const PARALLEL_INSERT: usize = 10_000;
 
 impl AnnIndex {
     /// An empty index (call [`Self::follow`] to fill it).
     pub fn new(params: AnnParams) -> Self {
         Self {
             params,
-            graph: RwLock::new(None),
-            live: RwLock::new(HashMap::new()),
-            followed: Mutex::new(Followed::default()),
-            points: AtomicUsize::new(0),
+            lists: RwLock::new(Lists::default()),
+            seen: Mutex::new(SeenRows::default()),
         }
     }
 
@@ -153,9 +216,9 @@ impl AnnIndex {
         self.params
     }
 
-    /// Live rows the graph holds (as of the last follow).
+    /// Rows it holds (as of the last follow).
     pub fn len(&self) -> usize {
-        self.live.read().map_or(0, |l| l.len())
+        self.lists.read().map_or(0, |l| l.at.len())
     }
 
     /// Whether it holds no row (a search then proposes nothing).
@@ -163,144 +226,237 @@ impl AnnIndex {
         self.len() == 0
     }
 
-    /// Points in the graph, dead ones included.
-    pub fn points(&self) -> usize {
-        self.points.load(Ordering::Relaxed)
+    /// Lists (centroids) as last trained.
+    pub fn lists(&self) -> usize {
+        self.lists.read().map_or(0, |l| l.lists.len())
     }
 
-    /// Brings the graph up to `rows` (a later snapshot of the index it
+    /// Brings the index up to `rows` (a later snapshot of the index it
     /// follows). Takes time in proportion to the rows written since the
-    /// last call (all of them the first time): run it off the async threads.
+    /// last call (all of them, and the training, the first time): run it
+    /// off the async threads.
     pub fn follow(&self, rows: &QueryRows) -> FollowStats {
-        let (Ok(mut f), Ok(live)) = (self.followed.lock(), self.live.read()) else {
+        let Ok(mut seen) = self.seen.lock() else {
             return FollowStats::default();
         };
-        let changes = rows.changes_since(&mut f.seen);
-        let mut stats = FollowStats::default();
+        let changes = rows.changes_since(&mut seen);
+        let Ok(held) = self.lists.read() else {
+            return FollowStats::default();
+        };
         let gone: Vec<u64> = changes
             .gone
             .iter()
             .copied()
-            .filter(|id| live.contains_key(id))
+            .filter(|id| held.at.contains_key(id))
             .collect();
-        stats.removed = gone.len();
-        let mut fresh: Vec<(u64, Vec<i8>, u64)> = Vec::new();
+        let mut fresh: Vec<(u64, &[f32], u64)> = Vec::new();
         for &slot in &changes.slots {
             let Some((id, row)) = rows.row(slot) else {
                 continue;
             };
             let print = fingerprint(row);
-            if live.get(&id) != Some(&print) {
-                fresh.push((id, ann_codes(row), print));
+            if held.at.get(&id).map(|p| p.print) != Some(print) {
+                fresh.push((id, row, print));
             }
         }
-        let new_ids = fresh.iter().filter(|r| !live.contains_key(&r.0)).count();
-        let live_after = live.len() + new_ids - gone.len();
-        drop(live);
-        let dead = (f.points + fresh.len()).saturating_sub(live_after);
-        let graph = self.graph.read().ok().and_then(|g| g.clone());
-        let rebuilt = match graph {
-            Some(g) if dead <= live_after.max(1000) => {
-                // Forget first, so that no search proposes a removed node.
-                self.mark(&gone, &[]);
-                insert(&g, fresh.iter().map(|r| (r.0, r.1.as_slice())));
-                self.mark(&[], &fresh);
-                f.points += fresh.len();
-                stats.inserted = fresh.len();
-                false
+        let new_ids = fresh.iter().filter(|r| !held.at.contains_key(&r.0)).count();
+        let live_after = held.at.len() + new_ids - gone.len();
+        let trained = held.trained_on;
+        let stale = held.lists.is_empty()
+            || held.dim != rows.dim()
+            || (self.params.lists == 0 && (live_after > 4 * trained || 4 * live_after < trained));
+        if stale {
+            drop(held);
+            let all: Vec<(u64, &[f32])> = (0..rows.len()).filter_map(|s| rows.row(s)).collect();
+            let built = build(&self.params, rows.dim(), &all);
+            let n = built.at.len();
+            if let Ok(mut slot) = self.lists.write() {
+                *slot = built;
             }
-            _ => {
-                // No graph yet, or more dead points than live: build one from
-                // every row and swap it in.
-                let all: Vec<(u64, Vec<i8>, u64)> = (0..rows.len())
-                    .filter_map(|s| rows.row(s))
-                    .map(|(id, row)| (id, ann_codes(row), fingerprint(row)))
-                    .collect();
-                let g = Arc::new(Graph::new(
-                    self.params.m,
-                    all.len().max(1),
-                    16,
-                    self.params.ef_construction,
-                    CosineI8,
-                ));
-                insert(&g, all.iter().map(|r| (r.0, r.1.as_slice())));
-                if let (Ok(mut slot), Ok(mut live)) = (self.graph.write(), self.live.write()) {
-                    *slot = Some(g);
-                    *live = all.iter().map(|r| (r.0, r.2)).collect();
-                }
-                f.points = all.len();
-                stats.inserted = all.len();
-                true
+            return FollowStats {
+                inserted: n,
+                removed: gone.len(),
+                rebuilt: true,
+            };
+        }
+        // Placed outside the write lock: searches go on meanwhile.
+        let feats: Vec<&[f32]> = fresh.iter().map(|r| r.1).collect();
+        let nearest = nearest_lists(&held.centroids, held.dim, &feats);
+        drop(held);
+        let codes: Vec<Vec<i8>> = fresh.iter().map(|r| ann_codes(r.1)).collect();
+        if let Ok(mut lists) = self.lists.write() {
+            for id in &gone {
+                lists.remove(*id);
             }
-        };
-        stats.rebuilt = rebuilt;
-        self.points.store(f.points, Ordering::Relaxed);
-        stats
-    }
-
-    // Forgets `gone` and records `fresh` as live.
-    fn mark(&self, gone: &[u64], fresh: &[(u64, Vec<i8>, u64)]) {
-        if let Ok(mut live) = self.live.write() {
-            for id in gone {
-                live.remove(id);
+            for ((r, list), c) in fresh.iter().zip(nearest).zip(&codes) {
+                lists.insert(r.0, list, c, r.2);
             }
-            live.extend(fresh.iter().map(|r| (r.0, r.2)));
+        }
+        FollowStats {
+            inserted: fresh.len(),
+            removed: gone.len(),
+            rebuilt: false,
         }
     }
 
-    /// How many candidates a top-`k` query takes: every one the search
-    /// explored (`ef_search`), and at least twice `k`. Ranking them exactly
-    /// costs microseconds, and near-duplicate features (many views of one
-    /// object) are too close for the int8 codes to order: measured at 1e6
-    /// clustered nodes, 20 candidates of a search of 256 gave recall@10
-    /// 0.91.
+    /// How many candidates a top-`k` query takes: four times `k`, and at
+    /// least [`MIN_PROPOSALS`]. Ranking them exactly costs microseconds,
+    /// and near-duplicate features (many views of one object) are too close
+    /// for the int8 codes to order.
     pub fn proposals(&self, k: usize) -> usize {
-        (2 * k).max(self.params.ef_search)
+        (4 * k).max(MIN_PROPOSALS)
     }
 
-    /// The candidates for a top-`k` query: up to [`Self::proposals`]
-    /// distinct node ids whose codes are nearest `query` (unit norm, the
-    /// rows' length) by the graph, nearest first; empty before the first
-    /// follow.
+    /// The candidates for a top-`k` query: up to [`Self::proposals`] node
+    /// ids whose codes are nearest `query` (unit norm, the rows' length) in
+    /// the `probe` lists whose centroids are nearest it, nearest first (ties
+    /// by id); empty before the first follow.
     pub fn candidates(&self, query: &[f32], k: usize) -> Vec<u64> {
-        let n = self.proposals(k);
-        let Some(g) = self.graph.read().ok().and_then(|g| g.clone()) else {
+        let Ok(lists) = self.lists.read() else {
             return Vec::new();
         };
+        if lists.lists.is_empty() || query.len() != lists.dim {
+            return Vec::new();
+        }
         let q = ann_codes(query);
-        let Ok(live) = self.live.read() else {
-            return Vec::new();
-        };
-        // Dead points and the repeats of a node whose codes changed take
-        // places in the answer: ask for as many more as there are. (Not a
-        // filter in the search: `hnsw_rs` then walks most of the graph.)
-        let points = self.points.load(Ordering::Relaxed).max(live.len());
-        let extra = n * (points - live.len()) / live.len().max(1);
-        let want = n + n / 4 + extra;
-        let mut seen = HashSet::with_capacity(want);
-        g.search(&q, want, self.params.ef_search.max(want))
-            .into_iter()
-            .map(|nb| nb.d_id as u64)
-            .filter(|id| live.contains_key(id) && seen.insert(*id))
-            .take(n)
-            .collect()
+        let mut scores = vec![0; lists.lists.len()];
+        dots_i8(&q, &lists.centroid_codes, &mut scores);
+        let mut near: Vec<(i32, usize)> = scores.iter().copied().zip(0..).collect();
+        let per_list = (lists.at.len() / near.len()).max(1);
+        let probe = self
+            .params
+            .probe
+            .max(MIN_SCAN_ROWS.div_ceil(per_list))
+            .min(near.len());
+        near.select_nth_unstable_by(probe - 1, |a, b| b.cmp(a));
+        let n = self.proposals(k);
+        // The worst kept on top.
+        let mut best: BinaryHeap<Reverse<(i32, Reverse<u64>)>> = BinaryHeap::with_capacity(n + 1);
+        for &(_, i) in &near[..probe] {
+            let l = &lists.lists[i];
+            scores.clear();
+            scores.resize(l.ids.len(), 0);
+            dots_i8(&q, &l.codes, &mut scores);
+            for (&id, &s) in l.ids.iter().zip(&scores) {
+                let entry = Reverse((s, Reverse(id)));
+                if best.len() < n {
+                    best.push(entry);
+                } else if best.peek().is_some_and(|w| entry < *w) {
+                    best.pop();
+                    best.push(entry);
+                }
+            }
+        }
+        let mut out: Vec<(i32, Reverse<u64>)> = best.into_iter().map(|r| r.0).collect();
+        out.sort_unstable_by(|a, b| b.cmp(a));
+        out.into_iter().map(|(_, id)| id.0).collect()
     }
 }
 
-fn insert<'a>(g: &Graph, rows: impl ExactSizeIterator<Item = (u64, &'a [i8])>) {
-    if rows.len() >= PARALLEL_INSERT {
-        let batch: Vec<(&[i8], usize)> = rows.map(|(id, c)| (c, id as usize)).collect();
-        g.parallel_insert_slice(&batch);
-    } else {
-        for (id, codes) in rows {
-            g.insert_slice((codes, id as usize));
+// Lists for `rows`: centroids trained on a sample, every row placed.
+fn build(params: &AnnParams, dim: usize, rows: &[(u64, &[f32])]) -> Lists {
+    let n = params.lists_for(rows.len());
+    let centroids = train(rows, n, dim);
+    let mut lists = Lists {
+        dim,
+        centroid_codes: ann_codes(&centroids),
+        centroids,
+        lists: vec![List::default(); n],
+        at: HashMap::default(),
+        trained_on: rows.len(),
+    };
+    if rows.is_empty() || dim == 0 {
+        return lists;
+    }
+    let feats: Vec<&[f32]> = rows.iter().map(|r| r.1).collect();
+    let nearest = nearest_lists(&lists.centroids, dim, &feats);
+    lists.at.reserve(rows.len());
+    for (&(id, row), list) in rows.iter().zip(nearest) {
+        lists.insert(id, list, &ann_codes(row), fingerprint(row));
+    }
+    lists
+}
+
+// `n` unit centroids by spherical k-means on an evenly spread sample of
+// `rows` (deterministic: the same rows give the same centroids).
+fn train(rows: &[(u64, &[f32])], n: usize, dim: usize) -> Vec<f32> {
+    if rows.is_empty() || dim == 0 {
+        return Vec::new();
+    }
+    let take = (n * SAMPLE_PER_LIST).min(rows.len());
+    let sample: Vec<&[f32]> = (0..take).map(|i| rows[i * rows.len() / take].1).collect();
+    // Seeded with every (take / n)th sample row.
+    let mut centroids: Vec<f32> = (0..n)
+        .flat_map(|i| sample[i * take / n].iter().copied())
+        .collect();
+    for _ in 0..KMEANS_ROUNDS {
+        let nearest = nearest_lists(&centroids, dim, &sample);
+        let mut sums = vec![0.0f32; n * dim];
+        let mut counts = vec![0usize; n];
+        for (row, &c) in sample.iter().zip(&nearest) {
+            let c = c as usize;
+            counts[c] += 1;
+            for (s, v) in sums[c * dim..(c + 1) * dim].iter_mut().zip(*row) {
+                *s += v;
+            }
+        }
+        // An empty list takes a row of the largest one's (then both split
+        // what it held in the next round).
+        for c in 0..n {
+            if counts[c] == 0 {
+                let big = (0..n).max_by_key(|&i| counts[i]).unwrap_or(0);
+                let Some(pick) = sample
+                    .iter()
+                    .zip(&nearest)
+                    .position(|(_, &l)| l as usize == big)
+                else {
+                    continue;
+                };
+                sums[c * dim..(c + 1) * dim].copy_from_slice(sample[pick]);
+                counts[c] = 1;
+                counts[big] = counts[big].saturating_sub(1);
+            }
+        }
+        for (c, s) in sums.chunks_exact_mut(dim).enumerate() {
+            crate::vector::normalize(s);
+            if s.iter().any(|v| *v != 0.0) {
+                centroids[c * dim..(c + 1) * dim].copy_from_slice(s);
+            }
         }
     }
+    centroids
+}
+
+// The nearest centroid of each row, by blocked matrix products on every core.
+fn nearest_lists(centroids: &[f32], dim: usize, rows: &[&[f32]]) -> Vec<u32> {
+    let n = centroids.len() / dim.max(1);
+    if n == 0 {
+        return vec![0; rows.len()];
+    }
+    rows.par_chunks(BLOCK)
+        .flat_map_iter(|block| {
+            let a: Vec<f32> = block.iter().flat_map(|r| r.iter().copied()).collect();
+            let mut scores = vec![0.0f32; block.len() * n];
+            dots_abt(&a, block.len(), centroids, n, dim, &mut scores);
+            scores
+                .chunks_exact(n)
+                .map(|s| {
+                    let mut best = 0;
+                    for (j, &v) in s.iter().enumerate() {
+                        if v > s[best] {
+                            best = j;
+                        }
+                    }
+                    best as u32
+                })
+                .collect::<Vec<u32>>()
+        })
+        .collect()
 }
 
 // What tells a row changed: a hash of its exact values.
 fn fingerprint(row: &[f32]) -> u64 {
-    let mut h = std::collections::hash_map::DefaultHasher::new();
+    let mut h = rustc_hash::FxHasher::default();
     for v in row {
         v.to_bits().hash(&mut h);
     }
@@ -312,23 +468,34 @@ mod tests {
     use super::*;
     use crate::merge::{QueryIndex, ScanMode};
     use rand::{Rng, SeedableRng};
+    use std::collections::HashSet;
 
-    // Clustered unit rows: centres plus noise, so that neighbours mean
-    // something (on uniform random rows every point is as far as any other).
-    fn rows(rng: &mut impl Rng, n: usize, dim: usize) -> Vec<Vec<f32>> {
-        let centres: Vec<Vec<f32>> = (0..50)
-            .map(|_| (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect())
-            .collect();
-        (0..n)
-            .map(|i| {
-                let mut v: Vec<f32> = centres[i % centres.len()]
-                    .iter()
-                    .map(|c| c + rng.random_range(-0.6..0.6))
-                    .collect();
-                crate::vector::normalize(&mut v);
-                v
-            })
-            .collect()
+    // Clustered unit rows: 50 centres plus noise, so that neighbours mean
+    // something (on uniform random rows every point is as far as any
+    // other); queries are drawn the same way, as a query for an object of
+    // the map is near its views.
+    struct Clusters(Vec<Vec<f32>>);
+
+    impl Clusters {
+        fn new(rng: &mut impl Rng, dim: usize) -> Self {
+            Self(
+                (0..50)
+                    .map(|_| (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect())
+                    .collect(),
+            )
+        }
+
+        fn rows(&self, rng: &mut impl Rng, n: usize) -> Vec<Vec<f32>> {
+            (0..n)
+                .map(|_| {
+                    let c = &self.0[rng.random_range(0..self.0.len())];
+                    let mut v: Vec<f32> =
+                        c.iter().map(|c| c + rng.random_range(-0.6..0.6)).collect();
+                    crate::vector::normalize(&mut v);
+                    v
+                })
+                .collect()
+        }
     }
 
     fn recall(idx: &QueryIndex, ann: &AnnIndex, queries: &[Vec<f32>], k: usize) -> f64 {
@@ -341,7 +508,7 @@ mod tests {
                 .map(|s| s.id)
                 .collect();
             let slots: Vec<usize> = ann
-                .candidates(q, 4 * k)
+                .candidates(q, k)
                 .iter()
                 .filter_map(|&id| idx.slot(id))
                 .collect();
@@ -355,26 +522,29 @@ mod tests {
     fn it_follows_inserts_changes_and_removals_and_finds_the_exact_neighbours() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let dim = 48;
+        let data = Clusters::new(&mut rng, dim);
         let mut idx = QueryIndex::default();
-        for (i, f) in rows(&mut rng, 3000, dim).iter().enumerate() {
+        for (i, f) in data.rows(&mut rng, 12_000).iter().enumerate() {
             idx.upsert(i as u64, f);
         }
         let ann = AnnIndex::new(AnnParams::default());
         let first = ann.follow(&idx.snapshot());
         assert!(first.rebuilt);
-        assert_eq!((first.inserted, ann.len()), (3000, 3000));
-        let queries = rows(&mut rng, 40, dim);
+        assert_eq!((first.inserted, ann.len()), (12_000, 12_000));
+        // About the square root: a search scans 19 of them (MIN_SCAN_ROWS).
+        assert_eq!(ann.lists(), 110);
+        let queries = data.rows(&mut rng, 40);
         assert!(recall(&idx, &ann, &queries, 10) >= 0.95);
 
         // Nothing written: nothing to do.
         assert_eq!(ann.follow(&idx.snapshot()), FollowStats::default());
 
         // New rows, changed rows and removed rows.
-        let more = rows(&mut rng, 400, dim);
+        let more = data.rows(&mut rng, 400);
         for (i, f) in more.iter().enumerate() {
-            idx.upsert(10_000 + i as u64, f);
+            idx.upsert(100_000 + i as u64, f);
         }
-        for id in (0..3000u64).step_by(10) {
+        for id in (0..12_000u64).step_by(40) {
             idx.upsert(id, &more[id as usize % more.len()]);
         }
         for id in 1000..1200u64 {
@@ -383,58 +553,70 @@ mod tests {
         let next = ann.follow(&idx.snapshot());
         assert!(!next.rebuilt);
         assert_eq!(next.removed, 200);
-        assert_eq!(next.inserted, 400 + 300 - 20);
+        assert_eq!(next.inserted, 400 + 300 - 5);
         assert_eq!(ann.len(), idx.len());
-        assert!(ann.points() > ann.len());
         assert!(recall(&idx, &ann, &queries, 10) >= 0.95);
-        // A removed node is never proposed once followed.
+        // A removed node is never proposed once followed, and a moved one
+        // is proposed once.
         for q in &queries {
             let c = ann.candidates(q, 20);
             assert_eq!(c.len(), ann.proposals(20));
             assert!(c.iter().all(|id| idx.slot(*id).is_some()), "{c:?}");
+            assert_eq!(c.iter().collect::<HashSet<_>>().len(), c.len());
         }
     }
 
     #[test]
-    fn more_dead_points_than_live_ones_build_the_graph_again() {
+    fn a_small_map_is_scanned_in_enough_lists() {
+        // 3000 rows make 46 lists (k-means places a list by 64 rows) of 65
+        // rows: 32 of them hold MIN_SCAN_ROWS, whatever `probe` says.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let data = Clusters::new(&mut rng, 32);
+        let mut idx = QueryIndex::default();
+        for (i, f) in data.rows(&mut rng, 3000).iter().enumerate() {
+            idx.upsert(i as u64, f);
+        }
+        let queries = data.rows(&mut rng, 40);
+        let ann = AnnIndex::new(AnnParams { lists: 0, probe: 1 });
+        ann.follow(&idx.snapshot());
+        assert_eq!(ann.lists(), 46);
+        assert!(recall(&idx, &ann, &queries, 10) >= 0.99);
+    }
+
+    #[test]
+    fn the_lists_are_trained_again_when_the_rows_grow_four_times_over() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let dim = 16;
         let mut idx = QueryIndex::default();
         let ann = AnnIndex::new(AnnParams::default());
-        for round in 0..4 {
-            for (i, f) in rows(&mut rng, 1500, dim).iter().enumerate() {
+        let all = Clusters::new(&mut rng, dim).rows(&mut rng, 20_000);
+        let mut rebuilt = Vec::new();
+        for upto in [1000, 2000, 4000, 4500, 17_000, 20_000] {
+            for (i, f) in all.iter().enumerate().take(upto) {
                 idx.upsert(i as u64, f);
             }
             let s = ann.follow(&idx.snapshot());
-            assert_eq!(s.rebuilt, round == 0 || round == 2, "round {round}: {s:?}");
-            assert_eq!(ann.len(), 1500);
+            rebuilt.push(s.rebuilt);
+            assert_eq!(ann.len(), upto);
         }
+        assert_eq!(rebuilt, [true, false, false, true, false, true]);
+        // Fewer than a quarter left: trained again.
+        for id in 4000..20_000u64 {
+            idx.remove(id);
+        }
+        assert!(ann.follow(&idx.snapshot()).rebuilt);
+        assert_eq!(ann.len(), 4000);
     }
 
     #[test]
-    fn the_distance_is_one_minus_the_cosine_of_the_codes() {
-        let d = CosineI8;
-        let unit = |v: &[f32]| {
-            let mut v = v.to_vec();
-            crate::vector::normalize(&mut v);
-            ann_codes(&v)
+    fn settings_out_of_range_are_refused() {
+        let p = AnnParams { lists: 0, probe: 0 };
+        assert!(p.check().unwrap_err().contains("probe"));
+        let p = AnnParams {
+            lists: MAX_LISTS + 1,
+            probe: 4,
         };
-        let (a, b) = (unit(&[0.3, 0.1, 0.2]), unit(&[0.1, 0.3, -0.2]));
-        let want = 1.0 - crate::vector::cosine(&[0.3, 0.1, 0.2], &[0.1, 0.3, -0.2]);
-        // Components above 0.4 are clamped: compare rows that stay below.
-        let long: Vec<f32> = (0..70).map(|i| ((i % 17) as f32 - 8.0) / 60.0).collect();
-        let other: Vec<f32> = (0..70).map(|i| ((i % 13) as f32 - 6.0) / 60.0).collect();
-        let (l, o) = (unit(&long), unit(&other));
-        let want_long = 1.0 - crate::vector::cosine(&long, &other);
-        assert!(
-            (d.eval(&l, &o) - want_long).abs() < 0.02,
-            "{}",
-            d.eval(&l, &o)
-        );
-        assert!(d.eval(&l, &l).abs() < 0.02);
-        assert!(
-            d.eval(&a, &b) > want - 0.3,
-            "clamped rows still order sensibly"
-        );
+        assert!(p.check().unwrap_err().contains("lists"));
+        assert_eq!(AnnParams::default().check(), Ok(()));
     }
 }

@@ -30,7 +30,6 @@
 //! decisions: replaying both ([`AlignMode::Replay`]) rebuilds exactly the
 //! same map.
 
-#[cfg(feature = "ann")]
 pub mod ann_index;
 pub mod config;
 pub mod feature_index;
@@ -41,7 +40,6 @@ pub mod query_index;
 pub mod team_map;
 pub mod transform;
 
-#[cfg(feature = "ann")]
 pub use ann_index::{AnnIndex, AnnParams, FollowStats};
 pub use config::MergeConfig;
 pub use feature_index::FeatureIndex;

@@ -44,19 +44,20 @@ impl MapService {
                 let started = std::time::Instant::now();
                 match tokio::task::spawn_blocking(move || {
                     let stats = ann.follow(&rows);
-                    (stats, ann.len(), ann.points())
+                    (stats, ann.len(), ann.lists())
                 })
                 .await
                 {
-                    Ok((stats, live, points)) => {
+                    Ok((stats, live, lists)) => {
                         if stats.rebuilt {
                             tracing::info!(
                                 nodes = live,
+                                lists,
                                 seconds = started.elapsed().as_secs_f64(),
                                 "ANN index built"
                             );
                         }
-                        service.inner.metrics.ann_followed(live, points);
+                        service.inner.metrics.ann_followed(live, lists);
                     }
                     Err(e) => {
                         tracing::error!("the ANN index follower failed: {e}");

@@ -119,7 +119,7 @@ struct Inner {
     // Deltas per second per robot; None when unlimited.
     rate: Option<governor::DefaultKeyedRateLimiter<RobotName>>,
     metrics: ServiceMetrics,
-    // The HNSW graph that proposes query candidates on a large map (`[ann]`;
+    // The IVF index that proposes query candidates on a large map (`[ann]`;
     // None when off); it follows the map in a task of its own.
     ann: Option<Arc<cograph_core::merge::AnnIndex>>,
 }
