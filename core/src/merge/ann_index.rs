@@ -112,8 +112,8 @@ const KMEANS_ROUNDS: usize = 10;
 const BLOCK: usize = 1024;
 /// The fewest rows a search scans (in lists of average length): on a
 /// smaller map the lists are short, and a query's neighbours are spread over
-/// more of them than `probe` (measured at 1e4 clustered rows in 100 lists:
-/// recall@10 0.85 scanning 4, 0.96 scanning 16).
+/// more of them than `probe` (1e4 clustered rows make 100 lists: with this,
+/// 21 are scanned).
 pub const MIN_SCAN_ROWS: usize = 2048;
 /// The fewest candidates a search proposes.
 const MIN_PROPOSALS: usize = 64;
