@@ -88,8 +88,8 @@ pub struct AnnConfig {
     /// asked for.
     pub min_nodes: usize,
     /// Lists (centroids), at most 65,536; 0 (the default): about the square
-    /// root of the nodes, chosen again whenever they grow or shrink four
-    /// times over.
+    /// root of the nodes. Either way at most a list per 64 nodes, and
+    /// trained again when twice or half as many are due.
     pub lists: usize,
     /// Lists a query scans, the nearest to it (more: better recall, slower).
     pub probe: usize,

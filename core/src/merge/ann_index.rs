@@ -18,8 +18,9 @@
 //!   read (known by their stamps), a row whose values changed moves to its
 //!   nearest list again, a removed one leaves its list. The centroids are
 //!   trained again (and every row placed again, the lists swapped in whole)
-//!   when the rows have grown or shrunk four times over since, so that lists
-//!   stay about as long as there are lists.
+//!   when the lists the rule asks for are twice or half as many as there
+//!   are (under the square root rule, when the rows have grown or shrunk
+//!   four times over), so that lists stay about as long as there are lists.
 //! - Candidates are node ids, never scores: the score a query answers is
 //!   the exact one of the node as it is, so a lagging index costs recall
 //!   (a node added since the last follow is not proposed), never a wrong
@@ -146,8 +147,6 @@ struct Lists {
     centroid_codes: Vec<i8>,
     lists: Vec<List>,
     at: HashMap<u64, Place>,
-    // Rows when the centroids were trained.
-    trained_on: usize,
 }
 
 impl Lists {
@@ -261,10 +260,10 @@ impl AnnIndex {
         }
         let new_ids = fresh.iter().filter(|r| !held.at.contains_key(&r.0)).count();
         let live_after = held.at.len() + new_ids - gone.len();
-        let trained = held.trained_on;
-        let stale = held.lists.is_empty()
-            || held.dim != rows.dim()
-            || (self.params.lists == 0 && (live_after > 4 * trained || 4 * live_after < trained));
+        // Trained again once the lists the rule asks for are twice or half
+        // as many as there are (the square root rule: four times the rows).
+        let (want, have) = (self.params.lists_for(live_after), held.lists.len());
+        let stale = have == 0 || held.dim != rows.dim() || want >= 2 * have || 2 * want <= have;
         if stale {
             drop(held);
             let all: Vec<(u64, &[f32])> = (0..rows.len()).filter_map(|s| rows.row(s)).collect();
@@ -363,7 +362,6 @@ fn build(params: &AnnParams, dim: usize, rows: &[(u64, &[f32])]) -> Lists {
         centroids,
         lists: vec![List::default(); n],
         at: HashMap::default(),
-        trained_on: rows.len(),
     };
     if rows.is_empty() || dim == 0 {
         return lists;
@@ -584,7 +582,7 @@ mod tests {
     }
 
     #[test]
-    fn the_lists_are_trained_again_when_the_rows_grow_four_times_over() {
+    fn the_lists_are_trained_again_when_twice_or_half_as_many_are_asked_for() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let dim = 16;
         let mut idx = QueryIndex::default();
@@ -599,13 +597,37 @@ mod tests {
             rebuilt.push(s.rebuilt);
             assert_eq!(ann.len(), upto);
         }
-        assert_eq!(rebuilt, [true, false, false, true, false, true]);
-        // Fewer than a quarter left: trained again.
+        // Lists asked for: 15 (a list by 64 rows), 31, 62, 67, 130 (the
+        // square root), 141.
+        assert_eq!(rebuilt, [true, true, true, false, true, false]);
+        assert_eq!(ann.lists(), 130);
+        // A fifth left: 62 asked for, trained again.
         for id in 4000..20_000u64 {
             idx.remove(id);
         }
         assert!(ann.follow(&idx.snapshot()).rebuilt);
-        assert_eq!(ann.len(), 4000);
+        assert_eq!((ann.len(), ann.lists()), (4000, 62));
+    }
+
+    #[test]
+    fn a_set_number_of_lists_is_reached_as_the_rows_grow() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        let all = Clusters::new(&mut rng, 16).rows(&mut rng, 3000);
+        let mut idx = QueryIndex::default();
+        let ann = AnnIndex::new(AnnParams {
+            lists: 40,
+            probe: 4,
+        });
+        let mut lists = Vec::new();
+        for upto in [1000, 3000] {
+            for (i, f) in all.iter().enumerate().take(upto) {
+                idx.upsert(i as u64, f);
+            }
+            ann.follow(&idx.snapshot());
+            lists.push(ann.lists());
+        }
+        // 1000 rows place 15 lists; 3000 the 40 asked for.
+        assert_eq!(lists, [15, 40]);
     }
 
     #[test]
