@@ -15,8 +15,9 @@
 //!   [`place_recognition::wins_clearly`], the acceptance rule.
 //! - [`query_index`]: [`QueryIndex`], the global nodes' query features as
 //!   chunked rows (exact and int8) that a query scans from a snapshot.
-//! - [`ann_index`] (feature `ann`): [`AnnIndex`], an HNSW graph that
-//!   follows the query index and proposes candidates on a large map.
+//! - [`ann_index`]: [`AnnIndex`], an inverted file (rows in lists by their
+//!   nearest k-means centroid) that follows the query index and proposes
+//!   candidates on a large map.
 //! - [`global_map`]: [`GlobalMap`], the fused nodes, their members and edges,
 //!   and ranked queries over them.
 //! - [`team_map`]: [`TeamMap`], which applies deltas, judges the links
