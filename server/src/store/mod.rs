@@ -137,8 +137,8 @@ const CHECKPOINT_EVERY: Duration = Duration::from_millis(250);
 
 // Copies the WAL back into the database every CHECKPOINT_EVERY, beside the
 // commits (a passive checkpoint waits for no writer and stops none), until
-// the pool closes (which checkpoints once more) or the last handle on the
-// store is dropped (`stop`).
+// `stop` (`Store::close`, or the last handle on the store dropped) or the
+// pool closes.
 async fn checkpoints(
     pool: SqlitePool,
     options: SqliteConnectOptions,
@@ -206,11 +206,21 @@ pub struct Store {
     pool: SqlitePool,
     // How the pool connects, for a connection of its own (`history`).
     options: SqliteConnectOptions,
-    // Stops the checkpoints when the last handle goes.
-    _checkpoints: Arc<tokio_util::sync::DropGuard>,
-    // The checkpoint task, and what stops it, for `close`.
-    checkpointer: Arc<std::sync::Mutex<Option<tokio::task::JoinHandle<()>>>>,
+    checkpointer: Arc<Checkpointer>,
+}
+
+// The checkpoint task ([`checkpoints`]): stopped by `Store::close`, or when
+// the last handle on the store goes.
+#[derive(Debug)]
+struct Checkpointer {
     stop: tokio_util::sync::CancellationToken,
+    task: std::sync::Mutex<Option<tokio::task::JoinHandle<()>>>,
+}
+
+impl Drop for Checkpointer {
+    fn drop(&mut self) {
+        self.stop.cancel();
+    }
 }
 
 pub(crate) fn now() -> String {
@@ -251,13 +261,14 @@ impl Store {
             .await?;
         sqlx::migrate!("../migrations").run(&pool).await?;
         let stop = tokio_util::sync::CancellationToken::new();
-        let checkpointer = tokio::spawn(checkpoints(pool.clone(), options.clone(), stop.clone()));
+        let task = tokio::spawn(checkpoints(pool.clone(), options.clone(), stop.clone()));
         Ok(Self {
             pool,
             options,
-            checkpointer: Arc::new(std::sync::Mutex::new(Some(checkpointer))),
-            stop: stop.clone(),
-            _checkpoints: Arc::new(stop.drop_guard()),
+            checkpointer: Arc::new(Checkpointer {
+                stop,
+                task: std::sync::Mutex::new(Some(task)),
+            }),
         })
     }
 
@@ -287,8 +298,13 @@ impl Store {
     /// WAL to recover (a large map's saved state leaves hundreds of MB in it,
     /// which a start would read and copy while loading the map).
     pub async fn close(&self) {
-        self.stop.cancel();
-        let task = self.checkpointer.lock().ok().and_then(|mut t| t.take());
+        self.checkpointer.stop.cancel();
+        let task = self
+            .checkpointer
+            .task
+            .lock()
+            .ok()
+            .and_then(|mut t| t.take());
         if let Some(task) = task {
             let _ = task.await;
         }
