@@ -101,10 +101,7 @@ pub fn tier(id: &str) -> Option<Result<Tier, CodecError>> {
         if !id.strip_prefix(basis).is_some_and(|r| r.starts_with('-')) {
             continue;
         }
-        let found = TransformBasis::from_bytes(bytes).and_then(|b| {
-            let codecs = b.codecs()?;
-            Ok(codecs.into_iter().find(|c| c.tag().id == id))
-        });
+        let found = TransformBasis::from_bytes(bytes).and_then(|b| b.codec(id).transpose());
         match found {
             Ok(Some(c)) => return Some(Ok(Tier::Transform(Box::new(c)))),
             Ok(None) => continue,

@@ -145,6 +145,16 @@ impl TransformBasis {
             .collect()
     }
 
+    /// The codec of its tier `id` (`{basis id}-{bytes}`), None when it has
+    /// no such tier; building only that one keeps a ladder's start cheap.
+    pub fn codec(&self, id: &str) -> Option<Result<TransformCodec, CodecError>> {
+        let bytes = self
+            .tiers
+            .iter()
+            .find(|&&b| id.strip_prefix(self.id.as_str()) == Some(&format!("-{b}")))?;
+        Some(TransformCodec::new(self, *bytes))
+    }
+
     /// Serializes to safetensors bytes.
     pub fn to_bytes(&self) -> Result<Vec<u8>, CodecError> {
         let (d, c) = (self.dim, self.vocabulary_labels.len());
