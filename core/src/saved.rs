@@ -24,6 +24,17 @@ impl<T> Visitor<'_> for Bytes<T> {
     }
 }
 
+/// `#[serde(with)]` for `Vec<u8>`: one run of bytes (serde's own form is
+/// a sequence of numbers, one call each).
+pub(crate) mod bytes {
+    use super::*;
+
+    /// Writes the bytes as one run.
+    pub fn serialize<S: Serializer>(v: &[u8], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(v)
+    }
+}
+
 /// `#[serde(with)]` for `Vec<f32>`.
 pub(crate) mod f32s {
     use super::*;
@@ -43,12 +54,19 @@ pub(crate) mod f32s {
 
     /// The floats of `b` (None unless whole floats).
     pub fn from_bytes(b: &[u8]) -> Option<Vec<f32>> {
-        let whole = b.chunks_exact(4);
-        whole.remainder().is_empty().then(|| {
-            whole
+        if b.len() % 4 != 0 {
+            return None;
+        }
+        // One copy of the bytes (they need not be aligned): a large map's
+        // load spent a third of its time in the float-by-float loop.
+        #[cfg(target_endian = "little")]
+        return Some(bytemuck::pod_collect_to_vec(b));
+        #[cfg(not(target_endian = "little"))]
+        return Some(
+            b.chunks_exact(4)
                 .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect()
-        })
+                .collect(),
+        );
     }
 }
 
@@ -63,6 +81,6 @@ pub(crate) mod i8s {
 
     /// Reads what [`serialize`] wrote.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<i8>, D::Error> {
-        d.deserialize_bytes(Bytes(|b| Some(b.iter().map(|&x| x as i8).collect())))
+        d.deserialize_bytes(Bytes(|b| Some(bytemuck::cast_slice::<u8, i8>(b).to_vec())))
     }
 }

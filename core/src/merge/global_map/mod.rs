@@ -4,7 +4,7 @@
 
 mod saved;
 
-pub(crate) use saved::{Derived, LoadedMap, SavedMap, Space};
+pub(crate) use saved::{Derived, LoadedMap, Space};
 
 use std::collections::BTreeMap;
 

@@ -239,8 +239,8 @@ pub enum MergeError {
     Coded(NodeId),
 }
 
-/// One robot as the team map knows it.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+/// One robot as the team map knows it (saved by [`snapshot`]).
+#[derive(Clone, Debug)]
 pub struct RobotState {
     graph: CoGraph,
     heading: Option<f32>,

@@ -14,33 +14,117 @@
 
 use std::collections::BTreeMap;
 
+use rayon::prelude::*;
+use rstar::RTree;
+use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
 use super::fusion::member_feature;
-use super::{RobotState, TeamMap};
+use super::{Alignment, AlignmentKind, RobotState, TeamMap};
 use crate::codec::FeatureCodec;
-use crate::graph::RobotName;
-use crate::merge::global_map::{LoadedMap, SavedMap};
-use crate::merge::{GlobalMap, MergeConfig};
+use crate::graph::{CoGraph, NodeId, RobotName};
+use crate::merge::global_map::LoadedMap;
+use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 
 /// Bumped whenever the saved form changes, or what the same deltas build
-/// (4: coded nodes matched by their first-tier code, not projected): older
-/// bytes are then refused, and the map is replayed under the new rule.
-const FORMAT: u32 = 4;
+/// (4: coded nodes matched by their first-tier code, not projected; 5: the
+/// global map and each robot's graph and matching index as parts of their
+/// own): older bytes are then refused, and the map is replayed under the new
+/// rule.
+const FORMAT: u32 = 5;
 
+// The saved form: the large parts (the global map, each robot's graph and
+// matching index) are each postcard bytes of their own, so that loading
+// reads them on every core at once instead of one after another.
 #[derive(Serialize)]
 struct Saved<'a> {
     format: u32,
-    robots: &'a BTreeMap<RobotName, RobotState>,
-    map: SavedMap<'a>,
     anchor: &'a Option<RobotName>,
+    #[serde(with = "crate::saved::bytes")]
+    map: Vec<u8>,
+    robots: Vec<(&'a RobotName, SavedRobot<'a>)>,
 }
 
 #[derive(Deserialize)]
-struct Loaded {
-    robots: BTreeMap<RobotName, RobotState>,
-    map: LoadedMap,
+struct Loaded<'a> {
     anchor: Option<RobotName>,
+    #[serde(borrow)]
+    map: &'a [u8],
+    #[serde(borrow)]
+    robots: Vec<(RobotName, LoadedRobot<'a>)>,
+}
+
+// A robot's state as saved: its fields, the two large ones as bytes.
+#[derive(Serialize)]
+struct SavedRobot<'a> {
+    #[serde(with = "crate::saved::bytes")]
+    graph: Vec<u8>,
+    #[serde(with = "crate::saved::bytes")]
+    index: Vec<u8>,
+    heading: Option<f32>,
+    alignment: &'a Option<Alignment>,
+    last_attempt: (usize, usize, usize),
+    assigned: &'a BTreeMap<NodeId, GlobalNodeId>,
+    spatial: &'a RTree<GeomWithData<[f32; 3], NodeId>>,
+    evidence_at: &'a BTreeMap<NodeId, (u64, [f32; 3])>,
+    evidence: u64,
+    last_decision: Option<AlignmentKind>,
+}
+
+#[derive(Deserialize)]
+struct LoadedRobot<'a> {
+    graph: &'a [u8],
+    index: &'a [u8],
+    heading: Option<f32>,
+    alignment: Option<Alignment>,
+    last_attempt: (usize, usize, usize),
+    assigned: BTreeMap<NodeId, GlobalNodeId>,
+    spatial: RTree<GeomWithData<[f32; 3], NodeId>>,
+    evidence_at: BTreeMap<NodeId, (u64, [f32; 3])>,
+    evidence: u64,
+    last_decision: Option<AlignmentKind>,
+}
+
+impl<'a> SavedRobot<'a> {
+    fn of(r: &'a RobotState) -> Result<Self, postcard::Error> {
+        let (graph, index) = rayon::join(
+            || postcard::to_stdvec(&r.graph),
+            || postcard::to_stdvec(&r.index),
+        );
+        Ok(Self {
+            graph: graph?,
+            index: index?,
+            heading: r.heading,
+            alignment: &r.alignment,
+            last_attempt: r.last_attempt,
+            assigned: &r.assigned,
+            spatial: &r.spatial,
+            evidence_at: &r.evidence_at,
+            evidence: r.evidence,
+            last_decision: r.last_decision,
+        })
+    }
+}
+
+impl LoadedRobot<'_> {
+    fn state(self) -> Result<RobotState, postcard::Error> {
+        let (graph, index) = rayon::join(
+            || postcard::from_bytes::<CoGraph>(self.graph),
+            || postcard::from_bytes::<MatchIndex>(self.index),
+        );
+        Ok(RobotState {
+            graph: graph?,
+            index: index?,
+            heading: self.heading,
+            alignment: self.alignment,
+            last_attempt: self.last_attempt,
+            assigned: self.assigned,
+            spatial: self.spatial,
+            evidence_at: self.evidence_at,
+            evidence: self.evidence,
+            last_decision: self.last_decision,
+        })
+    }
 }
 
 /// Why saved bytes cannot be loaded.
@@ -80,13 +164,26 @@ impl TeamMap {
     /// The map's state as bytes ([`Self::load`] reads them back).
     pub fn save(&self) -> Result<Vec<u8>, SnapshotError> {
         let robots = &self.robots;
+        let (map, saved_robots) = rayon::join(
+            || {
+                postcard::to_stdvec(
+                    &self
+                        .map
+                        .saved(|n, space, how, out| member_feature(robots, n, space, how, out)),
+                )
+            },
+            || {
+                robots
+                    .par_iter()
+                    .map(|(name, r)| Ok((name, SavedRobot::of(r)?)))
+                    .collect::<Result<Vec<_>, postcard::Error>>()
+            },
+        );
         Ok(postcard::to_stdvec(&Saved {
             format: FORMAT,
-            robots,
-            map: self
-                .map
-                .saved(|n, space, how, out| member_feature(robots, n, space, how, out)),
             anchor: &self.anchor,
+            map: map?,
+            robots: saved_robots?,
         })?)
     }
 
@@ -103,8 +200,20 @@ impl TeamMap {
             return Err(SnapshotError::Format { found });
         }
         let loaded: Loaded = postcard::from_bytes(rest)?;
-        let robots = loaded.robots;
-        let map = GlobalMap::from_saved(loaded.map, |n, space, how, out| {
+        // The parts at once: the global map beside the robots, and each
+        // robot's graph beside its matching index.
+        let (map, robots) = rayon::join(
+            || postcard::from_bytes::<LoadedMap>(loaded.map),
+            || {
+                loaded
+                    .robots
+                    .into_par_iter()
+                    .map(|(name, r)| Ok((name, r.state()?)))
+                    .collect::<Result<BTreeMap<_, _>, postcard::Error>>()
+            },
+        );
+        let robots = robots?;
+        let map = GlobalMap::from_saved(map?, |n, space, how, out| {
             member_feature(&robots, n, space, how, out)
         })
         .map_err(SnapshotError::Inconsistent)?;
