@@ -54,7 +54,7 @@ pub(crate) mod f32s {
 
     /// The floats of `b` (None unless whole floats).
     pub fn from_bytes(b: &[u8]) -> Option<Vec<f32>> {
-        if b.len() % 4 != 0 {
+        if !b.len().is_multiple_of(4) {
             return None;
         }
         // One copy of the bytes (they need not be aligned): a large map's
