@@ -373,6 +373,12 @@ fn a_transform_file_round_trips_and_keeps_its_tiers() {
     );
     for c in &tiers {
         assert!(c.bits().iter().sum::<u32>() as usize <= 8 * c.code_len());
+        // One tier built alone is the same codec.
+        let alone = back.codec(&c.tag().id).unwrap().unwrap();
+        assert_eq!(alone.tag(), c.tag());
+    }
+    for other in ["test-wpca-16", "test-wpca-08", "test-wpca", "other-8"] {
+        assert!(back.codec(other).is_none(), "{other}");
     }
     // More bytes, closer to the feature.
     let ladder = CodecLadder::new(
