@@ -11,9 +11,11 @@ use sqlx::{Connection, Row};
 use super::{Store, StoreError, now};
 
 /// Bytes per stored part: far under SQLite's 1 GB cap on one value, and
-/// under the allocator's mmap threshold, so reading part after part reuses
-/// one buffer instead of mapping fresh pages for each.
-const PART_BYTES: usize = 8 << 20;
+/// small enough that the copies SQLite and sqlx make of each part as it is
+/// read are served again and again from the allocator's free memory: with
+/// 8 MB parts each copy grew the heap into fresh pages, and reading a 327 MB
+/// snapshot took 550 to 690 ms instead of 350 to 450.
+const PART_BYTES: usize = 256 << 10;
 
 /// A saved team map to store.
 #[derive(Debug)]
