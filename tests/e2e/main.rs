@@ -14,6 +14,7 @@ mod rejections;
 mod snapshots;
 mod text_queries;
 mod tiers;
+mod timeline;
 mod unchanged;
 mod versions_and_grpc;
 mod wal;

@@ -3,10 +3,10 @@
 //! and answer what a replay of every delta answers, global ids included; a
 //! saved map that fails its checks is passed over.
 
-use cograph_core::simulation::{Layout, Order, SimConfig, Simulation};
+use cograph_core::simulation::Order;
 use cograph_server::ServiceConfig;
 use cograph_server::store::{Store, StoreError};
-use cograph_tests::{TestServer, coded_protobuf, table};
+use cograph_tests::{TestServer, push_timed, twin_room_team};
 
 fn config(every: usize, keep: usize) -> ServiceConfig {
     ServiceConfig {
@@ -16,35 +16,10 @@ fn config(every: usize, keep: usize) -> ServiceConfig {
     }
 }
 
-fn now() -> String {
-    humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()
-}
-
-// Streams a three-robot team in twin rooms into `server`, a node per delta
-// (robots pending, then aligned); the time after each delta was answered.
+// Streams the twin-room team into `server`; the time after each delta.
 async fn stream_team(server: &TestServer) -> Vec<String> {
-    let sim = Simulation::generate(
-        &table(),
-        &SimConfig {
-            seed: 1,
-            layout: Layout::Symmetric,
-            robots: 3,
-            heading_known: false,
-            ..SimConfig::default()
-        },
-    );
-    let mut times = Vec::new();
-    for (r, delta) in sim.arrivals(Order::Streaming) {
-        server
-            .client
-            .push_protobuf(sim.robots[r].robot.as_str(), coded_protobuf(&delta))
-            .await
-            .unwrap();
-        times.push(now());
-        // The next delta is stamped in a later millisecond than this time.
-        tokio::time::sleep(std::time::Duration::from_millis(3)).await;
-    }
-    times
+    let sim = twin_room_team();
+    push_timed(server, &sim, &sim.arrivals(Order::Streaming)).await
 }
 
 async fn sqlite(db: &std::path::Path) -> sqlx::SqlitePool {

@@ -8,6 +8,7 @@ use cograph_core::codec::{CompressionPolicy, Compressor};
 use cograph_core::graph::GraphDelta;
 use cograph_core::scenario::{Scene, SceneConfig};
 use cograph_core::shipped;
+use cograph_core::simulation::{Layout, SimConfig, Simulation};
 use cograph_core::table::EmbeddingTable;
 use cograph_core::wire::encode_delta;
 use cograph_server::ServiceConfig;
@@ -43,6 +44,48 @@ pub fn coded_protobuf(delta: &GraphDelta) -> Vec<u8> {
         .compress(&mut d)
         .expect("compresses");
     encode_delta(&d, &shipped::vocabulary()).expect("encodes")
+}
+
+/// A three-robot team in twin rooms, streamed a node per delta (robots
+/// pending, then aligned, some re-aligned): a history whose map changes
+/// in every way.
+pub fn twin_room_team() -> Simulation {
+    Simulation::generate(
+        &table(),
+        &SimConfig {
+            seed: 1,
+            layout: Layout::Symmetric,
+            robots: 3,
+            heading_known: false,
+            ..SimConfig::default()
+        },
+    )
+}
+
+/// The time now as the service stores it (RFC 3339, milliseconds).
+pub fn now_rfc3339() -> String {
+    humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()
+}
+
+/// Pushes `arrivals` (robot index, delta) of `sim` to `server`, coded; the
+/// time after each delta was answered, each in a millisecond of its own.
+pub async fn push_timed(
+    server: &TestServer,
+    sim: &Simulation,
+    arrivals: &[(usize, GraphDelta)],
+) -> Vec<String> {
+    let mut times = Vec::new();
+    for (r, delta) in arrivals {
+        server
+            .client
+            .push_protobuf(sim.robots[*r].robot.as_str(), coded_protobuf(delta))
+            .await
+            .expect("delta accepted");
+        times.push(now_rfc3339());
+        // The next delta is stamped in a later millisecond than this time.
+        tokio::time::sleep(std::time::Duration::from_millis(3)).await;
+    }
+    times
 }
 
 /// The default config with snapshots off: a start replays every delta.

@@ -3,8 +3,10 @@
 //! codes, in the upload's task; then check against the robot's history
 //! (retry, conflict, gap), merge
 //! (the writer task, a batch at a time, the map's write lock taken for one
-//! delta at a time; every `snapshot_every` deltas the map is saved, under
-//! the read lock, to be stored with the delta), store with its batch in one
+//! delta at a time; every `snapshot_every` deltas the map is saved, and
+//! when the timeline is due the global map is taken whole as a view, both
+//! under the read lock, to be stored with the delta), store with its batch
+//! and each delta's change to the global map (the timeline) in one
 //! transaction (the committer), answer.
 
 use std::collections::BTreeSet;
@@ -19,7 +21,7 @@ use std::sync::atomic::Ordering;
 
 use tokio::sync::{mpsc, oneshot};
 
-use cograph_core::wire::api::MapChange;
+use cograph_core::wire::api::{MapChange, MapView};
 
 use super::{MapService, State, views};
 use crate::error::ServiceError;
@@ -94,6 +96,11 @@ struct Prepared {
     event: Option<MapChange>,
     // The map right after it, saved, to store with it.
     snapshot: Option<SnapshotWrite>,
+    // The global map right after it, when the timeline takes a view here.
+    view: Option<MapView>,
+    // `event` and `view` as stored (encoded by the committer).
+    map_change: Vec<u8>,
+    map_view: Option<Vec<u8>>,
 }
 
 impl Prepared {
@@ -109,7 +116,15 @@ impl Prepared {
             decisions: &self.decisions,
             unchanged: &self.unchanged,
             snapshot: self.snapshot.as_ref(),
+            map_change: &self.map_change,
+            map_view: self.map_view.as_deref(),
         }
+    }
+
+    // The timeline's rows: its change and view encoded (off the writer).
+    fn encode_timeline(&mut self) {
+        self.map_change = crate::store::encode_change(self.event.as_ref());
+        self.map_view = self.view.take().map(|v| crate::store::encode_view(&v));
     }
 }
 
@@ -253,14 +268,29 @@ impl MapService {
                 Ok(Step::Prepared(mut p)) => {
                     state.since_snapshot += 1;
                     state.digest = crate::store::digest_step(state.digest, &p.hash);
-                    if super::snapshot::due(&inner.config, &state) {
+                    state.since_view = state
+                        .since_view
+                        .saturating_add(p.event.as_ref().map_or(0, super::timeline::records));
+                    let view = super::timeline::view_due(&state);
+                    let snapshot = super::snapshot::due(&inner.config, &state);
+                    if view {
+                        state.since_view = 0;
+                    }
+                    if snapshot {
                         // Due again after as many more if this one fails.
                         state.since_snapshot = 0;
-                        // Saved under the read lock: queries go on meanwhile.
+                    }
+                    if view || snapshot {
+                        // Under the read lock: queries go on meanwhile.
                         let state = state.downgrade();
-                        match super::snapshot::save(&inner.config, &state) {
-                            Ok(w) => p.snapshot = Some(w),
-                            Err(e) => tracing::warn!("saving the map failed: {e}"),
+                        if view {
+                            p.view = Some(views::map_view(state.team.map(), false));
+                        }
+                        if snapshot {
+                            match super::snapshot::save(&inner.config, &state) {
+                                Ok(w) => p.snapshot = Some(w),
+                                Err(e) => tracing::warn!("saving the map failed: {e}"),
+                            }
                         }
                     }
                     if let Ok(mut pending) = inner.pending.lock() {
@@ -300,8 +330,11 @@ impl MapService {
         let inner = &self.inner;
         let Batch {
             generation,
-            prepared,
+            mut prepared,
         } = batch;
+        for (p, _) in &mut prepared {
+            p.encode_timeline();
+        }
         // Applied on top of a batch that failed to store (and so was undone
         // by a rebuild): it must not be stored either.
         let stale = generation != inner.generation.load(Ordering::SeqCst);
@@ -495,6 +528,9 @@ impl MapService {
             unchanged: outcome.unchanged,
             event,
             snapshot: None,
+            view: None,
+            map_change: Vec::new(),
+            map_view: None,
         })))
     }
 

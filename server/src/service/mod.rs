@@ -15,6 +15,7 @@ pub mod codecs;
 mod ingest;
 mod replay;
 mod snapshot;
+mod timeline;
 pub mod views;
 
 use std::collections::BTreeMap;
@@ -74,6 +75,10 @@ struct State {
     // The digest of the deltas the map holds (`store::digest_step` over
     // their content hashes, in order), saved with it.
     digest: [u8; 32],
+    // Records (nodes and edges) the changes stored since the last view of
+    // the map hold (`timeline`); usize::MAX after a start or a rebuild, so
+    // that the next delta stores a view.
+    since_view: usize,
 }
 
 struct Inner {
@@ -485,7 +490,7 @@ impl MapService {
         };
         match q.at.as_deref() {
             Some(at) => {
-                let team = self.team_at(at).await?;
+                let team = self.team_at(parse_at(at)?).await?;
                 let hits = scan(plan(&team)?).await?;
                 Ok(views::query_response(team.map(), &hits))
             }
@@ -498,21 +503,21 @@ impl MapService {
         }
     }
 
-    /// `GET /v1/map?at=RFC3339`: the global map as it was then.
+    /// `GET /v1/map?at=RFC3339`: the global map as it was then. Without
+    /// features it is read from the timeline (a view and the changes after
+    /// it); with them, or where the timeline cannot tell, the team map is
+    /// rebuilt.
     pub async fn map_at(&self, at: &str, features: bool) -> Result<MapView, ServiceError> {
-        Ok(views::map_view(self.team_at(at).await?.map(), features))
+        let t = parse_at(at)?;
+        if !features && let Some(map) = self.timeline_map(t).await? {
+            return Ok(map);
+        }
+        Ok(views::map_view(self.team_at(t).await?.map(), features))
     }
 
-    // The team map as it was at `at` (RFC 3339): the deltas accepted by then,
-    // replayed with the alignment decisions taken when they arrived.
-    async fn team_at(&self, at: &str) -> Result<TeamMap, ServiceError> {
-        let t = humantime::parse_rfc3339_weak(at.trim()).map_err(|e| {
-            ServiceError::invalid(
-                "bad_time",
-                "at",
-                format!("{at:?} is not an RFC 3339 time: {e}"),
-            )
-        })?;
+    // The team map as it was at `t`: the deltas accepted by then, replayed
+    // with the alignment decisions taken when they arrived.
+    async fn team_at(&self, t: std::time::SystemTime) -> Result<TeamMap, ServiceError> {
         replay::rebuild(
             &self.inner.config,
             &self.inner.codecs,
@@ -565,4 +570,15 @@ impl MapService {
             },
         }
     }
+}
+
+// A look back's time (`at`, RFC 3339).
+fn parse_at(at: &str) -> Result<std::time::SystemTime, ServiceError> {
+    humantime::parse_rfc3339_weak(at.trim()).map_err(|e| {
+        ServiceError::invalid(
+            "bad_time",
+            "at",
+            format!("{at:?} is not an RFC 3339 time: {e}"),
+        )
+    })
 }

@@ -1,9 +1,11 @@
-//! The map rebuilt from the database, at start, for time travel (`?at=`),
-//! and after a failed write: the latest saved map that holds only deltas
-//! received by then (a snapshot, checked against the deltas stored; one of
-//! another basis or that fails its checks is passed over), then the stored
-//! deltas after it replayed in their order of acceptance with the decisions
-//! taken when they arrived (no new search).
+//! The map rebuilt from the database, at start, for time travel (`?at=`)
+//! with features or a query (without features the map is read from the
+//! timeline, `super::timeline`), and after a failed write: the latest saved
+//! map that holds only deltas received by then (a snapshot, checked against
+//! the deltas stored; one of another basis or that fails its checks is
+//! passed over), then the stored deltas after it replayed in their order of
+//! acceptance with the decisions taken when they arrived (no new search),
+//! up to the first one received after that time.
 //!
 //! The history is read a chunk of [`LOAD_CHUNK`] deltas at a time, and each
 //! chunk is replayed on a blocking thread while the next is read, so memory
@@ -52,6 +54,7 @@ pub(super) async fn rebuild(
                     change_seq: 0,
                     since_snapshot: 0,
                     digest: [0; 32],
+                    since_view: usize::MAX,
                 },
                 0,
             ),
@@ -161,6 +164,7 @@ async fn saved_map(
             change_seq: 0,
             since_snapshot: 0,
             digest,
+            since_view: usize::MAX,
         };
         return Ok(Some((state, info.order)));
     }

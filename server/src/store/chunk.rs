@@ -148,6 +148,40 @@ pub(super) fn time_bound(until: Option<std::time::SystemTime>) -> String {
     )
 }
 
+/// The latest `received_at` of the deltas up to `order`: what a row of
+/// `table` (`snapshots` or `map_views`: rows keyed by the delta they follow,
+/// each with its `received_by`) made at `order` holds, so it serves a look
+/// back to any time from then on. It goes on from the row before (from the
+/// first delta when there is none), so the clock going back cannot lower it.
+pub(super) async fn received_by(
+    conn: &mut SqliteConnection,
+    table: &'static str,
+    order: i64,
+) -> Result<String, StoreError> {
+    let before = sqlx::query(sqlx::AssertSqlSafe(format!(
+        "SELECT ingest_order, received_by FROM {table}
+         WHERE ingest_order < ? ORDER BY ingest_order DESC LIMIT 1"
+    )))
+    .bind(order)
+    .fetch_optional(&mut *conn)
+    .await?;
+    let (after, by) = match before {
+        Some(r) => (
+            r.try_get::<i64, _>("ingest_order")?,
+            r.try_get::<String, _>("received_by")?,
+        ),
+        None => (0, String::new()),
+    };
+    let latest: Option<String> = sqlx::query_scalar(
+        "SELECT MAX(received_at) FROM deltas WHERE ingest_order > ? AND ingest_order <= ?",
+    )
+    .bind(after)
+    .bind(order)
+    .fetch_one(&mut *conn)
+    .await?;
+    Ok(by.max(latest.unwrap_or_default()))
+}
+
 /// The stored history, read in order a chunk at a time on a connection of
 /// its own ([`super::Store::history`]).
 pub struct History {
@@ -158,20 +192,21 @@ pub struct History {
     limit: usize,
     // The time bound in the stored form ("~" sorts after every time).
     until: String,
+    // A delta received after the bound was met: the history ends before it.
+    ended: bool,
 }
 
 // The rows of a query built by `next_chunk` from its constant table and
-// column names, for the ingest orders `range` and the time bound.
+// column names, for the ingest orders `range` (every delta in it within
+// the history).
 async fn fetch(
     conn: &mut SqliteConnection,
     range: (i64, i64),
-    until: &str,
     sql: String,
 ) -> Result<Vec<SqliteRow>, sqlx::Error> {
     sqlx::query(sqlx::AssertSqlSafe(sql))
         .bind(range.0)
         .bind(range.1)
-        .bind(until)
         .fetch_all(conn)
         .await
 }
@@ -188,21 +223,36 @@ impl History {
             after,
             limit: limit.max(1),
             until: time_bound(until),
+            ended: false,
         }
     }
 
-    /// The next (at most `limit`) deltas; None when there are no more.
+    /// The next (at most `limit`) deltas; None when there are no more. The
+    /// history up to a time is the deltas stored before the first one
+    /// received after it: with a clock that went back, a later delta
+    /// stamped earlier is not taken out of its order (its robot's deltas
+    /// before it would be missing).
     pub async fn next_chunk(&mut self) -> Result<Option<Vec<StoredDelta>>, StoreError> {
+        if self.ended {
+            return Ok(None);
+        }
         let (after, limit, until) = (self.after, self.limit, self.until.as_str());
-        let deltas = sqlx::query(
+        let mut deltas = sqlx::query(
             "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at, content_hash, tier_counts FROM deltas
-             WHERE ingest_order > ? AND received_at <= ? ORDER BY ingest_order LIMIT ?",
+             WHERE ingest_order > ? ORDER BY ingest_order LIMIT ?",
         )
         .bind(after)
-        .bind(until)
         .bind(limit as i64)
         .fetch_all(&mut self.conn)
         .await?;
+        let mut within = Vec::with_capacity(deltas.len());
+        for row in &deltas {
+            within.push(row.try_get::<String, _>("received_at")?.as_str() <= until);
+        }
+        if let Some(cut) = within.iter().position(|w| !w) {
+            deltas.truncate(cut);
+            self.ended = true;
+        }
         let (Some(first), Some(last)) = (deltas.first(), deltas.last()) else {
             return Ok(None);
         };
@@ -230,14 +280,13 @@ impl History {
             format!(
                 "SELECT {cols} FROM deltas d JOIN {rows} v{index}
                  ON v.robot = d.robot AND v.{on} = d.seq
-                 WHERE d.ingest_order BETWEEN ? AND ? AND d.received_at <= ?"
+                 WHERE d.ingest_order BETWEEN ? AND ?"
             )
         };
         const NODE: &str = "v.robot, v.node, v.from_version, v.to_version, v.x, v.y, v.z, v.sx, v.sy, v.sz, v.label, v.code, v.feature";
         let started = fetch(
             &mut self.conn,
             range,
-            until,
             joined("node_versions", "from_version", NODE)
                 + " ORDER BY v.robot, v.from_version, v.node",
         )
@@ -248,7 +297,6 @@ impl History {
         let ended = fetch(
             &mut self.conn,
             range,
-            until,
             joined(
                 "node_versions",
                 "to_version",
@@ -263,7 +311,6 @@ impl History {
         let added = fetch(
             &mut self.conn,
             range,
-            until,
             joined("edge_versions", "from_version", EDGE)
                 + " ORDER BY v.robot, v.from_version, v.a, v.b",
         )
@@ -271,7 +318,6 @@ impl History {
         let removed = fetch(
             &mut self.conn,
             range,
-            until,
             joined("edge_versions", "to_version", EDGE)
                 + " ORDER BY v.robot, v.from_version, v.a, v.b",
         )

@@ -1,6 +1,8 @@
 //! [`Store`]: the SQLite database (sqlx) that keeps every accepted delta,
-//! every version of every robot's graph, every alignment decision, and the
-//! saved maps (snapshots) that shorten a rebuild.
+//! every version of every robot's graph, every alignment decision, the
+//! saved maps (snapshots) that shorten a rebuild, and the timeline (each
+//! delta's change to the global map, and views of it now and then) that a
+//! look back at the map reads instead of rebuilding.
 //!
 //! Writes come from the service's committer a batch of deltas at a time,
 //! each batch in one transaction (`write_batch`), so a delta is stored whole
@@ -9,6 +11,7 @@
 
 mod rows;
 mod snapshot;
+mod timeline;
 mod tokens;
 
 use std::path::Path;
@@ -25,6 +28,7 @@ use sqlx::{QueryBuilder, Row, Sqlite};
 
 pub use chunk::History;
 pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite, digest_step};
+pub use timeline::{TimelineRows, encode_change, encode_view};
 
 pub use rows::{StoredNode, feature_from_blob};
 
@@ -76,6 +80,12 @@ pub struct DeltaWrite<'a> {
     pub unchanged: &'a [NodeId],
     /// The team map right after it, to store with it.
     pub snapshot: Option<&'a SnapshotWrite>,
+    /// Its change to the global map ([`encode_change`]; empty: none), for
+    /// the timeline.
+    pub map_change: &'a [u8],
+    /// The global map right after it ([`encode_view`]), when the timeline
+    /// takes a view here.
+    pub map_view: Option<&'a [u8]>,
 }
 
 /// A delta read back for a rebuild, with the decisions taken when it
@@ -345,6 +355,7 @@ impl Store {
         let mut tx = self.pool.begin().await?;
         for w in writes {
             let order = Self::write_one(&mut tx, w, &at).await?;
+            timeline::insert(&mut tx, order, w.map_change, w.map_view).await?;
             if let Some(s) = w.snapshot {
                 snapshot::insert(&mut tx, order, s).await?;
             }

@@ -95,29 +95,7 @@ pub(super) async fn insert(
     order: i64,
     w: &SnapshotWrite,
 ) -> Result<(), StoreError> {
-    // The latest time goes on from the snapshot before; from the first
-    // delta when there is none.
-    let before = sqlx::query(
-        "SELECT ingest_order, received_by FROM snapshots
-         WHERE ingest_order < ? ORDER BY ingest_order DESC LIMIT 1",
-    )
-    .bind(order)
-    .fetch_optional(&mut *conn)
-    .await?;
-    let (after, by) = match before {
-        Some(r) => (
-            r.try_get::<i64, _>("ingest_order")?,
-            r.try_get::<String, _>("received_by")?,
-        ),
-        None => (0, String::new()),
-    };
-    let latest: Option<String> = sqlx::query_scalar(
-        "SELECT MAX(received_at) FROM deltas WHERE ingest_order > ? AND ingest_order <= ?",
-    )
-    .bind(after)
-    .bind(order)
-    .fetch_one(&mut *conn)
-    .await?;
+    let by = super::chunk::received_by(conn, "snapshots", order).await?;
     let checksum = checksum(&w.bytes);
     sqlx::query(
         "INSERT INTO snapshots (ingest_order, basis, digest, checksum, size, received_by, created_at)
@@ -128,7 +106,7 @@ pub(super) async fn insert(
     .bind(&w.digest[..])
     .bind(&checksum[..])
     .bind(w.bytes.len() as i64)
-    .bind(by.max(latest.unwrap_or_default()))
+    .bind(by)
     .bind(now())
     .execute(&mut *conn)
     .await?;

@@ -1,0 +1,219 @@
+//! The timeline (`map_changes`, `map_views`): each stored delta's change to
+//! the global map, and now and then the whole map as it stood right after a
+//! delta (a view), so that the map at a past time is the newest view by then
+//! plus the changes after it, read without a rebuild ([`Store::timeline`],
+//! then [`TimelineRows::fold`]).
+//!
+//! Both are written in the transaction of their delta, from what the writer
+//! announced to watchers (the same `MapChange`), and hold no features: a
+//! look back that wants features (or a query) rebuilds the team map.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use cograph_core::merge::GlobalNodeId;
+use cograph_core::wire::api::{MapChange, MapNodeView, MapView, MemberView};
+use futures_util::TryStreamExt;
+use serde::{Deserialize, Serialize};
+use sqlx::Row;
+use sqlx::sqlite::SqliteConnection;
+
+use super::{Store, StoreError};
+
+// A global node as the timeline keeps it: the map's node view, no feature.
+#[derive(Serialize, Deserialize)]
+struct Node {
+    id: GlobalNodeId,
+    position: [f32; 3],
+    size: [f32; 3],
+    label: String,
+    members: Vec<(String, u32)>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Change {
+    upserted: Vec<Node>,
+    removed: Vec<GlobalNodeId>,
+    added_edges: Vec<[GlobalNodeId; 2]>,
+    removed_edges: Vec<[GlobalNodeId; 2]>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct View {
+    nodes: Vec<Node>,
+    edges: Vec<[GlobalNodeId; 2]>,
+}
+
+impl From<&MapNodeView> for Node {
+    fn from(n: &MapNodeView) -> Self {
+        Self {
+            id: n.id,
+            position: n.position,
+            size: n.size,
+            label: n.label.clone(),
+            members: n
+                .members
+                .iter()
+                .map(|m| (m.robot.clone(), m.node))
+                .collect(),
+        }
+    }
+}
+
+impl From<Node> for MapNodeView {
+    fn from(n: Node) -> Self {
+        Self {
+            id: n.id,
+            position: n.position,
+            size: n.size,
+            label: n.label,
+            members: n
+                .members
+                .into_iter()
+                .map(|(robot, node)| MemberView { robot, node })
+                .collect(),
+            feature: None,
+        }
+    }
+}
+
+fn encode<T: Serialize>(value: &T) -> Vec<u8> {
+    // Plain data into a Vec: postcard fails only on a full buffer or a
+    // sequence of unknown length, neither of which these are.
+    postcard::to_stdvec(value).unwrap_or_default()
+}
+
+/// A delta's change as stored (empty: it changed nothing).
+pub fn encode_change(change: Option<&MapChange>) -> Vec<u8> {
+    change.map_or_else(Vec::new, |c| {
+        encode(&Change {
+            upserted: c.upserted.iter().map(Node::from).collect(),
+            removed: c.removed.clone(),
+            added_edges: c.added_edges.clone(),
+            removed_edges: c.removed_edges.clone(),
+        })
+    })
+}
+
+/// The whole map as a stored view (features left out).
+pub fn encode_view(view: &MapView) -> Vec<u8> {
+    encode(&View {
+        nodes: view.nodes.iter().map(Node::from).collect(),
+        edges: view.edges.clone(),
+    })
+}
+
+/// What a look back reads: the newest view by then (None: the empty map
+/// before the first delta) and every change after it up to then, in order.
+#[derive(Debug, Default)]
+pub struct TimelineRows {
+    view: Option<Vec<u8>>,
+    changes: Vec<Vec<u8>>,
+}
+
+impl TimelineRows {
+    /// The map these rows add up to, as `GET /v1/map` shows it without
+    /// features.
+    pub fn fold(self) -> Result<MapView, StoreError> {
+        let corrupt = |e: postcard::Error| StoreError::Corrupt(format!("timeline: {e}"));
+        let mut nodes: BTreeMap<GlobalNodeId, MapNodeView> = BTreeMap::new();
+        let mut edges: BTreeSet<[GlobalNodeId; 2]> = BTreeSet::new();
+        if let Some(bytes) = &self.view {
+            let v: View = postcard::from_bytes(bytes).map_err(corrupt)?;
+            nodes.extend(v.nodes.into_iter().map(|n| (n.id, n.into())));
+            edges.extend(v.edges);
+        }
+        for bytes in self.changes.iter().filter(|b| !b.is_empty()) {
+            let c: Change = postcard::from_bytes(bytes).map_err(corrupt)?;
+            // In the order the writer announces them: removals, then the
+            // nodes as they became, then the edges.
+            for id in &c.removed {
+                nodes.remove(id);
+            }
+            nodes.extend(c.upserted.into_iter().map(|n| (n.id, n.into())));
+            for e in &c.removed_edges {
+                edges.remove(e);
+            }
+            edges.extend(c.added_edges);
+        }
+        Ok(MapView {
+            nodes: nodes.into_values().collect(),
+            edges: edges.into_iter().collect(),
+        })
+    }
+}
+
+/// Stores delta `order`'s change and, when given, the view right after it.
+/// Runs inside the caller's transaction.
+pub(super) async fn insert(
+    conn: &mut SqliteConnection,
+    order: i64,
+    change: &[u8],
+    view: Option<&[u8]>,
+) -> Result<(), StoreError> {
+    sqlx::query("INSERT INTO map_changes (ingest_order, bytes) VALUES (?, ?)")
+        .bind(order)
+        .bind(change)
+        .execute(&mut *conn)
+        .await?;
+    if let Some(view) = view {
+        let by = super::chunk::received_by(conn, "map_views", order).await?;
+        sqlx::query("INSERT INTO map_views (ingest_order, received_by, bytes) VALUES (?, ?, ?)")
+            .bind(order)
+            .bind(by)
+            .bind(view)
+            .execute(&mut *conn)
+            .await?;
+    }
+    Ok(())
+}
+
+impl Store {
+    /// The timeline up to `until`: what [`TimelineRows::fold`] turns into
+    /// the map of the deltas a rebuild up to then replays (those stored
+    /// before the first one received later; [`super::History`]). None when
+    /// the timeline cannot tell: a delta in that span was stored without
+    /// its change (before the timeline existed).
+    pub async fn timeline(
+        &self,
+        until: std::time::SystemTime,
+    ) -> Result<Option<TimelineRows>, StoreError> {
+        let bound = super::chunk::time_bound(Some(until));
+        let mut conn = self.pool.acquire().await?;
+        let view = sqlx::query(
+            "SELECT ingest_order, bytes FROM map_views WHERE received_by <= ?
+             ORDER BY ingest_order DESC LIMIT 1",
+        )
+        .bind(&bound)
+        .fetch_optional(&mut *conn)
+        .await?;
+        let (after, view) = match view {
+            Some(r) => (
+                r.try_get::<i64, _>("ingest_order")?,
+                Some(r.try_get("bytes")?),
+            ),
+            None => (0, None),
+        };
+        let mut rows = TimelineRows {
+            view,
+            changes: Vec::new(),
+        };
+        let mut stream = sqlx::query(
+            "SELECT d.received_at, c.bytes FROM deltas d
+             LEFT JOIN map_changes c ON c.ingest_order = d.ingest_order
+             WHERE d.ingest_order > ? ORDER BY d.ingest_order",
+        )
+        .bind(after)
+        .fetch(&mut *conn);
+        // Up to the first delta received later (the history's rule).
+        while let Some(r) = stream.try_next().await? {
+            if r.try_get::<String, _>("received_at")? > bound {
+                break;
+            }
+            match r.try_get::<Option<Vec<u8>>, _>("bytes")? {
+                Some(b) => rows.changes.push(b),
+                None => return Ok(None),
+            }
+        }
+        Ok(Some(rows))
+    }
+}
