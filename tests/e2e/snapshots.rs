@@ -94,10 +94,41 @@ async fn restart_and_time_travel_from_saved_maps_equal_a_full_replay() {
         .await
         .unwrap();
     }
-    pool.close().await;
     let restarted = TestServer::start(&db, config(4, 3)).await;
     assert_eq!(restarted.client.map(true).await.unwrap(), live.0);
     restarted.stop().await;
+
+    // The robots' facts saved with a snapshot, or (for one saved before
+    // they were) totalled over the deltas: the same list either way.
+    for robots in ["robots", "NULL"] {
+        sqlx::query(sqlx::AssertSqlSafe(format!(
+            "UPDATE snapshots SET robots = {robots}"
+        )))
+        .execute(&pool)
+        .await
+        .unwrap();
+        let restarted = TestServer::start(&db, config(4, 3)).await;
+        // Not the alignments: a replay cannot know the pending robots'
+        // failed searches after the snapshot's delta.
+        let facts = |l: &cograph_core::wire::api::RobotList| {
+            l.robots
+                .iter()
+                .map(|r| {
+                    (
+                        r.robot.clone(),
+                        r.version,
+                        r.bytes_received,
+                        r.codec.clone(),
+                        r.tiers.clone(),
+                    )
+                })
+                .collect::<Vec<_>>()
+        };
+        let got = restarted.client.robots().await.unwrap();
+        assert_eq!(facts(&got), facts(&live.1), "robots from {robots}");
+        restarted.stop().await;
+    }
+    pool.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -99,7 +99,7 @@ struct Prepared {
     // The global map right after it, when the timeline takes a view here.
     view: Option<MapView>,
     // `event` and `view` as stored (encoded by the committer).
-    map_change: Vec<u8>,
+    map_change: Option<Vec<u8>>,
     map_view: Option<Vec<u8>>,
 }
 
@@ -116,15 +116,22 @@ impl Prepared {
             decisions: &self.decisions,
             unchanged: &self.unchanged,
             snapshot: self.snapshot.as_ref(),
-            map_change: &self.map_change,
+            map_change: self.map_change.as_deref(),
             map_view: self.map_view.as_deref(),
         }
     }
 
-    // The timeline's rows: its change and view encoded (off the writer).
+    // The timeline's rows: its change and view encoded (off the writer). One
+    // that fails to encode is left out: a look back over it rebuilds.
     fn encode_timeline(&mut self) {
-        self.map_change = crate::store::encode_change(self.event.as_ref());
-        self.map_view = self.view.take().map(|v| crate::store::encode_view(&v));
+        let warn = |e: postcard::Error| tracing::warn!("the timeline left a delta out: {e}");
+        self.map_change = crate::store::encode_change(self.event.as_ref())
+            .map_err(warn)
+            .ok();
+        self.map_view = self
+            .view
+            .take()
+            .and_then(|v| crate::store::encode_view(&v).map_err(warn).ok());
     }
 }
 
@@ -266,6 +273,14 @@ impl MapService {
                     let _ = job.reply.send(Ok(receipt));
                 }
                 Ok(Step::Prepared(mut p)) => {
+                    // Counted as applied, as the map holds it (a snapshot
+                    // saves both as of this delta).
+                    state.meta.entry(p.dense.robot.clone()).or_default().record(
+                        &inner.codecs,
+                        p.bytes as u64,
+                        p.dense.codec.as_ref().map(|c| c.id.as_str()),
+                        &tier_counts(p.codes.iter().map(|c| c.as_deref())),
+                    );
                     state.since_snapshot += 1;
                     state.digest = crate::store::digest_step(state.digest, &p.hash);
                     state.since_view = state
@@ -383,19 +398,13 @@ impl MapService {
             return;
         }
         for (p, reply) in prepared {
-            let meta = state.meta.entry(p.dense.robot.clone()).or_default();
-            meta.bytes_received += p.bytes as u64;
             let counts = tier_counts(p.codes.iter().map(|c| c.as_deref()));
             let codec = p.dense.codec.as_ref().map(|c| c.id.as_str());
-            meta.count(&inner.codecs, codec, &counts);
             for (&len, &n) in &counts {
                 let tier = inner.codecs.tier_name(codec, len);
                 inner
                     .metrics
                     .nodes_received(p.dense.robot.as_str(), &tier, n);
-            }
-            if let Some(c) = &p.dense.codec {
-                meta.codec = Some(c.id.clone());
             }
             if let Some(mut event) = p.event {
                 state.change_seq += 1;
@@ -529,7 +538,7 @@ impl MapService {
             event,
             snapshot: None,
             view: None,
-            map_change: Vec::new(),
+            map_change: None,
             map_view: None,
         })))
     }

@@ -45,8 +45,8 @@ use crate::store::Store;
 /// A delta applied but not yet stored: its content hash and its answer (JSON).
 type InFlight = ([u8; 32], String);
 
-/// Per-robot facts the team map does not keep.
-#[derive(Clone, Debug, Default)]
+/// Per-robot facts the team map does not keep (saved with each snapshot).
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
 struct RobotMeta {
     bytes_received: u64,
     codec: Option<String>,
@@ -55,6 +55,22 @@ struct RobotMeta {
 }
 
 impl RobotMeta {
+    // Records a delta of `bytes` under ladder `codec` (None: raw only), its
+    // nodes `counts` by code length: live and replayed alike.
+    fn record(
+        &mut self,
+        codecs: &CodecRegistry,
+        bytes: u64,
+        codec: Option<&str>,
+        counts: &TierCounts,
+    ) {
+        self.bytes_received += bytes;
+        self.count(codecs, codec, counts);
+        if let Some(c) = codec {
+            self.codec = Some(c.to_owned());
+        }
+    }
+
     // Counts a delta's nodes: `counts` by code length, under ladder `codec`.
     fn count(&mut self, codecs: &CodecRegistry, codec: Option<&str>, counts: &TierCounts) {
         for (&len, &n) in counts {

@@ -137,25 +137,17 @@ async fn saved_map(
                 continue;
             }
         };
-        let mut meta = BTreeMap::new();
-        for t in store.robot_totals(info.order).await? {
-            let robot = RobotName::new(t.robot.clone())
-                .map_err(|_| StoreError::Corrupt(format!("robot name {:?}", t.robot)))?;
-            let mut m = RobotMeta {
-                bytes_received: t.bytes,
-                codec: t.codec,
-                ..RobotMeta::default()
-            };
-            for (codec, len, n) in &t.tiers {
-                m.count(codecs, codec.as_deref(), &TierCounts::from([(*len, *n)]));
-            }
-            meta.insert(robot, m);
-        }
+        let loaded = t0.elapsed();
+        let meta = match info.robots.as_deref().and_then(super::snapshot::load_meta) {
+            Some(meta) => meta,
+            None => robot_totals(store, codecs, info.order).await?,
+        };
         tracing::debug!(
             snapshot = info.order,
             bytes = info.size,
             read_ms = read.as_secs_f64() * 1e3,
-            load_ms = (t0.elapsed() - read).as_secs_f64() * 1e3,
+            load_ms = (loaded - read).as_secs_f64() * 1e3,
+            robots_ms = (t0.elapsed() - loaded).as_secs_f64() * 1e3,
             "loaded the saved map"
         );
         let state = State {
@@ -169,6 +161,30 @@ async fn saved_map(
         return Ok(Some((state, info.order)));
     }
     Ok(None)
+}
+
+// Each robot's facts totalled over the stored deltas up to `order` (for a
+// snapshot made before they were saved with it).
+async fn robot_totals(
+    store: &Store,
+    codecs: &CodecRegistry,
+    order: i64,
+) -> Result<BTreeMap<RobotName, RobotMeta>, StartError> {
+    let mut meta = BTreeMap::new();
+    for t in store.robot_totals(order).await? {
+        let robot = RobotName::new(t.robot.clone())
+            .map_err(|_| StoreError::Corrupt(format!("robot name {:?}", t.robot)))?;
+        let mut m = RobotMeta {
+            bytes_received: t.bytes,
+            codec: t.codec,
+            ..RobotMeta::default()
+        };
+        for (codec, len, n) in &t.tiers {
+            m.count(codecs, codec.as_deref(), &TierCounts::from([(*len, *n)]));
+        }
+        meta.insert(robot, m);
+    }
+    Ok(meta)
 }
 
 // Applies `deltas`, in order, with their stored decisions.
@@ -194,12 +210,12 @@ fn replay_into(
             .map_err(|e| {
                 StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq))
             })?;
-        let m: &mut RobotMeta = state.meta.entry(d.delta.robot.clone()).or_default();
-        m.bytes_received += d.bytes;
-        m.count(codecs, d.codec.as_deref(), &counts);
-        if d.codec.is_some() {
-            m.codec = d.codec;
-        }
+        state.meta.entry(d.delta.robot.clone()).or_default().record(
+            codecs,
+            d.bytes,
+            d.codec.as_deref(),
+            &counts,
+        );
         state.since_snapshot += 1;
         state.digest = digest_step(state.digest, &d.content_hash);
     }

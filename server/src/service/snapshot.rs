@@ -5,7 +5,11 @@
 
 use cograph_core::merge::SnapshotError;
 
-use super::{MapService, State};
+use std::collections::BTreeMap;
+
+use cograph_core::graph::RobotName;
+
+use super::{MapService, RobotMeta, State};
 use crate::config::ServiceConfig;
 use crate::store::SnapshotWrite;
 
@@ -28,7 +32,24 @@ pub(super) fn save(config: &ServiceConfig, state: &State) -> Result<SnapshotWrit
         bytes,
         digest: state.digest,
         keep: config.snapshot_keep,
+        robots: save_meta(&state.meta),
     })
+}
+
+/// The robots' facts as a snapshot keeps them.
+fn save_meta(meta: &BTreeMap<RobotName, RobotMeta>) -> String {
+    let by_name: BTreeMap<&str, &RobotMeta> = meta.iter().map(|(r, m)| (r.as_str(), m)).collect();
+    // Strings, numbers and maps of them: nothing serde_json can refuse.
+    serde_json::to_string(&by_name).unwrap_or_default()
+}
+
+/// The robots' facts a snapshot kept (None: not kept, or unreadable).
+pub(super) fn load_meta(saved: &str) -> Option<BTreeMap<RobotName, RobotMeta>> {
+    let by_name: BTreeMap<String, RobotMeta> = serde_json::from_str(saved).ok()?;
+    by_name
+        .into_iter()
+        .map(|(r, m)| Some((RobotName::new(r).ok()?, m)))
+        .collect()
 }
 
 impl MapService {

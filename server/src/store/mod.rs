@@ -81,8 +81,9 @@ pub struct DeltaWrite<'a> {
     /// The team map right after it, to store with it.
     pub snapshot: Option<&'a SnapshotWrite>,
     /// Its change to the global map ([`encode_change`]; empty: none), for
-    /// the timeline.
-    pub map_change: &'a [u8],
+    /// the timeline; None when it could not be encoded (a look back over
+    /// it then rebuilds the map).
+    pub map_change: Option<&'a [u8]>,
     /// The global map right after it ([`encode_view`]), when the timeline
     /// takes a view here.
     pub map_view: Option<&'a [u8]>,

@@ -30,6 +30,9 @@ pub struct SnapshotWrite {
     /// Snapshots kept: older ones are deleted as this one is stored (0:
     /// every one is kept).
     pub keep: usize,
+    /// The service's facts about each robot at that point (JSON, read back
+    /// as written): what a start would otherwise total over every delta.
+    pub robots: String,
 }
 
 /// A stored snapshot, without its bytes.
@@ -41,6 +44,9 @@ pub struct SnapshotInfo {
     pub basis: String,
     /// Its size in bytes.
     pub size: u64,
+    /// [`SnapshotWrite::robots`]; None for a snapshot stored before it
+    /// was kept ([`Store::robot_totals`] tells them then).
+    pub robots: Option<String>,
 }
 
 /// One robot's totals over a prefix of the history (what the service shows
@@ -98,8 +104,8 @@ pub(super) async fn insert(
     let by = super::chunk::received_by(conn, "snapshots", order).await?;
     let checksum = checksum(&w.bytes);
     sqlx::query(
-        "INSERT INTO snapshots (ingest_order, basis, digest, checksum, size, received_by, created_at)
-         VALUES (?, ?, ?, ?, ?, ?, ?)",
+        "INSERT INTO snapshots (ingest_order, basis, digest, checksum, size, received_by, created_at, robots)
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(order)
     .bind(&w.basis)
@@ -108,6 +114,7 @@ pub(super) async fn insert(
     .bind(w.bytes.len() as i64)
     .bind(by)
     .bind(now())
+    .bind(&w.robots)
     .execute(&mut *conn)
     .await?;
     for (i, part) in w.bytes.chunks(PART_BYTES).enumerate() {
@@ -172,7 +179,7 @@ impl Store {
         until: Option<std::time::SystemTime>,
     ) -> Result<Vec<SnapshotInfo>, StoreError> {
         let rows = sqlx::query(
-            "SELECT ingest_order, basis, size FROM snapshots
+            "SELECT ingest_order, basis, size, robots FROM snapshots
              WHERE received_by <= ? ORDER BY ingest_order DESC",
         )
         .bind(super::chunk::time_bound(until))
@@ -184,6 +191,7 @@ impl Store {
                     order: r.try_get("ingest_order")?,
                     basis: r.try_get("basis")?,
                     size: r.try_get::<i64, _>("size")? as u64,
+                    robots: r.try_get("robots")?,
                 })
             })
             .collect()

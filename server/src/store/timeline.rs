@@ -76,27 +76,24 @@ impl From<Node> for MapNodeView {
     }
 }
 
-fn encode<T: Serialize>(value: &T) -> Vec<u8> {
-    // Plain data into a Vec: postcard fails only on a full buffer or a
-    // sequence of unknown length, neither of which these are.
-    postcard::to_stdvec(value).unwrap_or_default()
-}
-
 /// A delta's change as stored (empty: it changed nothing).
-pub fn encode_change(change: Option<&MapChange>) -> Vec<u8> {
-    change.map_or_else(Vec::new, |c| {
-        encode(&Change {
-            upserted: c.upserted.iter().map(Node::from).collect(),
-            removed: c.removed.clone(),
-            added_edges: c.added_edges.clone(),
-            removed_edges: c.removed_edges.clone(),
-        })
-    })
+pub fn encode_change(change: Option<&MapChange>) -> Result<Vec<u8>, postcard::Error> {
+    change.map_or_else(
+        || Ok(Vec::new()),
+        |c| {
+            postcard::to_stdvec(&Change {
+                upserted: c.upserted.iter().map(Node::from).collect(),
+                removed: c.removed.clone(),
+                added_edges: c.added_edges.clone(),
+                removed_edges: c.removed_edges.clone(),
+            })
+        },
+    )
 }
 
 /// The whole map as a stored view (features left out).
-pub fn encode_view(view: &MapView) -> Vec<u8> {
-    encode(&View {
+pub fn encode_view(view: &MapView) -> Result<Vec<u8>, postcard::Error> {
+    postcard::to_stdvec(&View {
         nodes: view.nodes.iter().map(Node::from).collect(),
         edges: view.edges.clone(),
     })
@@ -142,19 +139,22 @@ impl TimelineRows {
     }
 }
 
-/// Stores delta `order`'s change and, when given, the view right after it.
-/// Runs inside the caller's transaction.
+/// Stores delta `order`'s change (None: not known, so a look back over it
+/// rebuilds) and, when given, the view right after it. Runs inside the
+/// caller's transaction.
 pub(super) async fn insert(
     conn: &mut SqliteConnection,
     order: i64,
-    change: &[u8],
+    change: Option<&[u8]>,
     view: Option<&[u8]>,
 ) -> Result<(), StoreError> {
-    sqlx::query("INSERT INTO map_changes (ingest_order, bytes) VALUES (?, ?)")
-        .bind(order)
-        .bind(change)
-        .execute(&mut *conn)
-        .await?;
+    if let Some(change) = change {
+        sqlx::query("INSERT INTO map_changes (ingest_order, bytes) VALUES (?, ?)")
+            .bind(order)
+            .bind(change)
+            .execute(&mut *conn)
+            .await?;
+    }
     if let Some(view) = view {
         let by = super::chunk::received_by(conn, "map_views", order).await?;
         sqlx::query("INSERT INTO map_views (ingest_order, received_by, bytes) VALUES (?, ?, ?)")
