@@ -1,13 +1,13 @@
 //! Saving the team map (snapshots): the writer saves it every
 //! `snapshot_every` deltas, stored in the transaction of the delta it
-//! follows, and [`MapService::close`] saves it once more after the last
-//! delta. [`super::replay`] loads the latest one back.
-
-use cograph_core::merge::SnapshotError;
+//! follows with the robots' facts as of that delta, and
+//! [`MapService::close`] saves it once more after the last delta.
+//! [`super::replay`] loads the latest one back.
 
 use std::collections::BTreeMap;
 
 use cograph_core::graph::RobotName;
+use cograph_core::merge::SnapshotError;
 
 use super::{MapService, RobotMeta, State};
 use crate::config::ServiceConfig;
