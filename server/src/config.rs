@@ -60,8 +60,9 @@ pub struct ServiceConfig {
     /// always replay every delta.
     pub snapshot_every: usize,
     /// Saved maps kept, the newest; older ones are deleted. 0: every one is
-    /// kept (time travel then loads a saved map near any time, at the cost
-    /// of the database's size).
+    /// kept (a look back with features or a query then loads a saved map
+    /// near any time, at the cost of the database's size; without features
+    /// it reads the timeline either way).
     pub snapshot_keep: usize,
     /// The ANN index that answers queries on large maps (`[ann]`).
     pub ann: AnnConfig,

@@ -6,8 +6,12 @@
 //! - [`views`]: the team map rendered as the API's JSON model.
 //! - [`ann`]: the ANN index's follower, and when a query uses it.
 //! - [`changes`]: the change feed behind gRPC `WatchMap` and `GET /v1/events`.
-//! - [`replay`]: the map rebuilt from the database (restart, time travel, a
-//!   failed write), a chunk of stored deltas at a time.
+//! - [`replay`]: the map rebuilt from the database (restart, time travel
+//!   with features or a query, a failed write), a chunk of stored deltas at
+//!   a time.
+//! - [`snapshot`]: when the writer saves the map.
+//! - [`timeline`]: the map at a past time read from each delta's change
+//!   and the views stored now and then, without a rebuild.
 
 mod ann;
 mod changes;

@@ -526,8 +526,8 @@ impl Store {
         Ok(out)
     }
 
-    /// The stored deltas received by `until` (every one, for None) after the
-    /// delta `after` (0: from the first), in the
+    /// The stored deltas received by `until` (every one, for None; up to
+    /// the first received later) after the delta `after` (0: from the first), in the
     /// order they were accepted, to be read `limit` at a time: restart and
     /// time travel replay the history a chunk at a time, so memory holds one
     /// chunk's rows, not the database's. It reads on a connection of its
