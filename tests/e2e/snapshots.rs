@@ -6,7 +6,7 @@
 use cograph_core::simulation::Order;
 use cograph_server::ServiceConfig;
 use cograph_server::store::{Store, StoreError};
-use cograph_tests::{TestServer, push_timed, twin_room_team};
+use cograph_tests::{TestServer, exec, push_timed, sqlite, twin_room_team};
 
 fn config(every: usize, keep: usize) -> ServiceConfig {
     ServiceConfig {
@@ -20,12 +20,6 @@ fn config(every: usize, keep: usize) -> ServiceConfig {
 async fn stream_team(server: &TestServer) -> Vec<String> {
     let sim = twin_room_team();
     push_timed(server, &sim, &sim.arrivals(Order::Streaming)).await
-}
-
-async fn sqlite(db: &std::path::Path) -> sqlx::SqlitePool {
-    sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -87,12 +81,11 @@ async fn restart_and_time_travel_from_saved_maps_equal_a_full_replay() {
     // with delta n/4*4 is loaded and the deltas after it replayed.
     let pool = sqlite(&db).await;
     for table in ["snapshot_parts", "snapshots"] {
-        sqlx::query(sqlx::AssertSqlSafe(format!(
-            "DELETE FROM {table} WHERE ingest_order = {n}"
-        )))
-        .execute(&pool)
-        .await
-        .unwrap();
+        exec(
+            &pool,
+            format!("DELETE FROM {table} WHERE ingest_order = {n}"),
+        )
+        .await;
     }
     let restarted = TestServer::start(&db, config(4, 3)).await;
     assert_eq!(restarted.client.map(true).await.unwrap(), live.0);
@@ -101,12 +94,7 @@ async fn restart_and_time_travel_from_saved_maps_equal_a_full_replay() {
     // The robots' facts saved with a snapshot, or (for one saved before
     // they were) totalled over the deltas: the same list either way.
     for robots in ["robots", "NULL"] {
-        sqlx::query(sqlx::AssertSqlSafe(format!(
-            "UPDATE snapshots SET robots = {robots}"
-        )))
-        .execute(&pool)
-        .await
-        .unwrap();
+        exec(&pool, format!("UPDATE snapshots SET robots = {robots}")).await;
         let restarted = TestServer::start(&db, config(4, 3)).await;
         // Not the alignments: a replay cannot know the pending robots'
         // failed searches after the snapshot's delta.

@@ -113,9 +113,7 @@ async fn nodes_at_every_tier_are_decoded_counted_and_counted_again_after_a_resta
     server.stop().await;
 
     // As a database stored before migration 0009 has it: no tier counts.
-    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
+    let pool = cograph_tests::sqlite(&db).await;
     sqlx::raw_sql(
         "ALTER TABLE deltas DROP COLUMN tier_counts;
          DELETE FROM _sqlx_migrations WHERE version = 9;",

@@ -9,7 +9,7 @@ use cograph_core::simulation::Order;
 use cograph_core::wire::api::MapView;
 use cograph_server::ServiceConfig;
 use cograph_server::store::Store;
-use cograph_tests::{TestServer, now_rfc3339, push_timed, twin_room_team};
+use cograph_tests::{TestServer, now_rfc3339, push_timed, sqlite, twin_room_team};
 
 // What a rebuild answers (features asked for), features left out.
 async fn rebuilt(server: &TestServer, at: &str) -> MapView {
@@ -65,9 +65,7 @@ async fn a_look_back_from_the_timeline_equals_a_rebuild() {
     );
     server.stop().await;
 
-    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
+    let pool = sqlite(&db).await;
     assert_eq!(count(&pool, "map_changes").await, n as i64);
     assert_eq!(count(&pool, "map_views").await, 3);
     // Every answer above came from the timeline.

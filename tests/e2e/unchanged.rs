@@ -8,9 +8,7 @@ use cograph_server::ServiceConfig;
 use cograph_tests::{TestServer, coded_protobuf, snapshots_off, table};
 
 async fn rows(db: &std::path::Path) -> (i64, i64) {
-    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
+    let pool = cograph_tests::sqlite(db).await;
     let count = |sql: &'static str| {
         let pool = pool.clone();
         async move {

@@ -298,9 +298,7 @@ async fn versions_stored_under_the_old_key_read_the_same_after_the_migration() {
     server.stop().await;
 
     // Back to the key before 0008, as an older database has it.
-    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
+    let pool = cograph_tests::sqlite(&db).await;
     let key = "SELECT sql FROM sqlite_master WHERE name = 'node_versions'";
     let sql: String = sqlx::query_scalar(key).fetch_one(&pool).await.unwrap();
     assert!(
@@ -346,9 +344,7 @@ async fn versions_stored_under_the_old_key_read_the_same_after_the_migration() {
         4
     );
     server.stop().await;
-    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
-        .await
-        .unwrap();
+    let pool = cograph_tests::sqlite(&db).await;
     let sql: String = sqlx::query_scalar(key).fetch_one(&pool).await.unwrap();
     assert!(
         sql.contains("PRIMARY KEY (robot, from_version, node)"),

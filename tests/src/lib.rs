@@ -62,6 +62,22 @@ pub fn twin_room_team() -> Simulation {
     )
 }
 
+/// A connection pool straight to the database file `db`, to look at or
+/// change its rows as a test's setup.
+pub async fn sqlite(db: &Path) -> sqlx::SqlitePool {
+    sqlx::SqlitePool::connect(&format!("sqlite://{}", db.display()))
+        .await
+        .expect("the database opens")
+}
+
+/// Runs `sql` (made by the test from constant parts) on `pool`.
+pub async fn exec(pool: &sqlx::SqlitePool, sql: String) {
+    sqlx::query(sqlx::AssertSqlSafe(sql))
+        .execute(pool)
+        .await
+        .expect("the statement runs");
+}
+
 /// The time now as the service stores it (RFC 3339, milliseconds).
 pub fn now_rfc3339() -> String {
     humantime::format_rfc3339_millis(std::time::SystemTime::now()).to_string()

@@ -92,6 +92,8 @@ struct Prepared {
     decisions: Vec<cograph_core::merge::AlignmentDecision>,
     // Nodes sent as the graph held them: their stored rows stay.
     unchanged: Vec<cograph_core::graph::NodeId>,
+    // Its nodes by code length (`tier_counts`).
+    counts: cograph_core::codec::TierCounts,
     // The change to announce once stored (numbered then).
     event: Option<MapChange>,
     // The map right after it, saved, to store with it.
@@ -108,6 +110,7 @@ impl Prepared {
         DeltaWrite {
             delta: &self.dense,
             codes: &self.codes,
+            tier_counts: &self.counts,
             content_hash: self.hash,
             bytes: self.bytes,
             receipt: self.receipt_json.clone(),
@@ -279,7 +282,7 @@ impl MapService {
                         &inner.codecs,
                         p.bytes as u64,
                         p.dense.codec.as_ref().map(|c| c.id.as_str()),
-                        &tier_counts(p.codes.iter().map(|c| c.as_deref())),
+                        &p.counts,
                     );
                     state.since_snapshot += 1;
                     state.digest = crate::store::digest_step(state.digest, &p.hash);
@@ -398,9 +401,8 @@ impl MapService {
             return;
         }
         for (p, reply) in prepared {
-            let counts = tier_counts(p.codes.iter().map(|c| c.as_deref()));
             let codec = p.dense.codec.as_ref().map(|c| c.id.as_str());
-            for (&len, &n) in &counts {
+            for (&len, &n) in &p.counts {
                 let tier = inner.codecs.tier_name(codec, len);
                 inner
                     .metrics
@@ -524,6 +526,7 @@ impl MapService {
                     .collect(),
             }
         });
+        let counts = tier_counts(codes.iter().map(|c| c.as_deref()));
         Ok(Step::Prepared(Box::new(Prepared {
             dense,
             codes,
@@ -536,6 +539,7 @@ impl MapService {
             decisions: outcome.decisions,
             unchanged: outcome.unchanged,
             event,
+            counts,
             snapshot: None,
             view: None,
             map_change: None,

@@ -18,7 +18,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
-use cograph_core::codec::tier_counts;
+use cograph_core::codec::TierCounts;
 use cograph_core::graph::{Edge, Feature, GraphDelta, NodeId, RobotName};
 use cograph_core::merge::AlignmentDecision;
 use sqlx::sqlite::{
@@ -62,6 +62,8 @@ pub struct DeltaWrite<'a> {
     pub delta: &'a GraphDelta,
     /// Per node of `delta.nodes`, the int8 code it was sent as.
     pub codes: &'a [Option<Vec<i8>>],
+    /// Its nodes by code length (`cograph_core::codec::tier_counts` of `codes`).
+    pub tier_counts: &'a TierCounts,
     /// SHA-256 of the delta as received.
     pub content_hash: [u8; 32],
     /// Request body size.
@@ -391,9 +393,7 @@ impl Store {
         .bind(w.bytes as i64)
         .bind(&w.receipt)
         .bind(at)
-        .bind(rows::tier_counts_json(&tier_counts(
-            w.codes.iter().map(|c| c.as_deref()),
-        )))
+        .bind(rows::tier_counts_json(w.tier_counts))
         .fetch_one(&mut **tx)
         .await?
         .try_get(0)?;
