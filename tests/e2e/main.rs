@@ -16,6 +16,7 @@ mod text_queries;
 mod tiers;
 mod timeline;
 mod unchanged;
+mod upgrade;
 mod versions_and_grpc;
 mod wal;
 mod web_map;

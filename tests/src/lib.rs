@@ -1,6 +1,8 @@
 //! Shared helpers of the end-to-end tests (`tests/e2e/`): a real server on
 //! port 0 over a SQLite file, the shipped table, and generated scenes.
 
+pub mod upgrade;
+
 use std::path::{Path, PathBuf};
 
 use cograph_client::{Client, GrpcClient};
@@ -46,7 +48,7 @@ pub fn coded_protobuf(delta: &GraphDelta) -> Vec<u8> {
     encode_delta(&d, &shipped::vocabulary()).expect("encodes")
 }
 
-/// A three-robot team in twin rooms, streamed a node per delta (robots
+/// A two-robot team (the symmetric layout has two) in twin rooms, streamed a node per delta (robots
 /// pending, then aligned, some re-aligned): a history whose map changes
 /// in every way.
 pub fn twin_room_team() -> Simulation {
