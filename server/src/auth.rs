@@ -27,6 +27,9 @@ pub enum Action<'a> {
     Read,
     /// Make, list or revoke tokens.
     Admin,
+    /// Copy the whole database (`GET /v1/backup`): an admin's with auth on;
+    /// with auth off anyone's who may read and write (loopback).
+    Backup,
 }
 
 /// Who a token belongs to.
@@ -53,6 +56,7 @@ impl Principal {
             )),
             (role, Action::Upload(_)) => Err(format!("a {role} token cannot upload deltas")),
             (role, Action::Admin) => Err(format!("a {role} token cannot manage tokens")),
+            (role, Action::Backup) => Err(format!("a {role} token cannot take backups")),
         }
     }
 }

@@ -41,6 +41,11 @@ struct Args {
     /// read and write).
     #[arg(long, env = "COGRAPH_INSECURE")]
     insecure: bool,
+    /// Restore this backup (`cogctl backup`) as --db before serving: it is
+    /// checked first (integrity, and its saved map against a replay of its
+    /// deltas), and --db must not exist.
+    #[arg(long, value_name = "FILE")]
+    restore: Option<PathBuf>,
     /// Log lines as JSON objects (for log collectors) instead of text.
     #[arg(long, env = "COGRAPH_LOG_JSON")]
     log_json: bool,
@@ -106,6 +111,19 @@ async fn main() -> anyhow::Result<()> {
     )
     .map_err(anyhow::Error::msg)?;
     config.auth = exposure == Exposure::Guarded;
+    if let Some(backup) = &args.restore {
+        let report = cograph_server::service::backup::restore(backup, &args.db, &config)
+            .await
+            .with_context(|| format!("restoring {}", backup.display()))?;
+        tracing::info!(
+            "restored {} as {}: {} deltas, {} robots, {} nodes, checked",
+            backup.display(),
+            args.db.display(),
+            report.facts.deltas,
+            report.robots,
+            report.nodes
+        );
+    }
     let service = cograph_server::open(&args.db, config)
         .await
         .with_context(|| format!("opening {}", args.db.display()))?;

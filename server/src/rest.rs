@@ -18,8 +18,8 @@ use axum::response::{IntoResponse, Response};
 use cograph_core::graph::RobotName;
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
-    AlignmentHistory, ErrorBody, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
-    RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
+    AlignmentHistory, BackupInfo, ErrorBody, MapChange, MapView, QueryRequest, QueryResponse,
+    RobotGraphView, RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
 };
 use futures_util::{Stream, StreamExt};
 use serde::Deserialize;
@@ -138,6 +138,7 @@ fn routes() -> OpenApiRouter<MapService> {
         .routes(routes!(map))
         .routes(routes!(events))
         .routes(routes!(query))
+        .routes(routes!(backup))
         .routes(routes!(create_token, list_tokens))
         .routes(routes!(revoke_token))
         .routes(routes!(web::page))
@@ -461,6 +462,44 @@ async fn query(
     s.authorize(token.as_deref(), Action::Read).await?;
     let Json(q) = body.map_err(json_error)?;
     Ok(Json(s.query(q).await?))
+}
+
+/// A consistent copy of the database (admin; anyone with auth off, on
+/// loopback), taken while robots go on
+/// uploading: one SQLite file, which `cograph-server --restore` or
+/// `cogctl restore` checks and puts in place. The headers say what it holds.
+#[utoipa::path(get, path = "/v1/backup", tag = "service",
+    responses(
+        (status = 200, description = "The database as one SQLite file; headers             `x-cograph-deltas` (deltas in it), `x-cograph-last-order` and             `x-cograph-last-received-at` (its newest delta)",
+            body = Vec<u8>, content_type = "application/vnd.sqlite3"),
+        (status = 503, description = "Another backup is being taken, or the disk is full", body = ErrorBody)
+    ))]
+async fn backup(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+) -> Result<Response, ServiceError> {
+    s.authorize(token.as_deref(), Action::Backup).await?;
+    let b = s.backup().await?;
+    let mut headers = HeaderMap::new();
+    headers.insert(
+        header::CONTENT_TYPE,
+        header::HeaderValue::from_static("application/vnd.sqlite3"),
+    );
+    headers.insert(header::CONTENT_LENGTH, b.facts.bytes.into());
+    headers.insert(
+        header::CONTENT_DISPOSITION,
+        header::HeaderValue::from_static("attachment; filename=\"cograph-backup.db\""),
+    );
+    headers.insert(BackupInfo::DELTAS_HEADER, b.facts.deltas.into());
+    if let Some((order, at)) = &b.facts.last {
+        headers.insert(BackupInfo::LAST_ORDER_HEADER, (*order).into());
+        if let Ok(v) = header::HeaderValue::from_str(at) {
+            headers.insert(BackupInfo::LAST_RECEIVED_HEADER, v);
+        }
+    }
+    let file = tokio::fs::File::from_std(b.file);
+    let body = Body::from_stream(tokio_util::io::ReaderStream::new(file));
+    Ok((headers, body).into_response())
 }
 
 /// Make a token (admin). The answer holds the token, shown this once.

@@ -4,6 +4,7 @@
 mod access;
 mod alignment_history;
 mod ann;
+mod backup;
 mod conformance;
 mod fail_closed;
 mod manifests;

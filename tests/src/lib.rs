@@ -6,7 +6,7 @@ pub mod upgrade;
 use std::path::{Path, PathBuf};
 
 use cograph_client::{Client, GrpcClient};
-use cograph_core::codec::{CompressionPolicy, Compressor};
+use cograph_core::codec::{CodecLadder, CompressionPolicy, Compressor};
 use cograph_core::graph::GraphDelta;
 use cograph_core::scenario::{Scene, SceneConfig};
 use cograph_core::shipped;
@@ -38,11 +38,15 @@ pub fn scene(table: &EmbeddingTable, seed: u64) -> Scene {
 /// `delta` coded with the default ladder (validated as `cogctl encode` does)
 /// and encoded as protobuf.
 pub fn coded_protobuf(delta: &GraphDelta) -> Vec<u8> {
-    let codec = shipped::ladder(shipped::DEFAULT_LADDER)
-        .expect("default ladder shipped")
-        .expect("loads");
+    // Loaded once: a ladder takes a while to build in a debug build.
+    static LADDER: std::sync::OnceLock<CodecLadder> = std::sync::OnceLock::new();
+    let codec = LADDER.get_or_init(|| {
+        shipped::ladder(shipped::DEFAULT_LADDER)
+            .expect("default ladder shipped")
+            .expect("loads")
+    });
     let mut d = delta.clone();
-    Compressor::new(&codec, CompressionPolicy::default())
+    Compressor::new(codec, CompressionPolicy::default())
         .compress(&mut d)
         .expect("compresses");
     encode_delta(&d, &shipped::vocabulary()).expect("encodes")

@@ -6,8 +6,11 @@
 //! - `cogctl sim [eval]`: simulated houses and teams, and their evaluation ([`sim`]).
 //! - `cogctl frames render|build [eval]|agent`: the robot side ([`robot`]).
 //! - `cogctl token create|list|revoke`: access tokens ([`token`]).
+//! - `cogctl backup|restore`: a copy of a running service's database, and a
+//!   copy checked and put in place ([`backup`]).
 //! - `cogctl crash-test|load`: drills against the real service ([`stress`]).
 
+mod backup;
 mod bench;
 mod codec;
 mod encode;
@@ -75,6 +78,12 @@ enum Command {
     /// Access tokens: create, list, revoke.
     #[command(subcommand)]
     Token(token::TokenCommand),
+    /// Copy a running service's database (admin token) into a file, while
+    /// robots go on uploading.
+    Backup(backup::BackupArgs),
+    /// Check a backup and restore it as a database that is not there (the
+    /// service stopped; `cograph-server --restore` does the same, then serves).
+    Restore(backup::RestoreArgs),
     /// Kill the server binary with SIGKILL at random moments while robots
     /// stream, restart it, and check that no acknowledged delta was lost.
     CrashTest(stress::crash::CrashArgs),
@@ -109,6 +118,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Agent(a) => robot::agent::run(a),
         Command::CrashTest(a) => stress::crash::run(a),
         Command::Token(c) => token::run(c),
+        Command::Backup(a) => backup::backup(a),
+        Command::Restore(a) => backup::restore(a),
         Command::Load(a) => stress::load::run(a),
         Command::Bench(c) => bench::run(c),
     }

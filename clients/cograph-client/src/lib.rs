@@ -7,8 +7,8 @@
 
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
-    AlignmentHistory, ErrorBody, MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList,
-    ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
+    AlignmentHistory, BackupInfo, ErrorBody, MapView, QueryRequest, QueryResponse, RobotGraphView,
+    RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
 };
 use cograph_proto::v1 as pb;
 use cograph_proto::v1::map_service_client::MapServiceClient;
@@ -70,6 +70,9 @@ pub enum ClientError {
     /// Bytes given as a protobuf delta are not one.
     #[error("not a protobuf delta: {0}")]
     Protobuf(#[from] prost::DecodeError),
+    /// What arrived could not be written out (a backup's file).
+    #[error("writing: {0}")]
+    Write(std::io::Error),
 }
 
 impl ClientError {
@@ -97,7 +100,7 @@ impl ClientError {
                     | tonic::Code::DeadlineExceeded
             ),
             Self::Connect(_) => true,
-            Self::Protobuf(_) | Self::BadToken => false,
+            Self::Protobuf(_) | Self::BadToken | Self::Write(_) => false,
         }
     }
 
@@ -292,6 +295,50 @@ impl Client {
             Self::answer(r).await
         })
         .await
+    }
+
+    /// Writes a consistent copy of the service's database (`GET /v1/backup`,
+    /// admin) into `out`, as it arrives; what the copy holds.
+    pub async fn backup(
+        &self,
+        out: &mut (impl tokio::io::AsyncWrite + Unpin),
+    ) -> Result<BackupInfo, ClientError> {
+        use tokio::io::AsyncWriteExt;
+        let mut r = self.http.get(self.url("/v1/backup")).send().await?;
+        if !r.status().is_success() {
+            return Self::answer(r).await;
+        }
+        let header = |name: &str| {
+            r.headers()
+                .get(name)
+                .and_then(|v| v.to_str().ok())
+                .map(str::to_owned)
+        };
+        let mut info = BackupInfo {
+            bytes: 0,
+            deltas: header(BackupInfo::DELTAS_HEADER)
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0),
+            last_order: header(BackupInfo::LAST_ORDER_HEADER).and_then(|v| v.parse().ok()),
+            last_received_at: header(BackupInfo::LAST_RECEIVED_HEADER),
+        };
+        let expected = r.content_length();
+        while let Some(chunk) = r.chunk().await? {
+            out.write_all(&chunk).await.map_err(ClientError::Write)?;
+            info.bytes += chunk.len() as u64;
+        }
+        out.flush().await.map_err(ClientError::Write)?;
+        if expected.is_some_and(|n| n != info.bytes) {
+            return Err(ClientError::Unexpected {
+                status: 200,
+                text: format!(
+                    "the backup ended after {} of {} bytes",
+                    info.bytes,
+                    expected.unwrap_or(0)
+                ),
+            });
+        }
+        Ok(info)
     }
 
     /// Every robot.

@@ -466,3 +466,26 @@ pub struct TokenList {
     /// Oldest first.
     pub tokens: Vec<TokenView>,
 }
+
+/// `GET /v1/backup`: what the copy of the database holds, sent as the
+/// answer's headers (the body is the SQLite file).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BackupInfo {
+    /// The file's size in bytes.
+    pub bytes: u64,
+    /// Deltas it holds.
+    pub deltas: u64,
+    /// The newest delta's place in the order of acceptance (None: no delta).
+    pub last_order: Option<u64>,
+    /// When the newest delta was received (RFC 3339).
+    pub last_received_at: Option<String>,
+}
+
+impl BackupInfo {
+    /// Header: [`BackupInfo::deltas`].
+    pub const DELTAS_HEADER: &'static str = "x-cograph-deltas";
+    /// Header: [`BackupInfo::last_order`].
+    pub const LAST_ORDER_HEADER: &'static str = "x-cograph-last-order";
+    /// Header: [`BackupInfo::last_received_at`].
+    pub const LAST_RECEIVED_HEADER: &'static str = "x-cograph-last-received-at";
+}

@@ -1,6 +1,8 @@
 //! [`MapService`]: the transport-neutral service. REST and gRPC call these
 //! methods and only translate bodies and errors.
 //!
+//! - [`backup`]: a copy of the database taken while serving; a copy checked
+//!   and restored.
 //! - [`codecs`]: the codecs the service decodes.
 //! - [`ingest`]: one delta, from bytes to a stored version.
 //! - [`views`]: the team map rendered as the API's JSON model.
@@ -14,6 +16,7 @@
 //!   and the views stored now and then, without a rebuild.
 
 mod ann;
+pub mod backup;
 mod changes;
 pub mod codecs;
 mod ingest;
@@ -83,6 +86,21 @@ impl RobotMeta {
     }
 }
 
+// Every robot of `s`, as `GET /v1/robots` lists them.
+fn robot_list(s: &State) -> RobotList {
+    RobotList {
+        robots: s
+            .team
+            .robots()
+            .keys()
+            .filter_map(|name| {
+                let meta = s.meta.get(name).cloned().unwrap_or_default();
+                views::robot_summary(&s.team, name, meta.bytes_received, meta.codec, meta.tiers)
+            })
+            .collect(),
+    }
+}
+
 /// What the lock guards: the team map and what goes with it.
 struct State {
     team: TeamMap,
@@ -147,6 +165,8 @@ struct Inner {
     // The IVF index that proposes query candidates on a large map (`[ann]`;
     // None when off); it follows the map in a task of its own.
     ann: Option<Arc<cograph_core::merge::AnnIndex>>,
+    // Held while a backup is taken: one copy at a time.
+    backup: tokio::sync::Mutex<()>,
 }
 
 /// The map service; cheap to clone (one shared state).
@@ -238,6 +258,7 @@ impl MapService {
                 uploads: tokio_util::task::TaskTracker::new(),
                 metrics: ServiceMetrics::default(),
                 ann,
+                backup: tokio::sync::Mutex::new(()),
             }),
         };
         let writer = tokio::spawn(service.clone().write_loop(queue));
@@ -341,18 +362,7 @@ impl MapService {
 
     /// `GET /v1/robots`.
     pub async fn robots(&self) -> RobotList {
-        let s = self.inner.state.read().await;
-        RobotList {
-            robots: s
-                .team
-                .robots()
-                .keys()
-                .filter_map(|name| {
-                    let meta = s.meta.get(name).cloned().unwrap_or_default();
-                    views::robot_summary(&s.team, name, meta.bytes_received, meta.codec, meta.tiers)
-                })
-                .collect(),
-        }
+        robot_list(&*self.inner.state.read().await)
     }
 
     /// `GET /v1/robots/{robot}/graph?version=N`.

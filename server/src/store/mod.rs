@@ -9,6 +9,7 @@
 //! or not at all, with its batch. The schema is in `migrations/`, applied at
 //! open.
 
+mod backup;
 mod rows;
 mod snapshot;
 mod timeline;
@@ -26,6 +27,7 @@ use sqlx::sqlite::{
 };
 use sqlx::{QueryBuilder, Row, Sqlite};
 
+pub use backup::{CopyFacts, copy_facts};
 pub use chunk::History;
 pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite, digest_step};
 pub use timeline::{TimelineRows, encode_change, encode_view};
@@ -44,6 +46,14 @@ pub enum StoreError {
     /// A stored value does not read back (a damaged or foreign database).
     #[error("database holds an unreadable {0}")]
     Corrupt(String),
+    /// A file beside the database (a copy) could not be read or written.
+    #[error("{path}: {source}")]
+    File {
+        /// The file.
+        path: String,
+        /// What the OS said.
+        source: std::io::Error,
+    },
 }
 
 pub use rows::StoredDecision;
