@@ -284,6 +284,9 @@ impl From<MergeError> for ServiceError {
 
 impl From<crate::store::StoreError> for ServiceError {
     fn from(e: crate::store::StoreError) -> Self {
+        if e.is_disk_full() {
+            return crate::service::disk_full_error(&e.to_string());
+        }
         Self::Internal(e.to_string())
     }
 }

@@ -39,6 +39,7 @@ pub struct ServiceMetrics {
     ann_nodes: Gauge,
     ann_lists: Gauge,
     ann_queries: Counter,
+    disk_full: Gauge,
 }
 
 impl Default for ServiceMetrics {
@@ -58,6 +59,7 @@ impl Default for ServiceMetrics {
             ann_nodes: Gauge::default(),
             ann_lists: Gauge::default(),
             ann_queries: Counter::default(),
+            disk_full: Gauge::default(),
             registry: Registry::default(),
         };
         registry.register(
@@ -117,6 +119,11 @@ impl Default for ServiceMetrics {
             "Queries ranked over the ANN index's candidates instead of every row",
             m.ann_queries.clone(),
         );
+        registry.register(
+            "disk_full",
+            "1 while deltas are refused because the disk that holds the database is full",
+            m.disk_full.clone(),
+        );
         Self { registry, ..m }
     }
 }
@@ -169,6 +176,11 @@ impl ServiceMetrics {
     pub fn ann_followed(&self, live: usize, lists: usize) {
         self.ann_nodes.set(live as i64);
         self.ann_lists.set(lists as i64);
+    }
+
+    /// Deltas are refused for a full disk (`true`), or taken again.
+    pub fn disk_full(&self, full: bool) {
+        self.disk_full.set(i64::from(full));
     }
 
     /// One query ranked over the ANN index's candidates.

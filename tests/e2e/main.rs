@@ -7,6 +7,7 @@ mod ann;
 mod backup;
 mod conformance;
 mod fail_closed;
+mod full_disk;
 mod manifests;
 mod merge;
 mod openapi;

@@ -361,11 +361,12 @@ impl MapService {
             Err(retry_later())
         } else {
             let writes: Vec<DeltaWrite<'_>> = prepared.iter().map(|(p, _)| p.write()).collect();
-            inner
-                .store
-                .write_batch(&writes)
-                .await
-                .map_err(ServiceError::from)
+            inner.store.write_batch(&writes).await.map_err(|e| {
+                if e.is_disk_full() {
+                    self.mark_disk_full(e.to_string());
+                }
+                ServiceError::from(e)
+            })
         };
         tracing::debug!(
             deltas = prepared.len(),

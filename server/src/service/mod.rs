@@ -4,6 +4,7 @@
 //! - [`backup`]: a copy of the database taken while serving; a copy checked
 //!   and restored.
 //! - [`codecs`]: the codecs the service decodes.
+//! - [`disk`]: a full disk: deltas refused until space returns.
 //! - [`ingest`]: one delta, from bytes to a stored version.
 //! - [`views`]: the team map rendered as the API's JSON model.
 //! - [`ann`]: the ANN index's follower, and when a query uses it.
@@ -19,6 +20,7 @@ mod ann;
 pub mod backup;
 mod changes;
 pub mod codecs;
+mod disk;
 mod ingest;
 mod replay;
 mod snapshot;
@@ -44,6 +46,7 @@ use crate::text::TextEncoder;
 pub use changes::TOKEN_RECHECK;
 pub use codecs::CodecRegistry;
 pub use cograph_core::wire::DeltaBody;
+pub use disk::disk_full_error;
 
 use crate::config::ServiceConfig;
 use crate::error::ServiceError;
@@ -165,6 +168,8 @@ struct Inner {
     // The IVF index that proposes query candidates on a large map (`[ann]`;
     // None when off); it follows the map in a task of its own.
     ann: Option<Arc<cograph_core::merge::AnnIndex>>,
+    // Why the disk is full, while deltas are refused for it (`disk`).
+    disk: std::sync::Mutex<Option<String>>,
     // Held while a backup is taken: one copy at a time.
     backup: tokio::sync::Mutex<()>,
 }
@@ -258,6 +263,7 @@ impl MapService {
                 uploads: tokio_util::task::TaskTracker::new(),
                 metrics: ServiceMetrics::default(),
                 ann,
+                disk: std::sync::Mutex::new(None),
                 backup: tokio::sync::Mutex::new(()),
             }),
         };
@@ -304,15 +310,19 @@ impl MapService {
         }
     }
 
-    /// `Err` (503 `writes_stopped`) once writes stopped.
+    /// `Err` (503 `writes_stopped`) once writes stopped; 503 `disk_full`
+    /// while the disk is full.
     pub(crate) fn check_writable(&self) -> Result<(), ServiceError> {
-        match self.writes_stopped() {
-            None => Ok(()),
-            Some(why) => Err(ServiceError::unavailable(
+        if let Some(why) = self.writes_stopped() {
+            return Err(ServiceError::unavailable(
                 "writes_stopped",
                 format!("writes stopped: {why}"),
                 60_000,
-            )),
+            ));
+        }
+        match self.disk_full() {
+            None => Ok(()),
+            Some(why) => Err(disk_full_error(&why)),
         }
     }
 

@@ -58,7 +58,10 @@ impl MapService {
     // apart), so the next start loads it instead of replaying.
     pub(super) async fn save_at_close(&self) {
         let inner = &self.inner;
-        if inner.config.snapshot_every == 0 || self.writes_stopped().is_some() {
+        if inner.config.snapshot_every == 0
+            || self.writes_stopped().is_some()
+            || self.disk_full().is_some()
+        {
             return;
         }
         let state = inner.state.read().await;

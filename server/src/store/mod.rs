@@ -56,6 +56,23 @@ pub enum StoreError {
     },
 }
 
+impl StoreError {
+    /// Whether it failed for lack of space: SQLite's `SQLITE_FULL` (which
+    /// it reports when a write meets ENOSPC) or the OS's ENOSPC on a file
+    /// of ours. The write was undone whole; it may work once space returns.
+    pub fn is_disk_full(&self) -> bool {
+        const SQLITE_FULL: &str = "13";
+        fn io_full(e: &std::io::Error) -> bool {
+            e.kind() == std::io::ErrorKind::StorageFull
+        }
+        match self {
+            Self::Database(sqlx::Error::Database(db)) => db.code().as_deref() == Some(SQLITE_FULL),
+            Self::Database(sqlx::Error::Io(e)) | Self::File { source: e, .. } => io_full(e),
+            _ => false,
+        }
+    }
+}
+
 pub use rows::StoredDecision;
 
 // The columns `rows::decision` reads; a macro so that queries stay `&'static str`.
@@ -183,6 +200,8 @@ async fn checkpoints(
     };
     let mut tick = tokio::time::interval(CHECKPOINT_EVERY);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // Said once per run of failures (a full disk fails every tick).
+    let mut failing = false;
     loop {
         tokio::select! {
             _ = stop.cancelled() => break,
@@ -191,12 +210,19 @@ async fn checkpoints(
         if pool.is_closed() {
             break;
         }
-        if let Err(e) = checkpoint(&own).await {
-            if pool.is_closed() {
-                break;
-            }
+        match checkpoint(&own).await {
+            Err(_) if pool.is_closed() => break,
             // The next tick tries again; the WAL only grows meanwhile.
-            tracing::warn!("checkpointing the WAL failed: {e}");
+            Err(e) if !failing => {
+                failing = true;
+                tracing::warn!("checkpointing the WAL failed (tried again every tick): {e}");
+            }
+            Err(_) => {}
+            Ok(()) if failing => {
+                failing = false;
+                tracing::info!("checkpointing the WAL works again");
+            }
+            Ok(()) => {}
         }
     }
     own.close().await;
