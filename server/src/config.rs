@@ -66,6 +66,44 @@ pub struct ServiceConfig {
     pub snapshot_keep: usize,
     /// The ANN index that answers queries on large maps (`[ann]`).
     pub ann: AnnConfig,
+    /// How much history is kept (`[retention]`); off by default: every
+    /// version of every node, forever.
+    pub retention: RetentionConfig,
+}
+
+/// History retention (off by default). With `keep_secs` set, every version
+/// received in the last `keep_secs` is kept; the history before the newest
+/// saved map older than that is compacted into it: before it, each robot
+/// keeps the last version of each `period_secs` (and any version that
+/// carried an alignment decision), and a look back (`?at=`) is refused with
+/// 422 `compacted`. Compaction runs every `every_secs` beside ingest. It
+/// needs saved maps (`snapshot_every` > 0), and keeps at most
+/// `snapshot_every` deltas more than asked for (those after the base).
+///
+/// ```toml
+/// [retention]
+/// keep_secs = 604800     # a week of every version
+/// period_secs = 3600     # then one version per robot per hour
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RetentionConfig {
+    /// Seconds of history kept whole; 0 (the default): all of it.
+    pub keep_secs: u64,
+    /// Before that, one version per robot per this many seconds.
+    pub period_secs: u64,
+    /// How often compaction runs, seconds.
+    pub every_secs: u64,
+}
+
+impl Default for RetentionConfig {
+    fn default() -> Self {
+        Self {
+            keep_secs: 0,
+            period_secs: 3600,
+            every_secs: 60,
+        }
+    }
 }
 
 /// The ANN index (off by default): an inverted-file index (IVF: the rows in
@@ -147,6 +185,7 @@ impl Default for ServiceConfig {
             snapshot_every: 1000,
             snapshot_keep: 4,
             ann: AnnConfig::default(),
+            retention: RetentionConfig::default(),
         }
     }
 }

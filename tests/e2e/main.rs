@@ -13,6 +13,7 @@ mod merge;
 mod openapi;
 mod python_client;
 mod rejections;
+mod retention;
 mod snapshots;
 mod text_queries;
 mod tiers;

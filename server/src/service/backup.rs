@@ -143,11 +143,17 @@ async fn compare_starts(
 ) -> Result<(usize, usize), RestoreError> {
     let codecs = CodecRegistry::shipped().map_err(StartError::from)?;
     let started = replay::rebuild(config, &codecs, store, None).await?;
-    let every = ServiceConfig {
-        snapshot_every: 0,
-        ..config.clone()
+    // Every delta replayed; where the history was compacted, all from its
+    // base (the oldest saved map) on.
+    let replayed = if store.history_base().await?.is_some() {
+        replay::rebuild_from(config, &codecs, store, None, replay::StartFrom::Oldest).await?
+    } else {
+        let every = ServiceConfig {
+            snapshot_every: 0,
+            ..config.clone()
+        };
+        replay::rebuild(&every, &codecs, store, None).await?
     };
-    let replayed = replay::rebuild(&every, &codecs, store, None).await?;
     let mismatch = |what: &str| RestoreError::Mismatch {
         path: name.to_owned(),
         what: what.to_owned(),

@@ -12,6 +12,8 @@
 //! - [`replay`]: the map rebuilt from the database (restart, time travel
 //!   with features or a query, a failed write), a chunk of stored deltas at
 //!   a time.
+//! - [`retention`]: the history compacted now and then, and a look back
+//!   before it refused.
 //! - [`snapshot`]: when the writer saves the map.
 //! - [`timeline`]: the map at a past time read from each delta's change
 //!   and the views stored now and then, without a rebuild.
@@ -23,6 +25,7 @@ pub mod codecs;
 mod disk;
 mod ingest;
 mod replay;
+mod retention;
 mod snapshot;
 mod timeline;
 pub mod views;
@@ -170,6 +173,8 @@ struct Inner {
     ann: Option<Arc<cograph_core::merge::AnnIndex>>,
     // Why the disk is full, while deltas are refused for it (`disk`).
     disk: std::sync::Mutex<Option<String>>,
+    // The compacted history's base (`retention`), None while all is kept.
+    base: std::sync::Mutex<Option<crate::store::HistoryBase>>,
     // Held while a backup is taken: one copy at a time.
     backup: tokio::sync::Mutex<()>,
 }
@@ -226,7 +231,9 @@ impl MapService {
             .params()
             .map_err(StartError::Config)?
             .map(|p| Arc::new(cograph_core::merge::AnnIndex::new(p)));
+        retention::check(&config).map_err(StartError::Config)?;
         let state = replay::rebuild(&config, &codecs, &store, None).await?;
+        let base = store.history_base().await?;
         let rules = AcceptRules {
             body_limit: config.body_limit,
             limits: DecodeLimits {
@@ -264,6 +271,7 @@ impl MapService {
                 metrics: ServiceMetrics::default(),
                 ann,
                 disk: std::sync::Mutex::new(None),
+                base: std::sync::Mutex::new(base),
                 backup: tokio::sync::Mutex::new(()),
             }),
         };
@@ -272,6 +280,7 @@ impl MapService {
             *w = Some(writer);
         }
         service.start_ann();
+        service.start_retention();
         Ok(service)
     }
 
@@ -394,6 +403,17 @@ impl MapService {
             return Err(ServiceError::NotFound(format!(
                 "version {version} of robot {name} (latest is {latest})"
             )));
+        }
+        if self.history_base().is_some() && !self.inner.store.version_kept(&name, version).await? {
+            return Err(ServiceError::invalid(
+                "compacted",
+                "version",
+                format!(
+                    "version {version} of robot {name} was compacted ([retention] keeps one \
+                     version per {} s before its base): ask for a kept one or a later one",
+                    self.inner.config.retention.period_secs
+                ),
+            ));
         }
         let g = self.inner.store.graph_at(&name, version).await?;
         Ok(views::robot_graph(&name, version, g))
@@ -530,7 +550,7 @@ impl MapService {
         };
         match q.at.as_deref() {
             Some(at) => {
-                let team = self.team_at(parse_at(at)?).await?;
+                let team = self.team_at(self.look_back(at)?).await?;
                 let hits = scan(plan(&team)?).await?;
                 Ok(views::query_response(team.map(), &hits))
             }
@@ -548,7 +568,7 @@ impl MapService {
     /// it); with them, or where the timeline cannot tell, the team map is
     /// rebuilt.
     pub async fn map_at(&self, at: &str, features: bool) -> Result<MapView, ServiceError> {
-        let t = parse_at(at)?;
+        let t = self.look_back(at)?;
         if !features && let Some(map) = self.timeline_map(t).await? {
             return Ok(map);
         }

@@ -28,6 +28,15 @@ use super::{CodecRegistry, RobotMeta, StartError, State, codecs};
 use crate::config::ServiceConfig;
 use crate::store::{LOAD_CHUNK, Store, StoreError, StoredDelta, digest_step};
 
+/// Which saved map a rebuild starts from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum StartFrom {
+    /// The newest usable one (a start, a look back).
+    Newest,
+    /// The oldest usable one (a restore's check: as much replayed as can be).
+    Oldest,
+}
+
 /// The state the stored deltas received by `until` (every one, for None)
 /// add up to.
 pub(super) async fn rebuild(
@@ -35,6 +44,19 @@ pub(super) async fn rebuild(
     codecs: &CodecRegistry,
     store: &Store,
     until: Option<SystemTime>,
+) -> Result<State, StartError> {
+    rebuild_from(config, codecs, store, until, StartFrom::Newest).await
+}
+
+/// [`rebuild`] from the saved map `from` picks. Where the history was
+/// compacted (retention), a rebuild must start from a saved map at or
+/// after its base: the deltas before it are gone.
+pub(super) async fn rebuild_from(
+    config: &ServiceConfig,
+    codecs: &CodecRegistry,
+    store: &Store,
+    until: Option<SystemTime>,
+    from: StartFrom,
 ) -> Result<State, StartError> {
     let matching = codecs
         .learned(&config.matching_codec)
@@ -44,9 +66,19 @@ pub(super) async fn rebuild(
         })?;
     let started = std::time::Instant::now();
     let empty = TeamMap::with_matching_codec(config.merge.clone(), matching.clone());
+    let base = store.history_base().await?;
     let (start, after) =
-        match saved_map(config, codecs, &empty.basis(), matching, store, until).await? {
+        match saved_map(config, codecs, &empty.basis(), matching, store, until, from).await? {
             Some(loaded) => loaded,
+            None if let Some(b) = base => {
+                return Err(StartError::Replay(format!(
+                    "the history up to delta {} (received by {}) was compacted into a saved \
+                     map, and no saved map from then on loads in this build (another saved \
+                     form, build or configuration): start the release that wrote it, or \
+                     restore a backup",
+                    b.order, b.received_by
+                )));
+            }
             None => (
                 State {
                     team: empty,
@@ -104,11 +136,16 @@ async fn saved_map(
     matching: FeatureCodec,
     store: &Store,
     until: Option<SystemTime>,
+    from: StartFrom,
 ) -> Result<Option<(State, i64)>, StartError> {
     if config.snapshot_every == 0 {
         return Ok(None);
     }
-    for info in store.snapshots(until).await? {
+    let mut saved = store.snapshots(until).await?;
+    if from == StartFrom::Oldest {
+        saved.reverse();
+    }
+    for info in saved {
         if info.basis != basis {
             tracing::info!(
                 snapshot = info.order,

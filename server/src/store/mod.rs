@@ -10,6 +10,7 @@
 //! open.
 
 mod backup;
+mod retention;
 mod rows;
 mod snapshot;
 mod timeline;
@@ -29,6 +30,7 @@ use sqlx::{QueryBuilder, Row, Sqlite};
 
 pub use backup::{CopyFacts, copy_facts};
 pub use chunk::History;
+pub use retention::{Compaction, HistoryBase};
 pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite, digest_step};
 pub use timeline::{TimelineRows, encode_change, encode_view};
 

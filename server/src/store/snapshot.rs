@@ -73,14 +73,27 @@ pub fn digest_step(before: [u8; 32], content_hash: &[u8]) -> [u8; 32] {
         .into()
 }
 
-// The digest of the deltas up to `upto`, from the stored content hashes.
+// The digest of the deltas up to `upto`, from the stored content hashes:
+// from the compacted history's base digest on, when there is one (a saved
+// map before the base cannot be checked, and is not used).
 async fn stored_digest(conn: &mut SqliteConnection, upto: i64) -> Result<[u8; 32], StoreError> {
+    let (after, mut digest) = match super::retention::base_on(&mut *conn).await? {
+        Some(b) if upto < b.order => {
+            return Err(StoreError::Corrupt(format!(
+                "saved map {upto}: from before the compacted history (base {})",
+                b.order
+            )));
+        }
+        Some(b) => (b.order, b.digest),
+        None => (0, [0; 32]),
+    };
     let mut rows = sqlx::query(
-        "SELECT content_hash FROM deltas WHERE ingest_order <= ? ORDER BY ingest_order",
+        "SELECT content_hash FROM deltas WHERE ingest_order > ? AND ingest_order <= ? \
+         ORDER BY ingest_order",
     )
+    .bind(after)
     .bind(upto)
     .fetch(&mut *conn);
-    let mut digest = [0; 32];
     while let Some(row) = rows.try_next().await? {
         digest = digest_step(digest, row.try_get::<&[u8], _>("content_hash")?);
     }

@@ -1,0 +1,108 @@
+//! History retention (`[retention]`): a task that compacts the history
+//! every `every_secs` ([`crate::store::Store::compact`]), and the refusal of
+//! a look back before the compacted history's base.
+
+use std::time::{Duration, SystemTime};
+
+use super::MapService;
+use crate::config::ServiceConfig;
+use crate::error::ServiceError;
+use crate::store::HistoryBase;
+
+/// Why `[retention]` cannot be used, if it cannot.
+pub(super) fn check(config: &ServiceConfig) -> Result<(), String> {
+    let r = &config.retention;
+    if r.keep_secs == 0 {
+        return Ok(());
+    }
+    if config.snapshot_every == 0 {
+        return Err("[retention] keep_secs needs saved maps (snapshot_every > 0)".into());
+    }
+    if r.period_secs == 0 || r.every_secs == 0 {
+        return Err("[retention] period_secs and every_secs must be positive".into());
+    }
+    Ok(())
+}
+
+impl MapService {
+    /// Starts compaction when retention is on (it ends when the service
+    /// begins to shut down).
+    pub(super) fn start_retention(&self) {
+        let r = self.inner.config.retention.clone();
+        if r.keep_secs == 0 {
+            return;
+        }
+        let service = self.clone();
+        tokio::spawn(async move {
+            let mut closing = service.inner.closing.subscribe();
+            let mut tick = tokio::time::interval(Duration::from_secs(r.every_secs));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => {}
+                    _ = closing.wait_for(|c| *c) => return,
+                }
+                if let Err(e) = service.compact_once().await {
+                    tracing::warn!("compacting the history failed (tried again later): {e}");
+                }
+            }
+        });
+    }
+
+    // One compaction: up to the newest saved map older than `keep_secs`.
+    async fn compact_once(&self) -> Result<(), ServiceError> {
+        let r = &self.inner.config.retention;
+        let cutoff = SystemTime::now() - Duration::from_secs(r.keep_secs);
+        let cutoff = humantime::format_rfc3339_millis(cutoff).to_string();
+        let basis = self.inner.state.read().await.team.basis();
+        let started = std::time::Instant::now();
+        let Some(done) = self
+            .inner
+            .store
+            .compact(&cutoff, &basis, r.period_secs)
+            .await?
+        else {
+            return Ok(());
+        };
+        let base = self.inner.store.history_base().await?;
+        if let Ok(mut b) = self.inner.base.lock() {
+            *b = base;
+        }
+        tracing::info!(
+            base = done.base,
+            deltas = done.deltas,
+            versions = done.versions,
+            timeline = done.timeline,
+            longest_ms = done.longest_ms,
+            ms = started.elapsed().as_secs_f64() * 1e3,
+            "compacted the history"
+        );
+        Ok(())
+    }
+
+    /// The compacted history's base, if the history was compacted.
+    pub fn history_base(&self) -> Option<HistoryBase> {
+        self.inner.base.lock().ok().and_then(|b| b.clone())
+    }
+
+    /// A look back's time (`at`, RFC 3339), refused (422 `compacted`) when
+    /// it is before the compacted history's base.
+    pub(super) fn look_back(&self, at: &str) -> Result<SystemTime, ServiceError> {
+        let t = super::parse_at(at)?;
+        if let Some(base) = self.history_base()
+            && let Ok(kept) = humantime::parse_rfc3339_weak(&base.received_by)
+            && t < kept
+        {
+            return Err(ServiceError::invalid(
+                "compacted",
+                "at",
+                format!(
+                    "the history before {} was compacted ([retention] keeps {} s whole): \
+                     ask for a time from then on",
+                    base.received_by, self.inner.config.retention.keep_secs
+                ),
+            ));
+        }
+        Ok(t)
+    }
+}

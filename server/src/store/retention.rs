@@ -1,0 +1,310 @@
+//! History retention: the history before the newest saved map received
+//! before a cutoff is compacted into that map, the base (`history_base`).
+//! Before the base only some versions stay: for each robot the last version
+//! of each period, its version at the base, and the versions whose delta
+//! carried an alignment decision (their delta rows stay, and with them the
+//! node and edge rows alive at them); every other delta row, node and edge
+//! version row that ended by the base, saved map and view before it, and
+//! change up to it goes. A start loads a saved map at or after the base
+//! and replays what follows; a look back before the base is refused.
+//!
+//! It runs beside ingest, on a connection of its own, in transactions of at
+//! most [`WINDOW`] versions (or delta orders) each, so that a commit waits
+//! for one window at most.
+
+use std::time::Instant;
+
+use sqlx::Row;
+use sqlx::sqlite::SqliteConnection;
+
+use super::{Store, StoreError};
+
+/// Versions (node and edge rows) or ingest orders (deltas) per transaction.
+const WINDOW: i64 = 32;
+
+/// The compacted history's base.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct HistoryBase {
+    /// The saved map's ingest order.
+    pub order: i64,
+    /// The digest of every delta up to it.
+    pub digest: [u8; 32],
+    /// The latest time its deltas were received: a look back before it is refused.
+    pub received_by: String,
+}
+
+/// What one compaction did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Compaction {
+    /// The new base's ingest order.
+    pub base: i64,
+    /// Delta rows removed.
+    pub deltas: u64,
+    /// Node and edge version rows removed.
+    pub versions: u64,
+    /// Saved maps, views and changes removed.
+    pub timeline: u64,
+    /// The longest transaction, ms: what a commit may have waited.
+    pub longest_ms: f64,
+}
+
+// The base, read on `conn`.
+pub(super) async fn base_on(
+    conn: &mut SqliteConnection,
+) -> Result<Option<HistoryBase>, StoreError> {
+    let row =
+        sqlx::query("SELECT ingest_order, digest, received_by FROM history_base WHERE id = 1")
+            .fetch_optional(conn)
+            .await?;
+    row.map(|r| {
+        let digest: Vec<u8> = r.try_get("digest")?;
+        Ok(HistoryBase {
+            order: r.try_get("ingest_order")?,
+            digest: digest
+                .try_into()
+                .map_err(|_| StoreError::Corrupt("history base digest".into()))?,
+            received_by: r.try_get("received_by")?,
+        })
+    })
+    .transpose()
+}
+
+// Runs `sql` with `binds` in a transaction of its own; rows changed. The
+// time it took goes into `longest`.
+async fn step(
+    conn: &mut SqliteConnection,
+    sql: &'static str,
+    binds: &[i64],
+    robot: Option<&str>,
+    longest: &mut f64,
+) -> Result<u64, StoreError> {
+    let t = Instant::now();
+    let mut q = sqlx::query(sql);
+    if let Some(r) = robot {
+        q = q.bind(r.to_owned());
+    }
+    for b in binds {
+        q = q.bind(*b);
+    }
+    let n = q.execute(&mut *conn).await?.rows_affected();
+    *longest = longest.max(t.elapsed().as_secs_f64() * 1e3);
+    Ok(n)
+}
+
+impl Store {
+    /// The compacted history's base, if the history was compacted.
+    pub async fn history_base(&self) -> Result<Option<HistoryBase>, StoreError> {
+        base_on(&mut *self.pool.acquire().await?).await
+    }
+
+    /// Whether `robot`'s version `version` is still stored whole: after it
+    /// was compacted away only the kept versions are.
+    pub async fn version_kept(
+        &self,
+        robot: &cograph_core::graph::RobotName,
+        version: u64,
+    ) -> Result<bool, StoreError> {
+        let mut conn = self.pool.acquire().await?;
+        let Some(base) = base_on(&mut conn).await? else {
+            return Ok(true);
+        };
+        let row: (Option<i64>, i64) = sqlx::query_as(
+            "SELECT (SELECT max(seq) FROM deltas WHERE robot = ?1 AND ingest_order <= ?3),
+                    EXISTS (SELECT 1 FROM deltas WHERE robot = ?1 AND seq = ?2)",
+        )
+        .bind(robot.as_str())
+        .bind(version as i64)
+        .bind(base.order)
+        .fetch_one(&mut *conn)
+        .await?;
+        Ok(row.0.is_none_or(|at_base| version as i64 > at_base) || row.1 == 1)
+    }
+
+    /// Compacts the history up to the newest saved map of `basis` received
+    /// by `cutoff` (RFC 3339), keeping the last version of each robot in
+    /// each `period_secs`; None when there is nothing new to compact.
+    pub async fn compact(
+        &self,
+        cutoff: &str,
+        basis: &str,
+        period_secs: u64,
+    ) -> Result<Option<Compaction>, StoreError> {
+        let mut conn = self.pool.acquire().await?;
+        let before = base_on(&mut conn).await?;
+        let candidate: Option<(i64, Vec<u8>, String)> = sqlx::query_as(
+            "SELECT ingest_order, digest, received_by FROM snapshots
+             WHERE basis = ? AND received_by <= ? ORDER BY ingest_order DESC LIMIT 1",
+        )
+        .bind(basis)
+        .bind(cutoff)
+        .fetch_optional(&mut *conn)
+        .await?;
+        let Some((base, digest, received_by)) = candidate else {
+            return Ok(None);
+        };
+        let old = before.as_ref().map_or(0, |b| b.order);
+        if base <= old {
+            return Ok(None);
+        }
+        // The saved map must read back whole and hold exactly the deltas
+        // stored before it: from now on nothing else can rebuild this past.
+        drop(conn);
+        self.read_snapshot(base).await?;
+        let mut conn = self.pool.acquire().await?;
+        let mut done = Compaction {
+            base,
+            ..Compaction::default()
+        };
+        let mut longest = 0.0;
+        sqlx::query(
+            "CREATE TEMP TABLE IF NOT EXISTS kept_versions (robot TEXT, seq INTEGER,
+                 PRIMARY KEY (robot, seq));
+             CREATE TEMP TABLE IF NOT EXISTS base_versions (robot TEXT PRIMARY KEY,
+                 old INTEGER, at_base INTEGER);
+             DELETE FROM kept_versions; DELETE FROM base_versions;",
+        )
+        .execute(&mut *conn)
+        .await?;
+        // The versions kept, and each robot's version at the old and new base.
+        sqlx::query(
+            "INSERT OR IGNORE INTO kept_versions
+                 SELECT robot, max(seq) FROM deltas WHERE ingest_order <= ?1
+                 GROUP BY robot, CAST(unixepoch(received_at, 'subsec') / ?2 AS INTEGER);
+             INSERT OR IGNORE INTO kept_versions
+                 SELECT robot, max(seq) FROM deltas WHERE ingest_order <= ?1 GROUP BY robot;
+             INSERT OR IGNORE INTO kept_versions
+                 SELECT d.robot, d.seq FROM deltas d JOIN alignments a USING (ingest_order)
+                 WHERE d.ingest_order <= ?1;
+             INSERT INTO base_versions
+                 SELECT robot, coalesce(max(CASE WHEN ingest_order <= ?3 THEN seq END), 0),
+                        max(seq)
+                 FROM deltas WHERE ingest_order <= ?1 GROUP BY robot;",
+        )
+        .bind(base)
+        .bind(period_secs.max(1) as i64)
+        .bind(old)
+        .execute(&mut *conn)
+        .await?;
+        sqlx::query(
+            "INSERT INTO history_base (id, ingest_order, digest, received_by) VALUES (1, ?, ?, ?)
+             ON CONFLICT (id) DO UPDATE SET ingest_order = excluded.ingest_order,
+                 digest = excluded.digest, received_by = excluded.received_by",
+        )
+        .bind(base)
+        .bind(&digest)
+        .bind(&received_by)
+        .execute(&mut *conn)
+        .await?;
+        done.timeline = compact_timeline(&mut conn, old, base, &mut longest).await?;
+        done.versions = compact_versions(&mut conn, &mut longest).await?;
+        done.deltas = compact_deltas(&mut conn, old, base, &mut longest).await?;
+        done.longest_ms = longest;
+        Ok(Some(done))
+    }
+}
+
+// Saved maps and views before the base, changes up to it: each window of
+// ingest orders in a transaction of its own.
+async fn compact_timeline(
+    conn: &mut SqliteConnection,
+    old: i64,
+    base: i64,
+    longest: &mut f64,
+) -> Result<u64, StoreError> {
+    let mut n = 0;
+    let older: Vec<(i64,)> =
+        sqlx::query_as("SELECT ingest_order FROM snapshots WHERE ingest_order < ?")
+            .bind(base)
+            .fetch_all(&mut *conn)
+            .await?;
+    for (order,) in older {
+        n += step(
+            conn,
+            "DELETE FROM snapshot_parts WHERE ingest_order = ?1;
+             DELETE FROM snapshots WHERE ingest_order = ?1",
+            &[order],
+            None,
+            longest,
+        )
+        .await?;
+    }
+    let mut lo = old;
+    while lo < base {
+        let hi = (lo + WINDOW * 8).min(base);
+        n += step(
+            conn,
+            "DELETE FROM map_views WHERE ingest_order > ?1 AND ingest_order <= ?2 AND ingest_order < ?3;
+             DELETE FROM map_changes WHERE ingest_order > ?1 AND ingest_order <= ?2",
+            &[lo, hi, base],
+            None,
+            longest,
+        )
+        .await?;
+        lo = hi;
+    }
+    Ok(n)
+}
+
+// Node and edge rows that ended by the base and were alive at no kept
+// version: each robot's versions after its old base, a window at a time.
+// (A row that began by the old base was alive at it, a kept version, or
+// ended before it and went then.)
+async fn compact_versions(
+    conn: &mut SqliteConnection,
+    longest: &mut f64,
+) -> Result<u64, StoreError> {
+    let robots: Vec<(String, i64, i64)> =
+        sqlx::query_as("SELECT robot, old, at_base FROM base_versions ORDER BY robot")
+            .fetch_all(&mut *conn)
+            .await?;
+    let mut n = 0;
+    for (robot, old, at_base) in robots {
+        let mut lo = old;
+        while lo < at_base {
+            let hi = (lo + WINDOW).min(at_base);
+            n += step(
+                conn,
+                "DELETE FROM node_versions AS v WHERE robot = ?1
+                     AND from_version > ?2 AND from_version <= ?3 AND to_version <= ?4
+                     AND NOT EXISTS (SELECT 1 FROM kept_versions k WHERE k.robot = v.robot
+                         AND k.seq >= v.from_version AND k.seq < v.to_version);
+                 DELETE FROM edge_versions AS v WHERE robot = ?1
+                     AND from_version > ?2 AND from_version <= ?3 AND to_version <= ?4
+                     AND NOT EXISTS (SELECT 1 FROM kept_versions k WHERE k.robot = v.robot
+                         AND k.seq >= v.from_version AND k.seq < v.to_version)",
+                &[lo, hi, at_base],
+                Some(&robot),
+                longest,
+            )
+            .await?;
+            lo = hi;
+        }
+    }
+    Ok(n)
+}
+
+// Delta rows after the old base up to the new one whose version is not kept.
+async fn compact_deltas(
+    conn: &mut SqliteConnection,
+    old: i64,
+    base: i64,
+    longest: &mut f64,
+) -> Result<u64, StoreError> {
+    let mut n = 0;
+    let mut lo = old;
+    while lo < base {
+        let hi = (lo + WINDOW * 8).min(base);
+        n += step(
+            conn,
+            "DELETE FROM deltas AS d WHERE ingest_order > ?1 AND ingest_order <= ?2
+                 AND NOT EXISTS (SELECT 1 FROM kept_versions k WHERE k.robot = d.robot
+                     AND k.seq = d.seq)",
+            &[lo, hi],
+            None,
+            longest,
+        )
+        .await?;
+        lo = hi;
+    }
+    Ok(n)
+}
