@@ -127,3 +127,19 @@ def test_copies_of_a_delta_sent_at_once_all_land(client):
         t.join()
     assert not errors, errors
     assert len(receipts) == 8 and {r.version for r in receipts} == {1}
+
+
+def test_a_backup_is_a_database_holding_every_delta(client, tmp_path):
+    import sqlite3
+    path = tmp_path / "backup.db"
+    info = client.backup(path)
+    assert info["bytes"] == path.stat().st_size > 0
+    db = sqlite3.connect(str(path))
+    try:
+        assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        (deltas, last) = db.execute("SELECT count(*), max(ingest_order) FROM deltas").fetchone()
+    finally:
+        db.close()
+    assert info["deltas"] == deltas >= 1
+    assert info["last_order"] == last
+    assert sum(r.version for r in client.robots()) >= deltas

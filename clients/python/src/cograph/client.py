@@ -132,6 +132,38 @@ class Client:
             raise
         return doc
 
+    def backup(self, path: Union[str, "os.PathLike[str]"]) -> Dict[str, Any]:
+        """Writes a consistent copy of the service's database to ``path`` (whole
+        or not at all; ``GET /v1/backup``, an admin's with auth on) while robots
+        go on uploading; what it holds: ``bytes``, ``deltas``, ``last_order``,
+        ``last_received_at``. ``cogctl restore`` checks and restores it."""
+        folder = os.path.dirname(os.path.abspath(path))
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".partial")
+        try:
+            with os.fdopen(fd, "wb") as f, self._http.stream("GET", "/v1/backup") as r:
+                if not r.is_success:
+                    r.read()
+                    self._answer(r)
+                size = 0
+                for chunk in r.iter_bytes():
+                    f.write(chunk)
+                    size += len(chunk)
+                f.flush()
+                os.fsync(f.fileno())
+                h = r.headers
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        last = h.get("x-cograph-last-order")
+        return {
+            "bytes": size,
+            "deltas": int(h.get("x-cograph-deltas", "0")),
+            "last_order": int(last) if last is not None else None,
+            "last_received_at": h.get("x-cograph-last-received-at"),
+        }
+
     def query(
         self,
         text: Optional[str] = None,
