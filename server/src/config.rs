@@ -62,7 +62,9 @@ pub struct ServiceConfig {
     /// Saved maps kept, the newest; older ones are deleted. 0: every one is
     /// kept (a look back with features or a query then loads a saved map
     /// near any time, at the cost of the database's size; without features
-    /// it reads the timeline either way).
+    /// it reads the timeline either way). With `[retention]`, the newest of
+    /// each eighth of `keep_secs` and the compacted history's base are kept
+    /// too.
     pub snapshot_keep: usize,
     /// The ANN index that answers queries on large maps (`[ann]`).
     pub ann: AnnConfig,
@@ -77,8 +79,10 @@ pub struct ServiceConfig {
 /// keeps the last version of each `period_secs` (and any version that
 /// carried an alignment decision), and a look back (`?at=`) is refused with
 /// 422 `compacted`. Compaction runs every `every_secs` beside ingest. It
-/// needs saved maps (`snapshot_every` > 0), and keeps at most
-/// `snapshot_every` deltas more than asked for (those after the base).
+/// needs saved maps (`snapshot_every` > 0): the base is the newest saved
+/// map older than `keep_secs`, and one of each eighth of `keep_secs` is
+/// kept for it, so the history kept whole is `keep_secs` and at most an
+/// eighth more (and `snapshot_every` deltas).
 ///
 /// ```toml
 /// [retention]

@@ -21,15 +21,27 @@ pub const PROBE_EVERY: Duration = Duration::from_secs(1);
 /// batch in only to fail (and rebuild the map) again.
 pub const PROBE_BYTES: usize = 4 << 20;
 
-/// The refusal while the disk is full, with `why` (what failed).
+/// What failed for lack of space (`why`): try again once space is freed.
 pub fn disk_full_error(why: &str) -> ServiceError {
+    ServiceError::unavailable(
+        "disk_full",
+        format!("the disk that holds the database is full ({why})"),
+        RETRY_MS,
+    )
+}
+
+/// Retry-After of a refusal for a full disk.
+const RETRY_MS: u64 = 5_000;
+
+// The refusal of a delta while the disk is full (`why`: the failed write).
+pub(super) fn deltas_refused(why: &str) -> ServiceError {
     ServiceError::unavailable(
         "disk_full",
         format!(
             "the disk that holds the database is full ({why}); deltas are refused \
              until space is freed, and taken again by themselves once it is"
         ),
-        PROBE_EVERY.as_millis() as u64 * 5,
+        RETRY_MS,
     )
 }
 

@@ -173,8 +173,6 @@ struct Inner {
     ann: Option<Arc<cograph_core::merge::AnnIndex>>,
     // Why the disk is full, while deltas are refused for it (`disk`).
     disk: std::sync::Mutex<Option<String>>,
-    // The compacted history's base (`retention`), None while all is kept.
-    base: std::sync::Mutex<Option<crate::store::HistoryBase>>,
     // Held while a backup is taken: one copy at a time.
     backup: tokio::sync::Mutex<()>,
 }
@@ -233,7 +231,6 @@ impl MapService {
             .map(|p| Arc::new(cograph_core::merge::AnnIndex::new(p)));
         retention::check(&config).map_err(StartError::Config)?;
         let state = replay::rebuild(&config, &codecs, &store, None).await?;
-        let base = store.history_base().await?;
         let rules = AcceptRules {
             body_limit: config.body_limit,
             limits: DecodeLimits {
@@ -271,7 +268,6 @@ impl MapService {
                 metrics: ServiceMetrics::default(),
                 ann,
                 disk: std::sync::Mutex::new(None),
-                base: std::sync::Mutex::new(base),
                 backup: tokio::sync::Mutex::new(()),
             }),
         };
@@ -331,7 +327,7 @@ impl MapService {
         }
         match self.disk_full() {
             None => Ok(()),
-            Some(why) => Err(disk_full_error(&why)),
+            Some(why) => Err(disk::deltas_refused(&why)),
         }
     }
 
@@ -404,7 +400,7 @@ impl MapService {
                 "version {version} of robot {name} (latest is {latest})"
             )));
         }
-        if self.history_base().is_some() && !self.inner.store.version_kept(&name, version).await? {
+        if !self.inner.store.version_kept(&name, version).await? {
             return Err(ServiceError::invalid(
                 "compacted",
                 "version",
@@ -550,7 +546,7 @@ impl MapService {
         };
         match q.at.as_deref() {
             Some(at) => {
-                let team = self.team_at(self.look_back(at)?).await?;
+                let team = self.team_at(self.look_back(at).await?).await?;
                 let hits = scan(plan(&team)?).await?;
                 Ok(views::query_response(team.map(), &hits))
             }
@@ -568,7 +564,7 @@ impl MapService {
     /// it); with them, or where the timeline cannot tell, the team map is
     /// rebuilt.
     pub async fn map_at(&self, at: &str, features: bool) -> Result<MapView, ServiceError> {
-        let t = self.look_back(at)?;
+        let t = self.look_back(at).await?;
         if !features && let Some(map) = self.timeline_map(t).await? {
             return Ok(map);
         }
@@ -578,7 +574,7 @@ impl MapService {
     // The team map as it was at `t`: the deltas accepted by then, replayed
     // with the alignment decisions taken when they arrived.
     async fn team_at(&self, t: std::time::SystemTime) -> Result<TeamMap, ServiceError> {
-        replay::rebuild(
+        match replay::rebuild(
             &self.inner.config,
             &self.inner.codecs,
             &self.inner.store,
@@ -586,10 +582,13 @@ impl MapService {
         )
         .await
         .map(|s| s.team)
-        .map_err(|e| match e {
-            StartError::Store(e) => e.into(),
-            e => ServiceError::Internal(e.to_string()),
-        })
+        {
+            Ok(team) => Ok(team),
+            // Compacted since the time was checked: the history is gone.
+            Err(_) if let Err(e) = self.look_back_at(t).await => Err(e),
+            Err(StartError::Store(e)) => Err(e.into()),
+            Err(e) => Err(ServiceError::Internal(e.to_string())),
+        }
     }
 
     /// `GET /v1/info`.

@@ -7,7 +7,6 @@ use std::time::{Duration, SystemTime};
 use super::MapService;
 use crate::config::ServiceConfig;
 use crate::error::ServiceError;
-use crate::store::HistoryBase;
 
 /// Why `[retention]` cannot be used, if it cannot.
 pub(super) fn check(config: &ServiceConfig) -> Result<(), String> {
@@ -22,6 +21,16 @@ pub(super) fn check(config: &ServiceConfig) -> Result<(), String> {
         return Err("[retention] period_secs and every_secs must be positive".into());
     }
     Ok(())
+}
+
+/// Saved maps kept this far apart besides the newest `snapshot_keep` (0:
+/// none): an eighth of `keep_secs`, so that one older than the kept window
+/// is never more than that older, and the base lags it by as much at most.
+pub(super) fn snapshot_spacing(config: &ServiceConfig) -> u64 {
+    match config.retention.keep_secs {
+        0 => 0,
+        keep => (keep / 8).max(1),
+    }
 }
 
 impl MapService {
@@ -64,10 +73,6 @@ impl MapService {
         else {
             return Ok(());
         };
-        let base = self.inner.store.history_base().await?;
-        if let Ok(mut b) = self.inner.base.lock() {
-            *b = base;
-        }
         tracing::info!(
             base = done.base,
             deltas = done.deltas,
@@ -80,20 +85,21 @@ impl MapService {
         Ok(())
     }
 
-    /// The compacted history's base, if the history was compacted.
-    pub fn history_base(&self) -> Option<HistoryBase> {
-        self.inner.base.lock().ok().and_then(|b| b.clone())
-    }
-
     /// A look back's time (`at`, RFC 3339), refused (422 `compacted`) when
     /// it is before the compacted history's base.
-    pub(super) fn look_back(&self, at: &str) -> Result<SystemTime, ServiceError> {
+    pub(super) async fn look_back(&self, at: &str) -> Result<SystemTime, ServiceError> {
         let t = super::parse_at(at)?;
-        if let Some(base) = self.history_base()
-            && let Ok(kept) = humantime::parse_rfc3339_weak(&base.received_by)
-            && t < kept
-        {
-            return Err(ServiceError::invalid(
+        self.look_back_at(t).await?;
+        Ok(t)
+    }
+
+    /// `Err` (422 `compacted`) when `t` is before the compacted history's base.
+    pub(super) async fn look_back_at(&self, t: SystemTime) -> Result<(), ServiceError> {
+        let Some(base) = self.inner.store.history_base().await? else {
+            return Ok(());
+        };
+        match humantime::parse_rfc3339_weak(&base.received_by) {
+            Ok(kept) if t < kept => Err(ServiceError::invalid(
                 "compacted",
                 "at",
                 format!(
@@ -101,8 +107,8 @@ impl MapService {
                      ask for a time from then on",
                     base.received_by, self.inner.config.retention.keep_secs
                 ),
-            ));
+            )),
+            _ => Ok(()),
         }
-        Ok(t)
     }
 }

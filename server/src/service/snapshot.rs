@@ -32,6 +32,7 @@ pub(super) fn save(config: &ServiceConfig, state: &State) -> Result<SnapshotWrit
         bytes,
         digest: state.digest,
         keep: config.snapshot_keep,
+        spaced_secs: super::retention::snapshot_spacing(config),
         robots: save_meta(&state.meta),
     })
 }

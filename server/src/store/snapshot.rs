@@ -30,6 +30,10 @@ pub struct SnapshotWrite {
     /// Snapshots kept: older ones are deleted as this one is stored (0:
     /// every one is kept).
     pub keep: usize,
+    /// Besides those, the newest of every `spaced_secs` is kept (0: none):
+    /// with retention, the saved maps a later compaction's base is chosen
+    /// from.
+    pub spaced_secs: u64,
     /// The service's facts about each robot at that point (JSON, read back
     /// as written): what a start would otherwise total over every delta.
     pub robots: String,
@@ -107,7 +111,8 @@ fn checksum(bytes: &[u8]) -> [u8; 16] {
 }
 
 /// Stores `w` as the map right after delta `order`, and deletes the
-/// snapshots beyond the newest `w.keep` (none when 0). Runs inside the
+/// snapshots beyond the newest `w.keep` (none when 0) but the newest of
+/// every `w.spaced_secs` and the compacted history's base. Runs inside the
 /// caller's transaction.
 pub(super) async fn insert(
     conn: &mut SqliteConnection,
@@ -141,19 +146,26 @@ pub(super) async fn insert(
     if w.keep == 0 {
         return Ok(());
     }
-    const OLDER: &str =
-        "SELECT ingest_order FROM snapshots ORDER BY ingest_order DESC LIMIT -1 OFFSET ?";
+    // Never the compacted history's base (nothing else rebuilds the map
+    // between it and the next saved map), nor the newest of each spacing.
+    const OLDER: &str = "SELECT ingest_order FROM snapshots
+         WHERE ingest_order NOT IN (SELECT ingest_order FROM history_base)
+           AND (?2 = 0 OR ingest_order NOT IN (SELECT max(ingest_order) FROM snapshots
+               GROUP BY CAST(unixepoch(received_by, 'subsec') / ?2 AS INTEGER)))
+         ORDER BY ingest_order DESC LIMIT -1 OFFSET ?1";
     let keep = w.keep as i64;
     sqlx::query(sqlx::AssertSqlSafe(format!(
         "DELETE FROM snapshot_parts WHERE ingest_order IN ({OLDER})"
     )))
     .bind(keep)
+    .bind(w.spaced_secs as i64)
     .execute(&mut *conn)
     .await?;
     sqlx::query(sqlx::AssertSqlSafe(format!(
         "DELETE FROM snapshots WHERE ingest_order IN ({OLDER})"
     )))
     .bind(keep)
+    .bind(w.spaced_secs as i64)
     .execute(&mut *conn)
     .await?;
     Ok(())
