@@ -179,11 +179,11 @@ pub fn router(service: MapService) -> Router {
 }
 
 /// Health: 200 while the service takes writes; 503 with why once it
-/// stopped (the map and the database may differ).
+/// stopped (the map and the database may differ) or while the disk is full.
 #[utoipa::path(get, path = "/healthz", tag = "service",
     responses(
         (status = 200, description = "The service is up", body = String, content_type = "text/plain"),
-        (status = 503, description = "Writes stopped, and why", body = ErrorBody)
+        (status = 503, description = "Writes stopped, or the disk is full (`disk_full`), and why", body = ErrorBody)
     ))]
 async fn healthz(State(s): State<MapService>) -> Result<&'static str, ServiceError> {
     s.health()?;
@@ -267,7 +267,7 @@ async fn robots(
         (status = 415, description = "Neither JSON nor protobuf", body = ErrorBody),
         (status = 422, description = "Parsed but invalid, or a bad robot name", body = ErrorBody),
         (status = 429, description = "The robot sends faster than `max_deltas_per_second`; `Retry-After` says when to send again", body = ErrorBody),
-        (status = 503, description = "Not now: a copy of this delta is still being stored, the service is shutting down, or writes stopped (`/healthz` says why); `Retry-After` says when to send again", body = ErrorBody)
+        (status = 503, description = "Not now: a copy of this delta is still being stored, the service is shutting down, the disk is full (`disk_full`), or writes stopped (`/healthz` says why); `Retry-After` says when to send again", body = ErrorBody)
     ))]
 async fn upload(
     State(s): State<MapService>,
@@ -330,7 +330,8 @@ fn bad_query(e: QueryRejection) -> ServiceError {
     params(("robot" = RobotName, Path, description = "The robot's name"), GraphParams),
     responses(
         (status = 200, description = "The robot's graph at that version", body = RobotGraphView),
-        (status = 404, description = "No such robot or version", body = ErrorBody)
+        (status = 404, description = "No such robot or version", body = ErrorBody),
+        (status = 422, description = "`compacted`: a version the history retention did not keep", body = ErrorBody)
     ))]
 async fn robot_graph(
     State(s): State<MapService>,
@@ -393,7 +394,8 @@ struct MapParams {
             (serde_json::Value = "application/vnd.spark-dsg+json")
         )),
         (status = 400, description = "Bad parameters", body = ErrorBody),
-        (status = 422, description = "`at` is not an RFC 3339 time", body = ErrorBody)
+        (status = 422, description = "`at` is not an RFC 3339 time, or is before the history \
+            retention's base (`compacted`)", body = ErrorBody)
     ))]
 async fn map(
     State(s): State<MapService>,

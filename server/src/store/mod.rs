@@ -587,7 +587,9 @@ impl Store {
 
     // A connection outside the pool with a small page cache, for reading
     // much once (the history, a snapshot): the pool's caches stay small.
-    async fn own_connection(&self) -> Result<sqlx::sqlite::SqliteConnection, StoreError> {
+    pub(super) async fn own_connection(
+        &self,
+    ) -> Result<sqlx::sqlite::SqliteConnection, StoreError> {
         let options = self.options.clone().pragma("cache_size", "-2048");
         Ok(sqlx::ConnectOptions::connect(&options).await?)
     }

@@ -9,8 +9,9 @@
 //! and replays what follows; a look back before the base is refused.
 //!
 //! It runs beside ingest, on a connection of its own, in transactions of at
-//! most [`WINDOW`] versions (or delta orders) each, so that a commit waits
-//! for one window at most.
+//! most [`WINDOW`] versions (or eight times as many delta orders, or
+//! [`PARTS`] parts of a saved map) each, so that a commit waits for one
+//! window at most.
 
 use std::time::Instant;
 
@@ -19,8 +20,13 @@ use sqlx::sqlite::SqliteConnection;
 
 use super::{Store, StoreError};
 
-/// Versions (node and edge rows) or ingest orders (deltas) per transaction.
-const WINDOW: i64 = 32;
+/// Versions (node and edge rows) per transaction; ingest orders (deltas,
+/// changes) per transaction are eight times as many.
+const WINDOW: i64 = 8;
+
+/// Parts (256 KB each) of a saved map deleted per transaction: a whole map
+/// at once freed hundreds of MB under the write lock (751 ms at 64 robots).
+const PARTS: i64 = 8;
 
 /// The compacted history's base.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -70,7 +76,8 @@ pub(super) async fn base_on(
 }
 
 // Runs `sql` with `binds` in a transaction of its own; rows changed. The
-// time it took goes into `longest`.
+// time the write lock was held (from when it was taken to the commit) goes
+// into `longest`: what a commit may have waited for.
 async fn step(
     conn: &mut SqliteConnection,
     sql: &'static str,
@@ -78,6 +85,7 @@ async fn step(
     robot: Option<&str>,
     longest: &mut f64,
 ) -> Result<u64, StoreError> {
+    sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
     let t = Instant::now();
     let mut q = sqlx::query(sql);
     if let Some(r) = robot {
@@ -86,7 +94,15 @@ async fn step(
     for b in binds {
         q = q.bind(*b);
     }
-    let n = q.execute(&mut *conn).await?.rows_affected();
+    let done = q.execute(&mut *conn).await;
+    let n = match done {
+        Ok(r) => r.rows_affected(),
+        Err(e) => {
+            let _ = sqlx::query("ROLLBACK").execute(&mut *conn).await;
+            return Err(e.into());
+        }
+    };
+    sqlx::query("COMMIT").execute(&mut *conn).await?;
     *longest = longest.max(t.elapsed().as_secs_f64() * 1e3);
     Ok(n)
 }
@@ -150,7 +166,15 @@ impl Store {
         // stored before it: from now on nothing else can rebuild this past.
         drop(conn);
         self.read_snapshot(base).await?;
-        let mut conn = self.pool.acquire().await?;
+        // A connection of its own (its temporary tables, and no pool
+        // connection left changed) that does not sync at each commit: a
+        // compaction's commit held the write lock for an fsync each time,
+        // while losing one to a power cut only means doing it again (the
+        // WAL is one sequence: the next synced commit makes it durable).
+        let mut conn = self.own_connection().await?;
+        sqlx::query("PRAGMA synchronous = NORMAL")
+            .execute(&mut conn)
+            .await?;
         let mut done = Compaction {
             base,
             ..Compaction::default()
@@ -163,7 +187,7 @@ impl Store {
                  old INTEGER, at_base INTEGER);
              DELETE FROM kept_versions; DELETE FROM base_versions;",
         )
-        .execute(&mut *conn)
+        .execute(&mut conn)
         .await?;
         // The versions kept, and each robot's version at the old and new base.
         sqlx::query(
@@ -183,7 +207,7 @@ impl Store {
         .bind(base)
         .bind(period_secs.max(1) as i64)
         .bind(old)
-        .execute(&mut *conn)
+        .execute(&mut conn)
         .await?;
         sqlx::query(
             "INSERT INTO history_base (id, ingest_order, digest, received_by) VALUES (1, ?, ?, ?)
@@ -193,12 +217,13 @@ impl Store {
         .bind(base)
         .bind(&digest)
         .bind(&received_by)
-        .execute(&mut *conn)
+        .execute(&mut conn)
         .await?;
         done.timeline = compact_timeline(&mut conn, old, base, &mut longest).await?;
         done.versions = compact_versions(&mut conn, &mut longest).await?;
         done.deltas = compact_deltas(&mut conn, old, base, &mut longest).await?;
         done.longest_ms = longest;
+        sqlx::Connection::close(conn).await?;
         Ok(Some(done))
     }
 }
@@ -218,10 +243,23 @@ async fn compact_timeline(
             .fetch_all(&mut *conn)
             .await?;
     for (order,) in older {
+        loop {
+            let parts = step(
+                conn,
+                "DELETE FROM snapshot_parts WHERE rowid IN (SELECT rowid FROM snapshot_parts
+                     WHERE ingest_order = ?1 LIMIT ?2)",
+                &[order, PARTS],
+                None,
+                longest,
+            )
+            .await?;
+            if parts == 0 {
+                break;
+            }
+        }
         n += step(
             conn,
-            "DELETE FROM snapshot_parts WHERE ingest_order = ?1;
-             DELETE FROM snapshots WHERE ingest_order = ?1",
+            "DELETE FROM snapshots WHERE ingest_order = ?1",
             &[order],
             None,
             longest,
