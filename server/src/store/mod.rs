@@ -2,7 +2,9 @@
 //! every version of every robot's graph, every alignment decision, the
 //! saved maps (snapshots) that shorten a rebuild, and the timeline (each
 //! delta's change to the global map, and views of it now and then) that a
-//! look back at the map reads instead of rebuilding.
+//! look back at the map reads instead of rebuilding. With history retention
+//! on, the history before a base saved map is compacted (`retention`); a
+//! consistent copy of the whole is `copy_into` (`backup`).
 //!
 //! Writes come from the service's committer a batch of deltas at a time,
 //! each batch in one transaction (`write_batch`), so a delta is stored whole
