@@ -79,6 +79,7 @@ impl MapService {
             versions = done.versions,
             timeline = done.timeline,
             longest_ms = done.longest_ms,
+            longest_in = done.longest_in,
             ms = started.elapsed().as_secs_f64() * 1e3,
             "compacted the history"
         );

@@ -11,9 +11,10 @@
 //! It runs beside ingest, on a connection of its own, in transactions of at
 //! most [`WINDOW`] versions (or eight times as many delta orders, or
 //! [`PARTS`] parts of a saved map) each, so that a commit waits for one
-//! window at most.
+//! window at most, and it pauses after each ([`pause_after`]) so that a
+//! commit that waited gets the lock next rather than the next window.
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use sqlx::Row;
 use sqlx::sqlite::SqliteConnection;
@@ -52,6 +53,51 @@ pub struct Compaction {
     pub timeline: u64,
     /// The longest transaction, ms: what a commit may have waited.
     pub longest_ms: f64,
+    /// What the longest transaction deleted (a table's name).
+    pub longest_in: &'static str,
+}
+
+// The longest transaction so far, and what it deleted.
+#[derive(Default)]
+struct Longest {
+    ms: f64,
+    what: &'static str,
+}
+
+// SQLite's busy handler (sqliteDefaultBusyCallback, behind busy_timeout)
+// polls a taken lock after sleeping 1, 2, 5, 10, 15, 20, 25, 25, 25, 50,
+// 50, 100 ms; these are the sums before each sleep.
+const BUSY_SLEEPS_MS: [(f64, u64); 12] = [
+    (0.0, 1),
+    (1.0, 2),
+    (3.0, 5),
+    (8.0, 10),
+    (18.0, 15),
+    (33.0, 20),
+    (53.0, 25),
+    (78.0, 25),
+    (103.0, 25),
+    (128.0, 50),
+    (178.0, 50),
+    (228.0, 100),
+];
+
+/// How long compaction waits after a transaction that held the write lock
+/// `held_ms`, before it takes the lock again: a commit that began to wait
+/// during it sleeps at most that long before it polls again (SQLite keeps
+/// no queue of waiters), so it gets the lock first. Without the pause the
+/// next window took the lock back at once, and a commit waited through
+/// several (ingest p99 51 ms against 22 ms without compaction).
+pub fn pause_after(held_ms: f64) -> Duration {
+    // A waiter has waited at most twice the hold: this one and the wait
+    // for the holder before it, which was a commit or a window as long.
+    let waited = 2.0 * held_ms;
+    let sleep = BUSY_SLEEPS_MS
+        .iter()
+        .rev()
+        .find(|(before, _)| *before <= waited)
+        .map_or(1, |(_, ms)| *ms);
+    Duration::from_millis(sleep + 1)
 }
 
 // The base, read on `conn`.
@@ -75,15 +121,17 @@ pub(super) async fn base_on(
     .transpose()
 }
 
-// Runs `sql` with `binds` in a transaction of its own; rows changed. The
-// time the write lock was held (from when it was taken to the commit) goes
-// into `longest`: what a commit may have waited for.
+// Runs `sql` (deleting from `what`) with `binds` in a transaction of its
+// own, then pauses; rows changed. The time the write lock was held (from
+// when it was taken to the commit) goes into `longest`: what a commit may
+// have waited for.
 async fn step(
     conn: &mut SqliteConnection,
+    what: &'static str,
     sql: &'static str,
     binds: &[i64],
     robot: Option<&str>,
-    longest: &mut f64,
+    longest: &mut Longest,
 ) -> Result<u64, StoreError> {
     sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
     let t = Instant::now();
@@ -103,7 +151,11 @@ async fn step(
         }
     };
     sqlx::query("COMMIT").execute(&mut *conn).await?;
-    *longest = longest.max(t.elapsed().as_secs_f64() * 1e3);
+    let held = t.elapsed().as_secs_f64() * 1e3;
+    if held > longest.ms {
+        *longest = Longest { ms: held, what };
+    }
+    tokio::time::sleep(pause_after(held)).await;
     Ok(n)
 }
 
@@ -179,7 +231,7 @@ impl Store {
             base,
             ..Compaction::default()
         };
-        let mut longest = 0.0;
+        let mut longest = Longest::default();
         sqlx::query(
             "CREATE TEMP TABLE IF NOT EXISTS kept_versions (robot TEXT, seq INTEGER,
                  PRIMARY KEY (robot, seq));
@@ -222,7 +274,8 @@ impl Store {
         done.timeline = compact_timeline(&mut conn, old, base, &mut longest).await?;
         done.versions = compact_versions(&mut conn, &mut longest).await?;
         done.deltas = compact_deltas(&mut conn, old, base, &mut longest).await?;
-        done.longest_ms = longest;
+        done.longest_ms = longest.ms;
+        done.longest_in = longest.what;
         sqlx::Connection::close(conn).await?;
         Ok(Some(done))
     }
@@ -234,7 +287,7 @@ async fn compact_timeline(
     conn: &mut SqliteConnection,
     old: i64,
     base: i64,
-    longest: &mut f64,
+    longest: &mut Longest,
 ) -> Result<u64, StoreError> {
     let mut n = 0;
     let older: Vec<(i64,)> =
@@ -246,6 +299,7 @@ async fn compact_timeline(
         loop {
             let parts = step(
                 conn,
+                "snapshot_parts",
                 "DELETE FROM snapshot_parts WHERE rowid IN (SELECT rowid FROM snapshot_parts
                      WHERE ingest_order = ?1 LIMIT ?2)",
                 &[order, PARTS],
@@ -259,6 +313,7 @@ async fn compact_timeline(
         }
         n += step(
             conn,
+            "snapshots",
             "DELETE FROM snapshots WHERE ingest_order = ?1",
             &[order],
             None,
@@ -266,18 +321,37 @@ async fn compact_timeline(
         )
         .await?;
     }
-    let mut lo = old;
-    while lo < base {
-        let hi = (lo + WINDOW * 8).min(base);
-        n += step(
-            conn,
-            "DELETE FROM map_views WHERE ingest_order > ?1 AND ingest_order <= ?2 AND ingest_order < ?3;
-             DELETE FROM map_changes WHERE ingest_order > ?1 AND ingest_order <= ?2",
-            &[lo, hi, base],
-            None,
-            longest,
-        )
-        .await?;
+    n += sweep(
+        conn,
+        "map_views",
+        "DELETE FROM map_views WHERE ingest_order > ?1 AND ingest_order <= ?2 AND ingest_order < ?3;
+         DELETE FROM map_changes WHERE ingest_order > ?1 AND ingest_order <= ?2",
+        None,
+        (old, base),
+        WINDOW * 8,
+        longest,
+    )
+    .await?;
+    Ok(n)
+}
+
+// Runs `sql` (deleting from `what`, for `robot` if any, bound first) over
+// (start, end], a window of `width` at a time: its window's ends and `end`
+// are bound after the robot. Rows changed.
+async fn sweep(
+    conn: &mut SqliteConnection,
+    what: &'static str,
+    sql: &'static str,
+    robot: Option<&str>,
+    (start, end): (i64, i64),
+    width: i64,
+    longest: &mut Longest,
+) -> Result<u64, StoreError> {
+    let mut n = 0;
+    let mut lo = start;
+    while lo < end {
+        let hi = (lo + width).min(end);
+        n += step(conn, what, sql, &[lo, hi, end], robot, longest).await?;
         lo = hi;
     }
     Ok(n)
@@ -289,7 +363,7 @@ async fn compact_timeline(
 // ended before it and went then.)
 async fn compact_versions(
     conn: &mut SqliteConnection,
-    longest: &mut f64,
+    longest: &mut Longest,
 ) -> Result<u64, StoreError> {
     let robots: Vec<(String, i64, i64)> =
         sqlx::query_as("SELECT robot, old, at_base FROM base_versions ORDER BY robot")
@@ -297,26 +371,23 @@ async fn compact_versions(
             .await?;
     let mut n = 0;
     for (robot, old, at_base) in robots {
-        let mut lo = old;
-        while lo < at_base {
-            let hi = (lo + WINDOW).min(at_base);
-            n += step(
-                conn,
-                "DELETE FROM node_versions AS v WHERE robot = ?1
-                     AND from_version > ?2 AND from_version <= ?3 AND to_version <= ?4
-                     AND NOT EXISTS (SELECT 1 FROM kept_versions k WHERE k.robot = v.robot
-                         AND k.seq >= v.from_version AND k.seq < v.to_version);
-                 DELETE FROM edge_versions AS v WHERE robot = ?1
-                     AND from_version > ?2 AND from_version <= ?3 AND to_version <= ?4
-                     AND NOT EXISTS (SELECT 1 FROM kept_versions k WHERE k.robot = v.robot
-                         AND k.seq >= v.from_version AND k.seq < v.to_version)",
-                &[lo, hi, at_base],
-                Some(&robot),
-                longest,
-            )
-            .await?;
-            lo = hi;
-        }
+        n += sweep(
+            conn,
+            "node_versions",
+            "DELETE FROM node_versions AS v WHERE robot = ?1
+                 AND from_version > ?2 AND from_version <= ?3 AND to_version <= ?4
+                 AND NOT EXISTS (SELECT 1 FROM kept_versions k WHERE k.robot = v.robot
+                     AND k.seq >= v.from_version AND k.seq < v.to_version);
+             DELETE FROM edge_versions AS v WHERE robot = ?1
+                 AND from_version > ?2 AND from_version <= ?3 AND to_version <= ?4
+                 AND NOT EXISTS (SELECT 1 FROM kept_versions k WHERE k.robot = v.robot
+                     AND k.seq >= v.from_version AND k.seq < v.to_version)",
+            Some(&robot),
+            (old, at_base),
+            WINDOW,
+            longest,
+        )
+        .await?;
     }
     Ok(n)
 }
@@ -326,23 +397,18 @@ async fn compact_deltas(
     conn: &mut SqliteConnection,
     old: i64,
     base: i64,
-    longest: &mut f64,
+    longest: &mut Longest,
 ) -> Result<u64, StoreError> {
-    let mut n = 0;
-    let mut lo = old;
-    while lo < base {
-        let hi = (lo + WINDOW * 8).min(base);
-        n += step(
-            conn,
-            "DELETE FROM deltas AS d WHERE ingest_order > ?1 AND ingest_order <= ?2
-                 AND NOT EXISTS (SELECT 1 FROM kept_versions k WHERE k.robot = d.robot
-                     AND k.seq = d.seq)",
-            &[lo, hi],
-            None,
-            longest,
-        )
-        .await?;
-        lo = hi;
-    }
-    Ok(n)
+    sweep(
+        conn,
+        "deltas",
+        "DELETE FROM deltas AS d WHERE ingest_order > ?1 AND ingest_order <= ?2
+             AND ingest_order <= ?3 AND NOT EXISTS (SELECT 1 FROM kept_versions k
+                 WHERE k.robot = d.robot AND k.seq = d.seq)",
+        None,
+        (old, base),
+        WINDOW * 8,
+        longest,
+    )
+    .await
 }
