@@ -33,6 +33,11 @@ pub struct ServiceConfig {
     /// it survives the process being killed, and a power cut may lose the
     /// last ones (see `store::Durability`).
     pub durability: crate::store::Durability,
+    /// The most the database file may hold, MiB; 0 (the default): as much
+    /// as the disk does. At the cap, deltas are refused as on a full disk
+    /// (503 `disk_full`) until pages are freed (by `[retention]`) or the
+    /// service is restarted with a larger cap.
+    pub max_db_mb: u64,
     /// Check tokens (`Authorization: Bearer`) on every request but health,
     /// the web page and the API document. The binary turns it on with
     /// `--auth`, and refuses a non-loopback address without it unless
@@ -181,6 +186,7 @@ impl Default for ServiceConfig {
             matching_codec: cograph_core::shipped::DEFAULT_CODEC.into(),
             merge: MergeConfig::default(),
             durability: crate::store::Durability::Full,
+            max_db_mb: 0,
             auth: false,
             max_deltas_per_second: 50,
             request_timeout_ms: 30_000,

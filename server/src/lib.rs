@@ -59,7 +59,7 @@ pub enum RunError {
 /// Opens the database at `db` (creating and migrating it) and rebuilds the
 /// service's map from it.
 pub async fn open(db: &Path, config: ServiceConfig) -> Result<MapService, RunError> {
-    let store = store::Store::open_with(db, config.durability).await?;
+    let store = store::Store::open_with(db, config.durability, config.max_db_mb).await?;
     Ok(MapService::open(config, store).await?)
 }
 

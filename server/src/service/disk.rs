@@ -3,8 +3,9 @@
 //! map is what the database holds), and the service refuses deltas with
 //! 503 `disk_full` and a `Retry-After`, says so on `/healthz` and in
 //! `cograph_disk_full`, and every [`PROBE_EVERY`] writes a file of
-//! [`PROBE_BYTES`] beside the database: once that fits, it takes deltas
-//! again. Nothing answered 2xx is lost: it was committed before.
+//! [`PROBE_BYTES`] beside the database: once that fits (and, under a size
+//! cap, `max_db_mb`, the database has as much room left under it), it takes
+//! deltas again. Nothing answered 2xx is lost: it was committed before.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -65,6 +66,10 @@ impl MapService {
     /// Refuses deltas for lack of space (`why`: the failed write), until a
     /// probe finds space again.
     pub(super) fn mark_disk_full(&self, why: String) {
+        let why = match self.inner.store.max_db_mb() {
+            0 => why,
+            cap => format!("{why}; the database may take {cap} MiB at most (max_db_mb)"),
+        };
         let first = match self.inner.disk.lock() {
             Ok(mut d) => {
                 let first = d.is_none();
@@ -93,7 +98,11 @@ impl MapService {
             }
             let d = dir.clone();
             let found = tokio::task::spawn_blocking(move || probe(&d)).await;
-            if matches!(found, Ok(Ok(()))) {
+            let room = match self.inner.store.room_under_cap().await {
+                Ok(room) => room.is_none_or(|r| r >= PROBE_BYTES as u64),
+                Err(_) => false,
+            };
+            if matches!(found, Ok(Ok(()))) && room {
                 if let Ok(mut d) = self.inner.disk.lock() {
                     *d = None;
                 }

@@ -49,7 +49,7 @@ use crate::text::TextEncoder;
 pub use changes::TOKEN_RECHECK;
 pub use codecs::CodecRegistry;
 pub use cograph_core::wire::DeltaBody;
-pub use disk::disk_full_error;
+pub use disk::{PROBE_EVERY, disk_full_error};
 
 use crate::config::ServiceConfig;
 use crate::error::ServiceError;

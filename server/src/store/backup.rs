@@ -5,7 +5,8 @@
 use std::path::Path;
 use std::time::Duration;
 
-use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
+use sqlx::ConnectOptions;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteConnection};
 
 use super::{Store, StoreError};
 
@@ -39,19 +40,23 @@ impl Store {
     }
 }
 
-/// What the database file at `path` holds (opened on its own, read only).
-pub async fn copy_facts(path: &Path) -> Result<CopyFacts, StoreError> {
+/// A connection of its own to the database file at `path` (not the
+/// service's: a copy, or a file the server need not run on), read only if
+/// `read_only`.
+pub(super) async fn alone(path: &Path, read_only: bool) -> Result<SqliteConnection, StoreError> {
     let options = SqliteConnectOptions::new()
         .filename(path)
-        .read_only(true)
+        .read_only(read_only)
         .busy_timeout(Duration::from_secs(5));
-    let pool = SqlitePoolOptions::new()
-        .max_connections(1)
-        .connect_with(options)
-        .await?;
+    Ok(options.connect().await?)
+}
+
+/// What the database file at `path` holds (opened on its own, read only).
+pub async fn copy_facts(path: &Path) -> Result<CopyFacts, StoreError> {
+    let mut conn = alone(path, true).await?;
     let counted: Result<(i64, Option<i64>), sqlx::Error> =
         sqlx::query_as("SELECT count(*), max(ingest_order) FROM deltas")
-            .fetch_one(&pool)
+            .fetch_one(&mut conn)
             .await;
     let (deltas, newest) = counted?;
     let last = match newest {
@@ -59,13 +64,13 @@ pub async fn copy_facts(path: &Path) -> Result<CopyFacts, StoreError> {
             let (at,): (String,) =
                 sqlx::query_as("SELECT received_at FROM deltas WHERE ingest_order = ?")
                     .bind(order)
-                    .fetch_one(&pool)
+                    .fetch_one(&mut conn)
                     .await?;
             Some((order as u64, at))
         }
         None => None,
     };
-    pool.close().await;
+    sqlx::Connection::close(conn).await?;
     Ok(CopyFacts {
         bytes: std::fs::metadata(path)
             .map_err(|source| StoreError::File {

@@ -12,6 +12,7 @@
 //! open.
 
 mod backup;
+mod cap;
 mod retention;
 mod rows;
 mod snapshot;
@@ -260,6 +261,9 @@ pub struct Store {
     // How the pool connects, for a connection of its own (`history`).
     options: SqliteConnectOptions,
     checkpointer: Arc<Checkpointer>,
+    // The size cap (`max_db_mb`), and in pages; 0 and None: none.
+    max_db_mb: u64,
+    cap_pages: Option<u64>,
 }
 
 // The checkpoint task ([`checkpoints`]): stopped by `Store::close`, or when
@@ -284,11 +288,16 @@ impl Store {
     /// Opens (creating if missing) the database at `path` and migrates it,
     /// with [`Durability::Full`].
     pub async fn open(path: &Path) -> Result<Self, StoreError> {
-        Self::open_with(path, Durability::Full).await
+        Self::open_with(path, Durability::Full, 0).await
     }
 
-    /// Opens the database at `path` with `durability`.
-    pub async fn open_with(path: &Path, durability: Durability) -> Result<Self, StoreError> {
+    /// Opens the database at `path` with `durability`, capped at
+    /// `max_db_mb` MiB (0: no cap).
+    pub async fn open_with(
+        path: &Path,
+        durability: Durability,
+        max_db_mb: u64,
+    ) -> Result<Self, StoreError> {
         let synchronous = match durability {
             Durability::Full => SqliteSynchronous::Full,
             Durability::Normal => SqliteSynchronous::Normal,
@@ -308,6 +317,7 @@ impl Store {
             .pragma("wal_autocheckpoint", "0")
             .busy_timeout(Duration::from_secs(5))
             .foreign_keys(true);
+        let (options, cap_pages) = cap::capped(options, max_db_mb).await?;
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(options.clone())
@@ -322,23 +332,19 @@ impl Store {
                 stop,
                 task: std::sync::Mutex::new(Some(task)),
             }),
+            max_db_mb,
+            cap_pages,
         })
     }
 
     /// `PRAGMA integrity_check` of the database at `path`, opened on its own
     /// (the server need not run): `"ok"`, or SQLite's list of problems.
     pub async fn integrity_check(path: &Path) -> Result<String, StoreError> {
-        let options = SqliteConnectOptions::new()
-            .filename(path)
-            .busy_timeout(Duration::from_secs(5));
-        let pool = SqlitePoolOptions::new()
-            .max_connections(1)
-            .connect_with(options)
-            .await?;
+        let mut conn = backup::alone(path, false).await?;
         let rows: Vec<(String,)> = sqlx::query_as("PRAGMA integrity_check")
-            .fetch_all(&pool)
+            .fetch_all(&mut conn)
             .await?;
-        pool.close().await;
+        sqlx::Connection::close(conn).await?;
         Ok(rows
             .into_iter()
             .map(|(line,)| line)
