@@ -86,8 +86,8 @@ const BUSY_SLEEPS_MS: [(f64, u64); 12] = [
 /// `held_ms`, before it takes the lock again: a commit that began to wait
 /// during it sleeps at most that long before it polls again (SQLite keeps
 /// no queue of waiters), so it gets the lock first. Without the pause the
-/// next window took the lock back at once, and a commit waited through
-/// several (ingest p99 51 ms against 22 ms without compaction).
+/// next window could take the lock back at once, and a commit wait
+/// through several.
 pub fn pause_after(held_ms: f64) -> Duration {
     // A waiter has waited at most twice the hold: this one and the wait
     // for the holder before it, which was a commit or a window as long.
