@@ -3,7 +3,8 @@
 //! the map, the robots and their alignment histories as they were, keeps
 //! each robot's kept versions exactly, refuses the others and any look
 //! back before its base with 422 `compacted`, removes rows, and a restart
-//! and a restore's check still hold.
+//! and a restore's check still hold; a compaction that stopped right after
+//! writing its base is finished by the next.
 
 use std::time::Duration;
 
@@ -11,6 +12,7 @@ use cograph_core::graph::GraphDelta;
 use cograph_core::simulation::Order;
 use cograph_server::ServiceConfig;
 use cograph_server::config::RetentionConfig;
+use cograph_server::store::Store;
 use cograph_tests::{TestServer, coded_protobuf, sqlite, twin_room_team};
 
 fn config() -> ServiceConfig {
@@ -156,4 +158,89 @@ async fn compaction_keeps_the_map_and_the_kept_versions_and_refuses_the_rest() {
     cograph_server::service::backup::restore(&copy, &restored, &config())
         .await
         .expect("a compacted copy checks and restores");
+}
+
+// The counts of the rows compaction deletes from.
+async fn rows(db: &std::path::Path) -> Vec<(&'static str, i64)> {
+    let mut out = Vec::new();
+    for table in [
+        "deltas",
+        "node_versions",
+        "edge_versions",
+        "snapshots",
+        "snapshot_parts",
+        "map_changes",
+        "map_views",
+    ] {
+        out.push((table, count(db, table).await));
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_compaction_that_stopped_after_writing_its_base_is_finished_by_the_next() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    // A history with every version kept, saved maps along it.
+    let keep_all = ServiceConfig {
+        snapshot_every: 4,
+        ..ServiceConfig::default()
+    };
+    let server = TestServer::start(&db, keep_all).await;
+    let sim = twin_room_team();
+    for (r, d) in reobserved(sim.arrivals(Order::Streaming)) {
+        let robot = sim.robots[r].robot.as_str();
+        server
+            .client
+            .push_protobuf(robot, coded_protobuf(&d))
+            .await
+            .unwrap();
+    }
+    server.stop().await;
+    tokio::time::sleep(Duration::from_millis(5)).await;
+    let cutoff = cograph_tests::now_rfc3339();
+    let (whole, stopped) = (dir.path().join("whole.db"), dir.path().join("stopped.db"));
+    std::fs::copy(&db, &whole).unwrap();
+    std::fs::copy(&db, &stopped).unwrap();
+    let before = rows(&db).await;
+
+    // One copy compacted in one go, up to the newest saved map.
+    let store = Store::open(&whole).await.unwrap();
+    let (basis,): (String,) =
+        sqlx::query_as("SELECT basis FROM snapshots ORDER BY ingest_order DESC LIMIT 1")
+            .fetch_one(&sqlite(&whole).await)
+            .await
+            .unwrap();
+    let done = store.compact(&cutoff, &basis, 1).await.unwrap().unwrap();
+    let base = store.history_base().await.unwrap().unwrap();
+    assert_eq!(base.sweeping_from, None);
+    store.close().await;
+    let compacted = rows(&whole).await;
+    assert!(
+        compacted[0].1 < before[0].1 && compacted[1].1 < before[1].1,
+        "nothing compacted: {compacted:?} of {before:?}"
+    );
+
+    // The other as a compaction leaves it that stopped right after writing
+    // its base (the statement it runs first): no row deleted yet.
+    let pool = sqlite(&stopped).await;
+    sqlx::query(
+        "INSERT INTO history_base (id, ingest_order, digest, received_by, sweeping_from)
+         VALUES (1, ?, ?, ?, 0)",
+    )
+    .bind(base.order)
+    .bind(&base.digest[..])
+    .bind(&base.received_by)
+    .execute(&pool)
+    .await
+    .unwrap();
+    pool.close().await;
+    assert_eq!(rows(&stopped).await, before);
+    let store = Store::open(&stopped).await.unwrap();
+    let resumed = store.compact(&cutoff, &basis, 1).await.unwrap();
+    assert_eq!(resumed.map(|c| c.base), Some(done.base));
+    assert_eq!(store.history_base().await.unwrap(), Some(base));
+    assert_eq!(store.compact(&cutoff, &basis, 1).await.unwrap(), None);
+    store.close().await;
+    assert_eq!(rows(&stopped).await, compacted);
 }

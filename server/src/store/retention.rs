@@ -13,6 +13,9 @@
 //! [`PARTS`] parts of a saved map) each, so that a commit waits for one
 //! window at most, and it pauses after each ([`pause_after`]) so that a
 //! commit that waited gets the lock next rather than the next window.
+//! The new base is written first, with the old one as `sweeping_from`,
+//! which is cleared once every row is deleted: a compaction that stopped
+//! half-way is finished by the next.
 
 use std::time::{Duration, Instant};
 
@@ -38,6 +41,9 @@ pub struct HistoryBase {
     pub digest: [u8; 32],
     /// The latest time its deltas were received: a look back before it is refused.
     pub received_by: String,
+    /// The base before it while the rows up to it are still being deleted
+    /// (None once they are gone): the next compaction finishes from there.
+    pub sweeping_from: Option<i64>,
 }
 
 /// What one compaction did.
@@ -104,10 +110,11 @@ pub fn pause_after(held_ms: f64) -> Duration {
 pub(super) async fn base_on(
     conn: &mut SqliteConnection,
 ) -> Result<Option<HistoryBase>, StoreError> {
-    let row =
-        sqlx::query("SELECT ingest_order, digest, received_by FROM history_base WHERE id = 1")
-            .fetch_optional(conn)
-            .await?;
+    let row = sqlx::query(
+        "SELECT ingest_order, digest, received_by, sweeping_from FROM history_base WHERE id = 1",
+    )
+    .fetch_optional(conn)
+    .await?;
     row.map(|r| {
         let digest: Vec<u8> = r.try_get("digest")?;
         Ok(HistoryBase {
@@ -116,6 +123,7 @@ pub(super) async fn base_on(
                 .try_into()
                 .map_err(|_| StoreError::Corrupt("history base digest".into()))?,
             received_by: r.try_get("received_by")?,
+            sweeping_from: r.try_get("sweeping_from")?,
         })
     })
     .transpose()
@@ -207,11 +215,20 @@ impl Store {
         .bind(cutoff)
         .fetch_optional(&mut *conn)
         .await?;
-        let Some((base, digest, received_by)) = candidate else {
-            return Ok(None);
+        // A compaction that stopped half-way is finished first: from the
+        // base before it, up to its base or a newer one.
+        let unfinished = before.as_ref().filter(|b| b.sweeping_from.is_some());
+        let (base, digest, received_by) = match (unfinished, candidate) {
+            (Some(b), c) if c.as_ref().is_none_or(|c| c.0 <= b.order) => {
+                (b.order, b.digest.to_vec(), b.received_by.clone())
+            }
+            (_, Some(c)) => c,
+            (_, None) => return Ok(None),
         };
-        let old = before.as_ref().map_or(0, |b| b.order);
-        if base <= old {
+        let old = before
+            .as_ref()
+            .map_or(0, |b| b.sweeping_from.unwrap_or(b.order));
+        if unfinished.is_none() && base <= old {
             return Ok(None);
         }
         // The saved map must read back whole and hold exactly the deltas
@@ -262,18 +279,24 @@ impl Store {
         .execute(&mut conn)
         .await?;
         sqlx::query(
-            "INSERT INTO history_base (id, ingest_order, digest, received_by) VALUES (1, ?, ?, ?)
+            "INSERT INTO history_base (id, ingest_order, digest, received_by, sweeping_from)
+             VALUES (1, ?, ?, ?, ?)
              ON CONFLICT (id) DO UPDATE SET ingest_order = excluded.ingest_order,
-                 digest = excluded.digest, received_by = excluded.received_by",
+                 digest = excluded.digest, received_by = excluded.received_by,
+                 sweeping_from = excluded.sweeping_from",
         )
         .bind(base)
         .bind(&digest)
         .bind(&received_by)
+        .bind(old)
         .execute(&mut conn)
         .await?;
         done.timeline = compact_timeline(&mut conn, old, base, &mut longest).await?;
         done.versions = compact_versions(&mut conn, &mut longest).await?;
         done.deltas = compact_deltas(&mut conn, old, base, &mut longest).await?;
+        sqlx::query("UPDATE history_base SET sweeping_from = NULL WHERE id = 1")
+            .execute(&mut conn)
+            .await?;
         done.longest_ms = longest.ms;
         done.longest_in = longest.what;
         sqlx::Connection::close(conn).await?;
