@@ -1,5 +1,7 @@
 //! The stated MSRV is true: every crate carries the workspace's
 //! `rust-version`, and no dependency in the lock file needs a newer Rust.
+//! The robot-side `cogctl` (without its default `full` feature) links none
+//! of the server's stack.
 
 use std::process::Command;
 
@@ -60,4 +62,64 @@ fn every_crate_states_an_msrv_its_dependencies_allow() {
         .find_map(|l| l.strip_prefix("rust-version = "))
         .expect("fuzz states a rust-version");
     assert_eq!(version(line.trim_matches('"')), msrv);
+}
+
+// The crates `cogctl` links (normal dependencies, itself included) with
+// `args` (features), by name.
+fn linked(args: &[&str]) -> std::collections::BTreeSet<String> {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let out = Command::new(env!("CARGO"))
+        .args([
+            "tree",
+            "--locked",
+            "--offline",
+            "-p",
+            "cogctl",
+            "-e",
+            "normal",
+        ])
+        .args(["--prefix", "none", "--format", "{p}"])
+        .args(args)
+        .current_dir(root)
+        .output()
+        .expect("cargo tree runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .map(str::to_owned)
+        .collect()
+}
+
+#[test]
+fn the_robot_side_cogctl_links_no_server_database_grpc_or_ml_framework() {
+    let lean = linked(&["--no-default-features"]);
+    let full = linked(&[]);
+    let server_side = [
+        "cograph-server",
+        "sqlx",
+        "axum",
+        "tonic",
+        "candle-core",
+        "candle-nn",
+    ];
+    for name in server_side {
+        assert!(
+            full.contains(name),
+            "the full cogctl no longer links {name}: update this test"
+        );
+        assert!(!lean.contains(name), "the robot-side cogctl links {name}");
+    }
+    for name in ["cograph-robot", "cograph-core", "cograph-client", "reqwest"] {
+        assert!(lean.contains(name), "the robot-side cogctl lacks {name}");
+    }
+    eprintln!(
+        "cogctl links {} crates, the robot-side build {}",
+        full.len(),
+        lean.len()
+    );
 }

@@ -9,7 +9,8 @@ use clap::Args;
 use cograph_server::ServiceConfig;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::service::{ServerArg, runtime};
+use crate::server_arg::ServerArg;
+use crate::service::runtime;
 
 /// Options of `cogctl backup`.
 #[derive(Args, Debug)]

@@ -11,7 +11,7 @@ use cograph_core::graph::RobotName;
 use cograph_core::vocabulary::LabelVocabulary;
 use cograph_core::wire::{JsonDelta, encode_delta};
 
-use crate::codec::registry;
+use crate::registry;
 
 /// Options of `cogctl encode`.
 #[derive(Args, Debug)]

@@ -5,29 +5,12 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use cograph_client::{Client, MapFormat};
+use cograph_client::MapFormat;
 use cograph_core::shipped;
 use cograph_core::wire::api::{AlignmentState, AlignmentView, Near, QueryRequest};
 
 use crate::encode;
-
-/// Where the service is.
-#[derive(Args, Debug, Clone)]
-pub struct ServerArg {
-    /// The service's REST address.
-    #[arg(long, env = "COGRAPH_URL", default_value = "http://127.0.0.1:8080")]
-    pub server: String,
-    /// Access token, when the service checks them (`cogctl token create`).
-    #[arg(long, env = "COGRAPH_TOKEN", hide_env_values = true)]
-    pub token: Option<String>,
-}
-
-impl ServerArg {
-    /// A client of the service, sending the token.
-    pub fn client(&self) -> anyhow::Result<Client> {
-        Client::with_token(&self.server, self.token.as_deref()).context("--token")
-    }
-}
+use crate::server_arg::ServerArg;
 
 /// Options of `cogctl push`.
 #[derive(Args, Debug)]

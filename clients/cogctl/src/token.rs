@@ -9,7 +9,7 @@ use clap::{Args, Subcommand};
 use cograph_core::wire::api::{Role, TokenRequest, TokenView};
 use cograph_server::store::Store;
 
-use crate::service::ServerArg;
+use crate::server_arg::ServerArg;
 
 /// `cogctl token ...`.
 #[derive(Subcommand, Debug)]

@@ -3,16 +3,20 @@
 //! - [`Client`]: the REST API, returning the JSON model of
 //!   [`cograph_core::wire::api`].
 //! - [`GrpcClient`]: the gRPC `cograph.v1.MapService`, for planners that
-//!   want the change stream ([`GrpcClient::watch`]).
+//!   want the change stream ([`GrpcClient::watch`]); with the `grpc`
+//!   feature (on by default), so that a robot's REST-only build carries no
+//!   gRPC stack.
+
+#[cfg(feature = "grpc")]
+mod grpc;
+#[cfg(feature = "grpc")]
+pub use grpc::GrpcClient;
 
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
     AlignmentHistory, BackupInfo, ErrorBody, MapView, QueryRequest, QueryResponse, RobotGraphView,
     RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
 };
-use cograph_proto::v1 as pb;
-use cograph_proto::v1::map_service_client::MapServiceClient;
-use prost::Message;
 use serde::de::DeserializeOwned;
 
 /// The forms of the global map [`Client::export`] fetches.
@@ -62,9 +66,11 @@ pub enum ClientError {
     #[error("the token is not a valid header value")]
     BadToken,
     /// A gRPC call failed.
+    #[cfg(feature = "grpc")]
     #[error("grpc: {0}")]
     Grpc(#[from] tonic::Status),
     /// The gRPC channel could not connect.
+    #[cfg(feature = "grpc")]
     #[error("grpc connect: {0}")]
     Connect(#[from] tonic::transport::Error),
     /// Bytes given as a protobuf delta are not one.
@@ -93,12 +99,14 @@ impl ClientError {
             Self::Api { status, .. } | Self::Unexpected { status, .. } => {
                 matches!(status, 408 | 429) || *status >= 500
             }
+            #[cfg(feature = "grpc")]
             Self::Grpc(s) => matches!(
                 s.code(),
                 tonic::Code::Unavailable
                     | tonic::Code::ResourceExhausted
                     | tonic::Code::DeadlineExceeded
             ),
+            #[cfg(feature = "grpc")]
             Self::Connect(_) => true,
             Self::Protobuf(_) | Self::BadToken | Self::Write(_) => false,
         }
@@ -115,6 +123,7 @@ impl ClientError {
         }
         let unavailable = match self {
             Self::Api { status, .. } | Self::Unexpected { status, .. } => *status == 503,
+            #[cfg(feature = "grpc")]
             Self::Grpc(s) => s.code() == tonic::Code::Unavailable,
             _ => false,
         };
@@ -126,6 +135,7 @@ impl ClientError {
     pub fn retry_after(&self) -> Option<std::time::Duration> {
         match self {
             Self::Api { retry_after, .. } => *retry_after,
+            #[cfg(feature = "grpc")]
             Self::Grpc(s) => s
                 .metadata()
                 .get("retry-after")
@@ -139,6 +149,7 @@ impl ClientError {
     pub fn code(&self) -> Option<String> {
         match self {
             Self::Api { body, .. } => Some(body.error.code.clone()),
+            #[cfg(feature = "grpc")]
             Self::Grpc(s) => serde_json::from_slice::<ErrorBody>(s.details())
                 .ok()
                 .map(|b| b.error.code),
@@ -161,7 +172,7 @@ pub const UPLOAD_RETRIES: usize = 8;
 // Runs `attempt` until it succeeds, fails for good, or was refused
 // transiently UPLOAD_RETRIES times; waits as the service said (Retry-After,
 // capped at 10 s), else 0.2 s doubling.
-async fn retry_transient<T, F, Fut>(mut attempt: F) -> Result<T, ClientError>
+pub(crate) async fn retry_transient<T, F, Fut>(mut attempt: F) -> Result<T, ClientError>
 where
     F: FnMut() -> Fut,
     Fut: std::future::Future<Output = Result<T, ClientError>>,
@@ -455,138 +466,5 @@ impl Client {
     /// Whether the service answers its health check.
     pub async fn healthy(&self) -> bool {
         matches!(self.http.get(self.url("/healthz")).send().await, Ok(r) if r.status().is_success())
-    }
-}
-
-/// Puts the bearer token, if any, in every gRPC request's metadata.
-#[derive(Clone, Debug)]
-struct BearerInterceptor(Option<tonic::metadata::AsciiMetadataValue>);
-
-impl tonic::service::Interceptor for BearerInterceptor {
-    fn call(
-        &mut self,
-        mut request: tonic::Request<()>,
-    ) -> Result<tonic::Request<()>, tonic::Status> {
-        if let Some(v) = &self.0 {
-            request.metadata_mut().insert("authorization", v.clone());
-        }
-        Ok(request)
-    }
-}
-
-type GrpcChannel =
-    tonic::service::interceptor::InterceptedService<tonic::transport::Channel, BearerInterceptor>;
-
-/// A gRPC client of one service.
-#[derive(Clone, Debug)]
-pub struct GrpcClient {
-    inner: MapServiceClient<GrpcChannel>,
-}
-
-impl GrpcClient {
-    /// Connects to `url` (`http://127.0.0.1:50051`).
-    pub async fn connect(url: impl Into<String>) -> Result<Self, ClientError> {
-        Self::connect_with_token(url, None).await
-    }
-
-    /// Connects to `url`, sending `token` (when given) with every call.
-    pub async fn connect_with_token(
-        url: impl Into<String>,
-        token: Option<&str>,
-    ) -> Result<Self, ClientError> {
-        let token = token
-            .map(|t| format!("Bearer {t}").parse())
-            .transpose()
-            .map_err(|_| ClientError::BadToken)?;
-        let channel = tonic::transport::Endpoint::from_shared(url.into())?
-            .connect()
-            .await?;
-        Ok(Self {
-            inner: MapServiceClient::with_interceptor(channel, BearerInterceptor(token)),
-        })
-    }
-
-    /// Uploads a protobuf delta, sent again while the service answers
-    /// UNAVAILABLE (as [`Client::push_bytes`]).
-    pub async fn upload(&mut self, bytes: &[u8]) -> Result<pb::UploadReply, ClientError> {
-        let delta = pb::GraphDelta::decode(bytes)?;
-        let inner = &self.inner;
-        retry_transient(|| {
-            let mut c = inner.clone();
-            let delta = delta.clone();
-            async move { Ok(c.upload_delta(delta).await?.into_inner()) }
-        })
-        .await
-    }
-
-    /// Every robot.
-    pub async fn robots(&mut self) -> Result<pb::ListRobotsReply, ClientError> {
-        Ok(self
-            .inner
-            .list_robots(pb::ListRobotsRequest {})
-            .await?
-            .into_inner())
-    }
-
-    /// The global map.
-    pub async fn map(&mut self, features: bool) -> Result<pb::GlobalMap, ClientError> {
-        Ok(self
-            .inner
-            .get_global_map(pb::GetGlobalMapRequest { features, at: None })
-            .await?
-            .into_inner())
-    }
-
-    /// A robot's graph.
-    pub async fn robot_graph(
-        &mut self,
-        robot: &str,
-        version: Option<u64>,
-    ) -> Result<pb::RobotGraph, ClientError> {
-        Ok(self
-            .inner
-            .get_robot_graph(pb::GetRobotGraphRequest {
-                robot: robot.into(),
-                version,
-            })
-            .await?
-            .into_inner())
-    }
-
-    /// The global map as it was at `at` (RFC 3339).
-    pub async fn map_at(&mut self, at: &str) -> Result<pb::GlobalMap, ClientError> {
-        Ok(self
-            .inner
-            .get_global_map(pb::GetGlobalMapRequest {
-                features: false,
-                at: Some(at.into()),
-            })
-            .await?
-            .into_inner())
-    }
-
-    /// Every alignment decision about `robot`, oldest first.
-    pub async fn alignments(&mut self, robot: &str) -> Result<pb::AlignmentHistory, ClientError> {
-        Ok(self
-            .inner
-            .get_alignment_history(pb::GetAlignmentHistoryRequest {
-                robot: robot.into(),
-            })
-            .await?
-            .into_inner())
-    }
-
-    /// A ranked query.
-    pub async fn query(&mut self, q: pb::QueryRequest) -> Result<pb::QueryReply, ClientError> {
-        Ok(self.inner.query(q).await?.into_inner())
-    }
-
-    /// The map now, then its changes.
-    pub async fn watch(&mut self) -> Result<tonic::Streaming<pb::MapChange>, ClientError> {
-        Ok(self
-            .inner
-            .watch_map(pb::WatchMapRequest {})
-            .await?
-            .into_inner())
     }
 }

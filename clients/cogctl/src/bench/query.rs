@@ -28,7 +28,7 @@ use cograph_core::wire::{AcceptRules, DeltaBody, accept_delta, encode_delta};
 use serde::Serialize;
 
 use super::vectors::clustered;
-use crate::service::ServerArg;
+use crate::server_arg::ServerArg;
 use crate::stress::load::percentile;
 
 /// Options of `cogctl bench query`.

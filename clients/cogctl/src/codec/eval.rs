@@ -7,7 +7,7 @@ use anyhow::Context;
 use cograph_core::codec::CompressionPolicy;
 use cograph_core::codec_eval::{CodecReport, RowSelection, SplitReport, evaluate};
 
-use super::registry;
+use crate::registry;
 
 /// Evaluates, prints the table, and writes the JSON report when asked.
 pub fn run(

@@ -1,7 +1,6 @@
 //! `cogctl codec …`: train, evaluate and inspect feature codecs.
 
 pub mod eval;
-pub mod registry;
 pub mod train;
 pub mod train_transform;
 
@@ -10,6 +9,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Subcommand;
 use cograph_core::codec::{CompressionPolicy, FeatureCodec, Tier, TransformBasis};
+
+use crate::registry;
 
 /// Codec subcommands.
 #[derive(Subcommand, Debug)]

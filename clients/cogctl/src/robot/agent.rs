@@ -34,7 +34,7 @@ pub struct AgentArgs {
     #[arg(long)]
     give_up_after: Option<f64>,
     #[command(flatten)]
-    server: crate::service::ServerArg,
+    server: crate::server_arg::ServerArg,
 }
 
 /// Why a delta was not delivered.
