@@ -14,20 +14,28 @@ fn version(s: &str) -> [u64; 3] {
     v
 }
 
-#[test]
-fn every_crate_states_an_msrv_its_dependencies_allow() {
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+// The workspace's root.
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+
+// What `cargo ARGS` printed in the workspace, once it succeeded.
+fn cargo(args: &[&str]) -> Vec<u8> {
     let out = Command::new(env!("CARGO"))
-        .args(["metadata", "--format-version", "1", "--locked"])
-        .current_dir(root)
+        .args(args)
+        .current_dir(ROOT)
         .output()
-        .expect("cargo metadata runs");
+        .expect("cargo runs");
     assert!(
         out.status.success(),
-        "{}",
+        "cargo {args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    out.stdout
+}
+
+#[test]
+fn every_crate_states_an_msrv_its_dependencies_allow() {
+    let out = cargo(&["metadata", "--format-version", "1", "--locked"]);
+    let meta: serde_json::Value = serde_json::from_slice(&out).unwrap();
     let members: Vec<&str> = meta["workspace_members"]
         .as_array()
         .unwrap()
@@ -56,7 +64,7 @@ fn every_crate_states_an_msrv_its_dependencies_allow() {
         }
     }
     // The fuzz crate is its own workspace; it states the same version.
-    let fuzz = std::fs::read_to_string(format!("{root}/fuzz/Cargo.toml")).unwrap();
+    let fuzz = std::fs::read_to_string(format!("{ROOT}/fuzz/Cargo.toml")).unwrap();
     let line = fuzz
         .lines()
         .find_map(|l| l.strip_prefix("rust-version = "))
@@ -67,28 +75,18 @@ fn every_crate_states_an_msrv_its_dependencies_allow() {
 // The crates `cogctl` links (normal dependencies, itself included) with
 // `args` (features), by name.
 fn linked(args: &[&str]) -> std::collections::BTreeSet<String> {
-    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
-    let out = Command::new(env!("CARGO"))
-        .args([
-            "tree",
-            "--locked",
-            "--offline",
-            "-p",
-            "cogctl",
-            "-e",
-            "normal",
-        ])
-        .args(["--prefix", "none", "--format", "{p}"])
-        .args(args)
-        .current_dir(root)
-        .output()
-        .expect("cargo tree runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout)
+    let mut tree = vec![
+        "tree",
+        "--locked",
+        "--offline",
+        "-p",
+        "cogctl",
+        "-e",
+        "normal",
+    ];
+    tree.extend(["--prefix", "none", "--format", "{p}"]);
+    tree.extend(args);
+    String::from_utf8_lossy(&cargo(&tree))
         .lines()
         .filter_map(|l| l.split_whitespace().next())
         .map(str::to_owned)

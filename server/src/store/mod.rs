@@ -261,9 +261,8 @@ pub struct Store {
     // How the pool connects, for a connection of its own (`history`).
     options: SqliteConnectOptions,
     checkpointer: Arc<Checkpointer>,
-    // The size cap (`max_db_mb`), and in pages; 0 and None: none.
+    // The size cap (`max_db_mb`, MiB); 0: none.
     max_db_mb: u64,
-    cap_pages: Option<u64>,
 }
 
 // The checkpoint task ([`checkpoints`]): stopped by `Store::close`, or when
@@ -317,7 +316,7 @@ impl Store {
             .pragma("wal_autocheckpoint", "0")
             .busy_timeout(Duration::from_secs(5))
             .foreign_keys(true);
-        let (options, cap_pages) = cap::capped(options, max_db_mb).await?;
+        let options = cap::capped(options, max_db_mb).await?;
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(options.clone())
@@ -333,7 +332,6 @@ impl Store {
                 task: std::sync::Mutex::new(Some(task)),
             }),
             max_db_mb,
-            cap_pages,
         })
     }
 
