@@ -4,7 +4,9 @@
 //!
 //! # Layout
 //! - [`frames`]: the input format (camera, depth and FO images, per-instance
-//!   features, TUM poses, the ROS occupancy grid), read and written.
+//!   features, TUM poses, the ROS occupancy grid), read and written; the
+//!   same run read from a ROS 2 bag ([`frames::bag`]); [`frames::FrameSource`]
+//!   for either.
 //! - [`builder`]: [`builder::GraphBuilder`], objects from instances by 3-D
 //!   overlap and feature or label, made to hold up against a real
 //!   segmenter's errors (bled masks, flipped labels, split objects, false

@@ -1,4 +1,4 @@
-//! [`stream_deltas`]: a frame folder through the builder, in order, with a
+//! [`stream_deltas`]: a run's frames (a folder or a bag) through the builder, in order, with a
 //! delta of what changed every N frames (and after the last).
 
 use std::time::{Duration, Instant};
@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use cograph_core::graph::{GraphDelta, RobotName};
 
 use super::{BuilderConfig, DeltaTracker, GraphBuilder};
-use crate::frames::{FrameError, FrameSet};
+use crate::frames::{FrameError, FrameSource};
 
 /// How a folder streamed.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -54,32 +54,36 @@ pub struct StreamOptions {
     pub builder: BuilderConfig,
 }
 
-/// Builds `set` frame by frame and hands each delta to `emit` (which may
+/// Builds `source` frame by frame and hands each delta to `emit` (which may
 /// block: retries happen there, so deltas leave in order, each once
 /// accepted); `progress` sees each frame index.
 pub fn stream_deltas<E: std::error::Error + 'static>(
-    set: &FrameSet,
+    source: &dyn FrameSource,
     options: &StreamOptions,
     mut emit: impl FnMut(GraphDelta) -> Result<(), E>,
     mut progress: impl FnMut(usize),
 ) -> Result<StreamStats, StreamError<E>> {
     let mut builder = GraphBuilder::new(
         options.builder.clone(),
-        set.camera,
+        source.camera(),
         options.dim,
         options.labels.clone(),
-        set.grid.clone(),
+        source.grid().cloned(),
     );
     let mut tracker = DeltaTracker::new(options.robot.clone(), options.heading);
     let mut stats = StreamStats::default();
     let every = options.every.max(1);
-    for i in 0..set.len() {
+    let len = source.len();
+    let mut frames = source.frames(options.dim);
+    for i in 0..len {
         let t = Instant::now();
-        let frame = set.frame(i, options.dim)?;
+        let frame = frames
+            .next()
+            .ok_or_else(|| FrameError::Invalid(format!("no frame {i}")))??;
         stats.reading += t.elapsed();
         let t = Instant::now();
         builder.add_frame(&frame)?;
-        let due = (i + 1) % every == 0 || i + 1 == set.len();
+        let due = (i + 1) % every == 0 || i + 1 == len;
         let delta = due.then(|| {
             builder.consolidate();
             let nodes = builder.nodes();

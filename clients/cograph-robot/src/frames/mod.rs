@@ -10,8 +10,11 @@
 //! ```
 //!
 //! - [`camera`]: [`Camera`]; [`poses`]: [`Pose`] and `poses.txt`;
-//! - [`images`]: the PNG and feature files; [`occupancy`]: [`OccupancyGrid`].
+//! - [`images`]: the PNG and feature files; [`occupancy`]: [`OccupancyGrid`];
+//! - [`bag`]: the same run read from a ROS 2 bag (rosbag2, MCAP storage);
+//! - [`FrameSource`]: a folder or a bag, as the builder reads them.
 
+pub mod bag;
 pub mod camera;
 pub mod images;
 pub mod occupancy;
@@ -133,20 +136,60 @@ impl FrameSet {
         let depth = images::decode_depth(&read(&with("depth.png"))?, size)?;
         let fo = images::decode_fo(&read(&with("fo.png"))?, size)?;
         let features = images::decode_features(&read(&with("features.f32"))?, dim)?;
-        let rows = features.len() / dim;
-        if let Some(p) = fo.iter().find(|p| p.instance as usize >= rows) {
-            return Err(FrameError::Invalid(format!(
-                "frame {i}: instance {} has no feature row ({rows} rows)",
-                p.instance
-            )));
-        }
-        Ok(Frame {
+        Frame {
             index: i,
             pose,
             depth,
             fo,
             features,
-        })
+        }
+        .checked(dim)
+    }
+}
+
+impl Frame {
+    /// The frame, once every instance of its FO image has a feature row.
+    pub fn checked(self, dim: usize) -> Result<Self, FrameError> {
+        let rows = self.features.len() / dim.max(1);
+        if let Some(p) = self.fo.iter().find(|p| p.instance as usize >= rows) {
+            return Err(FrameError::Invalid(format!(
+                "frame {}: instance {} has no feature row ({rows} rows)",
+                self.index, p.instance
+            )));
+        }
+        Ok(self)
+    }
+}
+
+/// Where a run's frames come from: a frame folder ([`FrameSet`]) or a
+/// ROS 2 bag ([`bag::Bag`]); the builder reads either the same way.
+pub trait FrameSource {
+    /// The camera.
+    fn camera(&self) -> Camera;
+    /// The occupancy grid, when the run has one.
+    fn grid(&self) -> Option<&OccupancyGrid>;
+    /// Number of frames.
+    fn len(&self) -> usize;
+    /// Whether there is no frame.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// The frames in order, with features of `dim` floats.
+    fn frames(&self, dim: usize) -> Box<dyn Iterator<Item = Result<Frame, FrameError>> + '_>;
+}
+
+impl FrameSource for FrameSet {
+    fn camera(&self) -> Camera {
+        self.camera
+    }
+    fn grid(&self) -> Option<&OccupancyGrid> {
+        self.grid.as_ref()
+    }
+    fn len(&self) -> usize {
+        self.poses.len()
+    }
+    fn frames(&self, dim: usize) -> Box<dyn Iterator<Item = Result<Frame, FrameError>> + '_> {
+        Box::new((0..self.poses.len()).map(move |i| self.frame(i, dim)))
     }
 }
 

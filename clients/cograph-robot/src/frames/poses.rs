@@ -73,17 +73,28 @@ pub fn parse_poses(text: &str) -> Result<Vec<Pose>, FrameError> {
         if v.iter().any(|x| !x.is_finite()) {
             return Err(bad("not finite"));
         }
-        let q = Quaternion::new(qw as f32, qx as f32, qy as f32, qz as f32);
-        if q.norm() < 1e-6 {
-            return Err(bad("zero quaternion"));
-        }
-        out.push(Pose {
-            time,
-            translation: Vector3::new(x as f32, y as f32, z as f32),
-            rotation: UnitQuaternion::from_quaternion(q),
-        });
+        out.push(
+            Pose::from_f64(time, [x, y, z], [qx, qy, qz, qw])
+                .ok_or_else(|| bad("zero quaternion"))?,
+        );
     }
     Ok(out)
+}
+
+impl Pose {
+    /// The pose of a translation and a quaternion (x, y, z, w) read in f64,
+    /// as `poses.txt` and a bag's transforms are; `None` for a zero
+    /// quaternion. One conversion for both, so a run reads the same from
+    /// either.
+    pub fn from_f64(time: f64, t: [f64; 3], q: [f64; 4]) -> Option<Self> {
+        let [qx, qy, qz, qw] = q;
+        let q = Quaternion::new(qw as f32, qx as f32, qy as f32, qz as f32);
+        (q.norm() >= 1e-6).then(|| Pose {
+            time,
+            translation: Vector3::new(t[0] as f32, t[1] as f32, t[2] as f32),
+            rotation: UnitQuaternion::from_quaternion(q),
+        })
+    }
 }
 
 #[cfg(test)]
