@@ -104,6 +104,8 @@ fn the_robot_side_cogctl_links_no_server_database_grpc_or_ml_framework() {
         "tonic",
         "candle-core",
         "candle-nn",
+        // The .db3 bag reader: the robot side reads MCAP bags only.
+        "rusqlite",
     ];
     for name in server_side {
         assert!(

@@ -1,32 +1,15 @@
 //! cogctl end to end: the binary as a user runs it.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::{Command, Output};
+
+use common::{assert_ok, cogctl, render_run, repo};
 
 use cograph_core::graph::Feature;
 use cograph_core::vocabulary::LabelVocabulary;
 use cograph_core::wire::{DecodeLimits, decode_delta};
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn cogctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cogctl"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("cogctl runs")
-}
-
-// That the command succeeded, with its stderr when it did not.
-fn assert_ok(out: &Output) {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
 
 fn vocabulary() -> LabelVocabulary {
     let json = std::fs::read_to_string(repo().join("data/embeddings/vocab.json")).unwrap();
@@ -429,23 +412,6 @@ fn simulated_delta_files_replay_through_push_and_show_an_alignment_history() {
 }
 
 // Renders robot `index`'s run of house `seed` at 320×240 into `dir`.
-fn render_run(dir: &Path, seed: &str, index: &str) {
-    let out = cogctl(&[
-        "frames",
-        "render",
-        "--seed",
-        seed,
-        "--robot-index",
-        index,
-        "--width",
-        "320",
-        "--height",
-        "240",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert_ok(&out);
-}
 
 /// `frames render --segmentation noisy` takes the model's parameters by
 /// name (the truth records the model used) and refuses a wrong one clearly;

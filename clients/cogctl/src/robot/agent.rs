@@ -1,4 +1,4 @@
-//! `cogctl agent`: a frame folder processed in order and streamed to the
+//! `cogctl agent`: a frame folder (or a ROS 2 bag) processed in order and streamed to the
 //! service, a delta every N frames. A delta that cannot be delivered (no
 //! answer, a timeout, 429, 5xx) is sent again, unchanged, with exponential
 //! back-off, before the next is made: deltas arrive in order, each once
@@ -17,14 +17,16 @@ use cograph_core::shipped;
 use cograph_core::wire::{JsonDelta, encode_delta};
 use cograph_robot::builder::stream_deltas;
 
-use super::{StreamArgs, bar, open_frames};
+use super::{BagArgs, StreamArgs, bar, open_run};
 
 /// Options of `cogctl agent`.
 #[derive(Args, Debug)]
 pub struct AgentArgs {
     /// The frame folder.
-    #[arg(long)]
-    frames: PathBuf,
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    frames: Option<PathBuf>,
+    #[command(flatten)]
+    bag: BagArgs,
     #[command(flatten)]
     stream: StreamArgs,
     /// Code and validate the features (the default codec) and send protobuf.
@@ -56,8 +58,13 @@ enum Body {
 
 /// Runs `cogctl agent`.
 pub fn run(a: AgentArgs) -> anyhow::Result<()> {
-    let set = open_frames(&a.frames)?;
-    let options = a.stream.options(&set)?;
+    let run = open_run(a.frames.as_deref(), &a.bag)?;
+    let name = a
+        .bag
+        .path()
+        .or(a.frames.as_deref())
+        .map_or(String::new(), |p| p.display().to_string());
+    let options = a.stream.options(run.len())?;
     let client = a.server.client()?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -68,10 +75,10 @@ pub fn run(a: AgentArgs) -> anyhow::Result<()> {
         .context("loading the default ladder")?;
     let vocabulary = shipped::vocabulary();
     let give_up = a.give_up_after.map(Duration::from_secs_f64);
-    let progress = bar(set.len(), "frames")?;
+    let progress = bar(run.len(), "frames")?;
     let mut bytes = 0usize;
     let stats = stream_deltas(
-        &set,
+        run.as_ref(),
         &options,
         |mut d: GraphDelta| -> Result<(), SendError> {
             // Encoded once; a retry sends the same body.
@@ -118,7 +125,7 @@ pub fn run(a: AgentArgs) -> anyhow::Result<()> {
         },
         |i| progress.set_position(i as u64 + 1),
     )
-    .with_context(|| format!("streaming {} to {}", a.frames.display(), client.base()))?;
+    .with_context(|| format!("streaming {name} to {}", client.base()))?;
     progress.finish_and_clear();
     println!(
         "{}: {} frames, {} deltas, {} bytes sent; {:.2} ms per frame building",

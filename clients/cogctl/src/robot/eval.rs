@@ -169,7 +169,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
                     every: Some(10),
                     heading: None,
                 };
-                let mut options = stream.options(&set)?;
+                let mut options = stream.options(set.len())?;
                 options.builder = builder.clone();
                 // Through the same path as `cogctl build` and `cogctl agent`;
                 // the last delta's graph is the one scored, rebuilt from

@@ -1,11 +1,13 @@
 //! The robot side from the command line ([`cograph_robot`]):
 //!
 //! - `cogctl frames render`: a simulated run written in the input format;
-//! - `cogctl build DIR --out FILE.json`: a frame folder into delta files;
+//! - `cogctl build DIR --out FILE.json`: a frame folder (or `--bag`, a ROS 2
+//!   bag, [`bag`]) into delta files;
 //! - `cogctl build eval`: rendered runs built and scored ([`eval`]);
 //! - `cogctl agent`: a frame folder streamed to the service ([`agent`]).
 
 pub mod agent;
+mod bag;
 mod eval;
 
 use std::path::{Path, PathBuf};
@@ -16,11 +18,12 @@ use cograph_core::graph::{GraphDelta, RobotName};
 use cograph_core::shipped;
 use cograph_core::wire::JsonDelta;
 use cograph_robot::builder::{BuilderConfig, StreamOptions, stream_deltas};
-use cograph_robot::frames::FrameSet;
+use cograph_robot::frames::{FrameSet, FrameSource};
 use cograph_robot::render::{NoiseModel, RenderConfig, render};
 use indicatif::{ProgressBar, ProgressStyle};
 
 pub use agent::AgentArgs;
+pub use bag::BagArgs;
 
 /// `cogctl frames ...`.
 #[derive(Subcommand, Debug)]
@@ -190,7 +193,10 @@ enum BuildSub {
 #[derive(Args, Debug)]
 struct BuildArgs {
     /// The frame folder.
+    #[arg(conflicts_with = "bag")]
     dir: Option<PathBuf>,
+    #[command(flatten)]
+    bag: BagArgs,
     /// Delta file to write; with `--every`, one file per delta, numbered
     /// (`run.json` → `run.0001.json`, `run.0002.json`, ...).
     #[arg(long)]
@@ -214,9 +220,9 @@ pub struct StreamArgs {
 }
 
 impl StreamArgs {
-    /// The stream options for `set`.
-    pub fn options(&self, set: &FrameSet) -> anyhow::Result<StreamOptions> {
-        let every = self.every.unwrap_or(set.len().max(1));
+    /// The stream options for a run of `frames` frames.
+    pub fn options(&self, frames: usize) -> anyhow::Result<StreamOptions> {
+        let every = self.every.unwrap_or(frames.max(1));
         anyhow::ensure!(every >= 1, "--every must be at least 1");
         if let Some(h) = self.heading {
             anyhow::ensure!(h.is_finite(), "--heading must be finite");
@@ -229,6 +235,15 @@ impl StreamArgs {
             labels: shipped::vocabulary().names().to_vec(),
             builder: BuilderConfig::default(),
         })
+    }
+}
+
+/// Opens the run: the bag when `--bag` is given, else the frame folder `dir`.
+pub fn open_run(dir: Option<&Path>, bag: &BagArgs) -> anyhow::Result<Box<dyn FrameSource>> {
+    match (dir, bag.path()) {
+        (_, Some(path)) => Ok(Box::new(bag.open(path)?)),
+        (Some(dir), None) => Ok(Box::new(open_frames(dir)?)),
+        (None, None) => anyhow::bail!("no run: give a frame folder or --bag RUN.mcap"),
     }
 }
 
@@ -250,16 +265,23 @@ pub fn build(c: BuildCommand) -> anyhow::Result<()> {
         return eval::run(a);
     }
     let a = c.offline;
-    let (Some(dir), Some(out)) = (&a.dir, &a.out) else {
-        anyhow::bail!("usage: cogctl build DIR --out FILE.json (or cogctl build eval); see --help");
+    let Some(out) = &a.out else {
+        anyhow::bail!(
+            "usage: cogctl build DIR --out FILE.json, cogctl build --bag RUN.mcap --out FILE.json (or cogctl build eval); see --help"
+        );
     };
-    let set = open_frames(dir)?;
-    let options = a.stream.options(&set)?;
+    let run = open_run(a.dir.as_deref(), &a.bag)?;
+    let name = a
+        .bag
+        .path()
+        .or(a.dir.as_deref())
+        .map_or(String::new(), |p| p.display().to_string());
+    let options = a.stream.options(run.len())?;
     let numbered = a.stream.every.is_some();
-    let progress = bar(set.len(), "frames")?;
+    let progress = bar(run.len(), "frames")?;
     let mut written = Vec::new();
     let stats = stream_deltas(
-        &set,
+        run.as_ref(),
         &options,
         |d: GraphDelta| -> Result<(), std::io::Error> {
             let path = if numbered {
@@ -275,7 +297,7 @@ pub fn build(c: BuildCommand) -> anyhow::Result<()> {
         },
         |i| progress.set_position(i as u64 + 1),
     )
-    .with_context(|| format!("building {}", dir.display()))?;
+    .with_context(|| format!("building {name}"))?;
     progress.finish_and_clear();
     println!(
         "{} frames, {} deltas written ({}), {:.2} ms per frame building, {:.2} ms reading",
