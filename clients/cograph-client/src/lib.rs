@@ -1,12 +1,14 @@
 //! Rust client of the cograph map service.
 //!
 //! - [`Client`]: the REST API, returning the JSON model of
-//!   [`cograph_core::wire::api`].
+//!   [`cograph_core::wire::api`]; [`Client::events`] the change feed
+//!   (`events.rs`).
 //! - [`GrpcClient`]: the gRPC `cograph.v1.MapService`, for planners that
 //!   want the change stream ([`GrpcClient::watch`]); with the `grpc`
 //!   feature (on by default), so that a robot's REST-only build carries no
 //!   gRPC stack.
 
+mod events;
 #[cfg(feature = "grpc")]
 mod grpc;
 #[cfg(feature = "grpc")]
