@@ -9,6 +9,7 @@
 //! - `cogctl backup|restore`: a copy of a running service's database, and a
 //!   copy checked and put in place ([`backup`]).
 //! - `cogctl crash-test|load`: drills against the real service ([`stress`]).
+//! - `cogctl view`: the team map served live to Foxglove ([`view`]).
 //!
 //! Without the default `full` feature only the robot's commands build
 //! (`encode`, `frames`, `build`, `agent`): a robot-side binary without the
@@ -39,6 +40,8 @@ mod stress;
 mod table_dir;
 #[cfg(feature = "full")]
 mod token;
+#[cfg(feature = "full")]
+mod view;
 
 use clap::{Parser, Subcommand};
 
@@ -87,13 +90,17 @@ enum Command {
     /// Show every alignment decision about a robot (anchor, recognized,
     /// joined through a pending group, re-estimated).
     Alignments(service::AlignmentsArgs),
+    #[cfg(feature = "full")]
+    /// Serve the team map live to Foxglove (its WebSocket protocol, on a
+    /// loopback port): boxes, labels, edges, the robots' frames, query hits.
+    View(view::ViewArgs),
     /// Render simulated robot runs in the input format (`frames render`).
     #[command(subcommand)]
     Frames(robot::FramesCommand),
-    /// Build a COGraph from a frame folder into delta files, or `build eval`:
+    /// Build a COGraph from a frame folder (or a ROS 2 bag) into delta files, or `build eval`:
     /// render runs, build them and score them against the truth.
     Build(robot::BuildCommand),
-    /// Process a frame folder in order and stream its deltas to the service,
+    /// Process a frame folder (or a ROS 2 bag) in order and stream its deltas to the service,
     /// retrying with back-off when it is unreachable.
     Agent(robot::AgentArgs),
     #[cfg(feature = "full")]
@@ -156,6 +163,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Query(a) => service::query(a),
         #[cfg(feature = "full")]
         Command::Alignments(a) => service::alignments(a),
+        #[cfg(feature = "full")]
+        Command::View(a) => view::run(a),
         #[cfg(feature = "full")]
         Command::Model(c) => service::model(c),
         #[cfg(feature = "full")]

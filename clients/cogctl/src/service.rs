@@ -5,9 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
-use cograph_client::MapFormat;
+use cograph_client::{Client, MapFormat};
 use cograph_core::shipped;
-use cograph_core::wire::api::{AlignmentState, AlignmentView, Near, QueryRequest};
+use cograph_core::wire::api::{AlignmentState, AlignmentView, Near, QueryRequest, QueryResponse};
 
 use crate::encode;
 use crate::server_arg::ServerArg;
@@ -344,6 +344,28 @@ fn table_embedding(text: &str) -> Option<Vec<f32>> {
         .map(|i| table.embedding(i).to_vec())
 }
 
+/// Asks `q`; a service without a text model is asked again with the
+/// shipped table's row for the text, when it has one (`cogctl query` and
+/// `cogctl view`'s standing queries).
+pub(crate) async fn ask(client: &Client, mut q: QueryRequest) -> anyhow::Result<QueryResponse> {
+    let mut answer = client.query(&q).await;
+    if let (Err(e), Some(t)) = (&answer, &q.text)
+        && e.body().is_some_and(|b| b.error.code == "no_text_model")
+    {
+        let Some(embedding) = table_embedding(t) else {
+            bail!(
+                "the service has no text model and {t:?} is not a row of the shipped table: \
+                 run `cogctl model fetch` and restart the server (or pass --embedding FILE.json)"
+            );
+        };
+        eprintln!("note: the service has no text model; using the shipped table's row for {t:?}");
+        q.text = None;
+        q.embedding = embedding;
+        answer = client.query(&q).await;
+    }
+    answer.with_context(|| format!("asking {}", client.base()))
+}
+
 /// Runs `cogctl query`.
 pub fn query(args: QueryArgs) -> anyhow::Result<()> {
     let (embedding, text) = match (&args.text, &args.embedding) {
@@ -358,7 +380,7 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
         (None, None) => bail!("give the text to look for, or --embedding FILE.json"),
     };
     let client = args.server.client()?;
-    let mut q = QueryRequest {
+    let q = QueryRequest {
         embedding,
         text,
         k: args.k,
@@ -367,24 +389,7 @@ pub fn query(args: QueryArgs) -> anyhow::Result<()> {
         at: None,
         exact: args.exact,
     };
-    let rt = runtime()?;
-    let mut answer = rt.block_on(client.query(&q));
-    // A service without a text model: a row of the shipped table still works.
-    if let (Err(e), Some(t)) = (&answer, &q.text)
-        && e.body().is_some_and(|b| b.error.code == "no_text_model")
-    {
-        let Some(embedding) = table_embedding(t) else {
-            bail!(
-                "the service has no text model and {t:?} is not a row of the shipped table: \
-                 run `cogctl model fetch` and restart the server (or pass --embedding FILE.json)"
-            );
-        };
-        eprintln!("note: the service has no text model; using the shipped table's row for {t:?}");
-        q.text = None;
-        q.embedding = embedding;
-        answer = rt.block_on(client.query(&q));
-    }
-    let answer = answer.with_context(|| format!("asking {}", client.base()))?;
+    let answer = runtime()?.block_on(ask(&client, q))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&answer)?);
         return Ok(());

@@ -150,6 +150,7 @@ fn every_command_has_help() {
         vec!["token", "list", "--help"],
         vec!["token", "revoke", "--help"],
         vec!["model", "fetch", "--help"],
+        vec!["view", "--help"],
     ] {
         let out = cogctl(&args);
         assert!(out.status.success());

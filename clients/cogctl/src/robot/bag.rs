@@ -22,36 +22,33 @@ pub struct BagArgs {
     /// max_tf_gap_ms); the flags below override it.
     #[arg(long, value_name = "FILE.toml", requires = "bag")]
     topics: Option<PathBuf>,
-    /// Camera info topic [default: /camera/depth/camera_info].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("Camera info topic", |c| c.camera_info))]
     camera_info_topic: Option<String>,
-    /// Depth image topic (16UC1, mono16 or 32FC1) [default: /camera/depth/image].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("Depth image topic (16UC1, mono16 or 32FC1)", |c| c.depth))]
     depth_topic: Option<String>,
-    /// FO image topic (rgb8) [default: /cograph/fo].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("FO image topic (rgb8)", |c| c.fo))]
     fo_topic: Option<String>,
-    /// Instance features topic (cograph_msgs/msg/InstanceFeatures) [default: /cograph/features].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("Instance features topic (cograph_msgs/msg/InstanceFeatures)", |c| c.features))]
     features_topic: Option<String>,
-    /// Occupancy grid topic [default: /map].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("Occupancy grid topic", |c| c.grid))]
     grid_topic: Option<String>,
     /// Take the poses from this nav_msgs/msg/Odometry topic as well as /tf.
     #[arg(long, requires = "bag")]
     odometry_topic: Option<String>,
-    /// The robot's map frame [default: map].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("The robot's map frame", |c| c.map_frame))]
     map_frame: Option<String>,
-    /// The depth camera's optical frame [default: camera_optical].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("The depth camera's optical frame", |c| c.camera_frame))]
     camera_frame: Option<String>,
-    /// Metres per unit of a 16-bit depth image [default: 0.001].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("Metres per unit of a 16-bit depth image", |c| c.depth_scale))]
     depth_scale: Option<f32>,
-    /// How far apart a frame's messages may be stamped, ms [default: 10].
-    #[arg(long, requires = "bag")]
+    #[arg(long, requires = "bag", help = with_default("How far apart a frame's messages may be stamped, ms", |c| c.tolerance_ms))]
     tolerance_ms: Option<f64>,
+}
+
+// A flag's help with the default it overrides, from `BagConfig::default()`
+// (the one definition of the defaults).
+fn with_default<T: std::fmt::Display>(what: &str, get: impl Fn(BagConfig) -> T) -> String {
+    format!("{what} [default: {}]", get(BagConfig::default()))
 }
 
 impl BagArgs {
