@@ -285,6 +285,25 @@ impl map_service_server::MapService for GrpcMapService {
         }))
     }
 
+    async fn get_map_history(
+        &self,
+        request: Request<pb::GetMapHistoryRequest>,
+    ) -> Result<Response<pb::MapHistory>, Status> {
+        self.read(&request).await?;
+        let h = self.service.map_history().await?;
+        Ok(Response::new(pb::MapHistory {
+            changes: h
+                .changes
+                .into_iter()
+                .map(|c| pb::MapHistoryEntry {
+                    at: c.at,
+                    robot: c.robot,
+                    seq: c.seq,
+                })
+                .collect(),
+        }))
+    }
+
     async fn get_global_map(
         &self,
         request: Request<pb::GetGlobalMapRequest>,

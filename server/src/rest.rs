@@ -18,8 +18,9 @@ use axum::response::{IntoResponse, Response};
 use cograph_core::graph::RobotName;
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
-    AlignmentHistory, BackupInfo, ErrorBody, MapChange, MapView, QueryRequest, QueryResponse,
-    RobotGraphView, RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
+    AlignmentHistory, BackupInfo, ErrorBody, MapChange, MapHistory, MapView, QueryRequest,
+    QueryResponse, RobotGraphView, RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest,
+    UploadReceipt,
 };
 use futures_util::{Stream, StreamExt};
 use serde::Deserialize;
@@ -136,6 +137,7 @@ fn routes() -> OpenApiRouter<MapService> {
         .routes(routes!(robot_graph))
         .routes(routes!(alignment_history))
         .routes(routes!(map))
+        .routes(routes!(map_history))
         .routes(routes!(events))
         .routes(routes!(query))
         .routes(routes!(backup))
@@ -418,6 +420,18 @@ async fn map(
             Json(map).into_response()
         }
     })
+}
+
+/// Every recorded change to the global map (one per stored delta), oldest
+/// first: when each was received, for `GET /v1/map?at=`.
+#[utoipa::path(get, path = "/v1/map/history", tag = "map",
+    responses((status = 200, description = "The recorded changes, oldest first", body = MapHistory)))]
+async fn map_history(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+) -> Result<Json<MapHistory>, ServiceError> {
+    s.authorize(token.as_deref(), Action::Read).await?;
+    Ok(Json(s.map_history().await?))
 }
 
 /// Server-sent events: a `change` event per change to the global map, the

@@ -31,7 +31,7 @@ async fn the_python_clients_tests_pass_against_the_server() {
     let out = run_external(pytest, SETUP).await;
     let summary = out.lines().last().unwrap_or_default();
     assert!(
-        summary.contains("10 passed") && !summary.contains("skipped"),
+        summary.contains("11 passed") && !summary.contains("skipped"),
         "{out}"
     );
     server.stop().await;

@@ -189,6 +189,56 @@ async fn the_map_and_queries_answer_as_they_were_at_a_past_time() {
     server.stop().await;
 }
 
+/// The map's history lists every delta in the order stored, over REST and
+/// gRPC alike, and the map at each entry's time is the map that delta left.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_map_history_lists_each_delta_and_the_map_it_left() {
+    let t = table();
+    let s = scene(&t, 14);
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start(&dir.path().join("h.db"), ServiceConfig::default()).await;
+    let c = &server.client;
+    assert!(c.map_history().await.unwrap().changes.is_empty());
+    let mut after = Vec::new();
+    for r in &s.robots {
+        // Apart in time, so each entry's time is its own.
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+        c.push_json(r.robot.as_str(), &JsonDelta::from_delta(&r.delta))
+            .await
+            .unwrap();
+        after.push(c.map(false).await.unwrap());
+    }
+    let history = c.map_history().await.unwrap();
+    let who: Vec<(String, u64)> = history
+        .changes
+        .iter()
+        .map(|h| (h.robot.clone(), h.seq))
+        .collect();
+    let want: Vec<(String, u64)> = s
+        .robots
+        .iter()
+        .map(|r| (r.robot.to_string(), r.delta.seq))
+        .collect();
+    assert_eq!(who, want);
+    for (entry, map) in history.changes.iter().zip(&after) {
+        assert_eq!(&c.map_at(&entry.at, false).await.unwrap(), map, "{entry:?}");
+    }
+    let mut g = server.grpc().await;
+    let over_grpc = g.map_history().await.unwrap();
+    let same: Vec<(String, String, u64)> = over_grpc
+        .changes
+        .into_iter()
+        .map(|h| (h.at, h.robot, h.seq))
+        .collect();
+    let rest: Vec<(String, String, u64)> = history
+        .changes
+        .into_iter()
+        .map(|h| (h.at, h.robot, h.seq))
+        .collect();
+    assert_eq!(same, rest);
+    server.stop().await;
+}
+
 /// Restart and time travel read the history a chunk at a time: any chunk
 /// size gives back the same deltas (nodes and edges a later chunk's delta
 /// removed included), and a time bound stops at the deltas received by then.

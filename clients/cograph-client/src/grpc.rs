@@ -113,6 +113,15 @@ impl GrpcClient {
             .into_inner())
     }
 
+    /// Every recorded change to the global map, oldest first.
+    pub async fn map_history(&mut self) -> Result<pb::MapHistory, ClientError> {
+        Ok(self
+            .inner
+            .get_map_history(pb::GetMapHistoryRequest {})
+            .await?
+            .into_inner())
+    }
+
     /// Every alignment decision about `robot`, oldest first.
     pub async fn alignments(&mut self, robot: &str) -> Result<pb::AlignmentHistory, ClientError> {
         Ok(self

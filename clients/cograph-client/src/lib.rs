@@ -16,8 +16,8 @@ pub use grpc::GrpcClient;
 
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
-    AlignmentHistory, BackupInfo, ErrorBody, MapView, QueryRequest, QueryResponse, RobotGraphView,
-    RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
+    AlignmentHistory, BackupInfo, ErrorBody, MapHistory, MapView, QueryRequest, QueryResponse,
+    RobotGraphView, RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
 };
 use serde::de::DeserializeOwned;
 
@@ -387,6 +387,12 @@ impl Client {
             .get(self.url("/v1/map"))
             .query(&[("features", features.to_string().as_str()), ("at", at)]);
         Self::answer(req.send().await?).await
+    }
+
+    /// Every recorded change to the global map (one per stored delta),
+    /// oldest first.
+    pub async fn map_history(&self) -> Result<MapHistory, ClientError> {
+        Self::answer(self.http.get(self.url("/v1/map/history")).send().await?).await
     }
 
     /// The global map, with features when asked.

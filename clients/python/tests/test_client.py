@@ -37,6 +37,15 @@ def test_robots_and_the_map(client):
     assert all(a in ids and b in ids for a, b in m.edges)
 
 
+def test_the_map_history_lists_each_delta_and_looks_back_at_it(client):
+    history = client.map_history()
+    assert [(c.robot, c.seq) for c in history][:1] == [("robot_a", 1)]
+    # The map as the first delta left it is the map then.
+    first = client.map(at=history[0].at)
+    assert {n.id for n in first.nodes} <= {n.id for n in client.map().nodes}
+    assert all(n.robots == ["robot_a"] for n in first.nodes)
+
+
 def test_a_text_query_finds_the_object(client):
     hits = client.query(text=LABEL, k=3)
     assert hits and hits[0].label == LABEL

@@ -195,6 +195,29 @@ pub struct MapNodeView {
     pub feature: Option<Vec<f32>>,
 }
 
+/// `GET /v1/map/history`: every recorded change to the global map (one per
+/// stored delta), in the order stored: the times at which `GET
+/// /v1/map?at=` shows the map each delta left.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MapHistory {
+    /// The changes, oldest first (those the history's retention kept).
+    pub changes: Vec<MapHistoryEntry>,
+}
+
+/// One recorded change: the delta that made it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MapHistoryEntry {
+    /// When the service received it (RFC 3339), for `GET /v1/map?at=`.
+    pub at: String,
+    /// The robot.
+    #[cfg_attr(feature = "openapi", schema(value_type = crate::graph::RobotName))]
+    pub robot: String,
+    /// The delta's seq.
+    pub seq: u64,
+}
+
 /// `GET /v1/map`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]

@@ -37,8 +37,8 @@ use cograph_core::codec::TierCounts;
 use cograph_core::graph::RobotName;
 use cograph_core::merge::TeamMap;
 use cograph_core::wire::api::{
-    AlignmentHistory, CodecInfo, MapChange, MapView, QueryRequest, QueryResponse, RobotGraphView,
-    RobotList, ServiceInfo, TierInfo,
+    AlignmentHistory, CodecInfo, MapChange, MapHistory, MapHistoryEntry, MapView, QueryRequest,
+    QueryResponse, RobotGraphView, RobotList, ServiceInfo, TierInfo,
 };
 use cograph_core::wire::{AcceptRules, CodecFacts, DecodeLimits};
 use tokio::sync::{RwLock, broadcast};
@@ -467,6 +467,17 @@ impl MapService {
         Ok(AlignmentHistory {
             robot: name.to_string(),
             alignments: records.into_iter().map(views::alignment_record).collect(),
+        })
+    }
+
+    /// `GET /v1/map/history`: every recorded change, oldest first.
+    pub async fn map_history(&self) -> Result<MapHistory, ServiceError> {
+        let rows = self.inner.store.map_history().await?;
+        Ok(MapHistory {
+            changes: rows
+                .into_iter()
+                .map(|(robot, seq, at)| MapHistoryEntry { at, robot, seq })
+                .collect(),
         })
     }
 

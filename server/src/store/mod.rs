@@ -600,6 +600,23 @@ impl Store {
         Ok(sqlx::ConnectOptions::connect(&options).await?)
     }
 
+    /// Every stored delta as (robot, seq, received_at), in the order
+    /// stored: the global map's recorded changes.
+    pub async fn map_history(&self) -> Result<Vec<(String, u64, String)>, StoreError> {
+        let rows = sqlx::query("SELECT robot, seq, received_at FROM deltas ORDER BY ingest_order")
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter()
+            .map(|r| {
+                Ok((
+                    r.try_get("robot")?,
+                    r.try_get::<i64, _>("seq")? as u64,
+                    r.try_get("received_at")?,
+                ))
+            })
+            .collect()
+    }
+
     /// Every alignment decision about `robot`, oldest first.
     pub async fn alignment_history(
         &self,

@@ -15,6 +15,7 @@ from .models import (
     Delta,
     GlobalMap,
     MapChange,
+    MapHistoryEntry,
     QueryHit,
     Robot,
     UploadReceipt,
@@ -109,6 +110,12 @@ class Client:
         if at is not None:
             params["at"] = at
         return GlobalMap.from_json(self._answer(self._http.get("/v1/map", params=params)))
+
+    def map_history(self) -> List[MapHistoryEntry]:
+        """Every recorded change to the global map (one per stored delta),
+        oldest first."""
+        j = self._answer(self._http.get("/v1/map/history"))
+        return [MapHistoryEntry.from_json(c) for c in j["changes"]]
 
     def spark_dsg(self, at: Optional[str] = None) -> Dict[str, Any]:
         """The global map as Spark-DSG node-link JSON (a dict)."""

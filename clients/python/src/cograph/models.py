@@ -218,6 +218,20 @@ class AlignmentDecision:
 
 
 @dataclass(frozen=True)
+class MapHistoryEntry:
+    """One recorded change to the global map: the delta that made it, and
+    when it was received (RFC 3339, for ``Client.map(at=...)``)."""
+
+    at: str
+    robot: str
+    seq: int
+
+    @classmethod
+    def from_json(cls, j: Dict[str, Any]) -> "MapHistoryEntry":
+        return cls(at=j["at"], robot=j["robot"], seq=j["seq"])
+
+
+@dataclass(frozen=True)
 class MapChange:
     """One event of the change feed; the first is a snapshot of the whole map."""
 
