@@ -9,7 +9,8 @@
 //! - `cogctl backup|restore`: a copy of a running service's database, and a
 //!   copy checked and put in place ([`backup`]).
 //! - `cogctl crash-test|load`: drills against the real service ([`stress`]).
-//! - `cogctl view`: the team map served live to Foxglove ([`view`]).
+//! - `cogctl view`: the team map served live to Foxglove, and `export
+//!   --format mcap` its history for Foxglove and RViz ([`foxglove`]).
 //!
 //! Without the default `full` feature only the robot's commands build
 //! (`encode`, `frames`, `build`, `agent`): a robot-side binary without the
@@ -29,6 +30,8 @@ mod bench;
 #[cfg(feature = "full")]
 mod codec;
 #[cfg(feature = "full")]
+mod foxglove;
+#[cfg(feature = "full")]
 mod local_server;
 #[cfg(feature = "full")]
 mod service;
@@ -40,8 +43,6 @@ mod stress;
 mod table_dir;
 #[cfg(feature = "full")]
 mod token;
-#[cfg(feature = "full")]
-mod view;
 
 use clap::{Parser, Subcommand};
 
@@ -93,7 +94,7 @@ enum Command {
     #[cfg(feature = "full")]
     /// Serve the team map live to Foxglove (its WebSocket protocol, on a
     /// loopback port): boxes, labels, edges, the robots' frames, query hits.
-    View(view::ViewArgs),
+    View(foxglove::live::ViewArgs),
     /// Render simulated robot runs in the input format (`frames render`).
     #[command(subcommand)]
     Frames(robot::FramesCommand),
@@ -164,7 +165,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         #[cfg(feature = "full")]
         Command::Alignments(a) => service::alignments(a),
         #[cfg(feature = "full")]
-        Command::View(a) => view::run(a),
+        Command::View(a) => foxglove::live::run(a),
         #[cfg(feature = "full")]
         Command::Model(c) => service::model(c),
         #[cfg(feature = "full")]

@@ -58,6 +58,9 @@ pub enum ExportFormat {
     SparkDsg,
     /// cograph's own JSON (`GET /v1/map?features=true`).
     Json,
+    /// The map's history up to `--at`, every recorded change, as MCAP for
+    /// Foxglove and RViz (README "With ROS 2 and Foxglove").
+    Mcap,
 }
 
 /// Options of `cogctl export`.
@@ -81,29 +84,44 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
     let format = match args.format {
         ExportFormat::SparkDsg => MapFormat::SparkDsg,
         ExportFormat::Json => MapFormat::Json,
+        ExportFormat::Mcap => return crate::foxglove::mcap::export(&args),
     };
     let doc = runtime()?
         .block_on(client.export(format, args.at.as_deref()))
         .with_context(|| format!("asking {}", client.base()))?;
     let count = |key: &str| doc[key].as_array().map_or(0, Vec::len);
     let (nodes, edges) = (count("nodes"), count("edges"));
-    // Written beside the target and renamed, so a failed export leaves an
-    // earlier file whole.
-    let dir = match args.file.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
-        _ => PathBuf::from("."),
-    };
-    let mut tmp = tempfile::NamedTempFile::new_in(&dir)
-        .with_context(|| format!("creating a file in {}", dir.display()))?;
-    serde_json::to_writer(std::io::BufWriter::new(&mut tmp), &doc)?;
-    tmp.persist(&args.file)
-        .with_context(|| format!("writing {}", args.file.display()))?;
+    replace_file(&args.file, |file| {
+        serde_json::to_writer(std::io::BufWriter::new(file), &doc).map_err(Into::into)
+    })?;
     println!(
         "wrote {nodes} nodes and {edges} edges to {} ({})",
         args.file.display(),
         format.as_str()
     );
     Ok(())
+}
+
+/// Writes `path` through `write` into a file beside it, renamed over it
+/// once `write` succeeded: a failed export leaves an earlier file whole.
+pub(crate) fn replace_file<T>(
+    path: &std::path::Path,
+    write: impl FnOnce(std::fs::File) -> anyhow::Result<T>,
+) -> anyhow::Result<T> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
+        _ => PathBuf::from("."),
+    };
+    let tmp = tempfile::NamedTempFile::new_in(&dir)
+        .with_context(|| format!("creating a file in {}", dir.display()))?;
+    let file = tmp
+        .as_file()
+        .try_clone()
+        .with_context(|| format!("opening a file in {}", dir.display()))?;
+    let out = write(file)?;
+    tmp.persist(path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(out)
 }
 
 /// Options of `cogctl query`.

@@ -218,3 +218,151 @@ fn a_foxglove_client_sees_the_team_map_its_frames_and_query_hits() {
     assert!((yaw - b.alignment.yaw.unwrap()).abs() < 1e-5, "{frame}");
     rt.block_on(server.stop());
 }
+
+// `tests/mcap_reader.py FILE`: the file's messages as the mcap project's
+// readers decode them.
+fn read_mcap(file: &std::path::Path) -> Vec<Value> {
+    let out = Command::new("python3")
+        .arg(repo().join("clients/cogctl/tests/mcap_reader.py"))
+        .arg(file)
+        .output()
+        .expect("python3 runs (scripts/test-setup installs mcap and its decoders)");
+    common::assert_ok(&out);
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+// Why the RViz markers are not `map` (None: they are).
+fn markers_mismatch(markers: &Value, map: &MapView) -> Option<String> {
+    let markers = markers.as_array()?;
+    let of = |ns: &'static str| markers.iter().filter(move |m| m["ns"] == ns);
+    if markers.first().map(|m| &m["action"]) != Some(&Value::from(3)) {
+        return Some("the first marker is not a DELETEALL".into());
+    }
+    let cubes: Vec<&Value> = of("nodes").collect();
+    if cubes.len() != map.nodes.len() {
+        return Some(format!(
+            "{} cubes for {} nodes",
+            cubes.len(),
+            map.nodes.len()
+        ));
+    }
+    for (n, (cube, label)) in map.nodes.iter().zip(cubes.iter().zip(of("labels"))) {
+        if xyz(&cube["pose"]["position"]) != n.position
+            || xyz(&cube["scale"]) != n.size
+            || cube["type"] != 1
+        {
+            return Some(format!("node {}: {cube}", n.id));
+        }
+        if label["text"] != n.label.as_str()
+            || label["type"] != 9
+            || label["header"]["frame_id"] != "map"
+        {
+            return Some(format!("node {}: {label}", n.id));
+        }
+    }
+    let points = of("edges").next()?["points"].as_array()?.len();
+    (points != 2 * map.edges.len())
+        .then(|| format!("{points} edge points for {} edges", map.edges.len()))
+}
+
+/// `cogctl export --format mcap` writes every recorded change: read back by
+/// the mcap project's Python readers, the Foxglove scene and the RViz
+/// markers at each change equal `/v1/map` as it was then, and the robots'
+/// frames follow their alignments; `--at` stops at that time.
+#[test]
+fn the_mcap_export_replays_every_change_of_the_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let server = rt.block_on(cograph_tests::TestServer::start(
+        &dir.path().join("s.db"),
+        cograph_server::ServiceConfig::default(),
+    ));
+    let client = &server.client;
+    let mut maps = Vec::new();
+    for (robot, file) in [
+        ("robot_a", "robot_a_delta1.json"),
+        ("robot_b", "robot_b_delta1.json"),
+    ] {
+        std::thread::sleep(Duration::from_millis(5));
+        rt.block_on(client.push_json(robot, &example(file)))
+            .unwrap();
+        maps.push(rt.block_on(client.map(false)).unwrap());
+    }
+    let file = dir.path().join("history.mcap");
+    let out = common::cogctl(&[
+        "export",
+        file.to_str().unwrap(),
+        "--format",
+        "mcap",
+        "--server",
+        client.base(),
+    ]);
+    common::assert_ok(&out);
+    let messages = read_mcap(&file);
+    let on = |topic: &str| {
+        messages
+            .iter()
+            .filter(move |m| m["topic"] == topic)
+            .collect::<Vec<_>>()
+    };
+    let history = rt.block_on(client.map_history()).unwrap();
+    let (scenes, frames, markers) = (on("/cograph/map"), on("/tf"), on("/cograph/markers"));
+    assert_eq!(scenes.len(), 2);
+    for (i, map) in maps.iter().enumerate() {
+        if let Some(why) = mismatch(&scenes[i]["scene"], map) {
+            panic!("change {i}: {why}");
+        }
+        if let Some(why) = markers_mismatch(&markers[i]["message"]["markers"], map) {
+            panic!("change {i}: {why}");
+        }
+        let at = humantime::parse_rfc3339(&history.changes[i].at).unwrap();
+        let nanos = at.duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64;
+        for m in [scenes[i], frames[i], markers[i]] {
+            assert_eq!(m["log_time"], nanos, "{}", m["topic"]);
+        }
+        assert_eq!(
+            frames[i]["message"]["transforms"]
+                .as_array()
+                .map_or(0, Vec::len),
+            i + 1
+        );
+    }
+    // robot_b's frame where the service aligned it.
+    let robots = rt.block_on(client.robots()).unwrap();
+    let b = robots.robots.iter().find(|r| r.robot == "robot_b").unwrap();
+    let frame = frames[1]["message"]["transforms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["child_frame_id"] == "robot_b")
+        .unwrap()
+        .clone();
+    assert_eq!(xyz(&frame["translation"]), b.alignment.translation.unwrap());
+
+    // Up to the first change only.
+    let early = dir.path().join("early.mcap");
+    let out = common::cogctl(&[
+        "export",
+        early.to_str().unwrap(),
+        "--format",
+        "mcap",
+        "--at",
+        &history.changes[0].at,
+        "--server",
+        client.base(),
+    ]);
+    common::assert_ok(&out);
+    let first = read_mcap(&early);
+    assert_eq!(
+        first
+            .iter()
+            .filter(|m| m["topic"] == "/cograph/map")
+            .count(),
+        1
+    );
+    rt.block_on(server.stop());
+}

@@ -1,6 +1,5 @@
-//! `cogctl view`: the team map served live to Foxglove (or any client of
-//! the `foxglove.websocket.v1` protocol) by the Foxglove SDK's WebSocket
-//! server, on a loopback port.
+//! `cogctl view`: the team map served live to Foxglove by the Foxglove SDK's
+//! WebSocket server, on a loopback port.
 //!
 //! It follows the service's change feed (`GET /v1/events`) and publishes:
 //! - `/cograph/map`: `foxglove.SceneUpdate`, each change as it comes (a
@@ -9,8 +8,6 @@
 //!   map frame, after every change;
 //! - `/cograph/hits`: `foxglove.SceneUpdate`, the hits of the standing
 //!   `--query` texts, asked again after every change.
-
-pub mod scene;
 
 use std::sync::Arc;
 
@@ -24,15 +21,9 @@ use foxglove::{Channel, WebSocketServer};
 use futures_util::StreamExt;
 use tokio::sync::mpsc;
 
+use super::scene::{self, MapState};
+use super::{HITS_TOPIC, MAP_TOPIC, TF_TOPIC};
 use crate::server_arg::ServerArg;
-use scene::MapState;
-
-/// The scene's topic.
-pub const MAP_TOPIC: &str = "/cograph/map";
-/// The robots' frames' topic.
-pub const TF_TOPIC: &str = "/tf";
-/// The standing queries' hits' topic.
-pub const HITS_TOPIC: &str = "/cograph/hits";
 
 /// Options of `cogctl view`.
 #[derive(Args, Debug)]

@@ -2,13 +2,15 @@
 //! `foxglove.SceneEntity` (a box to scale, coloured by the robot that saw it
 //! first, with its label), the edges one entity of lines, the robots' frames
 //! `foxglove.FrameTransforms` from their alignments, query hits a scene of
-//! their own. Pure functions of the service's JSON model, so the live view
-//! and its test read the same rules.
+//! their own. Pure functions of the service's JSON model, so the live view,
+//! the MCAP export and the RViz markers draw by the same rules.
 
 use std::collections::{BTreeMap, BTreeSet};
 
 use cograph_core::merge::GlobalNodeId;
-use cograph_core::wire::api::{AlignmentState, MapChange, MapNodeView, QueryResult, RobotList};
+use cograph_core::wire::api::{
+    AlignmentState, MapChange, MapNodeView, MapView, QueryResult, RobotList,
+};
 use foxglove::messages::{
     Color, CubePrimitive, FrameTransform, FrameTransforms, LinePrimitive, Point3, Pose, Quaternion,
     SceneEntity, SceneEntityDeletion, SceneUpdate, TextPrimitive, Vector3, line_primitive,
@@ -44,6 +46,15 @@ impl MapState {
             self.edges.remove(e);
         }
         self.edges.extend(c.added_edges.iter().copied());
+    }
+}
+
+impl From<MapView> for MapState {
+    fn from(m: MapView) -> Self {
+        Self {
+            nodes: m.nodes.into_iter().map(|n| (n.id, n)).collect(),
+            edges: m.edges.into_iter().collect(),
+        }
     }
 }
 
@@ -218,27 +229,57 @@ pub fn change_update(state: &MapState, change: &MapChange) -> SceneUpdate {
     }
 }
 
-/// Each aligned robot's frame in the map frame: p_map = Rz(yaw) p + t.
+/// What changed from `prev` to `next` (two looks at the map): nodes gone
+/// deleted, nodes new or changed replaced, the edges redrawn.
+pub fn diff_update(prev: &MapState, next: &MapState) -> SceneUpdate {
+    let deletions = prev
+        .nodes
+        .keys()
+        .filter(|id| !next.nodes.contains_key(id))
+        .map(|id| SceneEntityDeletion {
+            r#type: scene_entity_deletion::Type::MatchingId as i32,
+            id: entity_id(*id),
+            ..Default::default()
+        })
+        .collect();
+    let mut entities: Vec<SceneEntity> = next
+        .nodes
+        .values()
+        .filter(|n| prev.nodes.get(&n.id) != Some(*n))
+        .map(node_entity)
+        .collect();
+    entities.push(edges_entity(next));
+    SceneUpdate {
+        deletions,
+        entities,
+    }
+}
+
+/// Robot `robot`'s frame in the map frame, aligned by `yaw` and
+/// `translation`: p_map = Rz(yaw) p + t.
+pub fn frame(robot: &str, yaw: f32, translation: [f32; 3]) -> FrameTransform {
+    let yaw = f64::from(yaw);
+    FrameTransform {
+        parent_frame_id: MAP_FRAME.into(),
+        child_frame_id: robot.into(),
+        translation: Some(vector(translation)),
+        rotation: Some(Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: (yaw / 2.0).sin(),
+            w: (yaw / 2.0).cos(),
+        }),
+        ..Default::default()
+    }
+}
+
+/// Each aligned robot's frame in the map frame.
 pub fn transforms(robots: &RobotList) -> FrameTransforms {
     let transforms = robots
         .robots
         .iter()
         .filter(|r| r.alignment.state == AlignmentState::Aligned)
-        .filter_map(|r| {
-            let yaw = f64::from(r.alignment.yaw?);
-            Some(FrameTransform {
-                parent_frame_id: MAP_FRAME.into(),
-                child_frame_id: r.robot.clone(),
-                translation: Some(vector(r.alignment.translation?)),
-                rotation: Some(Quaternion {
-                    x: 0.0,
-                    y: 0.0,
-                    z: (yaw / 2.0).sin(),
-                    w: (yaw / 2.0).cos(),
-                }),
-                ..Default::default()
-            })
-        })
+        .filter_map(|r| Some(frame(&r.robot, r.alignment.yaw?, r.alignment.translation?)))
         .collect();
     FrameTransforms { transforms }
 }
