@@ -13,7 +13,8 @@ nobody on this project wrote (rosbags) makes the bag, and `cogctl build
 --bag` must read the same run from it as `cogctl build` from the folder.
 
     python3 scripts/frames_to_bag.py FRAMES_DIR OUT [--storage mcap|sqlite3]
-        [--depth-encoding 16UC1|32FC1] [--fo-encoding rgb8|bgr8]
+        [--depth-encoding 16UC1|32FC1] [--poses tf|tf-chain|odometry]
+        [--fo-encoding rgb8|bgr8]
         [--drop-fo-every N] [--dim 384]
 """
 
@@ -66,6 +67,10 @@ def main():
     ap.add_argument("out", type=Path, help="the bag folder to create")
     ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     ap.add_argument("--depth-encoding", choices=["16UC1", "32FC1"], default="16UC1")
+    ap.add_argument("--poses", choices=["tf", "tf-chain", "odometry"], default="tf",
+                    help="the camera's pose as map -> camera_optical on /tf (default); as map -> base_link on "
+                         "/tf with base_link -> camera_optical (identity) on /tf_static; or as nav_msgs/Odometry "
+                         "on /odom")
     ap.add_argument("--fo-encoding", choices=["rgb8", "bgr8"], default="rgb8",
                     help="bgr8 writes the FO image's channels reversed (a bag cogctl must refuse)")
     ap.add_argument("--drop-fo-every", type=int, default=0, metavar="N",
@@ -95,7 +100,12 @@ def main():
         depth = channel("/camera/depth/image", "sensor_msgs/msg/Image")
         fo = channel("/cograph/fo", "sensor_msgs/msg/Image")
         feats = channel("/cograph/features", FEATURES_TYPE)
-        tf = channel("/tf", "tf2_msgs/msg/TFMessage")
+        if a.poses == "odometry":
+            odom = channel("/odom", "nav_msgs/msg/Odometry")
+        else:
+            tf = channel("/tf", "tf2_msgs/msg/TFMessage")
+        if a.poses == "tf-chain":
+            static = channel("/tf_static", "tf2_msgs/msg/TFMessage")
         grid = channel("/map", "nav_msgs/msg/OccupancyGrid")
         width, height = camera["width"], camera["height"]
 
@@ -108,6 +118,12 @@ def main():
                 map_load_time=t0, resolution=resolution, width=cells.shape[1], height=cells.shape[0],
                 origin=Pose(position=Point(x=origin[0], y=origin[1], z=0.0), orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0))),
             data=cells.reshape(-1)))
+        Vector3 = T["geometry_msgs/msg/Vector3"]
+        if a.poses == "tf-chain":
+            put(static, ns0, T["tf2_msgs/msg/TFMessage"](transforms=[T["geometry_msgs/msg/TransformStamped"](
+                header=Header(stamp=t0, frame_id="base_link"), child_frame_id="camera_optical",
+                transform=T["geometry_msgs/msg/Transform"](
+                    translation=Vector3(x=0.0, y=0.0, z=0.0), rotation=Quat(x=0.0, y=0.0, z=0.0, w=1.0)))]))
         for i, (t, x, y, z, qx, qy, qz, qw) in enumerate(runs):
             st, ns = stamp(t)
             h = Header(stamp=st, frame_id="camera_optical")
@@ -119,12 +135,22 @@ def main():
                 p=np.array([k[0], 0, k[2], 0, 0, k[4], k[5], 0, 0, 0, 1, 0], dtype=np.float64),
                 binning_x=0, binning_y=0,
                 roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)))
-            tr = T["geometry_msgs/msg/TransformStamped"](
-                header=Header(stamp=st, frame_id="map"), child_frame_id="camera_optical",
-                transform=T["geometry_msgs/msg/Transform"](
-                    translation=T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z),
-                    rotation=Quat(x=qx, y=qy, z=qz, w=qw)))
-            put(tf, ns, T["tf2_msgs/msg/TFMessage"](transforms=[tr]))
+            if a.poses == "odometry":
+                zero = Vector3(x=0.0, y=0.0, z=0.0)
+                put(odom, ns, T["nav_msgs/msg/Odometry"](
+                    header=Header(stamp=st, frame_id="map"), child_frame_id="camera_optical",
+                    pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                        pose=Pose(position=Point(x=x, y=y, z=z), orientation=Quat(x=qx, y=qy, z=qz, w=qw)),
+                        covariance=np.zeros(36)),
+                    twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                        twist=T["geometry_msgs/msg/Twist"](linear=zero, angular=zero), covariance=np.zeros(36))))
+            else:
+                child = "base_link" if a.poses == "tf-chain" else "camera_optical"
+                tr = T["geometry_msgs/msg/TransformStamped"](
+                    header=Header(stamp=st, frame_id="map"), child_frame_id=child,
+                    transform=T["geometry_msgs/msg/Transform"](
+                        translation=Vector3(x=x, y=y, z=z), rotation=Quat(x=qx, y=qy, z=qz, w=qw)))
+                put(tf, ns, T["tf2_msgs/msg/TFMessage"](transforms=[tr]))
 
             units = np.array(PilImage.open(base.with_suffix(".depth.png")), dtype=np.uint16)
             if a.depth_encoding == "16UC1":

@@ -47,7 +47,8 @@ fn same_deltas(folder: &[(PathBuf, String)], bag: &[(PathBuf, String)]) {
 }
 
 /// Two houses, each written as an MCAP bag (depth as 16UC1 in one, 32FC1
-/// metres in the other) and one also in sqlite3 storage: every bag builds
+/// metres in the other), and one also in sqlite3 storage, with its pose
+/// through a /tf and /tf_static tree, and from odometry: every bag builds
 /// into the folder's deltas, byte for byte.
 #[test]
 fn rendered_runs_build_the_same_from_their_folder_and_from_a_rosbags_bag() {
@@ -86,6 +87,21 @@ fn rendered_runs_build_the_same_from_their_folder_and_from_a_rosbags_bag() {
             write_bag(&frames, &db3, &["--storage", "sqlite3"]);
             let from_db3 = build(&["--bag", db3.to_str().unwrap()], dir.path(), "db3");
             same_deltas(&folder, &from_db3);
+            // The pose through a tree (map → base_link on /tf, base_link →
+            // camera_optical fixed on /tf_static), and from odometry.
+            let chain = dir.path().join("chain");
+            write_bag(&frames, &chain, &["--poses", "tf-chain"]);
+            let from_chain = build(&["--bag", chain.to_str().unwrap()], dir.path(), "chain");
+            same_deltas(&folder, &from_chain);
+            let odom = dir.path().join("odom");
+            write_bag(&frames, &odom, &["--poses", "odometry"]);
+            let bag = odom.to_str().unwrap();
+            let from_odom = build(
+                &["--bag", bag, "--odometry-topic", "/odom"],
+                dir.path(),
+                "odom",
+            );
+            same_deltas(&folder, &from_odom);
         }
     }
 }

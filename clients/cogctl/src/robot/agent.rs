@@ -1,5 +1,5 @@
-//! `cogctl agent`: a frame folder (or a ROS 2 bag) processed in order and streamed to the
-//! service, a delta every N frames. A delta that cannot be delivered (no
+//! `cogctl agent`: a frame folder (or a ROS 2 bag) processed in order and
+//! streamed to the service, a delta every N frames. A delta that cannot be delivered (no
 //! answer, a timeout, 429, 5xx) is sent again, unchanged, with exponential
 //! back-off, before the next is made: deltas arrive in order, each once
 //! (the service answers a repeated delta with its stored receipt). A delta
@@ -58,12 +58,7 @@ enum Body {
 
 /// Runs `cogctl agent`.
 pub fn run(a: AgentArgs) -> anyhow::Result<()> {
-    let run = open_run(a.frames.as_deref(), &a.bag)?;
-    let name = a
-        .bag
-        .path()
-        .or(a.frames.as_deref())
-        .map_or(String::new(), |p| p.display().to_string());
+    let (run, name) = open_run(a.frames.as_deref(), &a.bag)?;
     let options = a.stream.options(run.len())?;
     let client = a.server.client()?;
     let rt = tokio::runtime::Builder::new_current_thread()

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use cograph_robot::frames::FrameSource;
 use cograph_robot::frames::bag::{Bag, BagConfig};
 
 /// Where a bag's run is (shared by `build` and `agent`).
@@ -100,7 +99,6 @@ impl BagArgs {
         let bag = Bag::open(path, self.config()?)
             .with_context(|| format!("reading the bag {}", path.display()))?;
         eprintln!("{}: {}", path.display(), bag.report());
-        anyhow::ensure!(!bag.is_empty(), "{}: no frame", path.display());
         Ok(bag)
     }
 }

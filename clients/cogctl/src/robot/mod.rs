@@ -4,7 +4,8 @@
 //! - `cogctl build DIR --out FILE.json`: a frame folder (or `--bag`, a ROS 2
 //!   bag, [`bag`]) into delta files;
 //! - `cogctl build eval`: rendered runs built and scored ([`eval`]);
-//! - `cogctl agent`: a frame folder streamed to the service ([`agent`]).
+//! - `cogctl agent`: a frame folder (or a bag) streamed to the service
+//!   ([`agent`]).
 
 pub mod agent;
 mod bag;
@@ -238,11 +239,15 @@ impl StreamArgs {
     }
 }
 
-/// Opens the run: the bag when `--bag` is given, else the frame folder `dir`.
-pub fn open_run(dir: Option<&Path>, bag: &BagArgs) -> anyhow::Result<Box<dyn FrameSource>> {
+/// Opens the run, with its path for messages: the bag when `--bag` is
+/// given, else the frame folder `dir`.
+pub fn open_run(
+    dir: Option<&Path>,
+    bag: &BagArgs,
+) -> anyhow::Result<(Box<dyn FrameSource>, String)> {
     match (dir, bag.path()) {
-        (_, Some(path)) => Ok(Box::new(bag.open(path)?)),
-        (Some(dir), None) => Ok(Box::new(open_frames(dir)?)),
+        (_, Some(path)) => Ok((Box::new(bag.open(path)?), path.display().to_string())),
+        (Some(dir), None) => Ok((Box::new(open_frames(dir)?), dir.display().to_string())),
         (None, None) => anyhow::bail!("no run: give a frame folder or --bag RUN.mcap"),
     }
 }
@@ -270,12 +275,7 @@ pub fn build(c: BuildCommand) -> anyhow::Result<()> {
             "usage: cogctl build DIR --out FILE.json, cogctl build --bag RUN.mcap --out FILE.json (or cogctl build eval); see --help"
         );
     };
-    let run = open_run(a.dir.as_deref(), &a.bag)?;
-    let name = a
-        .bag
-        .path()
-        .or(a.dir.as_deref())
-        .map_or(String::new(), |p| p.display().to_string());
+    let (run, name) = open_run(a.dir.as_deref(), &a.bag)?;
     let options = a.stream.options(run.len())?;
     let numbered = a.stream.every.is_some();
     let progress = bar(run.len(), "frames")?;

@@ -146,12 +146,18 @@ pub fn decode_features(bytes: &[u8], dim: usize) -> Result<Vec<f32>, FrameError>
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         .collect();
-    if v.iter().any(|x| !x.is_finite()) {
+    check_finite(&v)?;
+    Ok(v)
+}
+
+/// Refuses features with a value that is not finite (a folder's or a bag's).
+pub fn check_finite(features: &[f32]) -> Result<(), FrameError> {
+    if features.iter().any(|x| !x.is_finite()) {
         return Err(FrameError::Invalid(
             "features: a value is not finite".into(),
         ));
     }
-    Ok(v)
+    Ok(())
 }
 
 /// Encodes rows of features.

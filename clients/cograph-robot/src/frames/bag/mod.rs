@@ -547,9 +547,7 @@ impl BagFrames<'_> {
                 ),
             ));
         }
-        if feats.data.iter().any(|v| !v.is_finite()) {
-            return Err(bad(&c.features, "a value is not finite".into()));
-        }
+        super::images::check_finite(&feats.data).map_err(|e| bad(&c.features, e.to_string()))?;
         Frame {
             index: i,
             pose: planned.pose,
