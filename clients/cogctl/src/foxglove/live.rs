@@ -13,12 +13,13 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use clap::Args;
-use cograph_client::Client;
-use cograph_core::wire::api::QueryRequest;
+use cograph_client::{Client, ClientError};
+use cograph_core::wire::api::{MapChange, QueryRequest};
 use foxglove::messages::{FrameTransforms, SceneUpdate};
 use foxglove::websocket::{ChannelView, Client as Viewer, ServerListener};
 use foxglove::{Channel, WebSocketServer};
 use futures_util::StreamExt;
+use futures_util::stream::BoxStream;
 use tokio::sync::mpsc;
 
 use super::scene::{self, MapState};
@@ -64,7 +65,8 @@ struct Channels {
     hits: Channel<SceneUpdate>,
 }
 
-/// Runs `cogctl view` until Ctrl-C or the feed ends.
+/// Runs `cogctl view` until Ctrl-C. A feed that breaks (the service
+/// restarting) is followed again; a refusal (a revoked token) ends it.
 pub fn run(a: ViewArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -76,10 +78,7 @@ pub fn run(a: ViewArgs) -> anyhow::Result<()> {
 
 async fn serve(a: ViewArgs) -> anyhow::Result<()> {
     let client = a.server.client()?;
-    let mut feed = client
-        .events()
-        .await
-        .with_context(|| format!("following {}/v1/events", client.base()))?;
+    let mut feed = follow(&client).await?;
     let ctx = foxglove::Context::new();
     let channels = Channels {
         map: ctx.channel_builder(MAP_TOPIC).build(),
@@ -108,8 +107,20 @@ async fn serve(a: ViewArgs) -> anyhow::Result<()> {
         tokio::select! {
             change = feed.next() => {
                 let change = match change {
-                    Some(c) => c.context("the change feed")?,
-                    None => break,
+                    Some(Ok(c)) => c,
+                    Some(Err(e)) if e.status().is_some_and(|s| (400..500).contains(&s)) => {
+                        return Err(e).context("the change feed");
+                    }
+                    broke => {
+                        let why = match broke {
+                            Some(Err(e)) => e.to_string(),
+                            _ => "it ended".into(),
+                        };
+                        eprintln!("the change feed broke ({why}); following it again");
+                        // Its first change is the whole map again.
+                        feed = follow(&client).await?;
+                        continue;
+                    }
                 };
                 state.apply(&change);
                 channels.map.log(&scene::change_update(&state, &change));
@@ -126,6 +137,29 @@ async fn serve(a: ViewArgs) -> anyhow::Result<()> {
     }
     server.stop().wait().await;
     Ok(())
+}
+
+// The change feed, once the service answers (every second until then); a
+// refusal is an error.
+async fn follow(
+    client: &Client,
+) -> anyhow::Result<BoxStream<'static, Result<MapChange, ClientError>>> {
+    let mut said = false;
+    loop {
+        match client.events().await {
+            Ok(feed) => return Ok(feed),
+            Err(e) if e.is_retryable() => {
+                if !said {
+                    eprintln!("{}: {e}; trying every second", client.base());
+                    said = true;
+                }
+                tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+            }
+            Err(e) => {
+                return Err(e).with_context(|| format!("following {}/v1/events", client.base()));
+            }
+        }
+    }
 }
 
 // The robots' frames and the standing queries' hits after a change (the
