@@ -319,7 +319,7 @@ fn the_mcap_export_replays_every_change_of_the_map() {
         if let Some(why) = markers_mismatch(&markers[i]["message"]["markers"], map) {
             panic!("change {i}: {why}");
         }
-        let at = humantime::parse_rfc3339(&history.changes[i].at).unwrap();
+        let at = cograph_core::wire::parse_time(&history.changes[i].at).unwrap();
         let nanos = at.duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() as u64;
         for m in [scenes[i], frames[i], markers[i]] {
             assert_eq!(m["log_time"], nanos, "{}", m["topic"]);

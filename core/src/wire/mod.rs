@@ -29,3 +29,10 @@ pub use error::WireError;
 pub use json::{JsonCodec, JsonDelta, JsonNode, shipped_fingerprint};
 pub use quantize::{MAX_COORDINATE_M, MAX_SIZE_M, POSITION_STEP_M, SIZE_STEP_M};
 pub use query::{QueryError, map_query};
+
+/// A time as the API takes and gives it (`at`, `received_at`): RFC 3339 in
+/// UTC (`2026-12-14T22:31:00Z`, fractions of a second allowed); the one
+/// reading of it for the service and its tools.
+pub fn parse_time(at: &str) -> Result<std::time::SystemTime, humantime::TimestampError> {
+    humantime::parse_rfc3339_weak(at.trim())
+}

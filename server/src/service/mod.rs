@@ -644,7 +644,7 @@ impl MapService {
 
 // A look back's time (`at`, RFC 3339).
 fn parse_at(at: &str) -> Result<std::time::SystemTime, ServiceError> {
-    humantime::parse_rfc3339_weak(at.trim()).map_err(|e| {
+    cograph_core::wire::parse_time(at).map_err(|e| {
         ServiceError::invalid(
             "bad_time",
             "at",

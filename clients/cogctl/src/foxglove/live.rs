@@ -78,7 +78,9 @@ pub fn run(a: ViewArgs) -> anyhow::Result<()> {
 
 async fn serve(a: ViewArgs) -> anyhow::Result<()> {
     let client = a.server.client()?;
-    let mut feed = follow(&client).await?;
+    let Some(mut feed) = follow(&client).await? else {
+        return Ok(());
+    };
     let ctx = foxglove::Context::new();
     let channels = Channels {
         map: ctx.channel_builder(MAP_TOPIC).build(),
@@ -118,17 +120,28 @@ async fn serve(a: ViewArgs) -> anyhow::Result<()> {
                         };
                         eprintln!("the change feed broke ({why}); following it again");
                         // Its first change is the whole map again.
-                        feed = follow(&client).await?;
+                        match follow(&client).await? {
+                            Some(f) => feed = f,
+                            None => break,
+                        }
                         continue;
                     }
                 };
                 state.apply(&change);
                 channels.map.log(&scene::change_update(&state, &change));
-                hits = refresh(&client, &channels, &a).await?;
+                // The frames and hits wait for the next change when the
+                // service cannot answer now.
+                match refresh(&client, &channels, &a).await {
+                    Ok(h) => hits = h,
+                    Err(e) => eprintln!("{e:#}"),
+                }
             }
             Some(topic) = subscribed.recv() => match topic.as_str() {
                 MAP_TOPIC => channels.map.log(&scene::full_update(&state)),
-                TF_TOPIC => channels.tf.log(&scene::transforms(&client.robots().await?)),
+                TF_TOPIC => match client.robots().await {
+                    Ok(r) => channels.tf.log(&scene::transforms(&r)),
+                    Err(e) => eprintln!("the robots: {e}"),
+                },
                 HITS_TOPIC => hits.iter().for_each(|h| channels.hits.log(h)),
                 _ => {}
             },
@@ -139,21 +152,24 @@ async fn serve(a: ViewArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-// The change feed, once the service answers (every second until then); a
-// refusal is an error.
+// The change feed, once the service answers (every second until then;
+// None: Ctrl-C meanwhile); a refusal is an error.
 async fn follow(
     client: &Client,
-) -> anyhow::Result<BoxStream<'static, Result<MapChange, ClientError>>> {
+) -> anyhow::Result<Option<BoxStream<'static, Result<MapChange, ClientError>>>> {
     let mut said = false;
     loop {
         match client.events().await {
-            Ok(feed) => return Ok(feed),
+            Ok(feed) => return Ok(Some(feed)),
             Err(e) if e.is_retryable() => {
                 if !said {
                     eprintln!("{}: {e}; trying every second", client.base());
                     said = true;
                 }
-                tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+                tokio::select! {
+                    _ = tokio::time::sleep(std::time::Duration::from_secs(1)) => {}
+                    _ = tokio::signal::ctrl_c() => return Ok(None),
+                }
             }
             Err(e) => {
                 return Err(e).with_context(|| format!("following {}/v1/events", client.base()));

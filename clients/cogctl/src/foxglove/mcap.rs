@@ -35,9 +35,7 @@ pub struct Written {
 }
 
 fn time(s: &str) -> anyhow::Result<SystemTime> {
-    humantime::parse_rfc3339_weak(s.trim_end_matches('Z'))
-        .or_else(|_| humantime::parse_rfc3339(s))
-        .with_context(|| format!("{s:?} is not an RFC 3339 time"))
+    cograph_core::wire::parse_time(s).with_context(|| format!("{s:?} is not an RFC 3339 time"))
 }
 
 // Each robot's frames over time: its alignment decisions, oldest first
