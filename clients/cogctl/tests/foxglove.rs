@@ -113,6 +113,27 @@ impl Feed {
     }
 }
 
+// A runtime and a real server over a fresh database in `dir`.
+fn serve(dir: &std::path::Path) -> (tokio::runtime::Runtime, cograph_tests::TestServer) {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let server = rt.block_on(cograph_tests::TestServer::start(
+        &dir.join("s.db"),
+        cograph_server::ServiceConfig::default(),
+    ));
+    (rt, server)
+}
+
+// `robot`'s frame among a decoded FrameTransforms message's.
+fn frame_of(tf: &Value, robot: &str) -> Value {
+    tf["message"]["transforms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["child_frame_id"] == robot)
+        .unwrap_or_else(|| panic!("no frame of {robot} in {tf}"))
+        .clone()
+}
+
 fn example(name: &str) -> JsonDelta {
     let text = std::fs::read_to_string(repo().join("data/examples").join(name)).unwrap();
     serde_json::from_str(&text).unwrap()
@@ -121,11 +142,7 @@ fn example(name: &str) -> JsonDelta {
 #[test]
 fn a_foxglove_client_sees_the_team_map_its_frames_and_query_hits() {
     let dir = tempfile::tempdir().unwrap();
-    let rt = tokio::runtime::Runtime::new().unwrap();
-    let server = rt.block_on(cograph_tests::TestServer::start(
-        &dir.path().join("s.db"),
-        cograph_server::ServiceConfig::default(),
-    ));
+    let (rt, server) = serve(dir.path());
     let client = &server.client;
     rt.block_on(client.push_json("robot_a", &example("robot_a_delta1.json")))
         .unwrap();
@@ -207,12 +224,7 @@ fn a_foxglove_client_sees_the_team_map_its_frames_and_query_hits() {
         let n = v["message"]["transforms"].as_array().map_or(0, Vec::len);
         (n != 2).then(|| v.to_string())
     });
-    let frame = tf["message"]["transforms"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|f| f["child_frame_id"] == "robot_b")
-        .unwrap();
+    let frame = frame_of(&tf, "robot_b");
     assert_eq!(xyz(&frame["translation"]), t);
     let yaw = 2.0 * num(&frame["rotation"]["z"]).atan2(num(&frame["rotation"]["w"]));
     assert!((yaw - b.alignment.yaw.unwrap()).abs() < 1e-5, "{frame}");
@@ -276,11 +288,7 @@ fn markers_mismatch(markers: &Value, map: &MapView) -> Option<String> {
 #[test]
 fn the_mcap_export_replays_every_change_of_the_map() {
     let dir = tempfile::tempdir().unwrap();
-    let rt = tokio::runtime::Runtime::new().unwrap();
-    let server = rt.block_on(cograph_tests::TestServer::start(
-        &dir.path().join("s.db"),
-        cograph_server::ServiceConfig::default(),
-    ));
+    let (rt, server) = serve(dir.path());
     let client = &server.client;
     let mut maps = Vec::new();
     for (robot, file) in [
@@ -334,13 +342,7 @@ fn the_mcap_export_replays_every_change_of_the_map() {
     // robot_b's frame where the service aligned it.
     let robots = rt.block_on(client.robots()).unwrap();
     let b = robots.robots.iter().find(|r| r.robot == "robot_b").unwrap();
-    let frame = frames[1]["message"]["transforms"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|f| f["child_frame_id"] == "robot_b")
-        .unwrap()
-        .clone();
+    let frame = frame_of(frames[1], "robot_b");
     assert_eq!(xyz(&frame["translation"]), b.alignment.translation.unwrap());
 
     // Up to the first change only.

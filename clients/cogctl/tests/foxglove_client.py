@@ -21,6 +21,9 @@ import sys
 import websockets
 from google.protobuf import descriptor_pb2, descriptor_pool, json_format, message_factory
 
+# Its folder is on the path (run as a script).
+from scene_update import apply
+
 # The Foxglove SDK (0.20 on) negotiates foxglove.sdk.v1: the messages of
 # foxglove.websocket.v1 under a new name (README "With ROS 2 and Foxglove").
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -43,16 +46,6 @@ def message_class(schema_name, schema_b64):
             raise SystemExit(f"cannot build the schema {schema_name}")
         pending = rest
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
-
-
-def apply(scene, update):
-    for d in update.get("deletions", []):
-        if d.get("type") == "ALL":
-            scene.clear()
-        else:
-            scene.pop(d.get("id", ""), None)
-    for e in update.get("entities", []):
-        scene[e["id"]] = e
 
 
 async def main():

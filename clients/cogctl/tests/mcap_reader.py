@@ -17,6 +17,9 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
 
+# Its folder is on the path (run as a script).
+from scene_update import apply
+
 
 def ros_to_dict(msg):
     """A decoded ROS 2 message (mcap-ros2-support's dynamic classes) as plain data."""
@@ -27,16 +30,6 @@ def ros_to_dict(msg):
     if hasattr(msg, "__slots__"):
         return {k: ros_to_dict(getattr(msg, k)) for k in msg.__slots__}
     return msg
-
-
-def apply(scene, update):
-    for d in update.get("deletions", []):
-        if d.get("type") == "ALL":
-            scene.clear()
-        else:
-            scene.pop(d.get("id", ""), None)
-    for e in update.get("entities", []):
-        scene[e["id"]] = e
 
 
 def main():

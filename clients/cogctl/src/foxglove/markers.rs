@@ -155,8 +155,7 @@ pub fn encode(state: &MapState, nanos: u64) -> Vec<u8> {
         ..Default::default()
     }];
     for n in state.nodes.values() {
-        let entity = scene::node_entity(n);
-        let color = entity.cubes[0].color.as_ref().map(rgba).unwrap_or_default();
+        let color = rgba(&scene::node_color(n));
         // Two markers per node: ids 2n and 2n + 1 (RViz keys markers by
         // namespace and id).
         let id = (n.id as i32).wrapping_mul(2);

@@ -138,15 +138,19 @@ fn labelled_box(
     }
 }
 
-/// Global node `n` as a box to scale, coloured by its first member's robot.
+/// Global node `n`'s colour: its first member's robot's.
+pub fn node_color(n: &MapNodeView) -> Color {
+    robot_color(n.members.first().map_or("", |m| m.robot.as_str()), 0.6)
+}
+
+/// Global node `n` as a box to scale, in its colour.
 pub fn node_entity(n: &MapNodeView) -> SceneEntity {
-    let robot = n.members.first().map_or("", |m| m.robot.as_str());
     labelled_box(
         entity_id(n.id),
         n.position,
         n.size,
         n.label.clone(),
-        robot_color(robot, 0.6),
+        node_color(n),
     )
 }
 
