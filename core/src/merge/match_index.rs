@@ -99,9 +99,9 @@ impl MatchIndex {
         }
     }
 
-    /// Each bucket's label, ids in row order and feature sum (what
+    /// Each bucket's label, ids row by row and feature sum (what
     /// [`Self::from_buckets`] builds it back from).
-    pub(crate) fn buckets(&self) -> impl Iterator<Item = (&str, &[u64], &[f32])> {
+    pub(crate) fn buckets(&self) -> impl Iterator<Item = (&str, Vec<u64>, &[f32])> {
         self.buckets
             .iter()
             .map(|(l, b)| (l.as_str(), b.features.ids(), b.sum.as_slice()))
@@ -111,7 +111,7 @@ impl MatchIndex {
     pub(crate) fn from_buckets(buckets: Vec<(String, FeatureIndex, Vec<f32>)>) -> Self {
         let mut out = Self::default();
         for (label, features, sum) in buckets {
-            for &id in features.ids() {
+            for id in features.ids() {
                 out.label_of.insert(id, label.clone());
             }
             out.buckets.insert(label, Bucket { features, sum });

@@ -36,7 +36,7 @@ pub(crate) enum Derived {
 #[derive(Serialize)]
 struct SavedBucket<'a> {
     label: &'a str,
-    ids: &'a [u64],
+    ids: Vec<u64>,
     #[serde(serialize_with = "crate::saved::f32s::serialize")]
     sum: &'a [f32],
 }
@@ -58,7 +58,7 @@ pub(crate) struct SavedMap<'a> {
     edges: &'a BTreeMap<(GlobalNodeId, GlobalNodeId), u32>,
     // The query rows' ids in slot order.
     slots: Vec<u64>,
-    // The matching buckets, each with its ids in row order.
+    // The matching buckets, each with its ids row by row.
     buckets: Vec<SavedBucket<'a>>,
     // Per node in id order: how each feature is had back.
     pub(crate) query: Vec<Derived>,
