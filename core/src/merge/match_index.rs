@@ -6,6 +6,7 @@
 //! vocabulary, so one class is one bucket on every robot.
 
 use rustc_hash::FxHashMap as HashMap;
+use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
@@ -13,18 +14,45 @@ use super::FeatureIndex;
 use crate::vector::dot;
 
 /// Matching features by id, bucketed by label.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(from = "Vec<Bucket>")]
 pub struct MatchIndex {
-    buckets: HashMap<String, Bucket>,
-    label_of: HashMap<u64, String>,
+    // The buckets in the order their labels first came; one that empties
+    // keeps its place (skipped while empty) until its label comes back.
+    buckets: Vec<Bucket>,
+    slot_of: HashMap<String, usize>,
+    // Id → its bucket's place: a number, not a copy of the label per id.
+    label_of: HashMap<u64, u32>,
 }
 
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 struct Bucket {
+    label: String,
     features: FeatureIndex,
-    // Sum of the bucket's features: its direction is the bucket's centroid.
+    // Sum of the bucket's features: its direction is the bucket's centroid
+    // (empty while the bucket is).
     #[serde(with = "crate::saved::f32s")]
     sum: Vec<f32>,
+}
+
+impl Serialize for MatchIndex {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.buckets.serialize(s)
+    }
+}
+
+impl From<Vec<Bucket>> for MatchIndex {
+    fn from(buckets: Vec<Bucket>) -> Self {
+        let mut out = Self::default();
+        for (slot, b) in buckets.iter().enumerate() {
+            out.slot_of.insert(b.label.clone(), slot);
+            for id in b.features.ids() {
+                out.label_of.insert(id, slot as u32);
+            }
+        }
+        out.buckets = buckets;
+        out
+    }
 }
 
 /// A robot node looking for matches: its label and matching feature.
@@ -47,13 +75,28 @@ impl MatchIndex {
         self.label_of.is_empty()
     }
 
+    // The bucket of `label`, made (or taken up again) if need be.
+    fn bucket_for(&mut self, label: &str) -> usize {
+        if let Some(&slot) = self.slot_of.get(label) {
+            return slot;
+        }
+        let slot = self.buckets.len();
+        self.buckets.push(Bucket {
+            label: label.to_owned(),
+            ..Bucket::default()
+        });
+        self.slot_of.insert(label.to_owned(), slot);
+        slot
+    }
+
     /// Inserts or replaces `id`'s feature under `label`.
     pub fn upsert(&mut self, id: u64, label: &str, feature: &[f32]) {
         // The same label, others in the bucket: replaced in its row, the sum
         // changed as a removal and an insertion would change it (a bucket of
-        // one is dropped and made again, as before).
-        if self.label_of.get(&id).is_some_and(|l| l == label)
-            && let Some(bucket) = self.buckets.get_mut(label)
+        // one is emptied and filled again, its sum from zero, as before).
+        if let Some(&slot) = self.label_of.get(&id)
+            && let Some(bucket) = self.buckets.get_mut(slot as usize)
+            && bucket.label == label
             && bucket.features.len() > 1
             && let Some(old) = bucket.features.get(id)
             && old.len() == feature.len()
@@ -68,7 +111,8 @@ impl MatchIndex {
             return;
         }
         self.remove(id);
-        let bucket = self.buckets.entry(label.to_owned()).or_default();
+        let slot = self.bucket_for(label);
+        let bucket = &mut self.buckets[slot];
         if bucket.features.upsert(id, feature) {
             if bucket.sum.is_empty() {
                 bucket.sum = vec![0.0; feature.len()];
@@ -78,16 +122,16 @@ impl MatchIndex {
                 .iter_mut()
                 .zip(feature)
                 .for_each(|(a, b)| *a += b);
-            self.label_of.insert(id, label.to_owned());
+            self.label_of.insert(id, slot as u32);
         }
     }
 
     /// Removes `id`'s feature.
     pub fn remove(&mut self, id: u64) {
-        let Some(label) = self.label_of.remove(&id) else {
+        let Some(slot) = self.label_of.remove(&id) else {
             return;
         };
-        let Some(bucket) = self.buckets.get_mut(&label) else {
+        let Some(bucket) = self.buckets.get_mut(slot as usize) else {
             return;
         };
         if let Some(f) = bucket.features.get(id) {
@@ -95,33 +139,35 @@ impl MatchIndex {
         }
         bucket.features.remove(id);
         if bucket.features.is_empty() {
-            self.buckets.remove(&label);
+            bucket.sum = Vec::new();
         }
     }
 
-    /// Each bucket's label, ids row by row and feature sum (what
-    /// [`Self::from_buckets`] builds it back from).
+    /// Each bucket's label, ids row by row and feature sum, empty ones too
+    /// (what [`Self::from_buckets`] builds it back from, in its order).
     pub(crate) fn buckets(&self) -> impl Iterator<Item = (&str, Vec<u64>, &[f32])> {
         self.buckets
             .iter()
-            .map(|(l, b)| (l.as_str(), b.features.ids(), b.sum.as_slice()))
+            .map(|b| (b.label.as_str(), b.features.ids(), b.sum.as_slice()))
     }
 
-    /// The index of these buckets (label, features in row order, sum).
+    /// The index of these buckets (label, features, sum), in this order.
     pub(crate) fn from_buckets(buckets: Vec<(String, FeatureIndex, Vec<f32>)>) -> Self {
-        let mut out = Self::default();
-        for (label, features, sum) in buckets {
-            for id in features.ids() {
-                out.label_of.insert(id, label.clone());
-            }
-            out.buckets.insert(label, Bucket { features, sum });
-        }
-        out
+        buckets
+            .into_iter()
+            .map(|(label, features, sum)| Bucket {
+                label,
+                features,
+                sum,
+            })
+            .collect::<Vec<_>>()
+            .into()
     }
 
     /// The feature of `id`.
     pub fn get(&self, id: u64) -> Option<&[f32]> {
-        self.buckets.get(self.label_of.get(&id)?)?.features.get(id)
+        let &slot = self.label_of.get(&id)?;
+        self.buckets.get(slot as usize)?.features.get(id)
     }
 
     /// For each query, the ids whose cosine with it is at least `min_cos`,
@@ -136,44 +182,48 @@ impl MatchIndex {
         probe: usize,
     ) -> Vec<Vec<(u64, f32)>> {
         let mut out = vec![Vec::new(); queries.len()];
-        let centroids: Vec<(&str, &[f32], f32)> = self
-            .buckets
-            .iter()
-            .map(|(label, b)| {
+        let held = || {
+            self.buckets
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| !b.features.is_empty())
+        };
+        let centroids: Vec<(usize, &str, &[f32], f32)> = held()
+            .map(|(slot, b)| {
                 let norm = dot(&b.sum, &b.sum).sqrt().max(f32::MIN_POSITIVE);
-                (label.as_str(), b.sum.as_slice(), norm)
+                (slot, b.label.as_str(), b.sum.as_slice(), norm)
             })
             .collect();
         // Bucket → the queries that search it.
-        let mut plan: HashMap<&str, Vec<usize>> = HashMap::default();
+        let mut plan: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
         for (qi, q) in queries.iter().enumerate() {
-            let chosen: Vec<&str> = if probe == 0 {
-                self.buckets.keys().map(String::as_str).collect()
+            let chosen: Vec<usize> = if probe == 0 {
+                held().map(|(slot, _)| slot).collect()
             } else {
-                let mut near: Vec<(f32, &str)> = centroids
+                let mut near: Vec<(f32, usize)> = centroids
                     .iter()
-                    .filter(|(label, _, _)| *label != q.label)
-                    .map(|&(label, sum, norm)| (dot(q.feature, sum) / norm, label))
+                    .filter(|(_, label, _, _)| *label != q.label)
+                    .map(|&(slot, _, sum, norm)| (dot(q.feature, sum) / norm, slot))
                     .collect();
                 let p = probe.min(near.len());
                 if p > 0 && p < near.len() {
                     near.select_nth_unstable_by(p - 1, |a, b| b.0.total_cmp(&a.0));
                 }
                 near.truncate(p);
-                let mut chosen: Vec<&str> = near.into_iter().map(|(_, l)| l).collect();
-                if self.buckets.contains_key(q.label) {
-                    chosen.push(q.label);
+                let mut chosen: Vec<usize> = near.into_iter().map(|(_, s)| s).collect();
+                if let Some(&own) = self.slot_of.get(q.label)
+                    && !self.buckets[own].features.is_empty()
+                {
+                    chosen.push(own);
                 }
                 chosen
             };
-            for label in chosen {
-                plan.entry(label).or_default().push(qi);
+            for slot in chosen {
+                plan.entry(slot).or_default().push(qi);
             }
         }
-        for (label, members) in plan {
-            let Some(bucket) = self.buckets.get(label) else {
-                continue;
-            };
+        for (slot, members) in plan {
+            let bucket = &self.buckets[slot];
             let feats: Vec<&[f32]> = members.iter().map(|&q| queries[q].feature).collect();
             let mut part: Vec<Vec<(u64, f32)>> = members.iter().map(|&q| out[q].clone()).collect();
             bucket
@@ -183,7 +233,7 @@ impl MatchIndex {
                 out[q] = hits;
             }
         }
-        // Buckets merged in hash order: make ties deterministic.
+        // Ties in one order, whichever bucket a hit came from.
         for hits in &mut out {
             hits.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
         }
@@ -222,5 +272,30 @@ mod tests {
         index.remove(0);
         assert!(index.get(0).is_none());
         assert_eq!(index.top_matches(&[q], 0.5, 20, 0)[0].len(), 9);
+        // A bucket emptied and filled again starts its sum from nothing, and
+        // an empty one is searched by no one.
+        for i in 0..10u64 {
+            index.remove(200 + i);
+        }
+        let lamp_q = MatchQuery {
+            label: "lamp",
+            feature: &lamp,
+        };
+        assert!(index.top_matches(&[lamp_q], 0.5, 5, 0)[0].is_empty());
+        index.upsert(300, "lamp", &table);
+        let bucket = &index.buckets[index.slot_of["lamp"]];
+        assert_eq!(bucket.sum, table.to_vec());
+        // Saved and read back: the same buckets in the same places.
+        let bytes = postcard::to_stdvec(&index).expect("saved");
+        let back: MatchIndex = postcard::from_bytes(&bytes).expect("loaded");
+        assert_eq!(back.len(), index.len());
+        assert_eq!(back.slot_of, index.slot_of);
+        for id in [1u64, 105, 300] {
+            assert_eq!(back.get(id), index.get(id));
+        }
+        assert_eq!(
+            back.top_matches(&[q], 0.5, 20, 1),
+            index.top_matches(&[q], 0.5, 20, 1)
+        );
     }
 }
