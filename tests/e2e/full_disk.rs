@@ -55,8 +55,9 @@ impl Drop for Tmpfs {
 }
 
 // Robot 0's objects as raw deltas of their own: delta k holds every object
-// again under new ids, 30 m further along x (so nothing fuses), with full
-// features (1.5 KB a node): a few dozen fill a few MiB.
+// four times again under new ids, 30 m further along x each time (so
+// nothing fuses), with full features (the wire's 388 bytes a node, kept as
+// they came): a few dozen fill a few MiB.
 fn raw_deltas(count: usize) -> (String, Vec<Vec<u8>>) {
     let sim = Simulation::generate(&table(), &SimConfig::default());
     let robot = &sim.robots[0];
@@ -65,14 +66,15 @@ fn raw_deltas(count: usize) -> (String, Vec<Vec<u8>>) {
         .map(|k| {
             let delta = GraphDelta {
                 seq: k as u64 + 1,
-                nodes: nodes
-                    .iter()
-                    .enumerate()
-                    .map(|(i, n)| {
-                        let mut n = n.clone();
-                        n.id = (k * 1000 + i) as u32;
-                        n.position[0] += 30.0 * k as f32;
-                        n
+                nodes: (0..4)
+                    .flat_map(|copy| {
+                        nodes.iter().enumerate().map(move |(i, n)| {
+                            let mut n = n.clone();
+                            let at = 4 * k + copy;
+                            n.id = (at * 1000 + i) as u32;
+                            n.position[0] += 30.0 * at as f32;
+                            n
+                        })
                     })
                     .collect(),
                 removed_nodes: Vec::new(),

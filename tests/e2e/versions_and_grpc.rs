@@ -320,9 +320,13 @@ async fn versions_stored_under_the_old_key_read_the_same_after_the_migration() {
         let mut moved = r.delta.nodes[0].clone();
         moved.position[1] += 0.3;
         d2.nodes = vec![moved];
-        c.push_protobuf(r.robot.as_str(), coded_protobuf(&d2))
-            .await
-            .unwrap();
+        // Sent raw: the wire's int8 feature, which rows keep since 0014.
+        c.push_protobuf(
+            r.robot.as_str(),
+            encode_delta(&d2, &shipped::vocabulary()).unwrap(),
+        )
+        .await
+        .unwrap();
         let mut d3 = GraphDelta::new(r.robot.clone(), 3);
         d3.removed_nodes = vec![r.delta.nodes[1].id];
         c.push_protobuf(r.robot.as_str(), coded_protobuf(&d3))
@@ -347,8 +351,35 @@ async fn versions_stored_under_the_old_key_read_the_same_after_the_migration() {
     );
     server.stop().await;
 
-    // Back to the key before 0008, as an older database has it.
+    // Back to the key before 0008, as an older database has it: and so
+    // before 0014 too, raw features as little-endian floats.
     let pool = cograph_tests::sqlite(&db).await;
+    let raw: Vec<(String, i64, i64, Vec<u8>, f64)> = sqlx::query_as(
+        "SELECT robot, node, from_version, feature, raw_scale FROM node_versions
+         WHERE raw_scale IS NOT NULL",
+    )
+    .fetch_all(&pool)
+    .await
+    .unwrap();
+    assert!(!raw.is_empty(), "no raw features to read back");
+    for (robot, node, from, bytes, scale) in raw {
+        let q = cograph_core::graph::QuantizedFeature::from_wire(
+            scale as f32,
+            bytes.iter().map(|&b| b as i8).collect(),
+        );
+        let floats: Vec<u8> = q.values().iter().flat_map(|x| x.to_le_bytes()).collect();
+        sqlx::query(
+            "UPDATE node_versions SET feature = ?, raw_scale = NULL
+             WHERE robot = ? AND node = ? AND from_version = ?",
+        )
+        .bind(floats)
+        .bind(robot)
+        .bind(node)
+        .bind(from)
+        .execute(&pool)
+        .await
+        .unwrap();
+    }
     let key = "SELECT sql FROM sqlite_master WHERE name = 'node_versions'";
     let sql: String = sqlx::query_scalar(key).fetch_one(&pool).await.unwrap();
     assert!(
@@ -361,13 +392,14 @@ async fn versions_stored_under_the_old_key_read_the_same_after_the_migration() {
            z REAL NOT NULL, sx REAL NOT NULL, sy REAL NOT NULL, sz REAL NOT NULL,
            label TEXT NOT NULL, code BLOB, feature BLOB NOT NULL,
            PRIMARY KEY (robot, node, from_version));
-         INSERT INTO old SELECT * FROM node_versions;
+         INSERT INTO old SELECT robot, node, from_version, to_version, x, y, z, sx, sy, sz,
+           label, code, feature FROM node_versions;
          DROP TABLE node_versions;
          ALTER TABLE old RENAME TO node_versions;
          CREATE INDEX node_versions_by_version ON node_versions (robot, from_version);
          CREATE INDEX node_versions_by_end ON node_versions (robot, to_version) WHERE to_version IS NOT NULL;
          CREATE INDEX node_versions_open ON node_versions (robot, node) WHERE to_version IS NULL;
-         DELETE FROM _sqlx_migrations WHERE version = 8;",
+         DELETE FROM _sqlx_migrations WHERE version IN (8, 14);",
     )
     .execute(&pool)
     .await

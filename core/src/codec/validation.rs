@@ -154,18 +154,18 @@ impl<'a> Compressor<'a> {
         }
         let d = self.ladder.dim();
         let dense: Vec<usize> = (0..delta.nodes.len())
-            .filter(|&i| matches!(delta.nodes[i].feature, Feature::Dense(_)))
+            .filter(|&i| delta.nodes[i].feature.dense_len().is_some())
             .collect();
         let mut features = Vec::with_capacity(dense.len() * d);
         for &i in &dense {
-            if let Feature::Dense(f) = &delta.nodes[i].feature {
+            if let Some(f) = delta.nodes[i].feature.dense() {
                 if f.len() != d {
                     return Err(CodecError::Dimension {
                         expected: d,
                         got: f.len(),
                     });
                 }
-                features.extend_from_slice(f);
+                features.extend_from_slice(&f);
             }
         }
         let chosen = self.encode_checked(&features, dense.len())?;

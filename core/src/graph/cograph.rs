@@ -181,7 +181,7 @@ mod saved_nodes {
 
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-    use crate::graph::{Feature, Node, NodeId};
+    use crate::graph::{Feature, Node, NodeId, QuantizedFeature};
 
     #[derive(Serialize)]
     struct Out<'a> {
@@ -189,12 +189,21 @@ mod saved_nodes {
         position: [f32; 3],
         size: [f32; 3],
         label: &'a str,
-        // Dense: the floats; coded: the code.
-        dense: bool,
+        // Dense: the floats; coded: the code; quantized: its bytes as
+        // `code`, its scale and norm.
+        kind: Kind,
         #[serde(serialize_with = "crate::saved::f32s::serialize")]
         values: &'a [f32],
         #[serde(serialize_with = "crate::saved::i8s::serialize")]
         code: &'a [i8],
+        scale: [f32; 2],
+    }
+
+    #[derive(Clone, Copy, Serialize, Deserialize)]
+    enum Kind {
+        Dense,
+        Code,
+        Quantized,
     }
 
     #[derive(Deserialize)]
@@ -203,11 +212,12 @@ mod saved_nodes {
         position: [f32; 3],
         size: [f32; 3],
         label: String,
-        dense: bool,
+        kind: Kind,
         #[serde(with = "crate::saved::f32s")]
         values: Vec<f32>,
         #[serde(with = "crate::saved::i8s")]
         code: Vec<i8>,
+        scale: [f32; 2],
     }
 
     pub fn serialize<S: Serializer>(
@@ -215,18 +225,20 @@ mod saved_nodes {
         s: S,
     ) -> Result<S::Ok, S::Error> {
         s.collect_seq(nodes.values().map(|n| {
-            let (dense, values, code): (bool, &[f32], &[i8]) = match &n.feature {
-                Feature::Dense(f) => (true, f, &[]),
-                Feature::Code(c) => (false, &[], c),
+            let (kind, values, code, scale): (Kind, &[f32], &[i8], [f32; 2]) = match &n.feature {
+                Feature::Dense(f) => (Kind::Dense, f, &[], [0.0; 2]),
+                Feature::Code(c) => (Kind::Code, &[], c, [0.0; 2]),
+                Feature::Quantized(q) => (Kind::Quantized, &[], &q.bytes, [q.scale, q.norm]),
             };
             Out {
                 id: n.id,
                 position: n.position,
                 size: n.size,
                 label: &n.label,
-                dense,
+                kind,
                 values,
                 code,
+                scale,
             }
         }))
     }
@@ -238,10 +250,14 @@ mod saved_nodes {
         Ok(nodes
             .into_iter()
             .map(|n| {
-                let feature = if n.dense {
-                    Feature::Dense(n.values)
-                } else {
-                    Feature::Code(n.code)
+                let feature = match n.kind {
+                    Kind::Dense => Feature::Dense(n.values),
+                    Kind::Code => Feature::Code(n.code),
+                    Kind::Quantized => Feature::Quantized(QuantizedFeature {
+                        scale: n.scale[0],
+                        norm: n.scale[1],
+                        bytes: n.code,
+                    }),
                 };
                 let node = Node {
                     id: n.id,

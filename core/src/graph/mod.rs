@@ -12,5 +12,5 @@ pub use cograph::CoGraph;
 pub use delta::{CodecTag, EXPLORED_CELL_M, GraphDelta, MAX_CELL_INDEX, explored_cell};
 pub use edge::Edge;
 pub use error::GraphError;
-pub use node::{Feature, MAX_LABEL_BYTES, Node, NodeId};
+pub use node::{Feature, MAX_LABEL_BYTES, Node, NodeId, QuantizedFeature};
 pub use robot::RobotName;

@@ -2,8 +2,8 @@ use cograph_proto::v1 as pb;
 use prost::Message;
 
 use super::WireError;
-use super::quantize::{cm_to_position, dequantize_raw, steps_to_size};
-use crate::graph::{CodecTag, Edge, Feature, GraphDelta, Node, NodeId, RobotName};
+use super::quantize::{cm_to_position, steps_to_size};
+use crate::graph::{CodecTag, Edge, Feature, GraphDelta, Node, NodeId, QuantizedFeature, RobotName};
 use crate::vocabulary::LabelVocabulary;
 
 /// Bounds on what one delta may hold, checked before anything is allocated
@@ -262,7 +262,10 @@ fn read_columns(
         let bytes = &c.features[width * i..width * (i + 1)];
         let feature = match block {
             Block::Coded | Block::Tier => Feature::Code(bytes.iter().map(|&b| b as i8).collect()),
-            Block::Raw => Feature::Dense(dequantize_raw(c.raw_scale[i], bytes)),
+            Block::Raw => Feature::Quantized(QuantizedFeature::from_wire(
+                c.raw_scale[i],
+                bytes.iter().map(|&b| b as i8).collect(),
+            )),
         };
         out.push(Node {
             id,

@@ -23,7 +23,7 @@ pub fn encode_delta(
     for n in &delta.nodes {
         match &n.feature {
             Feature::Code(c) => by_width.entry(c.len()).or_default().push(n),
-            Feature::Dense(_) => raw.push(n),
+            Feature::Dense(_) | Feature::Quantized(_) => raw.push(n),
         }
     }
     raw.sort_by_key(|n| n.id);
@@ -123,6 +123,17 @@ fn columns(
                 c.raw_scale.push(scale);
                 c.features.extend(bytes);
             }
+            // Still the wire's bytes: sent again as they are.
+            Feature::Quantized(q) if q.norm == 1.0 => {
+                c.raw_scale.push(q.scale);
+                c.features.extend(q.bytes.iter().map(|&b| b as u8));
+            }
+            Feature::Quantized(q) => {
+                let f = q.values();
+                let (scale, bytes) = quantize_raw(&f);
+                c.raw_scale.push(scale);
+                c.features.extend(bytes);
+            }
         }
     }
     check_uniform_width(nodes)?;
@@ -135,6 +146,7 @@ fn check_uniform_width(nodes: &[&Node]) -> Result<(), WireError> {
     let width = |n: &Node| match &n.feature {
         Feature::Code(c) => c.len(),
         Feature::Dense(f) => f.len(),
+        Feature::Quantized(q) => q.bytes.len(),
     };
     let w0 = width(nodes[0]);
     for n in nodes {

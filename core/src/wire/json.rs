@@ -107,6 +107,7 @@ impl JsonNode {
     pub fn from_node(n: &Node) -> Self {
         let (feature, code_bytes) = match &n.feature {
             Feature::Dense(f) => (Some(f.clone()), None),
+            Feature::Quantized(q) => (Some(q.values()), None),
             Feature::Code(c) => (None, Some(c.clone())),
         };
         Self {

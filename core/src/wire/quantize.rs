@@ -64,9 +64,4 @@ pub(super) fn quantize_raw(f: &[f32]) -> (f32, impl Iterator<Item = u8> + '_) {
     )
 }
 
-pub(super) fn dequantize_raw(scale: f32, bytes: &[u8]) -> Vec<f32> {
-    bytes
-        .iter()
-        .map(|&b| (b as i8) as f32 / 127.0 * scale)
-        .collect()
-}
+

@@ -43,11 +43,13 @@ fn assert_close(orig: &GraphDelta, got: &GraphDelta) {
                 "size {a:?} {b:?}"
             );
         }
+        // A raw feature comes off the wire as the bytes it travelled as.
         match (&a.feature, &b.feature) {
             (Feature::Code(x), Feature::Code(y)) => assert_eq!(x, y),
-            (Feature::Dense(x), Feature::Dense(y)) => {
+            (Feature::Dense(x), Feature::Quantized(q)) => {
+                let y = q.values();
                 assert_eq!(x.len(), y.len());
-                assert!(cograph_core::vector::cosine(x, y) > 0.999);
+                assert!(cograph_core::vector::cosine(x, &y) > 0.999);
             }
             _ => panic!("feature kind changed"),
         }

@@ -21,7 +21,7 @@ pub fn decode_nodes(ladder: &CodecLadder, delta: &mut GraphDelta) -> Result<(), 
         .iter()
         .map(|&i| match &delta.nodes[i].feature {
             Feature::Code(code) => code.as_slice(),
-            Feature::Dense(_) => &[],
+            Feature::Dense(_) | Feature::Quantized(_) => &[],
         })
         .collect();
     let decoded = ladder.decode_codes(ladder.tag(), &codes)?;

@@ -104,7 +104,7 @@ pub fn robot_graph(name: &RobotName, version: u64, g: StoredGraph) -> RobotGraph
                     size: n.size,
                     label: n.label,
                     // As sent: the code when it came coded.
-                    feature: n.code.map_or(Feature::Dense(n.feature), Feature::Code),
+                    feature: n.code.map_or(n.feature, Feature::Code),
                 })
             })
             .collect(),

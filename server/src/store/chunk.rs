@@ -5,7 +5,7 @@
 
 use std::collections::{BTreeMap, HashSet};
 
-use cograph_core::graph::{Feature, GraphDelta, Node, NodeId, RobotName};
+use cograph_core::graph::{GraphDelta, Node, NodeId, RobotName};
 use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use sqlx::{Connection, Row};
 
@@ -68,10 +68,7 @@ impl ChunkBuilder {
     pub fn node(&mut self, row: &SqliteRow) -> Result<(), StoreError> {
         let n = rows::stored_node(row)?;
         let delta = self.of(row.try_get("robot")?, row.try_get("from_version")?)?;
-        let feature = match n.code {
-            Some(code) if n.feature.is_empty() => Feature::Code(code),
-            _ => Feature::Dense(n.feature),
-        };
+        let feature = n.feature;
         delta.nodes.push(Node {
             id: n.id,
             position: n.position,
@@ -283,7 +280,7 @@ impl History {
                  WHERE d.ingest_order BETWEEN ? AND ?"
             )
         };
-        const NODE: &str = "v.robot, v.node, v.from_version, v.to_version, v.x, v.y, v.z, v.sx, v.sy, v.sz, v.label, v.code, v.feature";
+        const NODE: &str = "v.robot, v.node, v.from_version, v.to_version, v.x, v.y, v.z, v.sx, v.sy, v.sz, v.label, v.code, v.feature, v.raw_scale";
         let started = fetch(
             &mut self.conn,
             range,

@@ -24,7 +24,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use cograph_core::codec::TierCounts;
-use cograph_core::graph::{Edge, Feature, GraphDelta, NodeId, RobotName};
+use cograph_core::graph::{Edge, GraphDelta, NodeId, RobotName};
 use cograph_core::merge::AlignmentDecision;
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
@@ -37,7 +37,7 @@ pub use retention::{Compaction, HistoryBase};
 pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite, digest_step};
 pub use timeline::{TimelineRows, encode_change, encode_view};
 
-pub use rows::{StoredNode, feature_from_blob};
+pub use rows::StoredNode;
 
 /// Why the store failed.
 #[derive(Debug, thiserror::Error)]
@@ -465,7 +465,7 @@ impl Store {
         }
         let mut rows = Vec::with_capacity(d.nodes.len());
         for (n, code) in d.nodes.iter().zip(w.codes).filter(|(n, _)| !kept(&n.id)) {
-            let Feature::Dense(f) = &n.feature else {
+            let Some((blob, raw_scale)) = rows::feature_blob(&n.feature) else {
                 return Err(StoreError::Corrupt(format!(
                     "node {} reached the store coded",
                     n.id
@@ -476,17 +476,17 @@ impl Store {
                 .map(|c| c.iter().map(|&b| b as u8).collect::<Vec<u8>>());
             // A coded node's feature is its code decoded: the code alone is
             // kept (3 bytes, not 1.5 KB), and decoded again on replay.
-            let feature = match &code {
-                Some(_) => Vec::new(),
-                None => rows::feature_blob(f),
+            let (feature, raw_scale) = match &code {
+                Some(_) => (Vec::new(), None),
+                None => (blob, raw_scale),
             };
-            rows.push((n, code, feature));
+            rows.push((n, code, feature, raw_scale));
         }
         for chunk in rows.chunks(ROWS_PER_STATEMENT) {
             let mut q = QueryBuilder::<Sqlite>::new(
-                "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature) ",
+                "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature, raw_scale) ",
             );
-            q.push_values(chunk, |mut b, (n, code, feature)| {
+            q.push_values(chunk, |mut b, (n, code, feature, raw_scale)| {
                 b.push_bind(robot)
                     .push_bind(n.id as i64)
                     .push_bind(v)
@@ -498,7 +498,8 @@ impl Store {
                     .push_bind(n.size[2] as f64)
                     .push_bind(n.label.as_str())
                     .push_bind(code.as_deref())
-                    .push_bind(feature.as_slice());
+                    .push_bind(feature.as_slice())
+                    .push_bind(*raw_scale);
             });
             q.build().execute(&mut **tx).await?;
         }
@@ -641,7 +642,7 @@ impl Store {
     ) -> Result<StoredGraph, StoreError> {
         let v = version as i64;
         let nodes = sqlx::query(
-            "SELECT robot, node, from_version, to_version, x, y, z, sx, sy, sz, label, code, feature FROM node_versions
+            "SELECT robot, node, from_version, to_version, x, y, z, sx, sy, sz, label, code, feature, raw_scale FROM node_versions
              WHERE robot = ? AND from_version <= ? AND (to_version IS NULL OR to_version > ?) ORDER BY node",
         )
         .bind(robot.as_str())

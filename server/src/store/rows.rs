@@ -1,6 +1,6 @@
 //! Reading rows back into values.
 
-use cograph_core::graph::{Edge, NodeId, RobotName};
+use cograph_core::graph::{Edge, Feature, NodeId, QuantizedFeature, RobotName};
 use cograph_core::merge::{Alignment, AlignmentDecision, AlignmentKind, Transform};
 use sqlx::Row;
 use sqlx::sqlite::SqliteRow;
@@ -20,8 +20,9 @@ pub struct StoredNode {
     pub label: String,
     /// The code as sent, if coded.
     pub code: Option<Vec<i8>>,
-    /// The dense feature (decoded when coded).
-    pub feature: Vec<f32>,
+    /// The feature as kept: the code alone when only it was (decoded again
+    /// on replay), else the floats, or the wire's raw bytes and scale.
+    pub feature: Feature,
 }
 
 /// A delta's tier counts as the `deltas.tier_counts` column holds them.
@@ -45,13 +46,42 @@ pub(super) fn tier_counts_from_json(
         .collect()
 }
 
-/// A feature as little-endian f32 bytes.
-pub(super) fn feature_blob(f: &[f32]) -> Vec<u8> {
-    f.iter().flat_map(|x| x.to_le_bytes()).collect()
+/// A full feature as its row keeps it: the `feature` blob and the
+/// `raw_scale` column (the wire's raw bytes and their scale, or
+/// little-endian f32s and NULL). None for a code.
+pub(super) fn feature_blob(f: &Feature) -> Option<(Vec<u8>, Option<f64>)> {
+    let floats = |f: &[f32]| f.iter().flat_map(|x| x.to_le_bytes()).collect();
+    match f {
+        Feature::Dense(f) => Some((floats(f), None)),
+        Feature::Quantized(q) if q.norm == 1.0 => Some((
+            q.bytes.iter().map(|&b| b as u8).collect(),
+            Some(q.scale as f64),
+        )),
+        Feature::Quantized(q) => Some((floats(&q.values()), None)),
+        Feature::Code(_) => None,
+    }
 }
 
-/// Little-endian f32 bytes back to a feature.
-pub fn feature_from_blob(b: &[u8]) -> Option<Vec<f32>> {
+// What `feature_blob` wrote, back: the code when only it was kept.
+fn stored_feature(
+    code: Option<&[i8]>,
+    blob: Vec<u8>,
+    raw_scale: Option<f64>,
+) -> Result<Feature, StoreError> {
+    Ok(match (code, raw_scale) {
+        (Some(code), _) if blob.is_empty() => Feature::Code(code.to_vec()),
+        (_, Some(scale)) => Feature::Quantized(QuantizedFeature::from_wire(
+            scale as f32,
+            blob.into_iter().map(|b| b as i8).collect(),
+        )),
+        (_, None) => Feature::Dense(
+            floats_from_blob(&blob).ok_or_else(|| StoreError::Corrupt("feature".into()))?,
+        ),
+    })
+}
+
+/// Little-endian f32 bytes back to floats.
+fn floats_from_blob(b: &[u8]) -> Option<Vec<f32>> {
     if !b.len().is_multiple_of(4) {
         return None;
     }
@@ -71,13 +101,14 @@ pub(super) fn stored_node(row: &SqliteRow) -> Result<StoredNode, StoreError> {
     let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
     let blob: Vec<u8> = row.try_get("feature")?;
     let code: Option<Vec<u8>> = row.try_get("code")?;
+    let code: Option<Vec<i8>> = code.map(|c| c.into_iter().map(|b| b as i8).collect());
     Ok(StoredNode {
         id: id(row, "node")?,
         position: [f("x")?, f("y")?, f("z")?],
         size: [f("sx")?, f("sy")?, f("sz")?],
         label: row.try_get("label")?,
-        code: code.map(|c| c.into_iter().map(|b| b as i8).collect()),
-        feature: feature_from_blob(&blob).ok_or_else(|| StoreError::Corrupt("feature".into()))?,
+        feature: stored_feature(code.as_deref(), blob, row.try_get("raw_scale")?)?,
+        code,
     })
 }
 

@@ -2,10 +2,11 @@
 //! becomes one; taking it out again; tying a whole robot to the global
 //! frame (or moving it there anew), and taking a whole robot off the map.
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 use super::{Alignment, IngestOutcome, MapChanges, RobotState, TeamMap};
-use crate::graph::{Edge, Feature, NodeId, RobotName};
+use crate::graph::{Edge, NodeId, RobotName};
 use crate::merge::global_map::{Derived, Space};
 use crate::merge::{GlobalNode, GlobalNodeId, Member};
 use crate::vector::{dot, normalize};
@@ -80,7 +81,7 @@ impl TeamMap {
         let (Some(alignment), Some(node)) = (state.alignment, state.graph.nodes().get(&id)) else {
             return None;
         };
-        let (Feature::Dense(feature), Some(matching)) = (&node.feature, state.matching(id)) else {
+        let (Some(feature), Some(matching)) = (node.feature.dense(), state.matching(id)) else {
             return None;
         };
         let t = alignment.transform;
@@ -127,7 +128,7 @@ impl TeamMap {
                     label: node.label.clone(),
                     members: vec![member],
                 },
-                feature,
+                &feature,
                 matching,
             ),
         };
@@ -178,9 +179,9 @@ impl TeamMap {
             let (Some(a), Some(rn)) = (s.alignment, s.graph.nodes().get(&m.node)) else {
                 continue;
             };
-            let (Feature::Dense(_), Some(_)) = (&rn.feature, s.matching(m.node)) else {
+            if rn.feature.dense_len().is_none() || s.matching(m.node).is_none() {
                 continue;
-            };
+            }
             let p = a.transform.apply(rn.position);
             let sz = a.transform.apply_size(rn.size);
             for j in 0..3 {
@@ -272,17 +273,15 @@ fn counted<'a>(
     robots: &'a BTreeMap<RobotName, RobotState>,
     m: &Member,
     space: Space,
-) -> Option<&'a [f32]> {
+) -> Option<Cow<'a, [f32]>> {
     let s = robots.get(&m.robot)?;
     s.alignment?;
     let rn = s.graph.nodes().get(&m.node)?;
-    let (Feature::Dense(f), Some(mf)) = (&rn.feature, s.matching(m.node)) else {
-        return None;
-    };
-    Some(match space {
-        Space::Query => f,
-        Space::Matching => mf,
-    })
+    let mf = s.matching(m.node)?;
+    match space {
+        Space::Query => rn.feature.dense(),
+        Space::Matching => rn.feature.dense_len().map(|_| Cow::Borrowed(mf)),
+    }
 }
 
 /// What `how` makes of global node `node`'s members' features in `space`,
@@ -301,7 +300,7 @@ pub(super) fn member_feature(
     match how {
         Derived::Copy => match node.members.as_slice() {
             [m] => counted(robots, m, space).is_some_and(|f| {
-                out.extend_from_slice(f);
+                out.extend_from_slice(&f);
                 true
             }),
             _ => false,
@@ -314,7 +313,7 @@ pub(super) fn member_feature(
                 if out.is_empty() {
                     out.resize(f.len(), 0.0);
                 }
-                out.iter_mut().zip(f).for_each(|(a, b)| *a += b);
+                out.iter_mut().zip(f.iter()).for_each(|(a, b)| *a += b);
             }
             if out.is_empty() {
                 return false;

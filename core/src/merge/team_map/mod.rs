@@ -31,7 +31,6 @@ use serde::{Deserialize, Serialize};
 use super::{GlobalMap, GlobalNodeId, MapQuery, MatchIndex, MergeConfig, Transform};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, Node, NodeId, RobotName};
-use crate::vector::normalize;
 
 /// How a robot's frame was tied to the global frame, and on what evidence.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -462,16 +461,14 @@ impl TeamMap {
                 *m = known(n);
             }
         }
-        let fresh: Vec<&[f32]> = delta
+        let fresh: Vec<std::borrow::Cow<'_, [f32]>> = delta
             .nodes
             .iter()
             .zip(&out)
             .filter(|(_, m)| m.is_none())
-            .filter_map(|(n, _)| match &n.feature {
-                Feature::Dense(f) => Some(f.as_slice()),
-                Feature::Code(_) => None,
-            })
+            .filter_map(|(n, _)| n.feature.dense())
             .collect();
+        let fresh: Vec<&[f32]> = fresh.iter().map(|f| f.as_ref()).collect();
         let mut fresh = self.project(&fresh).into_iter();
         for m in &mut out {
             if m.is_none() {
@@ -626,9 +623,7 @@ impl TeamMap {
         // live ingest and replay hand out the same global ids.
         delta.nodes.sort_by_key(|n| n.id);
         for n in &mut delta.nodes {
-            if let Feature::Dense(f) = &mut n.feature {
-                normalize(f);
-            }
+            n.feature.normalize();
         }
         let matching = self.matching_features(&delta, anchors);
         let robot = delta.robot.clone();
@@ -825,7 +820,7 @@ mod tests {
         let Feature::Dense(mut f) = changed.feature else {
             panic!("the simulator sends dense features")
         };
-        normalize(&mut f);
+        crate::vector::normalize(&mut f);
         assert_eq!(bits(&held(&team, b.id)), bits(&team.project(&[&f])[0]));
     }
 
