@@ -9,7 +9,7 @@
 //! 257,402 coded nodes 424. A row is scored once for all the ids on it.
 
 use rustc_hash::FxHashMap as HashMap;
-use std::hash::{Hash, Hasher};
+use std::hash::Hasher;
 
 use serde::{Deserialize, Serialize};
 
@@ -55,8 +55,11 @@ impl Serialize for FeatureIndex {
             first: &'a [u64],
             more: Vec<(usize, &'a [u64])>,
         }
-        let mut more: Vec<(usize, &[u64])> =
-            self.more.iter().map(|(&r, ids)| (r, ids.as_slice())).collect();
+        let mut more: Vec<(usize, &[u64])> = self
+            .more
+            .iter()
+            .map(|(&r, ids)| (r, ids.as_slice()))
+            .collect();
         more.sort_unstable_by_key(|(r, _)| *r);
         Borrowed {
             dim: self.dim,
@@ -109,7 +112,7 @@ const BLOCK: usize = 2048;
 // The hash of a row's bits (rows are shared only when bit for bit equal).
 fn hash_row(row: &[f32]) -> u64 {
     let mut h = rustc_hash::FxHasher::default();
-    row.iter().for_each(|x| x.to_bits().hash(&mut h));
+    h.write(bytemuck::cast_slice(row));
     h.finish()
 }
 
@@ -429,13 +432,19 @@ mod tests {
         let bytes = postcard::to_stdvec(&index).expect("saved");
         let loaded: FeatureIndex = postcard::from_bytes(&bytes).expect("loaded");
         for other in [&again, &loaded] {
-            assert_eq!((other.len(), other.distinct()), (index.len(), index.distinct()));
+            assert_eq!(
+                (other.len(), other.distinct()),
+                (index.len(), index.distinct())
+            );
             assert_eq!(other.ids(), index.ids());
             for id in index.ids() {
                 assert_eq!(other.get(id), index.get(id));
             }
             let q = unit(4);
-            assert_eq!(other.top_matches(&[&q], 0.5, 50), index.top_matches(&[&q], 0.5, 50));
+            assert_eq!(
+                other.top_matches(&[&q], 0.5, 50),
+                index.top_matches(&[&q], 0.5, 50)
+            );
         }
         // Shared rows still find a new id of their feature.
         let mut loaded = loaded;

@@ -3,7 +3,9 @@ use prost::Message;
 
 use super::WireError;
 use super::quantize::{cm_to_position, steps_to_size};
-use crate::graph::{CodecTag, Edge, Feature, GraphDelta, Node, NodeId, QuantizedFeature, RobotName};
+use crate::graph::{
+    CodecTag, Edge, Feature, GraphDelta, Node, NodeId, QuantizedFeature, RobotName,
+};
 use crate::vocabulary::LabelVocabulary;
 
 /// Bounds on what one delta may hold, checked before anything is allocated

@@ -63,5 +63,3 @@ pub(super) fn quantize_raw(f: &[f32]) -> (f32, impl Iterator<Item = u8> + '_) {
             .map(move |x| ((x * inv).round().clamp(-127.0, 127.0) as i8) as u8),
     )
 }
-
-

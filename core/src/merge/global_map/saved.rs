@@ -135,17 +135,20 @@ impl GlobalMap {
         if l.query.len() != l.nodes.len() || l.matching.len() != l.nodes.len() {
             return Err("a feature rule per node".into());
         }
-        // Node id → its place in id order (where its rules are).
-        let place: HashMap<GlobalNodeId, usize> =
-            l.nodes.keys().enumerate().map(|(i, &id)| (id, i)).collect();
+        // Node id → its place in id order (where its rules are), and the node.
+        let place: HashMap<GlobalNodeId, (usize, &GlobalNode)> = l
+            .nodes
+            .iter()
+            .enumerate()
+            .map(|(i, (&id, n))| (id, (i, n)))
+            .collect();
         // Node `id`'s feature in `space`, into `buf`.
         let back = |id: u64, space: Space, buf: &mut Vec<f32>| -> Result<(), String> {
-            let i = *place.get(&id).ok_or("a row of no node")?;
+            let &(i, n) = place.get(&id).ok_or("a row of no node")?;
             let rules = match space {
                 Space::Query => &l.query,
                 Space::Matching => &l.matching,
             };
-            let n = &l.nodes[&id];
             match &rules[i] {
                 Derived::Explicit(f) => {
                     buf.clear();

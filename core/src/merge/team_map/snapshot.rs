@@ -29,8 +29,9 @@ use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 /// Bumped whenever the saved form changes, or what the same deltas build
 /// (4: coded nodes matched by their first-tier code, not projected; 5: the
 /// global map and each robot's graph and matching index as parts of their
-/// own; 6: a matching index's ids of one feature on one row): older bytes
-/// are then refused, and the map is replayed under the new rule.
+/// own; 6: a matching index's ids of one feature on one row and its buckets
+/// by place, a raw feature as the wire's bytes): older bytes are then
+/// refused, and the map is replayed under the new rule.
 const FORMAT: u32 = 6;
 
 // The saved form: the large parts (the global map, each robot's graph and
