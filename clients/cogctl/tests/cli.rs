@@ -54,7 +54,7 @@ fn encode_with_validation_can_send_nodes_raw() {
     let raw = d
         .nodes
         .iter()
-        .filter(|n| matches!(n.feature, Feature::Dense(_)))
+        .filter(|n| n.feature.dense_len().is_some())
         .count();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains(&format!("{raw} raw")), "{stderr}");

@@ -263,8 +263,8 @@ async fn fill(
         let mut held = accept_delta(DeltaBody::Protobuf(&bytes), Some(robot.as_str()), &rules)?;
         held.nodes.sort_by_key(|n| n.id);
         for n in &mut held.nodes {
-            if let Feature::Dense(f) = &mut n.feature {
-                cograph_core::vector::normalize(f);
+            n.feature.normalize();
+            if let Some(f) = n.feature.dense() {
                 for x in f.iter() {
                     base.write_all(&x.to_le_bytes())?;
                 }
