@@ -465,12 +465,12 @@ impl Store {
         }
         let mut rows = Vec::with_capacity(d.nodes.len());
         for (n, code) in d.nodes.iter().zip(w.codes).filter(|(n, _)| !kept(&n.id)) {
-            let Some((blob, raw_scale)) = rows::feature_blob(&n.feature) else {
+            if n.feature.code().is_some() {
                 return Err(StoreError::Corrupt(format!(
                     "node {} reached the store coded",
                     n.id
                 )));
-            };
+            }
             let code = code
                 .as_ref()
                 .map(|c| c.iter().map(|&b| b as u8).collect::<Vec<u8>>());
@@ -478,7 +478,7 @@ impl Store {
             // kept (3 bytes, not 1.5 KB), and decoded again on replay.
             let (feature, raw_scale) = match &code {
                 Some(_) => (Vec::new(), None),
-                None => (blob, raw_scale),
+                None => rows::feature_blob(&n.feature).unwrap_or_default(),
             };
             rows.push((n, code, feature, raw_scale));
         }
