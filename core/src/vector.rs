@@ -71,6 +71,21 @@ pub fn norm(a: &[f32]) -> f32 {
     dot(a, a).sqrt()
 }
 
+/// Whether two rows are the same bits (not merely equal: -0 is not 0, and
+/// a NaN is itself).
+pub(crate) fn same_bits(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// A hash of a row's bits (rows of the same bits hash alike), its bytes
+/// eight at a time.
+pub(crate) fn hash_bits(row: &[f32]) -> u64 {
+    use std::hash::Hasher;
+    let mut h = rustc_hash::FxHasher::default();
+    h.write(bytemuck::cast_slice(row));
+    h.finish()
+}
+
 /// Scales `a` to unit norm in place; a zero vector stays zero.
 pub fn normalize(a: &mut [f32]) {
     let n = norm(a);

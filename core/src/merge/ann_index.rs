@@ -28,14 +28,13 @@
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
-use std::hash::{Hash, Hasher};
 use std::sync::{Mutex, RwLock};
 
 use rayon::prelude::*;
 use rustc_hash::FxHashMap as HashMap;
 
 use super::query_index::{QueryRows, SeenRows, dots_i8};
-use crate::vector::dots_abt;
+use crate::vector::{dots_abt, hash_bits};
 
 /// IVF parameters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -253,7 +252,8 @@ impl AnnIndex {
             let Some((id, row)) = rows.row(slot) else {
                 continue;
             };
-            let print = fingerprint(row);
+            // What tells a row changed: a hash of its exact values.
+            let print = hash_bits(row);
             if held.at.get(&id).map(|p| p.print) != Some(print) {
                 fresh.push((id, row, print));
             }
@@ -370,7 +370,7 @@ fn build(params: &AnnParams, dim: usize, rows: &[(u64, &[f32])]) -> Lists {
     let nearest = nearest_lists(&lists.centroids, dim, &feats);
     lists.at.reserve(rows.len());
     for (&(id, row), list) in rows.iter().zip(nearest) {
-        lists.insert(id, list, &ann_codes(row), fingerprint(row));
+        lists.insert(id, list, &ann_codes(row), hash_bits(row));
     }
     lists
 }
@@ -450,15 +450,6 @@ fn nearest_lists(centroids: &[f32], dim: usize, rows: &[&[f32]]) -> Vec<u32> {
                 .collect::<Vec<u32>>()
         })
         .collect()
-}
-
-// What tells a row changed: a hash of its exact values.
-fn fingerprint(row: &[f32]) -> u64 {
-    let mut h = rustc_hash::FxHasher::default();
-    for v in row {
-        v.to_bits().hash(&mut h);
-    }
-    h.finish()
 }
 
 #[cfg(test)]

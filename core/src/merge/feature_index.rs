@@ -9,11 +9,10 @@
 //! 257,402 coded nodes 424. A row is scored once for all the ids on it.
 
 use rustc_hash::FxHashMap as HashMap;
-use std::hash::Hasher;
 
 use serde::{Deserialize, Serialize};
 
-use crate::vector::dot;
+use crate::vector::{dot, hash_bits, same_bits};
 
 /// Unit-norm features by id, as rows of one matrix, one row per distinct
 /// feature.
@@ -95,7 +94,7 @@ impl From<SavedIndex> for FeatureIndex {
             }
         }
         for r in 0..whole {
-            let h = hash_row(out.row(r));
+            let h = hash_bits(out.row(r));
             out.by_value.entry(h).or_insert(r);
         }
         out
@@ -108,17 +107,6 @@ const GEMM_MIN_QUERIES: usize = 8;
 
 /// Columns compared per GEMM call: the score block stays in cache (m × 2048 floats).
 const BLOCK: usize = 2048;
-
-// The hash of a row's bits (rows are shared only when bit for bit equal).
-fn hash_row(row: &[f32]) -> u64 {
-    let mut h = rustc_hash::FxHasher::default();
-    h.write(bytemuck::cast_slice(row));
-    h.finish()
-}
-
-fn same_bits(a: &[f32], b: &[f32]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
-}
 
 impl FeatureIndex {
     /// Room for `more` ids of `dim` values without growing (a bulk load).
@@ -171,7 +159,7 @@ impl FeatureIndex {
             }
             self.remove(id);
         }
-        let h = hash_row(feature);
+        let h = hash_bits(feature);
         match self.by_value.get(&h) {
             Some(&r) if same_bits(self.row(r), feature) => {
                 self.more.entry(r).or_default().push(id);
@@ -212,13 +200,13 @@ impl FeatureIndex {
 
     // Drops row `r` (no id holds it): the last row moves into its place.
     fn drop_row(&mut self, r: usize) {
-        let h = hash_row(self.row(r));
+        let h = hash_bits(self.row(r));
         if self.by_value.get(&h) == Some(&r) {
             self.by_value.remove(&h);
         }
         let last = self.first.len() - 1;
         if r != last {
-            let moved = hash_row(self.row(last));
+            let moved = hash_bits(self.row(last));
             if let Some(at) = self.by_value.get_mut(&moved)
                 && *at == last
             {

@@ -118,18 +118,13 @@ fn columns(
         c.label.push(labels.index(&n.label));
         match &n.feature {
             Feature::Code(code) => c.features.extend(code.iter().map(|&b| b as u8)),
-            Feature::Dense(f) => {
-                let (scale, bytes) = quantize_raw(f);
-                c.raw_scale.push(scale);
-                c.features.extend(bytes);
-            }
             // Still the wire's bytes: sent again as they are.
             Feature::Quantized(q) if q.norm == 1.0 => {
                 c.raw_scale.push(q.scale);
                 c.features.extend(q.bytes.iter().map(|&b| b as u8));
             }
-            Feature::Quantized(q) => {
-                let f = q.values();
+            Feature::Dense(_) | Feature::Quantized(_) => {
+                let f = n.feature.dense().unwrap_or_default();
                 let (scale, bytes) = quantize_raw(&f);
                 c.raw_scale.push(scale);
                 c.features.extend(bytes);

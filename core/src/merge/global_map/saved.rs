@@ -78,11 +78,6 @@ pub(crate) struct LoadedMap {
     matching: Vec<Derived>,
 }
 
-// Whether two features are the same bits.
-fn same(a: &[f32], b: &[f32]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
-}
-
 impl GlobalMap {
     /// The saved form; `had_back(node, space, how, out)` puts in `out` the
     /// feature that `how` ([`Derived::Copy`] or [`Derived::Mean`]) gives
@@ -101,7 +96,7 @@ impl GlobalMap {
             .unwrap_or_default();
             [Derived::Copy, Derived::Mean]
                 .into_iter()
-                .find(|d| had_back(n, space, d, &mut buf) && same(&buf, held))
+                .find(|d| had_back(n, space, d, &mut buf) && crate::vector::same_bits(&buf, held))
                 .unwrap_or_else(|| Derived::Explicit(held.to_vec()))
         };
         let query = self.nodes.values().map(|n| how(n, Space::Query)).collect();
