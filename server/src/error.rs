@@ -86,6 +86,10 @@ pub enum ServiceError {
         /// When to try again.
         retry_after_ms: u64,
     },
+    /// This deployment cannot do it (a SQLite file's job asked of the
+    /// PostgreSQL store); the message says what does.
+    #[error("not implemented here: {0}")]
+    NotImplemented(String),
     /// The service failed (the database, most likely); nothing was changed.
     #[error("internal error: {0}")]
     Internal(String),
@@ -106,6 +110,7 @@ impl ServiceError {
             Self::Forbidden(_) => "forbidden",
             Self::RateLimited { .. } => "rate_limited",
             Self::Timeout(_) => "timeout",
+            Self::NotImplemented(_) => "not_implemented",
             Self::Internal(_) => "internal",
         }
     }
@@ -124,6 +129,7 @@ impl ServiceError {
             | Self::RateLimited { .. }
             | Self::Timeout(_)
             | Self::Unavailable { .. }
+            | Self::NotImplemented(_)
             | Self::Internal(_) => None,
         }
     }
@@ -282,11 +288,25 @@ impl From<MergeError> for ServiceError {
     }
 }
 
+/// When to ask again a database that was out of reach (a PostgreSQL server
+/// restarting, a connection lost).
+const DATABASE_RETRY_MS: u64 = 1000;
+
 impl From<crate::store::StoreError> for ServiceError {
     fn from(e: crate::store::StoreError) -> Self {
         if e.is_disk_full() {
             return crate::service::disk_full_error(&e.to_string());
         }
-        Self::Internal(e.to_string())
+        if e.is_transient() {
+            return Self::unavailable(
+                "database_unavailable",
+                format!("the database is out of reach for now ({e}); send it again"),
+                DATABASE_RETRY_MS,
+            );
+        }
+        match e {
+            crate::store::StoreError::Unsupported(why) => Self::NotImplemented(why.into()),
+            e => Self::Internal(e.to_string()),
+        }
     }
 }

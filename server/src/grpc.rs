@@ -30,6 +30,7 @@ pub fn status_of(e: &ServiceError) -> tonic::Code {
         ServiceError::RateLimited { .. } => Code::ResourceExhausted,
         ServiceError::Timeout(_) => Code::DeadlineExceeded,
         ServiceError::Unavailable { .. } => Code::Unavailable,
+        ServiceError::NotImplemented(_) => Code::Unimplemented,
         ServiceError::Internal(_) => Code::Internal,
     }
 }

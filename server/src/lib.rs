@@ -32,7 +32,6 @@ pub mod text;
 pub mod web;
 
 use std::future::Future;
-use std::path::Path;
 
 pub use config::ServiceConfig;
 pub use error::ServiceError;
@@ -56,10 +55,13 @@ pub enum RunError {
     Grpc(#[from] tonic::transport::Error),
 }
 
-/// Opens the database at `db` (creating and migrating it) and rebuilds the
-/// service's map from it.
-pub async fn open(db: &Path, config: ServiceConfig) -> Result<MapService, RunError> {
-    let store = store::Store::open_with(db, config.durability, config.max_db_mb).await?;
+/// Opens the database at `db` (a SQLite file, created when missing, or a
+/// PostgreSQL database), migrates it and rebuilds the service's map from it.
+pub async fn open(
+    db: impl Into<store::Location>,
+    config: ServiceConfig,
+) -> Result<MapService, RunError> {
+    let store = store::Store::open_with(&db.into(), config.durability, config.max_db_mb).await?;
     Ok(MapService::open(config, store).await?)
 }
 

@@ -3,10 +3,11 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use clap::Parser;
 use cograph_server::ServiceConfig;
 use cograph_server::auth::Exposure;
+use cograph_server::store::Location;
 use tracing_subscriber::EnvFilter;
 
 /// cograph's map service: robots upload graph deltas over REST or gRPC, SQLite
@@ -20,9 +21,11 @@ struct Args {
     /// gRPC address.
     #[arg(long, env = "COGRAPH_GRPC", default_value = "127.0.0.1:50051")]
     grpc: SocketAddr,
-    /// SQLite database file (created when missing).
+    /// The database: a SQLite file (created when missing), or a PostgreSQL
+    /// database as a `postgres://user:password@host:port/name` URL (it must
+    /// exist; its tables are made at start).
     #[arg(long, env = "COGRAPH_DB", default_value = "./cograph.db")]
-    db: PathBuf,
+    db: Location,
     /// TOML file with limits and merge thresholds (see `ServiceConfig`).
     #[arg(long, env = "COGRAPH_CONFIG")]
     config: Option<PathBuf>,
@@ -95,7 +98,7 @@ async fn main() -> anyhow::Result<()> {
     if args.no_text_model {
         config.text_model = None;
     } else if config.text_model.is_none() {
-        let fetched = cograph_server::text::default_model_dir(&args.db);
+        let fetched = cograph_server::text::default_model_dir_for(&args.db);
         if fetched.join("model.safetensors").is_file() {
             config.text_model = Some(fetched);
         } else {
@@ -112,21 +115,24 @@ async fn main() -> anyhow::Result<()> {
     .map_err(anyhow::Error::msg)?;
     config.auth = exposure == Exposure::Guarded;
     if let Some(backup) = &args.restore {
-        let report = cograph_server::service::backup::restore(backup, &args.db, &config)
+        let Some(db) = args.db.file() else {
+            bail!("--restore restores a SQLite file; restore PostgreSQL with pg_restore");
+        };
+        let report = cograph_server::service::backup::restore(backup, db, &config)
             .await
             .with_context(|| format!("restoring {}", backup.display()))?;
         tracing::info!(
             "restored {} as {}: {} deltas, {} robots, {} nodes, checked",
             backup.display(),
-            args.db.display(),
+            args.db,
             report.facts.deltas,
             report.robots,
             report.nodes
         );
     }
-    let service = cograph_server::open(&args.db, config)
+    let service = cograph_server::open(args.db.clone(), config)
         .await
-        .with_context(|| format!("opening {}", args.db.display()))?;
+        .with_context(|| format!("opening {}", args.db))?;
     let http = tokio::net::TcpListener::bind(args.http)
         .await
         .with_context(|| format!("binding REST to {}", args.http))?;
@@ -136,7 +142,7 @@ async fn main() -> anyhow::Result<()> {
     match exposure {
         Exposure::Guarded if !service.has_admin_token().await? => tracing::warn!(
             "auth is on and no admin token exists: make one with `cogctl token create --db {} --role admin`",
-            args.db.display()
+            args.db
         ),
         Exposure::Guarded => {
             tracing::info!("auth on: every request but health and the docs needs a token")
@@ -154,7 +160,7 @@ async fn main() -> anyhow::Result<()> {
         env!("CARGO_PKG_VERSION"),
         http.local_addr()?,
         grpc.local_addr()?,
-        args.db.display()
+        args.db
     );
     cograph_server::run(service, http, grpc, shutdown_signal()).await?;
     Ok(())

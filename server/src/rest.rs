@@ -96,6 +96,7 @@ pub fn status_of(e: &ServiceError) -> StatusCode {
         ServiceError::RateLimited { .. } => StatusCode::TOO_MANY_REQUESTS,
         ServiceError::Timeout(_) => StatusCode::REQUEST_TIMEOUT,
         ServiceError::Unavailable { .. } => StatusCode::SERVICE_UNAVAILABLE,
+        ServiceError::NotImplemented(_) => StatusCode::NOT_IMPLEMENTED,
         ServiceError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
     }
 }
@@ -484,10 +485,12 @@ async fn query(
 /// loopback), taken while robots go on
 /// uploading: one SQLite file, which `cograph-server --restore` or
 /// `cogctl restore` checks and puts in place. The headers say what it holds.
+/// A service on PostgreSQL answers 501 (`pg_dump` backs that up).
 #[utoipa::path(get, path = "/v1/backup", tag = "service",
     responses(
         (status = 200, description = "The database as one SQLite file; headers             `x-cograph-deltas` (deltas in it), `x-cograph-last-order` and             `x-cograph-last-received-at` (its newest delta)",
             body = Vec<u8>, content_type = "application/vnd.sqlite3"),
+        (status = 501, description = "The service runs on PostgreSQL: back it up with pg_dump", body = ErrorBody),
         (status = 503, description = "Another backup is being taken, or the disk is full", body = ErrorBody)
     ))]
 async fn backup(

@@ -2,12 +2,10 @@
 //! (with an admin token) or straight in its database (`--db`, how the first
 //! admin token is made; the service may be running).
 
-use std::path::PathBuf;
-
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use cograph_core::wire::api::{Role, TokenRequest, TokenView};
-use cograph_server::store::Store;
+use cograph_server::store::{Durability, Location, Store};
 
 use crate::server_arg::ServerArg;
 
@@ -25,9 +23,11 @@ pub enum TokenCommand {
 /// Where tokens are managed.
 #[derive(Args, Debug)]
 pub struct Target {
-    /// Work on this database file directly instead of through the service.
+    /// Work on this database directly instead of through the service: the
+    /// server's SQLite file, or its PostgreSQL database as a `postgres://`
+    /// URL.
     #[arg(long)]
-    db: Option<PathBuf>,
+    db: Option<Location>,
     #[command(flatten)]
     server: ServerArg,
 }
@@ -79,16 +79,18 @@ pub fn run(command: TokenCommand) -> anyhow::Result<()> {
     })
 }
 
-async fn open(db: &std::path::Path) -> anyhow::Result<Store> {
-    anyhow::ensure!(
-        db.exists(),
-        "{}: no such file (give the path of the service's database; the server creates it when it first starts)",
-        db.display()
-    );
-    anyhow::ensure!(db.is_file(), "{} is not a database file", db.display());
-    Store::open(db)
+async fn open(db: &Location) -> anyhow::Result<Store> {
+    if let Some(file) = db.file() {
+        anyhow::ensure!(
+            file.exists(),
+            "{}: no such file (give the path of the service's database; the server creates it when it first starts)",
+            file.display()
+        );
+        anyhow::ensure!(file.is_file(), "{} is not a database file", file.display());
+    }
+    Store::open_with(db, Durability::Full, 0)
         .await
-        .with_context(|| format!("opening {}", db.display()))
+        .with_context(|| format!("opening {db}"))
 }
 
 async fn create(a: CreateArgs) -> anyhow::Result<()> {

@@ -84,7 +84,10 @@ impl MapService {
             )
         })?;
         let store = &self.inner.store;
-        let dir = match store.path().parent() {
+        let Some(path) = store.path() else {
+            return Err(ServiceError::NotImplemented(crate::store::NO_COPY.into()));
+        };
+        let dir = match path.parent() {
             Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
             _ => PathBuf::from("."),
         };

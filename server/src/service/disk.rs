@@ -86,18 +86,22 @@ impl MapService {
     }
 
     async fn probe_until_space(self) {
-        let dir: PathBuf = match self.inner.store.path().parent() {
+        // PostgreSQL's disk is its server's: only a write tells, so the
+        // probe then waits one period and lets the next delta try.
+        let dir: Option<PathBuf> = self.inner.store.path().map(|p| match p.parent() {
             Some(d) if !d.as_os_str().is_empty() => d.to_owned(),
             _ => PathBuf::from("."),
-        };
+        });
         let mut closing = self.inner.closing.subscribe();
         loop {
             tokio::select! {
                 _ = tokio::time::sleep(PROBE_EVERY) => {}
                 _ = closing.wait_for(|c| *c) => return,
             }
-            let d = dir.clone();
-            let found = tokio::task::spawn_blocking(move || probe(&d)).await;
+            let found = match dir.clone() {
+                Some(d) => tokio::task::spawn_blocking(move || probe(&d)).await,
+                None => Ok(Ok(())),
+            };
             let room = match self.inner.store.room_under_cap().await {
                 Ok(room) => room.is_none_or(|r| r >= PROBE_BYTES as u64),
                 Err(_) => false,

@@ -229,7 +229,7 @@ impl MapService {
             .params()
             .map_err(StartError::Config)?
             .map(|p| Arc::new(cograph_core::merge::AnnIndex::new(p)));
-        retention::check(&config).map_err(StartError::Config)?;
+        retention::check(&config, &store).map_err(StartError::Config)?;
         let state = replay::rebuild(&config, &codecs, &store, None).await?;
         let rules = AcceptRules {
             body_limit: config.body_limit,

@@ -7,12 +7,16 @@ use std::time::{Duration, SystemTime};
 use super::MapService;
 use crate::config::ServiceConfig;
 use crate::error::ServiceError;
+use crate::store::Store;
 
-/// Why `[retention]` cannot be used, if it cannot.
-pub(super) fn check(config: &ServiceConfig) -> Result<(), String> {
+/// Why `[retention]` cannot be used (with this store), if it cannot.
+pub(super) fn check(config: &ServiceConfig, store: &Store) -> Result<(), String> {
     let r = &config.retention;
     if r.keep_secs == 0 {
         return Ok(());
+    }
+    if store.is_postgres() {
+        return Err(crate::store::NO_RETENTION.into());
     }
     if config.snapshot_every == 0 {
         return Err("[retention] keep_secs needs saved maps (snapshot_every > 0)".into());

@@ -1,9 +1,8 @@
-//! Reading rows back into values.
+//! Values as the database's columns keep them, and back (the same in both
+//! dialects; `sql/rows.rs` reads them off a row).
 
-use cograph_core::graph::{Edge, Feature, NodeId, QuantizedFeature, RobotName};
-use cograph_core::merge::{Alignment, AlignmentDecision, AlignmentKind, Transform};
-use sqlx::Row;
-use sqlx::sqlite::SqliteRow;
+use cograph_core::graph::{Feature, NodeId, QuantizedFeature, RobotName};
+use cograph_core::merge::AlignmentDecision;
 
 use super::StoreError;
 
@@ -62,8 +61,8 @@ pub(super) fn feature_blob(f: &Feature) -> Option<(Vec<u8>, Option<f64>)> {
     }
 }
 
-// What `feature_blob` wrote, back: the code when only it was kept.
-fn stored_feature(
+/// What [`feature_blob`] wrote, back: the code when only it was kept.
+pub(super) fn stored_feature(
     code: Option<&[i8]>,
     blob: Vec<u8>,
     raw_scale: Option<f64>,
@@ -92,30 +91,6 @@ fn floats_from_blob(b: &[u8]) -> Option<Vec<f32>> {
     )
 }
 
-fn id(row: &SqliteRow, col: &str) -> Result<NodeId, StoreError> {
-    let v: i64 = row.try_get(col)?;
-    NodeId::try_from(v).map_err(|_| StoreError::Corrupt(format!("{col} {v}")))
-}
-
-pub(super) fn stored_node(row: &SqliteRow) -> Result<StoredNode, StoreError> {
-    let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
-    let blob: Vec<u8> = row.try_get("feature")?;
-    let code: Option<Vec<u8>> = row.try_get("code")?;
-    let code: Option<Vec<i8>> = code.map(|c| c.into_iter().map(|b| b as i8).collect());
-    Ok(StoredNode {
-        id: id(row, "node")?,
-        position: [f("x")?, f("y")?, f("z")?],
-        size: [f("sx")?, f("sy")?, f("sz")?],
-        label: row.try_get("label")?,
-        feature: stored_feature(code.as_deref(), blob, row.try_get("raw_scale")?)?,
-        code,
-    })
-}
-
-pub(super) fn edge(row: &SqliteRow) -> Result<Edge, StoreError> {
-    Edge::new(id(row, "a")?, id(row, "b")?).map_err(|_| StoreError::Corrupt("edge".into()))
-}
-
 /// An alignment decision as stored, with when it was taken.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StoredDecision {
@@ -125,10 +100,6 @@ pub struct StoredDecision {
     pub decision: AlignmentDecision,
     /// RFC 3339 time of the decision.
     pub decided_at: String,
-}
-
-fn robot_name(s: String) -> Result<RobotName, StoreError> {
-    RobotName::new(s).map_err(|_| StoreError::Corrupt("robot name".into()))
 }
 
 /// Explored cells as stored: little-endian i32 pairs.
@@ -158,35 +129,7 @@ pub(super) fn unpack_cells(blob: Option<Vec<u8>>) -> Result<Vec<[i32; 2]>, Store
         .collect())
 }
 
-/// A row of `decision_columns!()` from `alignments`.
-pub(super) fn decision(row: &SqliteRow) -> Result<StoredDecision, StoreError> {
-    let f = |c: &str| row.try_get::<f64, _>(c).map(|x| x as f32);
-    let count = |c: &str| row.try_get::<i64, _>(c).map(|x| x.max(0) as usize);
-    let kind: String = row.try_get("kind")?;
-    let kind = AlignmentKind::parse(&kind)
-        .ok_or_else(|| StoreError::Corrupt(format!("alignment kind {kind:?}")))?;
-    let via = row
-        .try_get::<Option<String>, _>("via")?
-        .map(robot_name)
-        .transpose()?;
-    Ok(StoredDecision {
-        ingest_order: row.try_get("ingest_order")?,
-        decision: AlignmentDecision {
-            robot: robot_name(row.try_get("robot")?)?,
-            robot_version: row.try_get::<i64, _>("robot_version")?.max(0) as u64,
-            alignment: Alignment {
-                transform: Transform {
-                    yaw: f("yaw")?,
-                    translation: [f("tx")?, f("ty")?, f("tz")?],
-                },
-                matched_pairs: count("matched_pairs")?,
-                inliers: count("inliers")?,
-                runner_up: count("runner_up")?,
-                conflicts: count("conflicts")?,
-            },
-            kind,
-            via,
-        },
-        decided_at: row.try_get("decided_at")?,
-    })
+/// A stored robot name, checked.
+pub(super) fn robot_name(s: String) -> Result<RobotName, StoreError> {
+    RobotName::new(s).map_err(|_| StoreError::Corrupt("robot name".into()))
 }

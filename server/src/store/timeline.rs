@@ -1,7 +1,7 @@
 //! The timeline (`map_changes`, `map_views`): each stored delta's change to
 //! the global map, and now and then the whole map as it stood right after a
 //! delta (a view), so that the map at a past time is the newest view by then
-//! plus the changes after it, read without a rebuild ([`Store::timeline`],
+//! plus the changes after it, read without a rebuild ([`super::Store::timeline`],
 //! then [`TimelineRows::fold`]).
 //!
 //! Both are written in the transaction of their delta, from what the writer
@@ -10,14 +10,10 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+use super::StoreError;
 use cograph_core::merge::GlobalNodeId;
 use cograph_core::wire::api::{MapChange, MapNodeView, MapView, MemberView};
-use futures_util::TryStreamExt;
 use serde::{Deserialize, Serialize};
-use sqlx::Row;
-use sqlx::sqlite::SqliteConnection;
-
-use super::{Store, StoreError};
 
 // A global node as the timeline keeps it: the map's node view, no feature.
 #[derive(Serialize, Deserialize)]
@@ -103,8 +99,8 @@ pub fn encode_view(view: &MapView) -> Result<Vec<u8>, postcard::Error> {
 /// before the first delta) and every change after it up to then, in order.
 #[derive(Debug, Default)]
 pub struct TimelineRows {
-    view: Option<Vec<u8>>,
-    changes: Vec<Vec<u8>>,
+    pub(super) view: Option<Vec<u8>>,
+    pub(super) changes: Vec<Vec<u8>>,
 }
 
 impl TimelineRows {
@@ -136,84 +132,5 @@ impl TimelineRows {
             nodes: nodes.into_values().collect(),
             edges: edges.into_iter().collect(),
         })
-    }
-}
-
-/// Stores delta `order`'s change (None: not known, so a look back over it
-/// rebuilds) and, when given, the view right after it. Runs inside the
-/// caller's transaction.
-pub(super) async fn insert(
-    conn: &mut SqliteConnection,
-    order: i64,
-    change: Option<&[u8]>,
-    view: Option<&[u8]>,
-) -> Result<(), StoreError> {
-    if let Some(change) = change {
-        sqlx::query("INSERT INTO map_changes (ingest_order, bytes) VALUES (?, ?)")
-            .bind(order)
-            .bind(change)
-            .execute(&mut *conn)
-            .await?;
-    }
-    if let Some(view) = view {
-        let by = super::chunk::received_by(conn, "map_views", order).await?;
-        sqlx::query("INSERT INTO map_views (ingest_order, received_by, bytes) VALUES (?, ?, ?)")
-            .bind(order)
-            .bind(by)
-            .bind(view)
-            .execute(&mut *conn)
-            .await?;
-    }
-    Ok(())
-}
-
-impl Store {
-    /// The timeline up to `until`: what [`TimelineRows::fold`] turns into
-    /// the map of the deltas a rebuild up to then replays (those stored
-    /// before the first one received later; [`super::History`]). None when
-    /// the timeline cannot tell: a delta in that span was stored without
-    /// its change (before the timeline existed).
-    pub async fn timeline(
-        &self,
-        until: std::time::SystemTime,
-    ) -> Result<Option<TimelineRows>, StoreError> {
-        let bound = super::chunk::time_bound(Some(until));
-        let mut conn = self.pool.acquire().await?;
-        let view = sqlx::query(
-            "SELECT ingest_order, bytes FROM map_views WHERE received_by <= ?
-             ORDER BY ingest_order DESC LIMIT 1",
-        )
-        .bind(&bound)
-        .fetch_optional(&mut *conn)
-        .await?;
-        let (after, view) = match view {
-            Some(r) => (
-                r.try_get::<i64, _>("ingest_order")?,
-                Some(r.try_get("bytes")?),
-            ),
-            None => (0, None),
-        };
-        let mut rows = TimelineRows {
-            view,
-            changes: Vec::new(),
-        };
-        let mut stream = sqlx::query(
-            "SELECT d.received_at, c.bytes FROM deltas d
-             LEFT JOIN map_changes c ON c.ingest_order = d.ingest_order
-             WHERE d.ingest_order > ? ORDER BY d.ingest_order",
-        )
-        .bind(after)
-        .fetch(&mut *conn);
-        // Up to the first delta received later (the history's rule).
-        while let Some(r) = stream.try_next().await? {
-            if r.try_get::<String, _>("received_at")? > bound {
-                break;
-            }
-            match r.try_get::<Option<Vec<u8>>, _>("bytes")? {
-                Some(b) => rows.changes.push(b),
-                None => return Ok(None),
-            }
-        }
-        Ok(Some(rows))
     }
 }

@@ -37,6 +37,16 @@ pub fn default_model_dir(db: &Path) -> PathBuf {
         .join(MODEL_SUBDIR)
 }
 
+/// [`default_model_dir`] for the database `db` names: beside a SQLite
+/// file, and in the working folder for PostgreSQL (which has no folder of
+/// ours).
+pub fn default_model_dir_for(db: &crate::store::Location) -> PathBuf {
+    match db.file() {
+        Some(file) => default_model_dir(file),
+        None => Path::new(".").join(MODEL_SUBDIR),
+    }
+}
+
 fn run(cmd: &mut Command, what: &str) -> Result<(), TextError> {
     let out = cmd
         .output()

@@ -7,4 +7,6 @@ mod encoder;
 mod fetch;
 
 pub use encoder::{TextEncoder, TextError};
-pub use fetch::{MODEL_PACKAGE, MODEL_SUBDIR, default_model_dir, fetch_model};
+pub use fetch::{
+    MODEL_PACKAGE, MODEL_SUBDIR, default_model_dir, default_model_dir_for, fetch_model,
+};

@@ -8,7 +8,8 @@ use std::time::Duration;
 use sqlx::ConnectOptions;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteConnection};
 
-use super::{Store, StoreError};
+use super::Backend;
+use crate::store::StoreError;
 
 /// What a copy of the database holds.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -22,9 +23,9 @@ pub struct CopyFacts {
     pub last: Option<(u64, String)>,
 }
 
-impl Store {
+impl Backend {
     /// The database file.
-    pub fn path(&self) -> &Path {
+    pub(in crate::store) fn path(&self) -> &Path {
         self.options.get_filename()
     }
 

@@ -6,10 +6,10 @@
 use std::collections::{BTreeMap, HashSet};
 
 use cograph_core::graph::{GraphDelta, Node, NodeId, RobotName};
-use sqlx::sqlite::{SqliteConnection, SqliteRow};
 use sqlx::{Connection, Row};
 
-use super::{StoreError, StoredDelta, rows};
+use super::{Conn, DbRow, dialect, rows};
+use crate::store::{StoreError, StoredDelta, time_bound};
 
 /// The deltas of one chunk, filled in row by row.
 #[derive(Default)]
@@ -25,14 +25,14 @@ struct ChunkBuilder {
 
 impl ChunkBuilder {
     /// A `deltas` row.
-    pub fn delta(&mut self, row: &SqliteRow) -> Result<(), StoreError> {
+    pub fn delta(&mut self, row: &DbRow) -> Result<(), StoreError> {
         let robot: String = row.try_get("robot")?;
         let seq: i64 = row.try_get("seq")?;
         let name = RobotName::new(robot.clone())
             .map_err(|_| StoreError::Corrupt(format!("robot name {robot:?}")))?;
         let mut delta = GraphDelta::new(name, seq as u64);
         delta.heading = row.try_get::<Option<f64>, _>("heading")?.map(|h| h as f32);
-        delta.explored = rows::unpack_cells(row.try_get("explored")?)?;
+        delta.explored = crate::store::rows::unpack_cells(row.try_get("explored")?)?;
         self.at.insert((robot, seq), self.out.len());
         self.by_order
             .insert(row.try_get("ingest_order")?, self.out.len());
@@ -50,7 +50,7 @@ impl ChunkBuilder {
                 .try_get::<Vec<u8>, _>("content_hash")?
                 .try_into()
                 .map_err(|_| StoreError::Corrupt("content hash".into()))?,
-            tier_counts: rows::tier_counts_from_json(row.try_get("tier_counts")?)?,
+            tier_counts: crate::store::rows::tier_counts_from_json(row.try_get("tier_counts")?)?,
         });
         Ok(())
     }
@@ -65,7 +65,7 @@ impl ChunkBuilder {
     }
 
     /// A node row that one of the chunk's deltas started.
-    pub fn node(&mut self, row: &SqliteRow) -> Result<(), StoreError> {
+    pub fn node(&mut self, row: &DbRow) -> Result<(), StoreError> {
         let n = rows::stored_node(row)?;
         let delta = self.of(row.try_get("robot")?, row.try_get("from_version")?)?;
         let feature = n.feature;
@@ -80,7 +80,7 @@ impl ChunkBuilder {
     }
 
     /// A node row that one of the chunk's deltas ended.
-    pub fn ended_node(&mut self, row: &SqliteRow) -> Result<(), StoreError> {
+    pub fn ended_node(&mut self, row: &DbRow) -> Result<(), StoreError> {
         let node: i64 = row.try_get("node")?;
         let id =
             NodeId::try_from(node).map_err(|_| StoreError::Corrupt(format!("node id {node}")))?;
@@ -92,7 +92,7 @@ impl ChunkBuilder {
     }
 
     /// The edge rows the chunk's deltas started (`added`) and ended (`removed`).
-    pub fn edges(&mut self, added: &[SqliteRow], removed: &[SqliteRow]) -> Result<(), StoreError> {
+    pub fn edges(&mut self, added: &[DbRow], removed: &[DbRow]) -> Result<(), StoreError> {
         for row in added {
             let e = rows::edge(row)?;
             self.of(row.try_get("robot")?, row.try_get("from_version")?)?
@@ -109,7 +109,7 @@ impl ChunkBuilder {
     }
 
     /// An `alignments` row.
-    pub fn decision(&mut self, row: &SqliteRow) -> Result<(), StoreError> {
+    pub fn decision(&mut self, row: &DbRow) -> Result<(), StoreError> {
         let order: i64 = row.try_get("ingest_order")?;
         let &i = self
             .by_order
@@ -135,29 +135,19 @@ impl ChunkBuilder {
     }
 }
 
-/// `until` in the stored form, to compare with `received_at`: stored times
-/// are all one fixed-width UTC form, so text order is time order; "~" sorts
-/// after every time (no bound).
-pub(super) fn time_bound(until: Option<std::time::SystemTime>) -> String {
-    until.map_or_else(
-        || "~".to_owned(),
-        |t| humantime::format_rfc3339_millis(t).to_string(),
-    )
-}
-
 /// The latest `received_at` of the deltas up to `order`: what a row of
 /// `table` (`snapshots` or `map_views`: rows keyed by the delta they follow,
 /// each with its `received_by`) made at `order` holds, so it serves a look
 /// back to any time from then on. It goes on from the row before (from the
 /// first delta when there is none), so the clock going back cannot lower it.
 pub(super) async fn received_by(
-    conn: &mut SqliteConnection,
+    conn: &mut Conn,
     table: &'static str,
     order: i64,
 ) -> Result<String, StoreError> {
     let before = sqlx::query(sqlx::AssertSqlSafe(format!(
         "SELECT ingest_order, received_by FROM {table}
-         WHERE ingest_order < ? ORDER BY ingest_order DESC LIMIT 1"
+         WHERE ingest_order < $1 ORDER BY ingest_order DESC LIMIT 1"
     )))
     .bind(order)
     .fetch_optional(&mut *conn)
@@ -170,7 +160,7 @@ pub(super) async fn received_by(
         None => (0, String::new()),
     };
     let latest: Option<String> = sqlx::query_scalar(
-        "SELECT MAX(received_at) FROM deltas WHERE ingest_order > ? AND ingest_order <= ?",
+        "SELECT MAX(received_at) FROM deltas WHERE ingest_order > $1 AND ingest_order <= $2",
     )
     .bind(after)
     .bind(order)
@@ -182,7 +172,7 @@ pub(super) async fn received_by(
 /// The stored history, read in order a chunk at a time on a connection of
 /// its own ([`super::Store::history`]).
 pub struct History {
-    conn: SqliteConnection,
+    conn: Conn,
     // Ingest order of the last delta read (where it starts after, before the
     // first chunk).
     after: i64,
@@ -196,11 +186,7 @@ pub struct History {
 // The rows of a query built by `next_chunk` from its constant table and
 // column names, for the ingest orders `range` (every delta in it within
 // the history).
-async fn fetch(
-    conn: &mut SqliteConnection,
-    range: (i64, i64),
-    sql: String,
-) -> Result<Vec<SqliteRow>, sqlx::Error> {
+async fn fetch(conn: &mut Conn, range: (i64, i64), sql: String) -> Result<Vec<DbRow>, sqlx::Error> {
     sqlx::query(sqlx::AssertSqlSafe(sql))
         .bind(range.0)
         .bind(range.1)
@@ -209,8 +195,8 @@ async fn fetch(
 }
 
 impl History {
-    pub(super) fn new(
-        conn: SqliteConnection,
+    pub(in crate::store) fn new(
+        conn: Conn,
         limit: usize,
         until: Option<std::time::SystemTime>,
         after: i64,
@@ -236,7 +222,7 @@ impl History {
         let (after, limit, until) = (self.after, self.limit, self.until.as_str());
         let mut deltas = sqlx::query(
             "SELECT ingest_order, robot, seq, codec, heading, explored, bytes, received_at, content_hash, tier_counts FROM deltas
-             WHERE ingest_order > ? ORDER BY ingest_order LIMIT ?",
+             WHERE ingest_order > $1 ORDER BY ingest_order LIMIT $2",
         )
         .bind(after)
         .bind(limit as i64)
@@ -271,13 +257,13 @@ impl History {
         let joined = |rows: &str, on: &str, cols: &str| {
             let index = match (rows, on) {
                 ("node_versions", "from_version") => String::new(),
-                (_, "from_version") => format!(" INDEXED BY {rows}_by_version"),
-                _ => format!(" INDEXED BY {rows}_by_end"),
+                (_, "from_version") => dialect::indexed_by(&format!("{rows}_by_version")),
+                _ => dialect::indexed_by(&format!("{rows}_by_end")),
             };
             format!(
                 "SELECT {cols} FROM deltas d JOIN {rows} v{index}
                  ON v.robot = d.robot AND v.{on} = d.seq
-                 WHERE d.ingest_order BETWEEN ? AND ?"
+                 WHERE d.ingest_order BETWEEN $1 AND $2"
             )
         };
         const NODE: &str = "v.robot, v.node, v.from_version, v.to_version, v.x, v.y, v.z, v.sx, v.sy, v.sz, v.label, v.code, v.feature, v.raw_scale";
@@ -323,7 +309,7 @@ impl History {
         let decisions = sqlx::query(concat!(
             "SELECT ",
             decision_columns!(),
-            " FROM alignments WHERE ingest_order BETWEEN ? AND ? ORDER BY id"
+            " FROM alignments WHERE ingest_order BETWEEN $1 AND $2 ORDER BY id"
         ))
         .bind(range.0)
         .bind(range.1)

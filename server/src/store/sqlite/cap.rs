@@ -6,7 +6,8 @@
 use sqlx::ConnectOptions;
 use sqlx::sqlite::SqliteConnectOptions;
 
-use super::{Store, StoreError};
+use super::Backend;
+use crate::store::StoreError;
 
 /// `options` with the cap of `max_db_mb` MiB (0: none).
 pub(super) async fn capped(
@@ -31,7 +32,7 @@ fn cap_pages(max_db_mb: u64, page_size: i64) -> u64 {
     (max_db_mb << 20) / page_size.max(512) as u64
 }
 
-impl Store {
+impl Backend {
     /// The cap on the database's size, MiB (`max_db_mb`; 0: none).
     pub fn max_db_mb(&self) -> u64 {
         self.max_db_mb

@@ -3,10 +3,11 @@
 use cograph_core::wire::api::{Role, TokenView};
 use sqlx::Row;
 
-use super::{Store, StoreError, now};
+use super::Backend;
 use crate::auth::{IssuedToken, Principal};
+use crate::store::{StoreError, now};
 
-impl Store {
+impl Backend {
     /// Stores a new token's hash with its role, robot and label.
     pub async fn create_token(
         &self,
@@ -17,7 +18,7 @@ impl Store {
     ) -> Result<TokenView, StoreError> {
         let created_at = now();
         sqlx::query(
-            "INSERT INTO tokens (id, hash, role, robot, label, created_at) VALUES (?, ?, ?, ?, ?, ?)",
+            "INSERT INTO tokens (id, hash, role, robot, label, created_at) VALUES ($1, $2, $3, $4, $5, $6)",
         )
         .bind(&issued.id)
         .bind(&issued.hash)
@@ -61,7 +62,7 @@ impl Store {
     /// Revokes token `id`; false when there is no live token of that id.
     pub async fn revoke_token(&self, id: &str) -> Result<bool, StoreError> {
         let done =
-            sqlx::query("UPDATE tokens SET revoked_at = ? WHERE id = ? AND revoked_at IS NULL")
+            sqlx::query("UPDATE tokens SET revoked_at = $1 WHERE id = $2 AND revoked_at IS NULL")
                 .bind(now())
                 .bind(id)
                 .execute(&self.pool)
@@ -71,11 +72,12 @@ impl Store {
 
     /// The live token whose hash is `hash`.
     pub async fn find_token(&self, hash: &str) -> Result<Option<Principal>, StoreError> {
-        let row =
-            sqlx::query("SELECT id, role, robot FROM tokens WHERE hash = ? AND revoked_at IS NULL")
-                .bind(hash)
-                .fetch_optional(&self.pool)
-                .await?;
+        let row = sqlx::query(
+            "SELECT id, role, robot FROM tokens WHERE hash = $1 AND revoked_at IS NULL",
+        )
+        .bind(hash)
+        .fetch_optional(&self.pool)
+        .await?;
         row.map(|r| {
             Ok(Principal {
                 token_id: r.try_get("id")?,

@@ -1,0 +1,237 @@
+//! The saved maps' rows (`snapshots`, `snapshot_parts`; the forms are
+//! `store::snapshot`): stored with the delta they follow, in its
+//! transaction (or at shutdown, after the last delta), found for a time, and
+//! read back checked against their own checksum and against the deltas
+//! stored before them.
+
+use futures_util::TryStreamExt;
+use sqlx::{Connection, Row};
+
+use super::{Backend, Conn, dialect};
+use crate::store::snapshot::{PART_BYTES, checksum};
+use crate::store::{RobotTotals, SnapshotInfo, SnapshotWrite, StoreError, digest_step, now};
+
+// The digest of the deltas up to `upto`, from the stored content hashes:
+// from the compacted history's base digest on, when there is one (a saved
+// map before the base cannot be checked, and is not used).
+async fn stored_digest(conn: &mut Conn, upto: i64) -> Result<[u8; 32], StoreError> {
+    let (after, mut digest) = match super::retention::base_on(&mut *conn).await? {
+        Some(b) if upto < b.order => {
+            return Err(StoreError::Corrupt(format!(
+                "saved map {upto}: from before the compacted history (base {})",
+                b.order
+            )));
+        }
+        Some(b) => (b.order, b.digest),
+        None => (0, [0; 32]),
+    };
+    let mut rows = sqlx::query(
+        "SELECT content_hash FROM deltas WHERE ingest_order > $1 AND ingest_order <= $2 \
+         ORDER BY ingest_order",
+    )
+    .bind(after)
+    .bind(upto)
+    .fetch(&mut *conn);
+    while let Some(row) = rows.try_next().await? {
+        digest = digest_step(digest, row.try_get::<&[u8], _>("content_hash")?);
+    }
+    Ok(digest)
+}
+
+/// Stores `w` as the map right after delta `order`, and deletes the
+/// snapshots beyond the newest `w.keep` (none when 0) but the newest of
+/// every `w.spaced_secs` and the compacted history's base. Runs inside the
+/// caller's transaction.
+pub(super) async fn insert(
+    conn: &mut Conn,
+    order: i64,
+    w: &SnapshotWrite,
+) -> Result<(), StoreError> {
+    let by = super::chunk::received_by(conn, "snapshots", order).await?;
+    let checksum = checksum(&w.bytes);
+    sqlx::query(
+        "INSERT INTO snapshots (ingest_order, basis, digest, checksum, size, received_by, created_at, robots)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+    )
+    .bind(order)
+    .bind(&w.basis)
+    .bind(&w.digest[..])
+    .bind(&checksum[..])
+    .bind(w.bytes.len() as i64)
+    .bind(by)
+    .bind(now())
+    .bind(&w.robots)
+    .execute(&mut *conn)
+    .await?;
+    for (i, part) in w.bytes.chunks(PART_BYTES).enumerate() {
+        sqlx::query("INSERT INTO snapshot_parts (ingest_order, part, bytes) VALUES ($1, $2, $3)")
+            .bind(order)
+            .bind(i as i64)
+            .bind(part)
+            .execute(&mut *conn)
+            .await?;
+    }
+    if w.keep == 0 {
+        return Ok(());
+    }
+    // Never the compacted history's base (nothing else rebuilds the map
+    // between it and the next saved map), nor the newest of each spacing.
+    let older = format!(
+        "SELECT ingest_order FROM snapshots
+         WHERE ingest_order NOT IN (SELECT ingest_order FROM history_base)
+           AND ($2 = 0 OR ingest_order NOT IN (SELECT max(ingest_order) FROM snapshots
+               GROUP BY {}))
+         ORDER BY ingest_order DESC {} $1",
+        dialect::period_of("received_by", "$2"),
+        dialect::OFFSET_ALL,
+    );
+    let keep = w.keep as i64;
+    sqlx::query(sqlx::AssertSqlSafe(format!(
+        "DELETE FROM snapshot_parts WHERE ingest_order IN ({older})"
+    )))
+    .bind(keep)
+    .bind(w.spaced_secs as i64)
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(sqlx::AssertSqlSafe(format!(
+        "DELETE FROM snapshots WHERE ingest_order IN ({older})"
+    )))
+    .bind(keep)
+    .bind(w.spaced_secs as i64)
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
+}
+
+impl Backend {
+    /// Stores `w` as the map after the last stored delta (at shutdown),
+    /// in place of any snapshot there (the map in memory was rebuilt past
+    /// it, so one there is damaged or of another basis); false when there
+    /// is no delta.
+    pub async fn save_snapshot(&self, w: &SnapshotWrite) -> Result<bool, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        let last: Option<i64> = sqlx::query_scalar("SELECT MAX(ingest_order) FROM deltas")
+            .fetch_one(&mut *tx)
+            .await?;
+        let Some(order) = last else {
+            return Ok(false);
+        };
+        for table in ["snapshot_parts", "snapshots"] {
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "DELETE FROM {table} WHERE ingest_order = $1"
+            )))
+            .bind(order)
+            .execute(&mut *tx)
+            .await?;
+        }
+        insert(&mut tx, order, w).await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    /// The snapshots that hold only deltas received by `until` (every one,
+    /// for None), newest first.
+    pub async fn snapshots(
+        &self,
+        until: Option<std::time::SystemTime>,
+    ) -> Result<Vec<SnapshotInfo>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT ingest_order, basis, size, robots FROM snapshots
+             WHERE received_by <= $1 ORDER BY ingest_order DESC",
+        )
+        .bind(crate::store::time_bound(until))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(SnapshotInfo {
+                    order: r.try_get("ingest_order")?,
+                    basis: r.try_get("basis")?,
+                    size: r.try_get::<i64, _>("size")? as u64,
+                    robots: r.try_get("robots")?,
+                })
+            })
+            .collect()
+    }
+
+    /// The bytes of snapshot `order` and its digest, once they match their
+    /// checksum and the digest matches the deltas stored up to it
+    /// (`Corrupt` if not). Reads on a connection of its own, as
+    /// [`Store::history`] does.
+    pub async fn read_snapshot(&self, order: i64) -> Result<(Vec<u8>, [u8; 32]), StoreError> {
+        let mut conn = self.own_connection().await?;
+        let result = read_checked(&mut conn, order).await;
+        conn.close().await?;
+        result
+    }
+
+    /// Each robot's totals over the deltas up to `order`.
+    pub async fn robot_totals(&self, order: i64) -> Result<Vec<RobotTotals>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT robot, CAST(SUM(bytes) AS BIGINT) AS bytes,
+                    (SELECT codec FROM deltas c
+                      WHERE c.robot = d.robot AND c.codec IS NOT NULL AND c.ingest_order <= $1
+                      ORDER BY c.ingest_order DESC LIMIT 1) AS codec
+             FROM deltas d WHERE ingest_order <= $1 GROUP BY robot",
+        )
+        .bind(order)
+        .fetch_all(&self.pool)
+        .await?;
+        let mut totals = rows
+            .iter()
+            .map(|r| {
+                Ok(RobotTotals {
+                    robot: r.try_get("robot")?,
+                    bytes: r.try_get::<i64, _>("bytes")? as u64,
+                    codec: r.try_get("codec")?,
+                    tiers: Vec::new(),
+                })
+            })
+            .collect::<Result<Vec<_>, StoreError>>()?;
+        let tiers = sqlx::query(dialect::TIER_TOTALS)
+            .bind(order)
+            .fetch_all(&self.pool)
+            .await?;
+        for r in &tiers {
+            let robot: String = r.try_get("robot")?;
+            if let Some(t) = totals.iter_mut().find(|t| t.robot == robot) {
+                t.tiers.push((
+                    r.try_get("codec")?,
+                    r.try_get::<i64, _>("len")?.max(0) as usize,
+                    r.try_get::<i64, _>("n")?.max(0) as u64,
+                ));
+            }
+        }
+        Ok(totals)
+    }
+}
+
+async fn read_checked(conn: &mut Conn, order: i64) -> Result<(Vec<u8>, [u8; 32]), StoreError> {
+    let corrupt = |why: &str| StoreError::Corrupt(format!("snapshot {order}: {why}"));
+    let row = sqlx::query("SELECT digest, checksum, size FROM snapshots WHERE ingest_order = $1")
+        .bind(order)
+        .fetch_optional(&mut *conn)
+        .await?
+        .ok_or_else(|| corrupt("gone"))?;
+    let size = row.try_get::<i64, _>("size")? as usize;
+    let mut bytes = Vec::with_capacity(size);
+    {
+        let mut parts =
+            sqlx::query("SELECT bytes FROM snapshot_parts WHERE ingest_order = $1 ORDER BY part")
+                .bind(order)
+                .fetch(&mut *conn);
+        while let Some(part) = parts.try_next().await? {
+            bytes.extend_from_slice(part.try_get::<&[u8], _>("bytes")?);
+        }
+    }
+    if bytes.len() != size || checksum(&bytes)[..] != row.try_get::<Vec<u8>, _>("checksum")?[..] {
+        return Err(corrupt("its bytes do not match their checksum"));
+    }
+    let digest = stored_digest(conn, order).await?;
+    if digest[..] != row.try_get::<Vec<u8>, _>("digest")?[..] {
+        return Err(corrupt(
+            "the deltas stored before it are not the ones it holds",
+        ));
+    }
+    Ok((bytes, digest))
+}
