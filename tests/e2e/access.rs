@@ -7,7 +7,6 @@ use cograph_client::{Client, GrpcClient};
 use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{Role, TokenRequest};
 use cograph_server::ServiceConfig;
-use cograph_server::store::Store;
 use cograph_tests::{TestServer, coded_protobuf, scene, table};
 use reqwest::StatusCode;
 
@@ -32,7 +31,7 @@ async fn tokens_guard_every_route_by_role_and_robot() {
     let server = TestServer::start(&db, config).await;
     // The first admin token goes straight into the database, as
     // `cogctl token create --db` does, while the server runs.
-    let store = Store::open(&db).await.unwrap();
+    let store = cograph_tests::open_store(&db).await;
     let admin = cograph_server::auth::create_token(&store, token_request(Role::Admin, None))
         .await
         .unwrap()
@@ -265,7 +264,7 @@ async fn an_upload_cut_off_by_the_timeout_still_lands_whole() {
         assert_eq!(body["error"]["code"], "timeout");
         // The request stopped waiting; the delta did not stop half-way.
         server.stop().await;
-        let store = Store::open(&db).await.unwrap();
+        let store = cograph_tests::open_store(&db).await;
         let stored = store.load().await.unwrap();
         store.close().await;
         if let [only] = &stored[..] {
@@ -319,7 +318,7 @@ async fn no_anonymous_token_minting_and_revoked_feeds_end() {
     server.stop().await;
 
     // On the host, straight in the database: the first admin token.
-    let store = Store::open(&db).await.unwrap();
+    let store = cograph_tests::open_store(&db).await;
     assert!(store.list_tokens().await.unwrap().is_empty());
     let admin = cograph_server::auth::create_token(&store, token_request(Role::Admin, None))
         .await
@@ -375,7 +374,7 @@ async fn no_anonymous_token_minting_and_revoked_feeds_end() {
         .await
         .unwrap();
     assert_eq!(sse.status(), StatusCode::OK);
-    let store = Store::open(&db).await.unwrap();
+    let store = cograph_tests::open_store(&db).await;
     assert!(store.revoke_token(&outside.info.id).await.unwrap());
     store.close().await;
     assert!(read_to_end(sse, limit).await.is_some(), "still streaming");

@@ -73,6 +73,11 @@ fn node_by_node(deltas: &[GraphDelta]) -> Vec<GraphDelta> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_backup_under_load_fails_no_upload_and_restores_the_map_as_of_its_newest_delta() {
+    if cograph_tests::sqlite_only(
+        "a backup copies a SQLite file (PostgreSQL's is pg_dump's; its 501 is checked in access_postgres)",
+    ) {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("live.db");
     let server = TestServer::start(&db, ServiceConfig::default()).await;
@@ -175,6 +180,9 @@ async fn a_backup_under_load_fails_no_upload_and_restores_the_map_as_of_its_newe
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_restore_refuses_damaged_copies_live_databases_and_existing_targets() {
+    if cograph_tests::sqlite_only("a restore checks a SQLite file") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("live.db");
     let sim = cograph_tests::twin_room_team();

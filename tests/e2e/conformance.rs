@@ -7,7 +7,6 @@
 
 use cograph_core::wire::api::{Role, TokenRequest};
 use cograph_server::ServiceConfig;
-use cograph_server::store::Store;
 use cograph_tests::{TestServer, run_external};
 use tokio::process::Command;
 
@@ -25,7 +24,7 @@ async fn the_document_validates_and_the_api_keeps_to_it() {
         };
         let server = TestServer::start(&db, config).await;
         let token = if auth {
-            let store = Store::open(&db).await.unwrap();
+            let store = cograph_tests::open_store(&db).await;
             let req = TokenRequest {
                 role: Role::Admin,
                 robot: None,
@@ -62,6 +61,12 @@ async fn the_document_validates_and_the_api_keeps_to_it() {
             .args(["--max-examples", &examples, "--seed", "1", "--request-timeout", "10"])
             .env("NO_COLOR", "1")
             .current_dir(dir.path());
+        if cograph_tests::store::postgres().is_some() {
+            // A backup is a SQLite file's: on PostgreSQL it is 501 by
+            // design (documented), which schemathesis counts as a server
+            // error. tests/e2e/postgres.rs checks that answer.
+            st.args(["--exclude-path", "/v1/backup"]);
+        }
         if let Some(t) = &token {
             st.args(["-H", &format!("Authorization: Bearer {t}")]);
         }

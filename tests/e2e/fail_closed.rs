@@ -148,14 +148,13 @@ async fn concurrent_copies_of_a_delta_get_200_or_503_never_500() {
 /// Renames the `deltas` table, from outside the service, so that both a
 /// write and the rebuild after it fail; `back` renames it back.
 async fn sabotage(db: &std::path::Path, back: bool) {
-    let url = format!("sqlite://{}", db.display());
-    let pool = sqlx::SqlitePool::connect(&url).await.unwrap();
+    let pool = cograph_tests::TestDb::open(db).await;
     let sql = if back {
         "ALTER TABLE deltas_away RENAME TO deltas"
     } else {
         "ALTER TABLE deltas RENAME TO deltas_away"
     };
-    sqlx::query(sql).execute(&pool).await.unwrap();
+    pool.exec(sql).await;
     pool.close().await;
 }
 

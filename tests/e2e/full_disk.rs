@@ -177,6 +177,9 @@ async fn recover(
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_full_disk_refuses_deltas_loses_none_and_recovers_when_space_returns() {
+    if cograph_tests::sqlite_only("the disk filled is the SQLite file's") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let Some(disk) = Tmpfs::mount(&dir.path().join("disk"), DISK_MIB) else {
         eprintln!(
@@ -208,6 +211,9 @@ async fn a_full_disk_refuses_deltas_loses_none_and_recovers_when_space_returns()
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_database_at_its_size_cap_refuses_deltas_loses_none_and_takes_a_larger_cap() {
+    if cograph_tests::sqlite_only("max_db_mb caps a SQLite file") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("cograph.db");
     let capped = ServiceConfig {

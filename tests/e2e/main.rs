@@ -1,4 +1,5 @@
-//! End-to-end: the real server on port 0 with a fresh SQLite file, driven
+//! End-to-end: the real server on port 0 with a fresh SQLite file (or, with
+//! `scripts/with-postgres`, a PostgreSQL database of its own), driven
 //! through the client. One binary, one module per concern.
 
 mod access;
@@ -11,6 +12,7 @@ mod full_disk;
 mod manifests;
 mod merge;
 mod openapi;
+mod postgres;
 mod python_client;
 mod rejections;
 mod retention;

@@ -21,17 +21,29 @@ async fn the_python_clients_tests_pass_against_the_server() {
         .await
         .unwrap();
     let root = repo_root();
+    let on_pg = cograph_tests::store::postgres().is_some();
     let mut pytest = Command::new("python3");
     pytest
         .args(["-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider"])
         .arg(root.join("clients/python/tests"))
         .current_dir(dir.path())
         .env("COGRAPH_URL", &server.http_url)
-        .env("COGRAPH_TEST_LABEL", &a.delta.nodes[0].label);
+        .env("COGRAPH_TEST_LABEL", &a.delta.nodes[0].label)
+        .env(
+            "COGRAPH_TEST_STORE",
+            if on_pg { "postgres" } else { "sqlite" },
+        );
     let out = run_external(pytest, SETUP).await;
     let summary = out.lines().last().unwrap_or_default();
+    // On PostgreSQL the backup test skips (a backup is a SQLite file's), and
+    // nothing else does.
+    let expected = if on_pg {
+        "10 passed, 1 skipped"
+    } else {
+        "11 passed"
+    };
     assert!(
-        summary.contains("11 passed") && !summary.contains("skipped"),
+        summary.contains(expected) && (on_pg || !summary.contains("skipped")),
         "{out}"
     );
     server.stop().await;

@@ -64,6 +64,9 @@ fn reobserved(arrivals: Vec<(usize, GraphDelta)>) -> Vec<(usize, GraphDelta)> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn compaction_keeps_the_map_and_the_kept_versions_and_refuses_the_rest() {
+    if cograph_tests::sqlite_only("history retention compacts a SQLite file") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("cograph.db");
     let server = TestServer::start(&db, config()).await;
@@ -179,6 +182,9 @@ async fn rows(db: &std::path::Path) -> Vec<(&'static str, i64)> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_compaction_that_stopped_after_writing_its_base_is_finished_by_the_next() {
+    if cograph_tests::sqlite_only("history retention compacts a SQLite file") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("cograph.db");
     // A history with every version kept, saved maps along it.

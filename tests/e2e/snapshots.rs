@@ -5,8 +5,8 @@
 
 use cograph_core::simulation::Order;
 use cograph_server::ServiceConfig;
-use cograph_server::store::{Store, StoreError};
-use cograph_tests::{TestServer, exec, push_timed, sqlite, twin_room_team};
+use cograph_server::store::StoreError;
+use cograph_tests::{TestDb, TestServer, push_timed, twin_room_team};
 
 fn config(every: usize, keep: usize) -> ServiceConfig {
     ServiceConfig {
@@ -38,7 +38,7 @@ async fn restart_and_time_travel_from_saved_maps_equal_a_full_replay() {
     server.stop().await;
 
     // Saved every 4 deltas and at shutdown, the newest 3 kept.
-    let store = Store::open(&db).await.unwrap();
+    let store = cograph_tests::open_store(&db).await;
     let saved = store.snapshots(None).await.unwrap();
     store.close().await;
     let orders: Vec<i64> = saved.iter().map(|s| s.order).collect();
@@ -79,13 +79,10 @@ async fn restart_and_time_travel_from_saved_maps_equal_a_full_replay() {
 
     // Killed instead of stopped: no map saved at the end; the one saved
     // with delta n/4*4 is loaded and the deltas after it replayed.
-    let pool = sqlite(&db).await;
+    let pool = TestDb::open(&db).await;
     for table in ["snapshot_parts", "snapshots"] {
-        exec(
-            &pool,
-            format!("DELETE FROM {table} WHERE ingest_order = {n}"),
-        )
-        .await;
+        pool.exec(format!("DELETE FROM {table} WHERE ingest_order = {n}"))
+            .await;
     }
     let restarted = TestServer::start(&db, config(4, 3)).await;
     assert_eq!(restarted.client.map(true).await.unwrap(), live.0);
@@ -94,7 +91,8 @@ async fn restart_and_time_travel_from_saved_maps_equal_a_full_replay() {
     // The robots' facts saved with a snapshot, or (for one saved before
     // they were) totalled over the deltas: the same list either way.
     for robots in ["robots", "NULL"] {
-        exec(&pool, format!("UPDATE snapshots SET robots = {robots}")).await;
+        pool.exec(format!("UPDATE snapshots SET robots = {robots}"))
+            .await;
         let restarted = TestServer::start(&db, config(4, 3)).await;
         // Not the alignments: a replay cannot know the pending robots'
         // failed searches after the snapshot's delta.
@@ -128,31 +126,26 @@ async fn a_saved_map_that_fails_its_checks_is_passed_over() {
     let live = server.client.map(true).await.unwrap();
     server.stop().await;
 
-    let store = Store::open(&db).await.unwrap();
+    let store = cograph_tests::open_store(&db).await;
     let saved = store.snapshots(None).await.unwrap();
     assert!(saved.len() >= 12, "{} saved", saved.len());
     let (newest, second, third) = (saved[0].order, saved[1].order, saved[2].order);
-    let pool = sqlite(&db).await;
-    // Damaged bytes: the checksum tells.
-    sqlx::query(
-        "UPDATE snapshot_parts SET bytes = X'00' || substr(bytes, 2) WHERE ingest_order = ?",
-    )
-    .bind(newest)
-    .execute(&pool)
-    .await
-    .unwrap();
-    // A map saved over other deltas than the ones stored: the digest tells.
-    sqlx::query("UPDATE snapshots SET digest = zeroblob(32) WHERE ingest_order = ?")
-        .bind(second)
-        .execute(&pool)
-        .await
-        .unwrap();
-    // Made under another build or configuration: not even read.
-    sqlx::query("UPDATE snapshots SET basis = 'another' WHERE ingest_order = ?")
-        .bind(third)
-        .execute(&pool)
-        .await
-        .unwrap();
+    let pool = TestDb::open(&db).await;
+    // Damaged bytes: the checksum tells. A map saved over other deltas than
+    // the ones stored: the digest tells. (The two dialects spell bytes
+    // apart.)
+    let (zero, zeros) = if pool.is_postgres() {
+        ("'\\x00'::bytea", "decode(repeat('00', 32), 'hex')")
+    } else {
+        ("X'00'", "zeroblob(32)")
+    };
+    pool.exec(format!(
+        "UPDATE snapshot_parts SET bytes = {zero} || substr(bytes, 2) \
+         WHERE ingest_order = {newest} AND part = 0;
+         UPDATE snapshots SET digest = {zeros} WHERE ingest_order = {second};
+         UPDATE snapshots SET basis = 'another' WHERE ingest_order = {third};"
+    ))
+    .await;
     pool.close().await;
     let refused = |r: Result<(Vec<u8>, [u8; 32]), StoreError>, why: &str| match r {
         Err(StoreError::Corrupt(m)) => assert!(m.contains(why), "{m}"),
@@ -170,7 +163,7 @@ async fn a_saved_map_that_fails_its_checks_is_passed_over() {
     restarted.stop().await;
 
     // Its shutdown saved the map again in place of the damaged newest one.
-    let store = Store::open(&db).await.unwrap();
+    let store = cograph_tests::open_store(&db).await;
     assert!(store.read_snapshot(newest).await.is_ok());
     store.close().await;
 }

@@ -112,6 +112,9 @@ async fn nodes_at_every_tier_are_decoded_counted_and_counted_again_after_a_resta
     let map = c.map(true).await.unwrap();
     server.stop().await;
 
+    if cograph_tests::sqlite_only("a database from before migration 0009 is a SQLite file") {
+        return;
+    }
     // As a database stored before migration 0009 has it: no tier counts.
     let pool = cograph_tests::sqlite(&db).await;
     sqlx::raw_sql(

@@ -8,8 +8,7 @@
 use cograph_core::simulation::Order;
 use cograph_core::wire::api::MapView;
 use cograph_server::ServiceConfig;
-use cograph_server::store::Store;
-use cograph_tests::{TestServer, now_rfc3339, push_timed, sqlite, twin_room_team};
+use cograph_tests::{TestDb, TestServer, now_rfc3339, push_timed, twin_room_team};
 
 // What a rebuild answers (features asked for), features left out.
 async fn rebuilt(server: &TestServer, at: &str) -> MapView {
@@ -24,11 +23,8 @@ fn time(at: &str) -> std::time::SystemTime {
     humantime::parse_rfc3339_weak(at).unwrap()
 }
 
-async fn count(pool: &sqlx::SqlitePool, table: &str) -> i64 {
-    sqlx::query_scalar(sqlx::AssertSqlSafe(format!("SELECT COUNT(*) FROM {table}")))
-        .fetch_one(pool)
-        .await
-        .unwrap()
+async fn count(pool: &TestDb, table: &str) -> i64 {
+    pool.number(format!("SELECT COUNT(*) FROM {table}")).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -65,27 +61,24 @@ async fn a_look_back_from_the_timeline_equals_a_rebuild() {
     );
     server.stop().await;
 
-    let pool = sqlite(&db).await;
+    let pool = TestDb::open(&db).await;
     assert_eq!(count(&pool, "map_changes").await, n as i64);
     assert_eq!(count(&pool, "map_views").await, 3);
     // Every answer above came from the timeline.
-    let store = Store::open(&db).await.unwrap();
+    let store = cograph_tests::open_store(&db).await;
     for t in &times {
         assert!(store.timeline(time(t)).await.unwrap().is_some(), "at {t}");
     }
 
     // Changes missing (as for deltas stored before the timeline): the
     // timeline says it cannot tell there, and the answer is rebuilt.
-    let second: i64 =
-        sqlx::query_scalar("SELECT MIN(ingest_order) FROM map_views WHERE ingest_order > 1")
-            .fetch_one(&pool)
-            .await
-            .unwrap();
-    sqlx::query("DELETE FROM map_changes WHERE ingest_order < ?")
-        .bind(second)
-        .execute(&pool)
-        .await
-        .unwrap();
+    let second = pool
+        .number("SELECT MIN(ingest_order) FROM map_views WHERE ingest_order > 1")
+        .await;
+    pool.exec(format!(
+        "DELETE FROM map_changes WHERE ingest_order < {second}"
+    ))
+    .await;
     let early = &times[second as usize - 1];
     assert!(store.timeline(time(early)).await.unwrap().is_none());
     let late = times.last().unwrap();
@@ -96,13 +89,12 @@ async fn a_look_back_from_the_timeline_equals_a_rebuild() {
     // the timeline as in a rebuild.
     let before_last = &times[n - 2];
     let want_before_last = rebuilt_then.clone();
-    sqlx::query(
-        "UPDATE deltas SET received_at = ? WHERE ingest_order = (SELECT MAX(ingest_order) FROM deltas)",
-    )
-    .bind(&times[n - 3])
-    .execute(&pool)
-    .await
-    .unwrap();
+    // A stored time, in the store's own form (RFC 3339: no quote in it).
+    pool.exec(format!(
+        "UPDATE deltas SET received_at = '{}' WHERE ingest_order = (SELECT MAX(ingest_order) FROM deltas)",
+        times[n - 3]
+    ))
+    .await;
     assert!(store.timeline(time(before_last)).await.unwrap().is_some());
     store.close().await;
     pool.close().await;

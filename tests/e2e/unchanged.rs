@@ -8,18 +8,11 @@ use cograph_server::ServiceConfig;
 use cograph_tests::{TestServer, coded_protobuf, snapshots_off, table};
 
 async fn rows(db: &std::path::Path) -> (i64, i64) {
-    let pool = cograph_tests::sqlite(db).await;
-    let count = |sql: &'static str| {
-        let pool = pool.clone();
-        async move {
-            sqlx::query_scalar::<_, i64>(sql)
-                .fetch_one(&pool)
-                .await
-                .unwrap()
-        }
-    };
-    let all = count("SELECT count(*) FROM node_versions").await;
-    let closed = count("SELECT count(*) FROM node_versions WHERE to_version IS NOT NULL").await;
+    let pool = cograph_tests::TestDb::open(db).await;
+    let all = pool.number("SELECT count(*) FROM node_versions").await;
+    let closed = pool
+        .number("SELECT count(*) FROM node_versions WHERE to_version IS NOT NULL")
+        .await;
     pool.close().await;
     (all, closed)
 }

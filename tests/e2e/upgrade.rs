@@ -26,7 +26,7 @@ async fn applied(db: &Path) -> Vec<i64> {
 
 // The migrations today's release ships, by the numbers their files start with.
 fn shipped_migrations() -> Vec<i64> {
-    let mut v: Vec<i64> = std::fs::read_dir(repo_root().join("migrations"))
+    let mut v: Vec<i64> = std::fs::read_dir(repo_root().join("migrations/sqlite"))
         .expect("migrations folder")
         .filter_map(|e| {
             let name = e.ok()?.file_name().into_string().ok()?;
@@ -49,6 +49,9 @@ fn fixtures() -> Vec<std::path::PathBuf> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_fixture_migrates_and_answers_as_before() {
+    if cograph_tests::sqlite_only("the fixtures are SQLite files of earlier releases") {
+        return;
+    }
     let found = fixtures();
     assert!(!found.is_empty(), "no fixture under tests/fixtures");
     for fixture in found {

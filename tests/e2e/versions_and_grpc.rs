@@ -270,7 +270,7 @@ async fn the_stored_history_reads_the_same_in_chunks_of_any_size() {
             .unwrap();
     }
     server.stop().await;
-    let store = cograph_server::store::Store::open(&db).await.unwrap();
+    let store = cograph_tests::open_store(&db).await;
     let whole = store.load().await.unwrap();
     assert_eq!(whole.len(), 5);
     assert!(whole.iter().any(|d| !d.delta.removed_edges.is_empty()));
@@ -305,6 +305,9 @@ async fn the_stored_history_reads_the_same_in_chunks_of_any_size() {
 /// and the map a restart rebuilds.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn versions_stored_under_the_old_key_read_the_same_after_the_migration() {
+    if cograph_tests::sqlite_only("the old key is a SQLite migration's (0008, 0014)") {
+        return;
+    }
     let t = table();
     let s = scene(&t, 33);
     let dir = tempfile::tempdir().unwrap();

@@ -8,6 +8,9 @@ use cograph_tests::{TestServer, snapshots_off, table};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_wal_stays_small_under_steady_writes() {
+    if cograph_tests::sqlite_only("the WAL checked is SQLite's") {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("cograph.db");
     let server = TestServer::start(&db, snapshots_off()).await;

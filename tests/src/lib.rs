@@ -1,7 +1,11 @@
 //! Shared helpers of the end-to-end tests (`tests/e2e/`): a real server on
-//! port 0 over a SQLite file, the shipped table, and generated scenes.
+//! port 0 over a SQLite file or a PostgreSQL database ([`store`]), the
+//! shipped table, and generated scenes.
 
+pub mod store;
 pub mod upgrade;
+
+pub use store::{TestDb, open_store, sqlite_only};
 
 use std::path::{Path, PathBuf};
 
@@ -172,7 +176,8 @@ pub struct TestServer {
     pub http_url: String,
     /// gRPC address.
     pub grpc_url: String,
-    /// The database file.
+    /// The database file (on PostgreSQL, what names its database:
+    /// [`store::location`]).
     pub db: PathBuf,
     stop: Option<oneshot::Sender<()>>,
     task: Option<JoinHandle<()>>,
@@ -181,7 +186,7 @@ pub struct TestServer {
 impl TestServer {
     /// Starts a server over `db` with `config`.
     pub async fn start(db: &Path, config: ServiceConfig) -> Self {
-        let service = cograph_server::open(db, config)
+        let service = cograph_server::open(store::location(db).await, config)
             .await
             .expect("server opens");
         let http = tokio::net::TcpListener::bind("127.0.0.1:0")

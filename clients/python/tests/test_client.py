@@ -140,6 +140,10 @@ def test_copies_of_a_delta_sent_at_once_all_land(client):
 
 def test_a_backup_is_a_database_holding_every_delta(client, tmp_path):
     import sqlite3
+    if os.environ.get("COGRAPH_TEST_STORE") == "postgres":
+        # A backup copies a SQLite file; the server's PostgreSQL store
+        # answers 501 (tests/e2e/postgres.rs checks that).
+        pytest.skip("the server runs on PostgreSQL: a backup is a SQLite file's")
     path = tmp_path / "backup.db"
     info = client.backup(path)
     assert info["bytes"] == path.stat().st_size > 0
