@@ -76,6 +76,14 @@ pub struct ServiceConfig {
     /// How much history is kept (`[retention]`); off by default: every
     /// version of every node, forever.
     pub retention: RetentionConfig,
+    /// On PostgreSQL, how long the writer's lease lasts unrenewed, ms: an
+    /// instance that shares the database takes over this long after the
+    /// writer stops renewing it (it renews every third of it).
+    pub lease_ms: u64,
+    /// The REST address this instance serves on, as other instances name it
+    /// to a robot they refuse (`cograph-server --advertise`; default: the
+    /// `--http` address).
+    pub advertise: Option<String>,
 }
 
 /// History retention (off by default). With `keep_secs` set, every version
@@ -196,6 +204,8 @@ impl Default for ServiceConfig {
             snapshot_keep: 4,
             ann: AnnConfig::default(),
             retention: RetentionConfig::default(),
+            lease_ms: 3000,
+            advertise: None,
         }
     }
 }

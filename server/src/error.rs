@@ -79,7 +79,8 @@ pub enum ServiceError {
     /// The same request may succeed later (503 / UNAVAILABLE, `Retry-After`).
     #[error("{message}")]
     Unavailable {
-        /// Stable code: `in_flight`, `shutting_down`, `retry` or `writes_stopped`.
+        /// Stable code: `in_flight`, `shutting_down`, `retry`, `writes_stopped`,
+        /// `disk_full`, `database_unavailable` or `not_writer`.
         code: &'static str,
         /// What, and what to do.
         message: String,
@@ -306,6 +307,11 @@ impl From<crate::store::StoreError> for ServiceError {
         }
         match e {
             crate::store::StoreError::Unsupported(why) => Self::NotImplemented(why.into()),
+            crate::store::StoreError::Fenced(why) => Self::unavailable(
+                "not_writer",
+                format!("not stored: {why}; send it to the writer, or here again shortly"),
+                DATABASE_RETRY_MS,
+            ),
             e => Self::Internal(e.to_string()),
         }
     }

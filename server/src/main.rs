@@ -49,6 +49,11 @@ struct Args {
     /// deltas), and --db must not exist.
     #[arg(long, value_name = "FILE")]
     restore: Option<PathBuf>,
+    /// The REST address other instances on the same PostgreSQL database
+    /// name when they refuse a delta as standby (default: http:// and the
+    /// --http address).
+    #[arg(long, env = "COGRAPH_ADVERTISE", value_name = "URL")]
+    advertise: Option<String>,
     /// Log lines as JSON objects (for log collectors) instead of text.
     #[arg(long, env = "COGRAPH_LOG_JSON")]
     log_json: bool,
@@ -106,6 +111,12 @@ async fn main() -> anyhow::Result<()> {
                 "no text model: text queries answer 422 until `cogctl model fetch` is run"
             );
         }
+    }
+    if let Some(url) = &args.advertise {
+        config.advertise = Some(url.clone());
+    }
+    if config.advertise.is_none() {
+        config.advertise = Some(format!("http://{}", args.http));
     }
     let exposure = cograph_server::auth::check_exposure(
         &[args.http, args.grpc],

@@ -7,7 +7,7 @@
 use cograph_server::ServiceConfig;
 use cograph_server::config::RetentionConfig;
 use cograph_tests::store::{location, postgres};
-use cograph_tests::{TestServer, coded_protobuf, scene, table};
+use cograph_tests::{TestDb, TestServer, coded_protobuf, scene, table};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_backup_is_refused_with_what_backs_postgres_up() {
@@ -74,4 +74,120 @@ async fn a_size_cap_and_history_retention_are_refused_at_start() {
         .await
         .unwrap();
     assert!(service.robots().await.robots.is_empty());
+}
+
+// Waits until `cond` holds (checked every 50 ms), for at most 15 s.
+async fn until<F, Fut>(what: &str, mut cond: F)
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = bool>,
+{
+    let started = std::time::Instant::now();
+    while !cond().await {
+        assert!(started.elapsed().as_secs() < 15, "waited 15 s for {what}");
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}
+
+// The code of a refused upload.
+fn refusal(e: cograph_client::ClientError) -> String {
+    match e {
+        cograph_client::ClientError::Api { body, .. } => body.error.code,
+        other => panic!("not an API error: {other}"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_writer_at_a_time_a_standby_follows_and_takes_over_and_a_fenced_writer_stores_nothing()
+{
+    if postgres().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    let config = || ServiceConfig {
+        lease_ms: 600,
+        ..ServiceConfig::default()
+    };
+    let s = scene(&table(), 7);
+    let (ra, rb) = (&s.robots[0], &s.robots[1]);
+    let a = TestServer::start(&db, config()).await;
+    let b = TestServer::start(&db, config()).await;
+    // The first holds the lease; the second refuses deltas, naming why.
+    a.client
+        .push_protobuf(ra.delta.robot.as_str(), coded_protobuf(&ra.delta))
+        .await
+        .unwrap();
+    let e = b
+        .client
+        .push_protobuf(rb.delta.robot.as_str(), coded_protobuf(&rb.delta))
+        .await
+        .unwrap_err();
+    assert_eq!(refusal(e), "not_writer");
+    // The standby follows the writer through the database.
+    let map = a.client.map(true).await.unwrap();
+    until("the standby to follow", || async {
+        b.client.map(true).await.unwrap() == map
+    })
+    .await;
+
+    // The writer loses its lease (as when it is paused past the lease and
+    // another instance takes it: the generation moves on, and the lease is
+    // free again): the standby takes over, and the old writer stores
+    // nothing more.
+    let rows = TestDb::open(&db).await;
+    rows.exec(
+        "UPDATE writer_lease SET generation = generation + 1, \
+         expires_at = now() - interval '1 second'",
+    )
+    .await;
+    until("the standby to take over", || async {
+        b.client
+            .push_protobuf(rb.delta.robot.as_str(), coded_protobuf(&rb.delta))
+            .await
+            .is_ok()
+    })
+    .await;
+    let mut later = ra.delta.clone();
+    later.seq = 2;
+    later.nodes.truncate(1);
+    let e = a
+        .client
+        .push_protobuf(later.robot.as_str(), coded_protobuf(&later))
+        .await
+        .unwrap_err();
+    assert_eq!(refusal(e), "not_writer");
+    assert_eq!(
+        rows.number(format!(
+            "SELECT count(*) FROM deltas WHERE robot = '{}'",
+            later.robot
+        ))
+        .await,
+        1,
+        "the fenced writer stored a delta"
+    );
+    // The old writer, a standby now, follows the new one.
+    let map = b.client.map(true).await.unwrap();
+    assert!(!map.nodes.is_empty());
+    until("the old writer to follow", || async {
+        a.client.map(true).await.unwrap() == map
+    })
+    .await;
+
+    // A clean stop gives the lease up: the other takes deltas again.
+    b.stop().await;
+    until("the lease to come back", || async {
+        a.client
+            .push_protobuf(later.robot.as_str(), coded_protobuf(&later))
+            .await
+            .is_ok()
+    })
+    .await;
+    assert_eq!(
+        rows.number("SELECT count(*) FROM deltas").await,
+        3,
+        "each delta stored once"
+    );
+    rows.close().await;
+    a.stop().await;
 }

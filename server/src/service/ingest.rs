@@ -188,6 +188,8 @@ impl MapService {
         )
         .into();
         self.spend_rate(&delta.robot)?;
+        // A standby's answer names the writer (the lease row read here).
+        self.check_writer().await?;
         self.check_writable()?;
         // Decoded here, in the upload's own task (on any core, many at
         // once), not by the writer under the map's lock.
@@ -365,6 +367,9 @@ impl MapService {
                 if e.is_disk_full() {
                     self.mark_disk_full(e.to_string());
                 }
+                if let crate::store::StoreError::Fenced(why) = &e {
+                    self.fenced(why);
+                }
                 ServiceError::from(e)
             })
         };
@@ -379,6 +384,11 @@ impl MapService {
                 pending.remove(&(p.dense.robot.clone(), p.dense.seq));
             }
         }
+        let stored = stored.map(|last| {
+            if let Some(order) = last {
+                state.order = order;
+            }
+        });
         if let Err(e) = stored {
             if !stale {
                 // The map holds this batch (and maybe the next): rebuild it

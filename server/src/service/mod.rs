@@ -24,6 +24,7 @@ mod changes;
 pub mod codecs;
 mod disk;
 mod ingest;
+mod lease;
 mod replay;
 mod retention;
 mod snapshot;
@@ -123,6 +124,9 @@ struct State {
     // the map hold (`timeline`); usize::MAX after a start or a rebuild, so
     // that the next delta stores a view.
     since_view: usize,
+    // The ingest order of the last stored delta the map holds (a standby
+    // follows the writer's deltas after it); 0 before the first.
+    order: i64,
 }
 
 struct Inner {
@@ -175,6 +179,9 @@ struct Inner {
     disk: std::sync::Mutex<Option<String>>,
     // Held while a backup is taken: one copy at a time.
     backup: tokio::sync::Mutex<()>,
+    // This instance's part in the writer's lease (PostgreSQL); None on
+    // SQLite, whose one server always writes.
+    lease: Option<lease::Lease>,
 }
 
 /// The map service; cheap to clone (one shared state).
@@ -230,6 +237,7 @@ impl MapService {
             .map_err(StartError::Config)?
             .map(|p| Arc::new(cograph_core::merge::AnnIndex::new(p)));
         retention::check(&config, &store).map_err(StartError::Config)?;
+        let lease = lease::take_at_start(&store, &config).await?;
         let state = replay::rebuild(&config, &codecs, &store, None).await?;
         let rules = AcceptRules {
             body_limit: config.body_limit,
@@ -269,6 +277,7 @@ impl MapService {
                 ann,
                 disk: std::sync::Mutex::new(None),
                 backup: tokio::sync::Mutex::new(()),
+                lease,
             }),
         };
         let writer = tokio::spawn(service.clone().write_loop(queue));
@@ -277,6 +286,7 @@ impl MapService {
         }
         service.start_ann();
         service.start_retention();
+        service.start_lease();
         Ok(service)
     }
 
@@ -316,8 +326,18 @@ impl MapService {
     }
 
     /// `Err` (503 `writes_stopped`) once writes stopped; 503 `disk_full`
-    /// while the disk is full.
+    /// while the disk is full; 503 `not_writer` on a standby.
     pub(crate) fn check_writable(&self) -> Result<(), ServiceError> {
+        self.check_health()?;
+        if self.is_standby() {
+            return Err(self.not_writer());
+        }
+        Ok(())
+    }
+
+    // What `/healthz` says: the service can do what it promises (a standby
+    // can: it serves reads and takes over).
+    fn check_health(&self) -> Result<(), ServiceError> {
         if let Some(why) = self.writes_stopped() {
             return Err(ServiceError::unavailable(
                 "writes_stopped",
@@ -333,7 +353,7 @@ impl MapService {
 
     /// `GET /healthz`: `Err` says why the service cannot do what it promises.
     pub fn health(&self) -> Result<(), ServiceError> {
-        self.check_writable()
+        self.check_health()
     }
 
     /// What every delta is checked against on the way in, by
@@ -372,6 +392,7 @@ impl MapService {
             tracing::error!("the writer failed: {e}");
         }
         self.save_at_close().await;
+        self.release_lease().await;
         self.inner.store.close().await;
     }
 

@@ -87,6 +87,7 @@ pub(super) async fn rebuild_from(
                     since_snapshot: 0,
                     digest: [0; 32],
                     since_view: usize::MAX,
+                    order: 0,
                 },
                 0,
             ),
@@ -194,6 +195,7 @@ async fn saved_map(
             since_snapshot: 0,
             digest,
             since_view: usize::MAX,
+            order: info.order,
         };
         return Ok(Some((state, info.order)));
     }
@@ -224,8 +226,8 @@ async fn robot_totals(
     Ok(meta)
 }
 
-// Applies `deltas`, in order, with their stored decisions.
-fn replay_into(
+/// Applies `deltas` (stored, in order) with their stored decisions.
+pub(super) fn replay_into(
     state: &mut State,
     codecs: &CodecRegistry,
     deltas: Vec<StoredDelta>,
@@ -255,6 +257,7 @@ fn replay_into(
         );
         state.since_snapshot += 1;
         state.digest = digest_step(state.digest, &d.content_hash);
+        state.order = d.order;
     }
     Ok(())
 }

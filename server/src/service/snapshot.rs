@@ -55,13 +55,15 @@ pub(super) fn load_meta(saved: &str) -> Option<BTreeMap<RobotName, RobotMeta>> {
 
 impl MapService {
     // At shutdown, once every delta is stored: saves the map after the last
-    // one (unless it is saved already, or the map and the database may be
-    // apart), so the next start loads it instead of replaying.
+    // one (unless it is saved already, the map and the database may be
+    // apart, or another instance writes), so the next start loads it
+    // instead of replaying.
     pub(super) async fn save_at_close(&self) {
         let inner = &self.inner;
         if inner.config.snapshot_every == 0
             || self.writes_stopped().is_some()
             || self.disk_full().is_some()
+            || self.is_standby()
         {
             return;
         }

@@ -58,6 +58,10 @@ pub enum StoreError {
     /// A stored value does not read back (a damaged or foreign database).
     #[error("database holds an unreadable {0}")]
     Corrupt(String),
+    /// This instance does not hold the writer's lease (PostgreSQL, several
+    /// instances): nothing was stored; the writer is another instance.
+    #[error("fenced: {0}")]
+    Fenced(String),
     /// The store cannot do this (what only a file database does, asked of
     /// PostgreSQL); the reason says what to use instead.
     #[error("{0}")]
@@ -152,6 +156,8 @@ pub struct DeltaWrite<'a> {
 /// caller decodes them with the delta's codec.
 #[derive(Debug)]
 pub struct StoredDelta {
+    /// Its place in the order of acceptance.
+    pub order: i64,
     /// The delta, dense features.
     pub delta: GraphDelta,
     /// Request body size.
@@ -245,6 +251,16 @@ macro_rules! sqlite_only {
         match &$store.backend {
             Backend::Sqlite($b) => $body,
             Backend::Postgres(_) => Err(StoreError::Unsupported($why)),
+        }
+    };
+}
+
+// What only the PostgreSQL store does, refused on SQLite with `why`.
+macro_rules! pg_only {
+    ($store:expr, $why:expr, $b:ident => $body:expr) => {
+        match &$store.backend {
+            Backend::Postgres($b) => $body,
+            Backend::Sqlite(_) => Err(StoreError::Unsupported($why)),
         }
     };
 }
@@ -349,8 +365,10 @@ impl Store {
     }
 
     /// Stores `writes` in one transaction, in order: all or none. One
-    /// commit (and, with `Durability::Full`, one fsync) for the whole batch.
-    pub async fn write_batch(&self, writes: &[DeltaWrite<'_>]) -> Result<(), StoreError> {
+    /// commit (and, with `Durability::Full`, one fsync) for the whole batch;
+    /// the ingest order of its last delta. On PostgreSQL nothing is stored
+    /// unless this instance holds the writer's lease (`Fenced`).
+    pub async fn write_batch(&self, writes: &[DeltaWrite<'_>]) -> Result<Option<i64>, StoreError> {
         on_backend!(self, b => b.write_batch(writes).await)
     }
 
@@ -539,6 +557,45 @@ impl Store {
     /// when not).
     pub async fn has_admin_token(&self) -> Result<bool, StoreError> {
         on_backend!(self, b => b.has_admin_token().await)
+    }
+}
+
+/// Who holds the writer's lease (PostgreSQL).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LeaseHolder {
+    /// Its generation: one more at each takeover.
+    pub generation: i64,
+    /// The instance (its id and REST address).
+    pub holder: String,
+    /// Whether it has not expired.
+    pub live: bool,
+}
+
+/// Why SQLite has no writer's lease.
+const NO_LEASE: &str = "the writer's lease is for instances sharing a PostgreSQL database; \
+    a SQLite file has one server";
+
+impl Store {
+    /// Takes the writer's lease for `holder` for `ttl_ms` if it is free or
+    /// expired: its generation (every write is fenced by it from then on);
+    /// None when another instance holds it. PostgreSQL only.
+    pub async fn take_lease(&self, holder: &str, ttl_ms: u64) -> Result<Option<i64>, StoreError> {
+        pg_only!(self, NO_LEASE, b => b.take_lease(holder, ttl_ms).await)
+    }
+
+    /// Renews the lease of `generation`; false when it was taken over.
+    pub async fn renew_lease(&self, generation: i64, ttl_ms: u64) -> Result<bool, StoreError> {
+        pg_only!(self, NO_LEASE, b => b.renew_lease(generation, ttl_ms).await)
+    }
+
+    /// Gives the lease of `generation` up (a clean stop).
+    pub async fn release_lease(&self, generation: i64) -> Result<(), StoreError> {
+        pg_only!(self, NO_LEASE, b => b.release_lease(generation).await)
+    }
+
+    /// Who holds the lease, or held it last.
+    pub async fn lease_holder(&self) -> Result<Option<LeaseHolder>, StoreError> {
+        pg_only!(self, NO_LEASE, b => b.lease_holder().await)
     }
 }
 

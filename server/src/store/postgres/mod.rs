@@ -6,9 +6,13 @@
 //! [`Durability::Normal`]. What only a file database does (a size cap,
 //! copies, the integrity check, history compaction) is refused here with a
 //! reason ([`crate::store::StoreError::Unsupported`]); PostgreSQL's own
-//! tools (`pg_dump`, `pg_basebackup`, `amcheck`) do those jobs.
+//! tools (`pg_dump`, `pg_basebackup`, `amcheck`) do those jobs. Several
+//! instances may share one database: the writer's lease (`lease.rs`) says
+//! which one stores deltas, and fences off every other.
 
 use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::AtomicI64;
 use std::time::Duration;
 
 use sqlx::ConnectOptions;
@@ -65,6 +69,8 @@ mod tokens;
 #[path = "../sql/write.rs"]
 mod write;
 
+mod lease;
+
 pub(super) use chunk::History;
 
 /// The database the shared SQL (`store/sql/`) is compiled against here.
@@ -113,6 +119,9 @@ pub(super) struct Backend {
     pool: PgPool,
     // How the pool connects, for a connection of its own (`history`).
     options: PgConnectOptions,
+    // The writer's lease generation this instance holds (0: none): every
+    // batch is stored only while the database still says it (`lease.rs`).
+    fence: Arc<AtomicI64>,
 }
 
 impl Backend {
@@ -134,7 +143,11 @@ impl Backend {
             .connect_with(options.clone())
             .await?;
         sqlx::migrate!("../migrations/postgres").run(&pool).await?;
-        Ok(Self { pool, options })
+        Ok(Self {
+            pool,
+            options,
+            fence: Arc::new(AtomicI64::new(0)),
+        })
     }
 
     /// Closes the pool.

@@ -37,6 +37,7 @@ impl ChunkBuilder {
         self.by_order
             .insert(row.try_get("ingest_order")?, self.out.len());
         self.out.push(StoredDelta {
+            order: row.try_get("ingest_order")?,
             delta,
             bytes: row.try_get::<i64, _>("bytes")? as u64,
             codec: row.try_get("codec")?,

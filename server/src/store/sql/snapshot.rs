@@ -110,6 +110,7 @@ impl Backend {
     /// is no delta.
     pub async fn save_snapshot(&self, w: &SnapshotWrite) -> Result<bool, StoreError> {
         let mut tx = self.pool.begin().await?;
+        self.fence(&mut tx).await?;
         let last: Option<i64> = sqlx::query_scalar("SELECT MAX(ingest_order) FROM deltas")
             .fetch_one(&mut *tx)
             .await?;

@@ -11,18 +11,22 @@ use crate::store::{DeltaWrite, ROWS_PER_STATEMENT, StoreError, now};
 impl Backend {
     /// Stores `writes` in one transaction, in order: all or none. One
     /// commit (and, with `Durability::Full`, one fsync) for the whole batch.
-    pub async fn write_batch(&self, writes: &[DeltaWrite<'_>]) -> Result<(), StoreError> {
+    pub async fn write_batch(&self, writes: &[DeltaWrite<'_>]) -> Result<Option<i64>, StoreError> {
         let at = now();
         let mut tx = self.pool.begin().await?;
+        // First: a writer that lost its lease stores nothing.
+        self.fence(&mut tx).await?;
+        let mut last = None;
         for w in writes {
             let order = write_one(&mut tx, w, &at).await?;
+            last = Some(order);
             timeline::insert(&mut tx, order, w.map_change, w.map_view).await?;
             if let Some(s) = w.snapshot {
                 snapshot::insert(&mut tx, order, s).await?;
             }
         }
         tx.commit().await?;
-        Ok(())
+        Ok(last)
     }
 }
 

@@ -293,6 +293,12 @@ impl Backend {
 
     // A connection outside the pool with a small page cache, for reading
     // much once (the history, a snapshot): the pool's caches stay small.
+    // No fence: one process owns a SQLite file (the writer's lease is
+    // PostgreSQL's, for instances that share a database).
+    pub(super) async fn fence(&self, _conn: &mut Conn) -> Result<(), StoreError> {
+        Ok(())
+    }
+
     pub(super) async fn own_connection(&self) -> Result<Conn, StoreError> {
         let options = self.options.clone().pragma("cache_size", "-2048");
         Ok(sqlx::ConnectOptions::connect(&options).await?)
