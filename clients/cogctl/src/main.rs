@@ -8,7 +8,7 @@
 //! - `cogctl token create|list|revoke`: access tokens ([`token`]).
 //! - `cogctl backup|restore`: a copy of a running service's database, and a
 //!   copy checked and put in place ([`backup`]).
-//! - `cogctl crash-test|load`: drills against the real service ([`stress`]).
+//! - `cogctl crash-test|failover-test|load`: drills against the real service ([`stress`]).
 //! - `cogctl view`: the team map served live to Foxglove, and `export
 //!   --format mcap` its history for Foxglove and RViz ([`foxglove`]).
 //!
@@ -133,6 +133,11 @@ enum Command {
     /// Kill the server binary with SIGKILL at random moments while robots
     /// stream, restart it, and check that no acknowledged delta was lost.
     CrashTest(stress::crash::CrashArgs),
+    #[cfg(feature = "full")]
+    /// Two server instances on one PostgreSQL database: kill the writer with
+    /// SIGKILL again and again while robots stream, and check that the other
+    /// takes over, no acknowledged delta is lost and none is stored twice.
+    FailoverTest(stress::failover::FailoverArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -175,6 +180,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Agent(a) => robot::agent::run(a),
         #[cfg(feature = "full")]
         Command::CrashTest(a) => stress::crash::run(a),
+        #[cfg(feature = "full")]
+        Command::FailoverTest(a) => stress::failover::run(a),
         #[cfg(feature = "full")]
         Command::Token(c) => token::run(c),
         #[cfg(feature = "full")]

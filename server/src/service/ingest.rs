@@ -32,7 +32,7 @@ const MAX_BATCH: usize = 64;
 
 /// When to send again a delta refused for a passing reason (its first copy
 /// still being stored; an earlier batch failed): a commit takes milliseconds.
-const RETRY_SOON_MS: u64 = 200;
+pub(super) const RETRY_SOON_MS: u64 = 200;
 
 fn shutting_down() -> ServiceError {
     ServiceError::unavailable(

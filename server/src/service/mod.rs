@@ -415,11 +415,23 @@ impl MapService {
                 .map(|r| r.graph().version())
                 .ok_or_else(|| ServiceError::NotFound(format!("robot {name}")))?
         };
-        let version = version.unwrap_or(latest);
+        // The map may hold versions still being stored (the writer applies a
+        // batch while the one before is committed), and a standby's map
+        // follows the writer's stored ones: a version is read back once
+        // stored, never half of it from the rows of the one before.
+        let stored = self.inner.store.latest_version(&name).await?;
+        let version = version.unwrap_or(stored.min(latest));
         if version > latest {
             return Err(ServiceError::NotFound(format!(
                 "version {version} of robot {name} (latest is {latest})"
             )));
+        }
+        if version > stored {
+            return Err(ServiceError::unavailable(
+                "in_flight",
+                format!("version {version} of robot {name} is being stored; ask again in a moment"),
+                ingest::RETRY_SOON_MS,
+            ));
         }
         if !self.inner.store.version_kept(&name, version).await? {
             return Err(ServiceError::invalid(

@@ -427,6 +427,11 @@ impl Store {
         on_backend!(self, b => b.alignment_history(robot).await)
     }
 
+    /// The latest stored version (seq) of `robot`; 0 when none is stored.
+    pub async fn latest_version(&self, robot: &RobotName) -> Result<u64, StoreError> {
+        on_backend!(self, b => b.latest_version(robot).await)
+    }
+
     /// `robot`'s graph as it was at `version`.
     pub async fn graph_at(
         &self,

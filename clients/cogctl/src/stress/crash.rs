@@ -125,23 +125,24 @@ pub fn free_port() -> anyhow::Result<u16> {
         .port())
 }
 
-/// The server binary on a database and two loopback ports.
-struct ServerProcess {
-    bin: PathBuf,
-    db: PathBuf,
+/// The server binary on a database (a file, or a PostgreSQL URL) and two
+/// loopback ports.
+pub(super) struct ServerProcess {
+    pub(super) bin: PathBuf,
+    pub(super) db: PathBuf,
     // Its configuration file.
-    config: PathBuf,
-    log: PathBuf,
-    http: u16,
-    grpc: u16,
+    pub(super) config: PathBuf,
+    pub(super) log: PathBuf,
+    pub(super) http: u16,
+    pub(super) grpc: u16,
 }
 
 impl ServerProcess {
-    fn url(&self) -> String {
+    pub(super) fn url(&self) -> String {
         format!("http://127.0.0.1:{}", self.http)
     }
 
-    fn spawn(&self) -> anyhow::Result<Child> {
+    pub(super) fn spawn(&self) -> anyhow::Result<Child> {
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -162,7 +163,7 @@ impl ServerProcess {
     }
 
     // Waits until the server answers, or fails with its log when it died.
-    async fn ready(&self, child: &mut Child, client: &Client) -> anyhow::Result<()> {
+    pub(super) async fn ready(&self, child: &mut Child, client: &Client) -> anyhow::Result<()> {
         let started = Instant::now();
         loop {
             if client.robots().await.is_ok() {
@@ -405,8 +406,8 @@ async fn check_restart(
     Ok(versions)
 }
 
-// The stored graph against `deltas` applied in order.
-fn same_graph(
+/// The stored graph against `deltas` applied in order.
+pub(super) fn same_graph(
     view: &RobotGraphView,
     deltas: &[cograph_core::graph::GraphDelta],
 ) -> Result<(), String> {
@@ -434,7 +435,10 @@ fn same_graph(
             .zip(want.position)
             .all(|(a, b)| (a - b).abs() <= 0.006);
         if n.label != want.label || !close {
-            return Err(format!("node {} differs", n.id));
+            return Err(format!(
+                "node {} differs: stored {} at {:?}, its deltas say {} at {:?}",
+                n.id, n.label, n.position, want.label, want.position
+            ));
         }
     }
     let edges: Vec<[u32; 2]> = g.edges().iter().map(|e| [e.low(), e.high()]).collect();
@@ -500,8 +504,8 @@ async fn finish(
     Ok(std::mem::take(report))
 }
 
-// SIGTERM, then wait: the server finishes what is in flight and closes the database.
-fn stop_gracefully(child: &mut Child) -> anyhow::Result<()> {
+/// SIGTERM, then wait: the server finishes what is in flight and closes the database.
+pub(super) fn stop_gracefully(child: &mut Child) -> anyhow::Result<()> {
     let status = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()

@@ -8,6 +8,15 @@ use super::{Backend, rows};
 use crate::store::{StoreError, StoredDecision, StoredGraph};
 
 impl Backend {
+    /// The latest stored version (seq) of `robot`; 0 when none is stored.
+    pub async fn latest_version(&self, robot: &RobotName) -> Result<u64, StoreError> {
+        let v: Option<i64> = sqlx::query_scalar("SELECT max(seq) FROM deltas WHERE robot = $1")
+            .bind(robot.as_str())
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(v.unwrap_or(0).max(0) as u64)
+    }
+
     /// The stored hash and answer of `robot`'s delta `seq`.
     pub async fn receipt(
         &self,

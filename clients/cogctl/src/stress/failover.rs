@@ -1,0 +1,454 @@
+//! `cogctl failover-test`: two instances of the real server binary on one
+//! PostgreSQL database (README: "Outgrowing one machine"). Robots stream
+//! deltas to the instance that takes them, turning to the other on a 503
+//! `not_writer` or a refused connection, as an agent given both addresses
+//! would. The writer is killed with SIGKILL again and again, and started
+//! again (a standby then). Each kill is timed until the other instance took
+//! a delta (the failover); after each, every delta answered 2xx must be
+//! stored and each robot's graph must be its deltas applied in order. At the
+//! end no delta may be stored twice, and the standby's map must equal the
+//! writer's once it has followed.
+
+use std::path::PathBuf;
+use std::process::Child;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use cograph_client::{Client, ClientError};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use super::crash::{ServerProcess, free_port, same_graph, sibling_server_bin, stop_gracefully};
+use super::workload::{RobotStream, Workload, workload};
+
+/// Options of `cogctl failover-test`.
+#[derive(Args, Debug)]
+pub struct FailoverArgs {
+    /// The PostgreSQL database both instances share
+    /// (`postgres://user@host:port/name`; it must exist and may be empty).
+    #[arg(long)]
+    pub db: String,
+    /// How many times to kill the writer.
+    #[arg(long, default_value_t = 20)]
+    pub kills: usize,
+    /// Robots streaming at once.
+    #[arg(long, default_value_t = 3)]
+    pub robots: usize,
+    /// Deltas each robot has (the kills stop early when all are in).
+    #[arg(long, default_value_t = 3000)]
+    pub deltas: usize,
+    /// Nodes per delta.
+    #[arg(long, default_value_t = 8)]
+    pub nodes: usize,
+    /// The writer is killed this many milliseconds after the robots
+    /// resume, at least...
+    #[arg(long, default_value_t = 200)]
+    pub min_ms: u64,
+    /// ...and at most.
+    #[arg(long, default_value_t = 1000)]
+    pub max_ms: u64,
+    /// The instances' `lease_ms`: a standby takes over this long after the
+    /// writer stops renewing.
+    #[arg(long, default_value_t = 1000)]
+    pub lease_ms: u64,
+    /// Seed of the house, the streams and the kill times.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The server binary (default: `cograph-server` beside this `cogctl`).
+    #[arg(long)]
+    pub server_bin: Option<PathBuf>,
+    /// Also write the report as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// What a failover test found.
+#[derive(Debug, Default, Serialize)]
+pub struct FailoverReport {
+    /// SIGKILLs delivered to the writer.
+    pub kills: usize,
+    /// Deltas answered 2xx.
+    pub acknowledged: u64,
+    /// Acknowledged deltas missing afterwards (the goal is 0).
+    pub lost: u64,
+    /// Deltas stored more than once (the goal is 0).
+    pub double_applied: u64,
+    /// Checks at which a robot's stored graph was not its deltas applied in order.
+    pub graph_mismatches: usize,
+    /// Errors other than the failover's own (a 503, a refused connection).
+    pub unexpected_errors: Vec<String>,
+    /// Milliseconds from each kill to the first delta the other instance took.
+    pub failover_ms: Vec<f64>,
+    /// Whether the standby's map equalled the writer's once it had followed.
+    pub standby_equal: bool,
+    /// Milliseconds the standby took to follow at the end.
+    pub follow_ms: f64,
+    /// Nodes of the map at the end.
+    pub map_nodes: usize,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+impl FailoverReport {
+    /// Whether every guarantee held.
+    pub fn passed(&self) -> bool {
+        self.lost == 0
+            && self.double_applied == 0
+            && self.graph_mismatches == 0
+            && self.unexpected_errors.is_empty()
+            && self.standby_equal
+            && self.failover_ms.len() == self.kills
+    }
+}
+
+/// Runs `cogctl failover-test`.
+pub fn run(args: FailoverArgs) -> anyhow::Result<()> {
+    let report = failover_test(&args)?;
+    println!("{}", render(&args, &report));
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_vec_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if !report.passed() {
+        bail!(
+            "the failover test failed: {}",
+            serde_json::to_string(&report)?
+        );
+    }
+    Ok(())
+}
+
+fn render(args: &FailoverArgs, r: &FailoverReport) -> String {
+    let mut ms = r.failover_ms.clone();
+    ms.sort_by(f64::total_cmp);
+    let at = |q: f64| {
+        ms.get(((ms.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+    };
+    let show = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.0} ms"));
+    format!(
+        "{} writer kills, 2 instances on one PostgreSQL database, {} robots streaming {}-node deltas, lease {} ms, {:.1} s\n\
+         acknowledged deltas: {}; lost: {}; stored twice: {}; graphs not equal to their deltas in order: {}\n\
+         errors besides the failovers' own: {}\n\
+         failover (kill to the other instance's first delta): p50 {}, max {}\n\
+         the standby's map equals the writer's after following: {} ({} nodes, followed in {:.0} ms)",
+        r.kills,
+        args.robots,
+        args.nodes,
+        args.lease_ms,
+        r.seconds,
+        r.acknowledged,
+        r.lost,
+        r.double_applied,
+        r.graph_mismatches,
+        r.unexpected_errors.len(),
+        show(at(0.5)),
+        show(ms.last().copied()),
+        if r.standby_equal { "yes" } else { "NO" },
+        r.map_nodes,
+        r.follow_ms,
+    )
+}
+
+/// Runs the drill and reports what it found.
+pub fn failover_test(args: &FailoverArgs) -> anyhow::Result<FailoverReport> {
+    anyhow::ensure!(args.min_ms <= args.max_ms, "--min-ms is above --max-ms");
+    anyhow::ensure!(
+        args.db.starts_with("postgres://") || args.db.starts_with("postgresql://"),
+        "--db: a postgres:// URL (instances share a PostgreSQL database)"
+    );
+    let bin = match &args.server_bin {
+        Some(b) => b.clone(),
+        None => sibling_server_bin()?,
+    };
+    let dir = tempfile::tempdir()?;
+    let config = dir.path().join("server.toml");
+    std::fs::write(&config, format!("lease_ms = {}\n", args.lease_ms))
+        .with_context(|| format!("writing {}", config.display()))?;
+    let instance = |name: &str| -> anyhow::Result<ServerProcess> {
+        Ok(ServerProcess {
+            bin: bin.clone(),
+            db: PathBuf::from(&args.db),
+            config: config.clone(),
+            log: dir.path().join(format!("server-{name}.log")),
+            http: free_port()?,
+            grpc: free_port()?,
+        })
+    };
+    let servers = [instance("a")?, instance("b")?];
+    let work = Arc::new(workload(args.robots, args.deltas, args.nodes, args.seed)?);
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let bar = crate::robot::bar(args.kills, "writer kills")?;
+    let started = Instant::now();
+    let result = runtime.block_on(drill(args, &servers, work, &bar));
+    bar.finish_and_clear();
+    let mut report = result.map_err(|e| {
+        let logs: String = servers
+            .iter()
+            .map(|s| std::fs::read_to_string(&s.log).unwrap_or_default())
+            .collect();
+        e.context(format!("the servers' logs:\n{logs}"))
+    })?;
+    report.seconds = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// What the robots know, shared by their tasks.
+struct Acks {
+    /// Per robot: the highest seq answered 2xx (or found stored).
+    last: Vec<AtomicU64>,
+    /// Deltas answered 2xx, over the whole drill.
+    answered: AtomicU64,
+    /// The instance that answered the latest delta.
+    writer: AtomicUsize,
+    /// Deltas each instance answered.
+    by: [AtomicU64; 2],
+}
+
+async fn drill(
+    args: &FailoverArgs,
+    servers: &[ServerProcess; 2],
+    work: Arc<Workload>,
+    bar: &indicatif::ProgressBar,
+) -> anyhow::Result<FailoverReport> {
+    let clients = Arc::new([Client::new(servers[0].url()), Client::new(servers[1].url())]);
+    let mut children: [Option<Child>; 2] = [None, None];
+    // The first to start takes the lease; the second follows it.
+    for i in 0..2 {
+        let mut child = servers[i].spawn()?;
+        servers[i].ready(&mut child, &clients[i]).await?;
+        children[i] = Some(child);
+    }
+    let acks = Arc::new(Acks {
+        last: (0..args.robots).map(|_| AtomicU64::new(0)).collect(),
+        answered: AtomicU64::new(0),
+        writer: AtomicUsize::new(0),
+        by: [AtomicU64::new(0), AtomicU64::new(0)],
+    });
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let mut report = FailoverReport::default();
+    let up = Arc::new(AtomicBool::new(true));
+    let errors = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let tasks: Vec<_> = (0..args.robots)
+        .map(|r| {
+            let (clients, work, acks, up, errors) = (
+                clients.clone(),
+                work.clone(),
+                acks.clone(),
+                up.clone(),
+                errors.clone(),
+            );
+            tokio::spawn(async move {
+                if let Some(e) = stream(&clients, &work.robots[r], r, &acks, &up).await
+                    && let Ok(mut errors) = errors.lock()
+                {
+                    errors.push(e);
+                }
+            })
+        })
+        .collect();
+    while report.kills < args.kills && up.load(Ordering::SeqCst) {
+        tokio::time::sleep(Duration::from_millis(
+            rng.random_range(args.min_ms..=args.max_ms),
+        ))
+        .await;
+        let w = acks.writer.load(Ordering::SeqCst);
+        let other = 1 - w;
+        let before = acks.by[other].load(Ordering::SeqCst);
+        let mut child = children[w].take().context("the writer is not running")?;
+        child.kill().context("SIGKILL")?;
+        child.wait()?;
+        let killed = Instant::now();
+        report.kills += 1;
+        bar.inc(1);
+        // Until the other instance took a delta (or the robots are done).
+        while acks.by[other].load(Ordering::SeqCst) == before && !all_sent(&work, &acks) {
+            if killed.elapsed() > Duration::from_secs(60) {
+                bail!("no instance took a delta within 60 s of killing the writer");
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        if acks.by[other].load(Ordering::SeqCst) > before {
+            report
+                .failover_ms
+                .push(killed.elapsed().as_secs_f64() * 1e3);
+        }
+        // The killed instance comes back, a standby now.
+        let mut child = servers[w].spawn()?;
+        servers[w].ready(&mut child, &clients[w]).await?;
+        children[w] = Some(child);
+        check(&clients[other], &work, &acks, &mut report).await?;
+        bar.set_message(format!(
+            "{} acknowledged, {} lost",
+            acks.answered.load(Ordering::SeqCst),
+            report.lost
+        ));
+        if all_sent(&work, &acks) {
+            break;
+        }
+    }
+    up.store(false, Ordering::SeqCst);
+    for t in tasks {
+        t.await?;
+    }
+    report
+        .unexpected_errors
+        .extend(errors.lock().map(|e| e.clone()).unwrap_or_default());
+    let w = acks.writer.load(Ordering::SeqCst);
+    check(&clients[w], &work, &acks, &mut report).await?;
+    finish(&clients, w, &work, &acks, &mut report).await?;
+    for mut child in children.into_iter().flatten() {
+        stop_gracefully(&mut child)?;
+    }
+    Ok(report)
+}
+
+fn all_sent(work: &Workload, acks: &Acks) -> bool {
+    work.robots
+        .iter()
+        .zip(&acks.last)
+        .all(|(r, last)| last.load(Ordering::SeqCst) as usize >= r.bodies.len())
+}
+
+// Sends robot `r`'s deltas, each until one instance takes it, until they
+// are all in or `up` is cleared; an error that is not the failover's own.
+async fn stream(
+    clients: &[Client; 2],
+    robot: &RobotStream,
+    r: usize,
+    acks: &Acks,
+    up: &AtomicBool,
+) -> Option<String> {
+    let mut at = acks.writer.load(Ordering::SeqCst);
+    let first = acks.last[r].load(Ordering::SeqCst) + 1;
+    for seq in first..=robot.bodies.len() as u64 {
+        let body = &robot.bodies[seq as usize - 1];
+        loop {
+            if !up.load(Ordering::SeqCst) {
+                return None;
+            }
+            match clients[at]
+                .push_protobuf(robot.robot.as_str(), body.clone())
+                .await
+            {
+                Ok(receipt) if receipt.version == seq => {
+                    acks.last[r].store(seq, Ordering::SeqCst);
+                    acks.answered.fetch_add(1, Ordering::SeqCst);
+                    acks.by[at].fetch_add(1, Ordering::SeqCst);
+                    acks.writer.store(at, Ordering::SeqCst);
+                    break;
+                }
+                Ok(receipt) => {
+                    return Some(format!(
+                        "{} seq {seq}: answered version {}",
+                        robot.robot, receipt.version
+                    ));
+                }
+                // Over the robot's rate: wait, and send it again.
+                Err(ClientError::Api { status: 429, .. }) => {
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+                // A standby (it names the writer): the other instance.
+                Err(ClientError::Api {
+                    status: 503, body, ..
+                }) if body.error.code == "not_writer" => {
+                    at = 1 - at;
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                }
+                // Passing (in flight, a failed batch): here again.
+                Err(ClientError::Api { status: 503, .. }) => {
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                }
+                // Killed (refused, or cut mid-request): the other instance.
+                Err(ClientError::Transport(_)) => {
+                    at = 1 - at;
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                }
+                Err(e) => return Some(format!("{} seq {seq}: {e}", robot.robot)),
+            }
+        }
+    }
+    None
+}
+
+// On the writer: each robot's graph, at its latest stored version, is its
+// deltas 1..version applied in order.
+async fn check(
+    client: &Client,
+    work: &Workload,
+    acks: &Acks,
+    report: &mut FailoverReport,
+) -> anyhow::Result<()> {
+    report.acknowledged = acks.answered.load(Ordering::SeqCst);
+    for stream in &work.robots {
+        let view = match client.robot_graph(stream.robot.as_str(), None).await {
+            Ok(v) => v,
+            // None stored yet.
+            Err(ClientError::Api { status: 404, .. }) => continue,
+            Err(e) => return Err(e.into()),
+        };
+        if view.version == 0 {
+            continue;
+        }
+        if let Err(why) = same_graph(&view, &stream.deltas[..view.version as usize]) {
+            report.graph_mismatches += 1;
+            report
+                .unexpected_errors
+                .push(format!("{} v{}: {why}", stream.robot, view.version));
+        }
+    }
+    Ok(())
+}
+
+// At the end, robots stopped: nothing acknowledged is missing, nothing is
+// stored twice, and the standby follows to the writer's very map.
+async fn finish(
+    clients: &[Client; 2],
+    w: usize,
+    work: &Workload,
+    acks: &Acks,
+    report: &mut FailoverReport,
+) -> anyhow::Result<()> {
+    let list = clients[w].robots().await?;
+    let history = clients[w].map_history().await?;
+    report.acknowledged = acks.answered.load(Ordering::SeqCst);
+    for (r, stream) in work.robots.iter().enumerate() {
+        let version = list
+            .robots
+            .iter()
+            .find(|s| s.robot == stream.robot.as_str())
+            .map_or(0, |s| s.version);
+        report.lost += acks.last[r].load(Ordering::SeqCst).saturating_sub(version);
+        let rows = history
+            .changes
+            .iter()
+            .filter(|c| c.robot == stream.robot.as_str())
+            .count() as u64;
+        report.double_applied += rows.saturating_sub(version);
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for c in &history.changes {
+        if !seen.insert((c.robot.clone(), c.seq)) {
+            report.double_applied += 1;
+        }
+    }
+    let live = clients[w].map(true).await?;
+    report.map_nodes = live.nodes.len();
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(30) {
+        if clients[1 - w].map(true).await? == live {
+            report.standby_equal = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    report.follow_ms = started.elapsed().as_secs_f64() * 1e3;
+    Ok(())
+}
