@@ -3,8 +3,9 @@
 //! every other is a standby. A standby refuses deltas (503 `not_writer`,
 //! naming the writer), follows the writer through the database (the stored
 //! deltas after the last one its map holds, replayed with their stored
-//! decisions, every third of `lease_ms`), serves reads from that map, and
-//! takes the lease once it expires: it then replays what it has not yet
+//! decisions, as each batch commits (LISTEN/NOTIFY) and every third of
+//! `lease_ms` besides), serves reads from that map, and takes the lease
+//! once it expires (tried every third of `lease_ms`): it then replays what it has not yet
 //! followed and takes deltas. A writer renews the lease every third of
 //! `lease_ms`; one that finds it taken over (it was paused or cut off for
 //! longer) refuses deltas from then on and follows as a standby. Whatever
@@ -130,10 +131,46 @@ impl MapService {
         let tick = Duration::from_millis((ttl / 3).max(10));
         let mut closing = self.inner.closing.subscribe();
         let mut renewed = Instant::now();
+        // A standby follows as each batch commits, not a tick later; the
+        // tick is there for what a lost connection did not hear.
+        let mut commits = match self.inner.store.commits().await {
+            Ok(c) => Some(c),
+            Err(e) => {
+                tracing::warn!("not listening for commits (following every tick): {e}");
+                None
+            }
+        };
         loop {
+            let closed = async {
+                let _ = closing.wait_for(|c| *c).await;
+            };
+            // Heard by the writer too (its own commits), and dropped: the
+            // listener would keep them all otherwise.
+            let heard = async {
+                match commits.as_mut() {
+                    Some(c) => c.next().await,
+                    None => std::future::pending().await,
+                }
+            };
             tokio::select! {
                 _ = tokio::time::sleep(tick) => {}
-                _ = closing.wait_for(|c| *c) => return,
+                r = heard => {
+                    // Only follow: the lease is tried at the tick, not at
+                    // every commit (its row is the writer's fence).
+                    let followed = match r {
+                        Ok(()) if !self.is_standby() => Ok(()),
+                        Ok(()) => self.follow().await.map(drop),
+                        Err(e) => {
+                            commits = None;
+                            Err(e.into())
+                        }
+                    };
+                    if let Err(e) = followed {
+                        tracing::warn!("the standby could not follow the writer: {e}");
+                    }
+                    continue;
+                }
+                _ = closed => return,
             }
             match self.lease_generation() {
                 Some(0) => {

@@ -40,6 +40,7 @@ mod sqlite;
 mod timeline;
 
 pub use location::Location;
+pub use postgres::Commits;
 pub use retention::{Compaction, HistoryBase, pause_after};
 pub use rows::{StoredDecision, StoredNode};
 pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite, digest_step};
@@ -601,6 +602,11 @@ impl Store {
     /// Who holds the lease, or held it last.
     pub async fn lease_holder(&self) -> Result<Option<LeaseHolder>, StoreError> {
         pg_only!(self, NO_LEASE, b => b.lease_holder().await)
+    }
+
+    /// Batches as any instance stores them (a standby follows on each).
+    pub async fn commits(&self) -> Result<Commits, StoreError> {
+        pg_only!(self, NO_LEASE, b => b.commits().await)
     }
 }
 

@@ -53,6 +53,11 @@ pub struct LoadArgs {
     /// Access token for --server.
     #[arg(long, env = "COGRAPH_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    /// A standby of --server (another instance on its PostgreSQL database):
+    /// how long after the writer answered a delta the standby's map holds
+    /// it (its `/v1/robots` asked every 10 ms) is reported as `lag`.
+    #[arg(long, requires = "server")]
+    pub standby: Option<String>,
     /// Durability of the in-process server's database: full (fsync per
     /// delta) or normal (see the README's Security and durability).
     #[arg(long, default_value = "full", value_parser = ["full", "normal"])]
@@ -105,6 +110,10 @@ pub struct LoadReport {
     pub query: Side,
     /// Global nodes at the end.
     pub map_nodes: usize,
+    /// With --standby: from the writer's answer to the standby's map
+    /// holding the delta (`ok`: deltas seen there; `errors`: not seen by
+    /// the end).
+    pub lag: Option<Side>,
 }
 
 #[derive(Default)]
@@ -200,9 +209,13 @@ fn render(r: &LoadReport) -> String {
             s.sent, s.ok, s.errors, s.per_second, s.p50_ms, s.p99_ms, s.max_ms
         )
     };
+    let lag = r
+        .lag
+        .as_ref()
+        .map_or_else(String::new, |l| format!("\n{}", line("standby lag", l)));
     format!(
         "{} robots at {} Hz ({}-node coded deltas) and {} queries/s for {:.0} s; {} global nodes at the end\n\
-         | | sent | ok | errors | throughput | p50 | p99 | max |\n|---|---|---|---|---|---|---|---|\n{}\n{}",
+         | | sent | ok | errors | throughput | p50 | p99 | max |\n|---|---|---|---|---|---|---|---|\n{}\n{}{lag}",
         r.robots,
         r.rate,
         r.nodes,
@@ -246,11 +259,27 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     let started = Instant::now();
     let bar = crate::robot::bar(args.seconds.ceil() as usize, "s")?;
 
+    // Per robot, the deltas answered and when, until the standby holds them.
+    let answered: Arc<Vec<std::sync::Mutex<std::collections::VecDeque<(u64, Instant)>>>> =
+        Arc::new((0..args.robots).map(|_| Default::default()).collect());
+    let lag = Arc::new(Mutex::new(Samples::default()));
+    let watching = Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let watcher = match &args.standby {
+        Some(url) => Some(tokio::spawn(watch_standby(
+            Client::with_token(url.as_str(), args.token.as_deref())?,
+            work.clone(),
+            answered.clone(),
+            lag.clone(),
+            watching.clone(),
+        ))),
+        None => None,
+    };
     // Each robot: one delta every 1/R s, in order (a robot waits for its
     // answer before the next, as the agent does).
     let mut tasks = Vec::new();
     for r in 0..args.robots {
-        let (client, work, ingest) = (client.clone(), work.clone(), ingest.clone());
+        let (client, work, ingest, answered) =
+            (client.clone(), work.clone(), ingest.clone(), answered.clone());
         let period = Duration::from_secs_f64(1.0 / args.rate);
         // Robots are not phase-locked: each starts its own fraction of a period late.
         let phase = period.mul_f64(r as f64 / args.robots as f64);
@@ -264,10 +293,13 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
                     break;
                 }
                 let t = Instant::now();
-                let r = client
+                let answer = client
                     .push_protobuf(robot.robot.as_str(), body.clone())
                     .await;
-                ingest.lock().await.record(t, r);
+                if let (Ok(receipt), Ok(mut a)) = (&answer, answered[r].lock()) {
+                    a.push_back((receipt.version, Instant::now()));
+                }
+                ingest.lock().await.record(t, answer);
             }
         }));
     }
@@ -323,6 +355,20 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     for t in tasks {
         t.await.context("a load task")?;
     }
+    if let Some(w) = watcher {
+        // The last deltas a few seconds to show up on the standby.
+        let until = Instant::now() + LAG_GRACE;
+        while Instant::now() < until && answered.iter().any(|a| a.lock().is_ok_and(|a| !a.is_empty())) {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        watching.store(false, std::sync::atomic::Ordering::SeqCst);
+        w.await.context("the standby's watcher")?;
+        let unseen: usize = answered.iter().map(|a| a.lock().map_or(0, |a| a.len())).sum();
+        let mut l = lag.lock().await;
+        for _ in 0..unseen {
+            l.errors.push(format!("not on the standby {} s after the run", LAG_GRACE.as_secs()));
+        }
+    }
     bar.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
     let map_nodes = client.map(false).await?.nodes.len();
@@ -339,7 +385,54 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         ingest: take(ingest).await.side(seconds),
         query: take(queries).await.side(seconds),
         map_nodes,
+        lag: match args.standby {
+            Some(_) => Some(take(lag).await.side(seconds)),
+            None => None,
+        },
     })
+}
+
+/// How long after the run the standby may take to show its last deltas.
+const LAG_GRACE: Duration = Duration::from_secs(5);
+
+// Asks the standby's robots every 10 ms and takes each delta the writer
+// answered, once the standby's map holds its robot at that version, as one
+// lag sample (from the writer's answer to the look that found it).
+async fn watch_standby(
+    standby: Client,
+    work: Arc<super::workload::Workload>,
+    answered: Arc<Vec<std::sync::Mutex<std::collections::VecDeque<(u64, Instant)>>>>,
+    lag: Arc<Mutex<Samples>>,
+    watching: Arc<std::sync::atomic::AtomicBool>,
+) {
+    let mut tick = tokio::time::interval(Duration::from_millis(10));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    while watching.load(std::sync::atomic::Ordering::SeqCst) {
+        tick.tick().await;
+        let Ok(list) = standby.robots().await else {
+            continue;
+        };
+        let seen = Instant::now();
+        let mut samples = Vec::new();
+        for (r, robot) in work.robots.iter().enumerate() {
+            let Some(v) = list
+                .robots
+                .iter()
+                .find(|s| s.robot == robot.robot.as_str())
+                .map(|s| s.version)
+            else {
+                continue;
+            };
+            if let Ok(mut a) = answered[r].lock() {
+                while a.front().is_some_and(|(seq, _)| *seq <= v) {
+                    if let Some((_, at)) = a.pop_front() {
+                        samples.push(seen.duration_since(at).as_secs_f64() * 1e3);
+                    }
+                }
+            }
+        }
+        lag.lock().await.ms.extend(samples);
+    }
 }
 
 #[cfg(test)]

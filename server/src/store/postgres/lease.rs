@@ -9,10 +9,34 @@ use sqlx::Row;
 use super::{Backend, Conn};
 use crate::store::{LeaseHolder, StoreError};
 
+/// The channel a batch's commit is announced on (`dialect::NOTIFY`).
+const CHANNEL: &str = "cograph_deltas";
+
+/// Stored batches as they commit: what a standby waits on to follow.
+pub struct Commits(sqlx::postgres::PgListener);
+
+impl Commits {
+    /// Until the next batch commits (those already heard come as one). A
+    /// connection lost meanwhile is made again; what was said while it was
+    /// gone is not heard, which the standby's tick covers.
+    pub async fn next(&mut self) -> Result<(), StoreError> {
+        self.0.recv().await?;
+        while self.0.next_buffered().is_some() {}
+        Ok(())
+    }
+}
+
 /// The map the lease is for (one map per database, for now).
 const MAP: &str = "default";
 
 impl Backend {
+    /// Listens for batches stored by any instance.
+    pub(in crate::store) async fn commits(&self) -> Result<Commits, StoreError> {
+        let mut listener = sqlx::postgres::PgListener::connect_with(&self.pool).await?;
+        listener.listen(CHANNEL).await?;
+        Ok(Commits(listener))
+    }
+
     /// Takes the lease for `holder` for `ttl_ms` if it is free or expired:
     /// its new generation, which fences every write from now on; None when
     /// another instance holds it.

@@ -72,6 +72,7 @@ mod write;
 mod lease;
 
 pub(super) use chunk::History;
+pub use lease::Commits;
 
 /// The database the shared SQL (`store/sql/`) is compiled against here.
 type Db = sqlx::Postgres;
@@ -97,6 +98,10 @@ mod dialect {
 
     /// Every row after the first N.
     pub(super) const OFFSET_ALL: &str = "OFFSET";
+
+    /// Said in a batch's transaction, heard once it commits: standbys
+    /// follow at once instead of at their next tick.
+    pub(super) const NOTIFY: Option<&str> = Some("SELECT pg_notify('cograph_deltas', '')");
 
     /// Each robot's nodes per (codec, code length) over the deltas up to
     /// `$1`, from the `tier_counts` JSON.

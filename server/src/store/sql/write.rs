@@ -5,7 +5,7 @@
 use cograph_core::graph::NodeId;
 use sqlx::{QueryBuilder, Row};
 
-use super::{Backend, Db, snapshot, timeline};
+use super::{Backend, Db, dialect, snapshot, timeline};
 use crate::store::{DeltaWrite, ROWS_PER_STATEMENT, StoreError, now};
 
 impl Backend {
@@ -24,6 +24,9 @@ impl Backend {
             if let Some(s) = w.snapshot {
                 snapshot::insert(&mut tx, order, s).await?;
             }
+        }
+        if let Some(notify) = dialect::NOTIFY {
+            sqlx::query(notify).execute(&mut *tx).await?;
         }
         tx.commit().await?;
         Ok(last)

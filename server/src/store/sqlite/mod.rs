@@ -95,6 +95,9 @@ mod dialect {
     /// Every row after the first N (SQLite has no OFFSET without LIMIT).
     pub(super) const OFFSET_ALL: &str = "LIMIT -1 OFFSET";
 
+    /// No one to tell: one process owns the file.
+    pub(super) const NOTIFY: Option<&str> = None;
+
     /// Each robot's nodes per (codec, code length) over the deltas up to
     /// `$1`, from the `tier_counts` JSON.
     pub(super) const TIER_TOTALS: &str =
