@@ -8,6 +8,7 @@ use cograph_server::ServiceConfig;
 use cograph_server::config::RetentionConfig;
 use cograph_tests::store::{location, postgres};
 use cograph_tests::{TestDb, TestServer, coded_protobuf, scene, table};
+use futures_util::StreamExt;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_backup_is_refused_with_what_backs_postgres_up() {
@@ -113,6 +114,10 @@ async fn one_writer_at_a_time_a_standby_follows_and_takes_over_and_a_fenced_writ
     let (ra, rb) = (&s.robots[0], &s.robots[1]);
     let a = TestServer::start(&db, config()).await;
     let b = TestServer::start(&db, config()).await;
+    // The standby's change feed: the map as it stands, then its changes.
+    let mut feed = b.client.events().await.unwrap();
+    let first = feed.next().await.unwrap().unwrap();
+    assert!(first.snapshot && first.upserted.is_empty());
     // The first holds the lease; the second refuses deltas, naming why.
     a.client
         .push_protobuf(ra.delta.robot.as_str(), coded_protobuf(&ra.delta))
@@ -130,6 +135,19 @@ async fn one_writer_at_a_time_a_standby_follows_and_takes_over_and_a_fenced_writ
         b.client.map(true).await.unwrap() == map
     })
     .await;
+    // And its watchers got the change as the writer's did.
+    let change = tokio::time::timeout(std::time::Duration::from_secs(10), feed.next())
+        .await
+        .expect("the standby announced the change")
+        .unwrap()
+        .unwrap();
+    assert!(!change.snapshot);
+    let ids: Vec<_> = map.nodes.iter().map(|n| n.id).collect();
+    assert_eq!(
+        change.upserted.iter().map(|n| n.id).collect::<Vec<_>>(),
+        ids
+    );
+    drop(feed);
 
     // The writer loses its lease (as when it is paused past the lease and
     // another instance takes it: the generation moves on, and the lease is

@@ -509,34 +509,7 @@ impl MapService {
         };
         let receipt_json =
             serde_json::to_string(&receipt).map_err(|e| ServiceError::Internal(e.to_string()))?;
-        let event = (!outcome.changes.is_empty()).then(|| {
-            let map = state.team.map();
-            MapChange {
-                // Numbered when it is sent, after the commit.
-                sequence: 0,
-                snapshot: false,
-                upserted: outcome
-                    .changes
-                    .upserted
-                    .iter()
-                    .filter_map(|id| map.node(*id))
-                    .map(|n| views::map_node(map, n, false))
-                    .collect(),
-                removed: outcome.changes.removed.iter().copied().collect(),
-                added_edges: outcome
-                    .changes
-                    .added_edges
-                    .iter()
-                    .map(|&(a, b)| [a, b])
-                    .collect(),
-                removed_edges: outcome
-                    .changes
-                    .removed_edges
-                    .iter()
-                    .map(|&(a, b)| [a, b])
-                    .collect(),
-            }
-        });
+        let event = views::map_change(state.team.map(), &outcome.changes);
         let counts = tier_counts(codes.iter().map(|c| c.as_deref()));
         Ok(Step::Prepared(Box::new(Prepared {
             dense,

@@ -4,7 +4,8 @@
 //! naming the writer), follows the writer through the database (the stored
 //! deltas after the last one its map holds, replayed with their stored
 //! decisions, as each batch commits (LISTEN/NOTIFY) and every third of
-//! `lease_ms` besides), serves reads from that map, and takes the lease
+//! `lease_ms` besides), serves reads from that map (and its changes to
+//! watchers, `WatchMap` and `/v1/events`), and takes the lease
 //! once it expires (tried every third of `lease_ms`): it then replays what it has not yet
 //! followed and takes deltas. A writer renews the lease every third of
 //! `lease_ms`; one that finds it taken over (it was paused or cut off for
@@ -242,8 +243,16 @@ impl MapService {
         while let Some(chunk) = history.next_chunk().await? {
             n += chunk.len();
             let mut state = inner.state.write().await;
-            replay::replay_into(&mut state, &inner.codecs, chunk)
+            let mut changes = Vec::new();
+            replay::replay_into(&mut state, &inner.codecs, chunk, Some(&mut changes))
                 .map_err(|e| ServiceError::Internal(e.to_string()))?;
+            // Announced as the writer announced them, numbered here.
+            for mut change in changes {
+                state.change_seq += 1;
+                change.sequence = state.change_seq;
+                // No watcher is not an error.
+                let _ = inner.changes.send(change);
+            }
         }
         history.close().await?;
         if n > 0 {

@@ -121,7 +121,7 @@ pub(super) async fn rebuild_from(
         };
         let codecs = codecs.clone();
         replaying = Some(tokio::task::spawn_blocking(move || {
-            replay_into(&mut current, &codecs, chunk)?;
+            replay_into(&mut current, &codecs, chunk, None)?;
             Ok(current)
         }));
     }
@@ -226,11 +226,14 @@ async fn robot_totals(
     Ok(meta)
 }
 
-/// Applies `deltas` (stored, in order) with their stored decisions.
+/// Applies `deltas` (stored, in order) with their stored decisions; with
+/// `changes`, each delta's change to the global map goes there (a standby
+/// announces them as the writer did).
 pub(super) fn replay_into(
     state: &mut State,
     codecs: &CodecRegistry,
     deltas: Vec<StoredDelta>,
+    mut changes: Option<&mut Vec<cograph_core::wire::api::MapChange>>,
 ) -> Result<(), StartError> {
     for mut d in deltas {
         let sent: Vec<Option<Vec<i8>>> = d
@@ -243,12 +246,15 @@ pub(super) fn replay_into(
         let ladder = d.codec.as_deref().and_then(|id| codecs.get(id));
         let anchors = codecs::anchors(ladder, &d.delta.nodes, &sent);
         decode_stored(codecs, &mut d)?;
-        state
+        let outcome = state
             .team
             .apply_anchored(&d.delta, AlignMode::Replay(d.decisions), &anchors)
             .map_err(|e| {
                 StartError::Replay(format!("{} seq {}: {e}", d.delta.robot, d.delta.seq))
             })?;
+        if let Some(out) = changes.as_deref_mut() {
+            out.extend(super::views::map_change(state.team.map(), &outcome.changes));
+        }
         state.meta.entry(d.delta.robot.clone()).or_default().record(
             codecs,
             d.bytes,

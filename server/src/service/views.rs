@@ -3,10 +3,10 @@
 use std::collections::BTreeMap;
 
 use cograph_core::graph::{Feature, Node, RobotName};
-use cograph_core::merge::{GlobalMap, GlobalNode, QueryHit, TeamMap};
+use cograph_core::merge::{GlobalMap, GlobalNode, MapChanges, QueryHit, TeamMap};
 use cograph_core::wire::JsonNode;
 use cograph_core::wire::api::{
-    AlignmentRecord, AlignmentState, AlignmentView, MapNodeView, MapView, MemberView,
+    AlignmentRecord, AlignmentState, AlignmentView, MapChange, MapNodeView, MapView, MemberView,
     QueryResponse, QueryResult, RobotGraphView, RobotSummary,
 };
 
@@ -160,4 +160,22 @@ pub fn query_response(map: &GlobalMap, hits: &[QueryHit]) -> QueryResponse {
             })
             .collect(),
     }
+}
+
+/// A delta's change to the global map as watchers get it (numbered when it
+/// is sent); None when it changed nothing.
+pub fn map_change(map: &GlobalMap, changes: &MapChanges) -> Option<MapChange> {
+    (!changes.is_empty()).then(|| MapChange {
+        sequence: 0,
+        snapshot: false,
+        upserted: changes
+            .upserted
+            .iter()
+            .filter_map(|id| map.node(*id))
+            .map(|n| map_node(map, n, false))
+            .collect(),
+        removed: changes.removed.iter().copied().collect(),
+        added_edges: changes.added_edges.iter().map(|&(a, b)| [a, b]).collect(),
+        removed_edges: changes.removed_edges.iter().map(|&(a, b)| [a, b]).collect(),
+    })
 }

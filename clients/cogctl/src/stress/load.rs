@@ -260,8 +260,7 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     let bar = crate::robot::bar(args.seconds.ceil() as usize, "s")?;
 
     // Per robot, the deltas answered and when, until the standby holds them.
-    let answered: Arc<Vec<std::sync::Mutex<std::collections::VecDeque<(u64, Instant)>>>> =
-        Arc::new((0..args.robots).map(|_| Default::default()).collect());
+    let answered: Arc<Answered> = Arc::new((0..args.robots).map(|_| Default::default()).collect());
     let lag = Arc::new(Mutex::new(Samples::default()));
     let watching = Arc::new(std::sync::atomic::AtomicBool::new(true));
     let watcher = match &args.standby {
@@ -278,8 +277,12 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     // answer before the next, as the agent does).
     let mut tasks = Vec::new();
     for r in 0..args.robots {
-        let (client, work, ingest, answered) =
-            (client.clone(), work.clone(), ingest.clone(), answered.clone());
+        let (client, work, ingest, answered) = (
+            client.clone(),
+            work.clone(),
+            ingest.clone(),
+            answered.clone(),
+        );
         let period = Duration::from_secs_f64(1.0 / args.rate);
         // Robots are not phase-locked: each starts its own fraction of a period late.
         let phase = period.mul_f64(r as f64 / args.robots as f64);
@@ -358,15 +361,25 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     if let Some(w) = watcher {
         // The last deltas a few seconds to show up on the standby.
         let until = Instant::now() + LAG_GRACE;
-        while Instant::now() < until && answered.iter().any(|a| a.lock().is_ok_and(|a| !a.is_empty())) {
+        while Instant::now() < until
+            && answered
+                .iter()
+                .any(|a| a.lock().is_ok_and(|a| !a.is_empty()))
+        {
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
         watching.store(false, std::sync::atomic::Ordering::SeqCst);
         w.await.context("the standby's watcher")?;
-        let unseen: usize = answered.iter().map(|a| a.lock().map_or(0, |a| a.len())).sum();
+        let unseen: usize = answered
+            .iter()
+            .map(|a| a.lock().map_or(0, |a| a.len()))
+            .sum();
         let mut l = lag.lock().await;
         for _ in 0..unseen {
-            l.errors.push(format!("not on the standby {} s after the run", LAG_GRACE.as_secs()));
+            l.errors.push(format!(
+                "not on the standby {} s after the run",
+                LAG_GRACE.as_secs()
+            ));
         }
     }
     bar.finish_and_clear();
@@ -392,6 +405,10 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
     })
 }
 
+/// Per robot, the versions the writer answered and when, oldest first,
+/// until the standby shows them.
+type Answered = Vec<std::sync::Mutex<std::collections::VecDeque<(u64, Instant)>>>;
+
 /// How long after the run the standby may take to show its last deltas.
 const LAG_GRACE: Duration = Duration::from_secs(5);
 
@@ -401,7 +418,7 @@ const LAG_GRACE: Duration = Duration::from_secs(5);
 async fn watch_standby(
     standby: Client,
     work: Arc<super::workload::Workload>,
-    answered: Arc<Vec<std::sync::Mutex<std::collections::VecDeque<(u64, Instant)>>>>,
+    answered: Arc<Answered>,
     lag: Arc<Mutex<Samples>>,
     watching: Arc<std::sync::atomic::AtomicBool>,
 ) {
