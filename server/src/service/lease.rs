@@ -1,17 +1,18 @@
 //! Several instances on one PostgreSQL database: the one that holds the
 //! writer's lease (`store::Store::take_lease`) applies and stores deltas;
 //! every other is a standby. A standby refuses deltas (503 `not_writer`,
-//! naming the writer), follows the writer through the database (the stored
+//! naming the writer); follows the writer through the database (the stored
 //! deltas after the last one its map holds, replayed with their stored
-//! decisions, as each batch commits (LISTEN/NOTIFY) and every third of
-//! `lease_ms` besides), serves reads from that map (and its changes to
-//! watchers, `WatchMap` and `/v1/events`), and takes the lease
-//! once it expires (tried every third of `lease_ms`): it then replays what it has not yet
-//! followed and takes deltas. A writer renews the lease every third of
-//! `lease_ms`; one that finds it taken over (it was paused or cut off for
-//! longer) refuses deltas from then on and follows as a standby. Whatever
-//! either believes, the database fences: a batch is stored only in a
-//! transaction that reads the generation its writer took.
+//! decisions, as each batch commits, by LISTEN/NOTIFY, and every third of
+//! `lease_ms` besides); serves reads from that map and announces its
+//! changes to its watchers (`WatchMap`, `/v1/events`); and tries the lease
+//! every third of `lease_ms`: once it has expired, the standby takes it,
+//! replays what it has not yet followed, and takes deltas. A writer renews
+//! the lease every third of `lease_ms`; one that finds it taken over (it
+//! was paused or cut off for longer) refuses deltas from then on and
+//! follows as a standby. Whatever either believes, the database fences: a
+//! batch is stored only in a transaction that reads the generation its
+//! writer took.
 //!
 //! On SQLite there is no lease: one process owns the file.
 
@@ -66,8 +67,8 @@ pub(super) async fn take_at_start(
 }
 
 impl MapService {
-    /// The lease's generation this instance writes under; None when it is
-    /// a standby (PostgreSQL, another instance writes).
+    /// The lease's generation this instance writes under: 0 on a standby,
+    /// None on SQLite (no lease).
     fn lease_generation(&self) -> Option<i64> {
         self.inner
             .lease

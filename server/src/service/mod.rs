@@ -6,6 +6,8 @@
 //! - [`codecs`]: the codecs the service decodes.
 //! - [`disk`]: a full disk: deltas refused until space returns.
 //! - [`ingest`]: one delta, from bytes to a stored version.
+//! - [`lease`]: several instances on one PostgreSQL database: the writer's
+//!   lease, standbys that follow it and take over.
 //! - [`views`]: the team map rendered as the API's JSON model.
 //! - [`ann`]: the ANN index's follower, and when a query uses it.
 //! - [`changes`]: the change feed behind gRPC `WatchMap` and `GET /v1/events`.

@@ -171,7 +171,7 @@ pub(super) async fn received_by(
 }
 
 /// The stored history, read in order a chunk at a time on a connection of
-/// its own ([`super::Store::history`]).
+/// its own ([`crate::store::Store::history`]).
 pub struct History {
     conn: Conn,
     // Ingest order of the last delta read (where it starts after, before the

@@ -158,7 +158,7 @@ impl Backend {
     /// The bytes of snapshot `order` and its digest, once they match their
     /// checksum and the digest matches the deltas stored up to it
     /// (`Corrupt` if not). Reads on a connection of its own, as
-    /// [`Store::history`] does.
+    /// [`crate::store::Store::history`] does.
     pub async fn read_snapshot(&self, order: i64) -> Result<(Vec<u8>, [u8; 32]), StoreError> {
         let mut conn = self.own_connection().await?;
         let result = read_checked(&mut conn, order).await;

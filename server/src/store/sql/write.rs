@@ -65,7 +65,7 @@ async fn write_one(
     .await?
     .try_get(0)?;
     // Rows go in a few statements per delta, not one per node: each
-    // statement is a round trip to SQLite's thread.
+    // statement is a round trip (to SQLite's thread, or to PostgreSQL).
     let kept = |id: &NodeId| w.unchanged.binary_search(id).is_ok();
     let touched: Vec<i64> = d
         .removed_nodes
