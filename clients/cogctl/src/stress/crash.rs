@@ -27,12 +27,10 @@ use serde::Serialize;
 
 use super::workload::{RobotStream, workload};
 
-/// Options of `cogctl crash-test`.
+/// What every kill drill takes: its team's streams, the seed, the server
+/// binary and where the report goes (flattened into each drill's options).
 #[derive(Args, Debug)]
-pub struct CrashArgs {
-    /// How many times to kill the server.
-    #[arg(long, default_value_t = 100)]
-    pub kills: usize,
+pub struct DrillArgs {
     /// Robots streaming at once.
     #[arg(long, default_value_t = 3)]
     pub robots: usize,
@@ -42,30 +40,75 @@ pub struct CrashArgs {
     /// Nodes per delta.
     #[arg(long, default_value_t = 8)]
     pub nodes: usize,
+    /// Seed of the house, the streams and the kill times.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// The server binary (default: `cograph-server` beside this `cogctl`).
+    #[arg(long)]
+    pub server_bin: Option<PathBuf>,
+    /// Also write the report as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+impl DrillArgs {
+    /// The team's streams.
+    pub(super) fn workload(&self) -> anyhow::Result<super::workload::Workload> {
+        workload(self.robots, self.deltas, self.nodes, self.seed)
+    }
+
+    /// The server binary to run.
+    pub(super) fn server_bin(&self) -> anyhow::Result<PathBuf> {
+        match &self.server_bin {
+            Some(b) => Ok(b.clone()),
+            None => sibling_server_bin(),
+        }
+    }
+
+    /// Prints `text`, writes `report` to `--json`, and fails unless it
+    /// `passed` (the drill `what`).
+    pub(super) fn conclude<R: Serialize>(
+        &self,
+        text: &str,
+        report: &R,
+        passed: bool,
+        what: &str,
+    ) -> anyhow::Result<()> {
+        println!("{text}");
+        if let Some(path) = &self.json {
+            std::fs::write(path, serde_json::to_vec_pretty(report)?)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        if !passed {
+            bail!("the {what} failed: {}", serde_json::to_string(report)?);
+        }
+        Ok(())
+    }
+}
+
+/// Options of `cogctl crash-test`.
+#[derive(Args, Debug)]
+pub struct CrashArgs {
+    /// How many times to kill the server.
+    #[arg(long, default_value_t = 100)]
+    pub kills: usize,
+    #[command(flatten)]
+    pub drill: DrillArgs,
     /// A kill comes this many milliseconds after the robots resume, at least...
     #[arg(long, default_value_t = 20)]
     pub min_ms: u64,
     /// ...and at most.
     #[arg(long, default_value_t = 400)]
     pub max_ms: u64,
-    /// Seed of the house, the streams and the kill times.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
     /// The server saves its map every this many deltas (its
     /// `snapshot_every`), so that restarts load snapshots the kills may
     /// have caught half-written; 0: no snapshots, every restart replays all.
     #[arg(long, default_value_t = 25)]
     pub snapshot_every: usize,
-    /// The server binary (default: `cograph-server` beside this `cogctl`).
-    #[arg(long)]
-    pub server_bin: Option<PathBuf>,
     /// Keep the database and the server's logs in this folder (default: a
     /// temporary folder, removed afterwards).
     #[arg(long)]
     pub keep: Option<PathBuf>,
-    /// Also write the report as JSON here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
 }
 
 /// What a crash test found.
@@ -184,15 +227,12 @@ impl ServerProcess {
 /// Runs `cogctl crash-test`.
 pub fn run(args: CrashArgs) -> anyhow::Result<()> {
     let report = crash_test(&args)?;
-    println!("{}", render(&args, &report));
-    if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_vec_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    if !report.passed() {
-        bail!("the crash test failed: {}", serde_json::to_string(&report)?);
-    }
-    Ok(())
+    args.drill.conclude(
+        &render(&args, &report),
+        &report,
+        report.passed(),
+        "crash test",
+    )
 }
 
 fn render(args: &CrashArgs, r: &CrashReport) -> String {
@@ -203,8 +243,8 @@ fn render(args: &CrashArgs, r: &CrashReport) -> String {
          errors while the server was up: {}\n\
          global map after a rebuild equals the live one: {} ({} nodes)",
         r.kills,
-        args.robots,
-        args.nodes,
+        args.drill.robots,
+        args.drill.nodes,
         r.seconds,
         r.acknowledged,
         r.lost,
@@ -220,10 +260,7 @@ fn render(args: &CrashArgs, r: &CrashReport) -> String {
 /// Runs the drill and reports what it found.
 pub fn crash_test(args: &CrashArgs) -> anyhow::Result<CrashReport> {
     anyhow::ensure!(args.min_ms <= args.max_ms, "--min-ms is above --max-ms");
-    let bin = match &args.server_bin {
-        Some(b) => b.clone(),
-        None => sibling_server_bin()?,
-    };
+    let bin = args.drill.server_bin()?;
     let tmp = tempfile::tempdir()?;
     let dir = match &args.keep {
         Some(d) => {
@@ -246,7 +283,7 @@ pub fn crash_test(args: &CrashArgs) -> anyhow::Result<CrashReport> {
         http: free_port()?,
         grpc: free_port()?,
     };
-    let work = Arc::new(workload(args.robots, args.deltas, args.nodes, args.seed)?);
+    let work = Arc::new(args.drill.workload()?);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -266,9 +303,9 @@ async fn drill(
     bar: &indicatif::ProgressBar,
 ) -> anyhow::Result<CrashReport> {
     let client = Client::new(server.url());
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(args.drill.seed);
     let acked = Arc::new(Acks {
-        last: (0..args.robots).map(|_| AtomicU64::new(0)).collect(),
+        last: (0..args.drill.robots).map(|_| AtomicU64::new(0)).collect(),
         answered: AtomicU64::new(0),
     });
     let mut report = CrashReport::default();
@@ -285,7 +322,7 @@ async fn drill(
         }
         // The robots resume where the server is, and the server dies mid-stream.
         let up = Arc::new(AtomicBool::new(true));
-        let tasks: Vec<_> = (0..args.robots)
+        let tasks: Vec<_> = (0..args.drill.robots)
             .map(|r| {
                 let (client, work, acked, up) =
                     (client.clone(), work.clone(), acked.clone(), up.clone());

@@ -22,8 +22,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::crash::{ServerProcess, free_port, same_graph, sibling_server_bin, stop_gracefully};
-use super::workload::{RobotStream, Workload, workload};
+use super::crash::{DrillArgs, ServerProcess, free_port, same_graph, stop_gracefully};
+use super::workload::{RobotStream, Workload};
 
 /// Options of `cogctl failover-test`.
 #[derive(Args, Debug)]
@@ -35,15 +35,8 @@ pub struct FailoverArgs {
     /// How many times to kill the writer.
     #[arg(long, default_value_t = 20)]
     pub kills: usize,
-    /// Robots streaming at once.
-    #[arg(long, default_value_t = 3)]
-    pub robots: usize,
-    /// Deltas each robot has (the kills stop early when all are in).
-    #[arg(long, default_value_t = 3000)]
-    pub deltas: usize,
-    /// Nodes per delta.
-    #[arg(long, default_value_t = 8)]
-    pub nodes: usize,
+    #[command(flatten)]
+    pub drill: DrillArgs,
     /// The writer is killed this many milliseconds after the robots
     /// resume, at least...
     #[arg(long, default_value_t = 200)]
@@ -55,15 +48,6 @@ pub struct FailoverArgs {
     /// writer stops renewing.
     #[arg(long, default_value_t = 1000)]
     pub lease_ms: u64,
-    /// Seed of the house, the streams and the kill times.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// The server binary (default: `cograph-server` beside this `cogctl`).
-    #[arg(long)]
-    pub server_bin: Option<PathBuf>,
-    /// Also write the report as JSON here.
-    #[arg(long)]
-    pub json: Option<PathBuf>,
 }
 
 /// What a failover test found.
@@ -108,18 +92,12 @@ impl FailoverReport {
 /// Runs `cogctl failover-test`.
 pub fn run(args: FailoverArgs) -> anyhow::Result<()> {
     let report = failover_test(&args)?;
-    println!("{}", render(&args, &report));
-    if let Some(path) = &args.json {
-        std::fs::write(path, serde_json::to_vec_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    if !report.passed() {
-        bail!(
-            "the failover test failed: {}",
-            serde_json::to_string(&report)?
-        );
-    }
-    Ok(())
+    args.drill.conclude(
+        &render(&args, &report),
+        &report,
+        report.passed(),
+        "failover test",
+    )
 }
 
 fn render(args: &FailoverArgs, r: &FailoverReport) -> String {
@@ -137,8 +115,8 @@ fn render(args: &FailoverArgs, r: &FailoverReport) -> String {
          failover (kill to the other instance's first delta): p50 {}, max {}\n\
          the standby's map equals the writer's after following: {} ({} nodes, followed in {:.0} ms)",
         r.kills,
-        args.robots,
-        args.nodes,
+        args.drill.robots,
+        args.drill.nodes,
         args.lease_ms,
         r.seconds,
         r.acknowledged,
@@ -161,10 +139,7 @@ pub fn failover_test(args: &FailoverArgs) -> anyhow::Result<FailoverReport> {
         args.db.starts_with("postgres://") || args.db.starts_with("postgresql://"),
         "--db: a postgres:// URL (instances share a PostgreSQL database)"
     );
-    let bin = match &args.server_bin {
-        Some(b) => b.clone(),
-        None => sibling_server_bin()?,
-    };
+    let bin = args.drill.server_bin()?;
     let dir = tempfile::tempdir()?;
     let config = dir.path().join("server.toml");
     std::fs::write(&config, format!("lease_ms = {}\n", args.lease_ms))
@@ -180,7 +155,7 @@ pub fn failover_test(args: &FailoverArgs) -> anyhow::Result<FailoverReport> {
         })
     };
     let servers = [instance("a")?, instance("b")?];
-    let work = Arc::new(workload(args.robots, args.deltas, args.nodes, args.seed)?);
+    let work = Arc::new(args.drill.workload()?);
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -227,16 +202,16 @@ async fn drill(
         children[i] = Some(child);
     }
     let acks = Arc::new(Acks {
-        last: (0..args.robots).map(|_| AtomicU64::new(0)).collect(),
+        last: (0..args.drill.robots).map(|_| AtomicU64::new(0)).collect(),
         answered: AtomicU64::new(0),
         writer: AtomicUsize::new(0),
         by: [AtomicU64::new(0), AtomicU64::new(0)],
     });
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(args.drill.seed);
     let mut report = FailoverReport::default();
     let up = Arc::new(AtomicBool::new(true));
     let errors = Arc::new(std::sync::Mutex::new(Vec::new()));
-    let tasks: Vec<_> = (0..args.robots)
+    let tasks: Vec<_> = (0..args.drill.robots)
         .map(|r| {
             let (clients, work, acks, up, errors) = (
                 clients.clone(),
