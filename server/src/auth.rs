@@ -9,6 +9,7 @@
 //! from the OS-seeded CSPRNG. The database keeps its SHA-256 only.
 
 use cograph_core::graph::RobotName;
+use cograph_core::wire::MapName;
 pub use cograph_core::wire::api::Role;
 use cograph_core::wire::api::{TokenCreated, TokenList, TokenRequest};
 use rand::RngCore;
@@ -30,6 +31,9 @@ pub enum Action<'a> {
     /// Copy the whole database (`GET /v1/backup`): an admin's with auth on;
     /// with auth off anyone's who may read and write (loopback).
     Backup,
+    /// Make a map (`PUT /v1/maps/{map}`): an admin's with auth on; with
+    /// auth off anyone's who may read and write (loopback).
+    MakeMap,
 }
 
 /// Who a token belongs to.
@@ -41,11 +45,35 @@ pub struct Principal {
     pub role: Role,
     /// For a robot token, its robot.
     pub robot: Option<String>,
+    /// The maps it may act on; empty: every map.
+    pub maps: Vec<MapName>,
 }
 
 impl Principal {
-    /// Whether the principal may do `action`; `Err` says why not (403).
-    pub fn allows(&self, action: Action<'_>) -> Result<(), String> {
+    /// Whether the principal may do `action` on map `map` (None: the
+    /// deployment's own business, tokens and the list of maps); `Err` says
+    /// why not (403).
+    pub fn allows(&self, map: Option<&MapName>, action: Action<'_>) -> Result<(), String> {
+        match map {
+            _ if self.maps.is_empty() => {}
+            Some(m) if self.maps.contains(m) => {}
+            Some(m) => {
+                return Err(format!(
+                    "token {} acts on the maps {}, not {m}",
+                    self.token_id,
+                    self.maps_said()
+                ));
+            }
+            None if action == Action::Read => {}
+            None => {
+                return Err(format!(
+                    "token {} is limited to the maps {}: only a token of every map manages \
+                     tokens and maps",
+                    self.token_id,
+                    self.maps_said()
+                ));
+            }
+        }
         match (self.role, action) {
             (Role::Admin, _) | (_, Action::Read) => Ok(()),
             (Role::Robot, Action::Upload(r)) if self.robot.as_deref() == Some(r) => Ok(()),
@@ -57,7 +85,18 @@ impl Principal {
             (role, Action::Upload(_)) => Err(format!("a {role} token cannot upload deltas")),
             (role, Action::Admin) => Err(format!("a {role} token cannot manage tokens")),
             (role, Action::Backup) => Err(format!("a {role} token cannot take backups")),
+            (role, Action::MakeMap) => Err(format!("a {role} token cannot make maps")),
         }
+    }
+}
+
+impl Principal {
+    fn maps_said(&self) -> String {
+        self.maps
+            .iter()
+            .map(MapName::as_str)
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 }
 
@@ -124,9 +163,21 @@ pub async fn create_token(store: &Store, req: TokenRequest) -> Result<TokenCreat
         }
         (_, None) => None,
     };
+    let mut maps = req.maps.clone();
+    maps.sort();
+    maps.dedup();
+    for m in &maps {
+        if !m.is_default() && store.find_map(m).await?.is_none() {
+            return Err(ServiceError::invalid(
+                "unknown_map",
+                "maps",
+                format!("no map {m}: make it first (PUT /v1/maps/{m})"),
+            ));
+        }
+    }
     let issued = issue();
     let info = store
-        .create_token(&issued, req.role, robot.as_deref(), &req.label)
+        .create_token(&issued, req.role, robot.as_deref(), &req.label, &maps)
         .await?;
     tracing::info!(id = %info.id, role = %info.role, "token created");
     Ok(TokenCreated {
@@ -174,10 +225,31 @@ pub fn check_exposure(
 
 impl MapService {
     /// Checks that `token` (the bearer token the request carried) may do
-    /// `action`: 401 for no, unknown or revoked token, 403 for a token of
-    /// the wrong role or robot. Everything is allowed when auth is off.
+    /// `action` on this map: 401 for no, unknown or revoked token, 403 for
+    /// a token of the wrong role, robot or maps. Everything but managing
+    /// tokens is allowed when auth is off.
     pub async fn authorize(
         &self,
+        token: Option<&str>,
+        action: Action<'_>,
+    ) -> Result<(), ServiceError> {
+        self.authorize_on(Some(self.map_name()), token, action)
+            .await
+    }
+
+    /// [`Self::authorize`] for the deployment's own business (tokens, the
+    /// list of maps), which a token limited to maps may only read.
+    pub async fn authorize_deployment(
+        &self,
+        token: Option<&str>,
+        action: Action<'_>,
+    ) -> Result<(), ServiceError> {
+        self.authorize_on(None, token, action).await
+    }
+
+    async fn authorize_on(
+        &self,
+        map: Option<&MapName>,
         token: Option<&str>,
         action: Action<'_>,
     ) -> Result<(), ServiceError> {
@@ -200,36 +272,38 @@ impl MapService {
             ServiceError::Unauthenticated("no token: send `Authorization: Bearer TOKEN`".into())
         })?;
         let principal = self
-            .store()
+            .home()
             .find_token(&hash(token))
             .await?
             .ok_or_else(|| ServiceError::Unauthenticated("unknown or revoked token".into()))?;
-        principal.allows(action).map_err(ServiceError::Forbidden)
+        principal
+            .allows(map, action)
+            .map_err(ServiceError::Forbidden)
     }
 }
 
 impl MapService {
     /// `POST /v1/tokens`: makes a token; its secret is in the answer only.
     pub async fn create_token(&self, req: TokenRequest) -> Result<TokenCreated, ServiceError> {
-        create_token(self.store(), req).await
+        create_token(self.home(), req).await
     }
 
     /// Whether a live admin token exists.
     pub async fn has_admin_token(&self) -> Result<bool, ServiceError> {
-        Ok(self.store().has_admin_token().await?)
+        Ok(self.home().has_admin_token().await?)
     }
 
     /// `GET /v1/tokens`: every token, without secrets.
     pub async fn list_tokens(&self) -> Result<TokenList, ServiceError> {
         Ok(TokenList {
-            tokens: self.store().list_tokens().await?,
+            tokens: self.home().list_tokens().await?,
         })
     }
 
     /// `DELETE /v1/tokens/{id}`: revokes a token from now on; the change
     /// feeds it opened end at once ([`Self::changes_for`]).
     pub async fn revoke_token(&self, id: &str) -> Result<(), ServiceError> {
-        if self.store().revoke_token(id).await? {
+        if self.home().revoke_token(id).await? {
             tracing::info!(id, "token revoked");
             self.tokens_changed();
             Ok(())
@@ -248,23 +322,50 @@ mod tests {
             token_id: "0000abcd".into(),
             role,
             robot: robot.map(Into::into),
+            maps: Vec::new(),
         }
     }
 
     #[test]
     fn roles_allow_what_they_say() {
         let robot = principal(Role::Robot, Some("robot_a"));
-        assert!(robot.allows(Action::Upload("robot_a")).is_ok());
-        assert!(robot.allows(Action::Upload("robot_b")).is_err());
-        assert!(robot.allows(Action::Read).is_ok());
-        assert!(robot.allows(Action::Admin).is_err());
+        assert!(robot.allows(None, Action::Upload("robot_a")).is_ok());
+        assert!(robot.allows(None, Action::Upload("robot_b")).is_err());
+        assert!(robot.allows(None, Action::Read).is_ok());
+        assert!(robot.allows(None, Action::Admin).is_err());
         let operator = principal(Role::Operator, None);
-        assert!(operator.allows(Action::Read).is_ok());
-        assert!(operator.allows(Action::Upload("robot_a")).is_err());
-        assert!(operator.allows(Action::Admin).is_err());
+        assert!(operator.allows(None, Action::Read).is_ok());
+        assert!(operator.allows(None, Action::Upload("robot_a")).is_err());
+        assert!(operator.allows(None, Action::Admin).is_err());
         let admin = principal(Role::Admin, None);
-        assert!(admin.allows(Action::Upload("robot_a")).is_ok());
-        assert!(admin.allows(Action::Admin).is_ok());
+        assert!(admin.allows(None, Action::Upload("robot_a")).is_ok());
+        assert!(admin.allows(None, Action::Admin).is_ok());
+    }
+
+    #[test]
+    fn a_token_limited_to_maps_acts_only_there() {
+        let a = MapName::new("site-a").unwrap();
+        let b = MapName::new("site-b").unwrap();
+        let admin = Principal {
+            maps: vec![a.clone()],
+            ..principal(Role::Admin, None)
+        };
+        assert!(admin.allows(Some(&a), Action::Upload("robot_a")).is_ok());
+        assert!(admin.allows(Some(&a), Action::Backup).is_ok());
+        let other = admin.allows(Some(&b), Action::Read).unwrap_err();
+        assert!(
+            other.contains("site-a") && other.contains("site-b"),
+            "{other}"
+        );
+        // The deployment's business: it may read the list of maps, not
+        // manage tokens or make maps.
+        assert!(admin.allows(None, Action::Read).is_ok());
+        assert!(admin.allows(None, Action::Admin).is_err());
+        assert!(admin.allows(None, Action::MakeMap).is_err());
+        // A token of every map acts on any.
+        let every = principal(Role::Operator, None);
+        assert!(every.allows(Some(&b), Action::Read).is_ok());
+        assert!(every.allows(Some(&b), Action::MakeMap).is_err());
     }
 
     #[test]

@@ -168,14 +168,25 @@ fn bearer<T>(request: &Request<T>) -> Option<String> {
     crate::auth::bearer(value).map(str::to_owned)
 }
 
+/// The metadata key that names an `UploadDelta`'s map (every other
+/// request has a `map` field).
+pub const MAP_METADATA: &str = "cograph-map";
+
 impl GrpcMapService {
-    // Checks that the request's token may read.
-    async fn read<T>(&self, request: &Request<T>) -> Result<(), Status> {
+    // The service of map `map` (empty: `default`).
+    async fn in_map(&self, map: &str) -> Result<MapService, Status> {
+        Ok(match map {
+            "" => self.service.clone(),
+            m => self.service.map_named(m).await?,
+        })
+    }
+
+    // The service of the request's map, once its token may read there.
+    async fn read<T>(&self, request: &Request<T>, map: &str) -> Result<MapService, Status> {
         let token = bearer(request);
-        Ok(self
-            .service
-            .authorize(token.as_deref(), Action::Read)
-            .await?)
+        let s = self.in_map(map).await?;
+        s.authorize(token.as_deref(), Action::Read).await?;
+        Ok(s)
     }
 }
 
@@ -188,15 +199,23 @@ impl map_service_server::MapService for GrpcMapService {
         request: Request<pb::GraphDelta>,
     ) -> Result<Response<pb::UploadReply>, Status> {
         let token = bearer(&request);
-        self.service
+        let map = match request.metadata().get(MAP_METADATA) {
+            None => "",
+            Some(v) => v.to_str().map_err(|_| {
+                Status::from(ServiceError::invalid(
+                    "bad_map",
+                    MAP_METADATA,
+                    "not a map name",
+                ))
+            })?,
+        };
+        let service = self.in_map(map).await?;
+        service
             .authorize(token.as_deref(), Action::Upload(&request.get_ref().robot))
             .await?;
         // The core decoder owns every check of the wire form, so hand it the bytes.
         let bytes = request.into_inner().encode_to_vec();
-        let r = self
-            .service
-            .upload(None, DeltaBody::Protobuf(&bytes))
-            .await?;
+        let r = service.upload(None, DeltaBody::Protobuf(&bytes)).await?;
         Ok(Response::new(pb::UploadReply {
             robot: r.robot,
             version: r.version,
@@ -211,8 +230,8 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::ListRobotsRequest>,
     ) -> Result<Response<pb::ListRobotsReply>, Status> {
-        self.read(&request).await?;
-        let list = self.service.robots().await;
+        let s = self.read(&request, &request.get_ref().map).await?;
+        let list = s.robots().await;
         Ok(Response::new(pb::ListRobotsReply {
             robots: list
                 .robots
@@ -234,11 +253,8 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GetAlignmentHistoryRequest>,
     ) -> Result<Response<pb::AlignmentHistory>, Status> {
-        self.read(&request).await?;
-        let h = self
-            .service
-            .alignment_history(&request.into_inner().robot)
-            .await?;
+        let s = self.read(&request, &request.get_ref().map).await?;
+        let h = s.alignment_history(&request.into_inner().robot).await?;
         Ok(Response::new(pb::AlignmentHistory {
             robot: h.robot,
             alignments: h
@@ -264,9 +280,9 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GetRobotGraphRequest>,
     ) -> Result<Response<pb::RobotGraph>, Status> {
-        self.read(&request).await?;
+        let s = self.read(&request, &request.get_ref().map).await?;
         let q = request.into_inner();
-        let g = self.service.robot_graph(&q.robot, q.version).await?;
+        let g = s.robot_graph(&q.robot, q.version).await?;
         Ok(Response::new(pb::RobotGraph {
             robot: g.robot,
             version: g.version,
@@ -290,8 +306,8 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GetMapHistoryRequest>,
     ) -> Result<Response<pb::MapHistory>, Status> {
-        self.read(&request).await?;
-        let h = self.service.map_history().await?;
+        let s = self.read(&request, &request.get_ref().map).await?;
+        let h = s.map_history().await?;
         Ok(Response::new(pb::MapHistory {
             changes: h
                 .changes
@@ -309,11 +325,11 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::GetGlobalMapRequest>,
     ) -> Result<Response<pb::GlobalMap>, Status> {
-        self.read(&request).await?;
+        let s = self.read(&request, &request.get_ref().map).await?;
         let r = request.into_inner();
         let m = match &r.at {
-            Some(at) => self.service.map_at(at, r.features).await?,
-            None => self.service.map(r.features).await,
+            Some(at) => s.map_at(at, r.features).await?,
+            None => s.map(r.features).await,
         };
         Ok(Response::new(pb::GlobalMap {
             edges: pairs(&m.edges),
@@ -325,7 +341,7 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::QueryRequest>,
     ) -> Result<Response<pb::QueryReply>, Status> {
-        self.read(&request).await?;
+        let s = self.read(&request, &request.get_ref().map).await?;
         let q = request.into_inner();
         let near = match q.near {
             None => None,
@@ -343,8 +359,7 @@ impl map_service_server::MapService for GrpcMapService {
                 })
             }
         };
-        let r = self
-            .service
+        let r = s
             .query(QueryRequest {
                 embedding: q.embedding,
                 text: q.text,
@@ -377,9 +392,8 @@ impl map_service_server::MapService for GrpcMapService {
         &self,
         request: Request<pb::WatchMapRequest>,
     ) -> Result<Response<Self::WatchMapStream>, Status> {
-        self.read(&request).await?;
-        let stream = self
-            .service
+        let s = self.read(&request, &request.get_ref().map).await?;
+        let stream = s
             .changes_for(bearer(&request))
             .await
             .map(|c| c.map(change).map_err(Status::from));

@@ -28,6 +28,7 @@ pub const OPEN_PATHS: [&str; 3] = ["/", "/assets/{file}", "/healthz"];
         (name = "robots", description = "Uploads and robot graphs"),
         (name = "tokens", description = "Access tokens (admin)"),
         (name = "map", description = "The global map, its changes and queries"),
+        (name = "maps", description = "The maps of the deployment: each route of a map is served under `/v1` for the map `default` and under `/v1/maps/{map}` for every map"),
         (name = "service", description = "Health, facts and metrics"),
         (name = "web", description = "The web map")
     )
@@ -66,6 +67,7 @@ fn complete_operations(doc: &mut Document, auth: bool) {
     for (path, item) in doc.paths.paths.iter_mut() {
         let open = OPEN_PATHS.contains(&path.as_str());
         let robot_in_path = path.contains("{robot}");
+        let in_map = path.starts_with(&format!("{}/", crate::rest::MAP_PREFIX));
         for op in [
             &mut item.get,
             &mut item.post,
@@ -76,9 +78,50 @@ fn complete_operations(doc: &mut Document, auth: bool) {
         .into_iter()
         .flatten()
         {
+            if in_map {
+                map_operation(op);
+            }
             complete_operation(op, open, auth, robot_in_path);
         }
     }
+}
+
+// A map's route under `/v1/maps/{map}`: the `map` parameter, an
+// operation id of its own (the route under `/v1` has the plain one), and
+// the answers for a map not made or a bad name.
+fn map_operation(op: &mut Operation) {
+    use utoipa::openapi::path::{ParameterBuilder, ParameterIn};
+    use utoipa::openapi::schema::{ObjectBuilder, Type};
+    let map = ParameterBuilder::new()
+        .name("map")
+        .parameter_in(ParameterIn::Path)
+        .required(utoipa::openapi::Required::True)
+        .description(Some(
+            "The map's name (`default`: the map of the routes under `/v1`)",
+        ))
+        .schema(Some(
+            ObjectBuilder::new()
+                .schema_type(Type::String)
+                .pattern(Some("^[a-z0-9][a-z0-9_-]{0,58}$")),
+        ))
+        .build();
+    op.parameters
+        .get_or_insert_with(Vec::new)
+        .insert(0, RefOr::T(map));
+    if let Some(id) = &mut op.operation_id {
+        id.push_str("_in_map");
+    }
+    let mut add = |status: &str, description: &str| {
+        op.responses
+            .responses
+            .entry(status.into())
+            .or_insert_with(|| RefOr::T(error_response(description)));
+    };
+    add(
+        "404",
+        "No map of that name (`PUT /v1/maps/{map}` makes one)",
+    );
+    add("422", "Not a valid map name (1 to 59 of `[a-z0-9_-]`)");
 }
 
 fn complete_operation(op: &mut Operation, open: bool, auth: bool, robot_in_path: bool) {

@@ -16,12 +16,12 @@ use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use cograph_core::graph::RobotName;
-use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
-    AlignmentHistory, BackupInfo, ErrorBody, MapChange, MapHistory, MapView, QueryRequest,
-    QueryResponse, RobotGraphView, RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest,
-    UploadReceipt,
+    AlignmentHistory, BackupInfo, ErrorBody, MapChange, MapHistory, MapInfo, MapList, MapRequest,
+    MapView, QueryRequest, QueryResponse, RobotGraphView, RobotList, ServiceInfo, TokenCreated,
+    TokenList, TokenRequest, UploadReceipt,
 };
+use cograph_core::wire::{JsonDelta, MapName};
 use futures_util::{Stream, StreamExt};
 use serde::Deserialize;
 use utoipa::{IntoParams, ToSchema};
@@ -127,11 +127,10 @@ impl IntoResponse for ServiceError {
     }
 }
 
-// Every route, each registered with its OpenAPI operation.
-fn routes() -> OpenApiRouter<MapService> {
-    OpenApiRouter::with_openapi(crate::openapi::head())
-        .routes(routes!(healthz))
-        .routes(routes!(metrics))
+// The routes of one map, served under `/v1` (the map `default`) and
+// under `/v1/maps/{map}`, each registered with its OpenAPI operation.
+fn map_routes() -> OpenApiRouter<MapService> {
+    OpenApiRouter::new()
         .routes(routes!(info))
         .routes(routes!(robots))
         .routes(routes!(upload))
@@ -142,10 +141,55 @@ fn routes() -> OpenApiRouter<MapService> {
         .routes(routes!(events))
         .routes(routes!(query))
         .routes(routes!(backup))
+}
+
+// Every route, each registered with its OpenAPI operation.
+fn routes() -> OpenApiRouter<MapService> {
+    OpenApiRouter::with_openapi(crate::openapi::head())
+        .routes(routes!(healthz))
+        .routes(routes!(metrics))
+        .routes(routes!(list_maps))
+        .routes(routes!(create_map))
         .routes(routes!(create_token, list_tokens))
         .routes(routes!(revoke_token))
         .routes(routes!(web::page))
         .routes(routes!(web::asset))
+        .nest("/v1", map_routes())
+        .nest(MAP_PREFIX, map_routes())
+}
+
+/// Where the routes of a map besides `default` are: `/v1/maps/{map}/…`.
+pub const MAP_PREFIX: &str = "/v1/maps/{map}";
+
+/// The map a request is for: the `{map}` of `/v1/maps/{map}/…`, or
+/// `default` for the routes under `/v1` alone. 404 for a map not made,
+/// 422 for a name no map can have.
+pub struct InMap(pub MapService);
+
+impl axum::extract::FromRequestParts<MapService> for InMap {
+    type Rejection = ServiceError;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        service: &MapService,
+    ) -> Result<Self, ServiceError> {
+        let params = axum::extract::RawPathParams::from_request_parts(parts, service)
+            .await
+            .map_err(|e| ServiceError::Malformed {
+                field: "path".into(),
+                message: e.body_text(),
+            })?;
+        match params.iter().find(|(k, _)| *k == "map") {
+            Some((_, map)) => Ok(Self(service.map_named(map).await?)),
+            None => Ok(Self(service.clone())),
+        }
+    }
+}
+
+/// The robot of a route's path (beside the map, when it names one).
+#[derive(Deserialize)]
+struct RobotPath {
+    robot: String,
 }
 
 /// The OpenAPI document of a service with auth on or off (what
@@ -234,10 +278,10 @@ async fn method_not_allowed(method: axum::http::Method) -> Response {
 pub const SPARK_DSG_MEDIA_TYPE: &str = "application/vnd.spark-dsg+json";
 
 /// Feature dimension, codecs, merge thresholds, limits.
-#[utoipa::path(get, path = "/v1/info", tag = "service",
+#[utoipa::path(get, path = "/info", tag = "service",
     responses((status = 200, description = "Dimension, codecs, thresholds, limits", body = ServiceInfo)))]
 async fn info(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
 ) -> Result<Json<ServiceInfo>, ServiceError> {
     s.authorize(token.as_deref(), Action::Read).await?;
@@ -245,10 +289,10 @@ async fn info(
 }
 
 /// Every robot: version, alignment, nodes, edges, bytes received, codec.
-#[utoipa::path(get, path = "/v1/robots", tag = "robots",
+#[utoipa::path(get, path = "/robots", tag = "robots",
     responses((status = 200, description = "Every robot", body = RobotList)))]
 async fn robots(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
 ) -> Result<Json<RobotList>, ServiceError> {
     s.authorize(token.as_deref(), Action::Read).await?;
@@ -256,7 +300,7 @@ async fn robots(
 }
 
 /// Upload one delta of a robot's graph, as JSON or protobuf (`cograph.v1.GraphDelta`).
-#[utoipa::path(post, path = "/v1/robots/{robot}/deltas", tag = "robots",
+#[utoipa::path(post, path = "/robots/{robot}/deltas", tag = "robots",
     params(("robot" = RobotName, Path, description = "The robot's name")),
     request_body(content(
         (JsonDelta = "application/json"),
@@ -273,9 +317,9 @@ async fn robots(
         (status = 503, description = "Not now: a copy of this delta is still being stored, the service is shutting down, the disk is full (`disk_full`), or writes stopped (`/healthz` says why); `Retry-After` says when to send again", body = ErrorBody)
     ))]
 async fn upload(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
-    Path(robot): Path<String>,
+    Path(RobotPath { robot }): Path<RobotPath>,
     headers: HeaderMap,
     body: Body,
 ) -> Result<Json<UploadReceipt>, ServiceError> {
@@ -329,7 +373,7 @@ fn bad_query(e: QueryRejection) -> ServiceError {
 }
 
 /// A robot's graph at a version, in its own frame.
-#[utoipa::path(get, path = "/v1/robots/{robot}/graph", tag = "robots",
+#[utoipa::path(get, path = "/robots/{robot}/graph", tag = "robots",
     params(("robot" = RobotName, Path, description = "The robot's name"), GraphParams),
     responses(
         (status = 200, description = "The robot's graph at that version", body = RobotGraphView),
@@ -337,9 +381,9 @@ fn bad_query(e: QueryRejection) -> ServiceError {
         (status = 422, description = "`compacted`: a version the history retention did not keep", body = ErrorBody)
     ))]
 async fn robot_graph(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
-    Path(robot): Path<String>,
+    Path(RobotPath { robot }): Path<RobotPath>,
     params: Result<Query<GraphParams>, QueryRejection>,
 ) -> Result<Json<RobotGraphView>, ServiceError> {
     s.authorize(token.as_deref(), Action::Read).await?;
@@ -348,16 +392,16 @@ async fn robot_graph(
 }
 
 /// Every alignment decision about a robot, oldest first.
-#[utoipa::path(get, path = "/v1/robots/{robot}/alignments", tag = "robots",
+#[utoipa::path(get, path = "/robots/{robot}/alignments", tag = "robots",
     params(("robot" = RobotName, Path, description = "The robot's name")),
     responses(
         (status = 200, description = "Every decision, oldest first", body = AlignmentHistory),
         (status = 404, description = "No such robot", body = ErrorBody)
     ))]
 async fn alignment_history(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
-    Path(robot): Path<String>,
+    Path(RobotPath { robot }): Path<RobotPath>,
 ) -> Result<Json<AlignmentHistory>, ServiceError> {
     s.authorize(token.as_deref(), Action::Read).await?;
     Ok(Json(s.alignment_history(&robot).await?))
@@ -389,7 +433,7 @@ struct MapParams {
 }
 
 /// The global map: nodes with their members, edges; with `at`, as it was then.
-#[utoipa::path(get, path = "/v1/map", tag = "map",
+#[utoipa::path(get, path = "/map", tag = "map",
     params(MapParams),
     responses(
         (status = 200, description = "The global map", content(
@@ -401,7 +445,7 @@ struct MapParams {
             retention's base (`compacted`)", body = ErrorBody)
     ))]
 async fn map(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
     params: Result<Query<MapParams>, QueryRejection>,
 ) -> Result<Response, ServiceError> {
@@ -425,10 +469,10 @@ async fn map(
 
 /// Every recorded change to the global map (one per stored delta), oldest
 /// first: when each was received, for `GET /v1/map?at=`.
-#[utoipa::path(get, path = "/v1/map/history", tag = "map",
+#[utoipa::path(get, path = "/map/history", tag = "map",
     responses((status = 200, description = "The recorded changes, oldest first", body = MapHistory)))]
 async fn map_history(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
 ) -> Result<Json<MapHistory>, ServiceError> {
     s.authorize(token.as_deref(), Action::Read).await?;
@@ -439,11 +483,11 @@ async fn map_history(
 /// first one a snapshot of the whole map (the same feed as gRPC `WatchMap`).
 /// When its token is revoked the feed sends a `revoked` event (an ErrorBody)
 /// and ends.
-#[utoipa::path(get, path = "/v1/events", tag = "map",
+#[utoipa::path(get, path = "/events", tag = "map",
     responses((status = 200, description = "`event: change`, `data:` a MapChange as JSON",
         body = MapChange, content_type = "text/event-stream")))]
 async fn events(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     StreamToken(token): StreamToken,
 ) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, ServiceError> {
     s.authorize(token.as_deref(), Action::Read).await?;
@@ -463,7 +507,7 @@ async fn events(
 }
 
 /// Rank the map's nodes against words or an embedding.
-#[utoipa::path(post, path = "/v1/query", tag = "map",
+#[utoipa::path(post, path = "/query", tag = "map",
     request_body = QueryRequest,
     responses(
         (status = 200, description = "Ranked nodes, best first", body = QueryResponse),
@@ -472,7 +516,7 @@ async fn events(
         (status = 422, description = "Invalid, or a text query without a text model", body = ErrorBody)
     ))]
 async fn query(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
     body: Result<Json<QueryRequest>, JsonRejection>,
 ) -> Result<Json<QueryResponse>, ServiceError> {
@@ -486,7 +530,7 @@ async fn query(
 /// uploading: one SQLite file, which `cograph-server --restore` or
 /// `cogctl restore` checks and puts in place. The headers say what it holds.
 /// A service on PostgreSQL answers 501 (`pg_dump` backs that up).
-#[utoipa::path(get, path = "/v1/backup", tag = "service",
+#[utoipa::path(get, path = "/backup", tag = "service",
     responses(
         (status = 200, description = "The database as one SQLite file; headers             `x-cograph-deltas` (deltas in it), `x-cograph-last-order` and             `x-cograph-last-received-at` (its newest delta)",
             body = Vec<u8>, content_type = "application/vnd.sqlite3"),
@@ -494,7 +538,7 @@ async fn query(
         (status = 503, description = "Another backup is being taken, or the disk is full", body = ErrorBody)
     ))]
 async fn backup(
-    State(s): State<MapService>,
+    InMap(s): InMap,
     BearerToken(token): BearerToken,
 ) -> Result<Response, ServiceError> {
     s.authorize(token.as_deref(), Action::Backup).await?;
@@ -521,6 +565,42 @@ async fn backup(
     Ok((headers, body).into_response())
 }
 
+/// Every map of the deployment, `default` first.
+#[utoipa::path(get, path = "/v1/maps", tag = "maps",
+    responses((status = 200, description = "Every map", body = MapList)))]
+async fn list_maps(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+) -> Result<Json<MapList>, ServiceError> {
+    s.authorize_deployment(token.as_deref(), Action::Read)
+        .await?;
+    Ok(Json(s.list_maps().await?))
+}
+
+/// Make a map (admin; anyone with auth off, on loopback): a namespace of
+/// its own under `/v1/maps/{map}/…`, with its own robots, team map and
+/// thresholds. Asking again with the same body answers the map as it is.
+#[utoipa::path(put, path = "/v1/maps/{map}", tag = "maps",
+    params(("map" = MapName, Path, description = "The map's name")),
+    request_body = MapRequest,
+    responses(
+        (status = 200, description = "The map, made now or before", body = MapInfo),
+        (status = 400, description = "Not parseable", body = ErrorBody),
+        (status = 409, description = "`map_exists`: the map exists with other thresholds (or is `default`)", body = ErrorBody),
+        (status = 422, description = "Not a valid map name, or bad thresholds", body = ErrorBody)
+    ))]
+async fn create_map(
+    State(s): State<MapService>,
+    BearerToken(token): BearerToken,
+    Path(map): Path<String>,
+    body: Result<Json<MapRequest>, JsonRejection>,
+) -> Result<Json<MapInfo>, ServiceError> {
+    s.authorize_deployment(token.as_deref(), Action::MakeMap)
+        .await?;
+    let Json(req) = body.map_err(json_error)?;
+    Ok(Json(s.create_map(&map, req).await?))
+}
+
 /// Make a token (admin). The answer holds the token, shown this once.
 #[utoipa::path(post, path = "/v1/tokens", tag = "tokens",
     request_body = TokenRequest,
@@ -536,7 +616,8 @@ async fn create_token(
     BearerToken(token): BearerToken,
     body: Result<Json<TokenRequest>, JsonRejection>,
 ) -> Result<Json<TokenCreated>, ServiceError> {
-    s.authorize(token.as_deref(), Action::Admin).await?;
+    s.authorize_deployment(token.as_deref(), Action::Admin)
+        .await?;
     let Json(req) = body.map_err(json_error)?;
     Ok(Json(s.create_token(req).await?))
 }
@@ -552,7 +633,8 @@ async fn list_tokens(
     State(s): State<MapService>,
     BearerToken(token): BearerToken,
 ) -> Result<Json<TokenList>, ServiceError> {
-    s.authorize(token.as_deref(), Action::Admin).await?;
+    s.authorize_deployment(token.as_deref(), Action::Admin)
+        .await?;
     Ok(Json(s.list_tokens().await?))
 }
 
@@ -570,7 +652,8 @@ async fn revoke_token(
     BearerToken(token): BearerToken,
     Path(id): Path<String>,
 ) -> Result<StatusCode, ServiceError> {
-    s.authorize(token.as_deref(), Action::Admin).await?;
+    s.authorize_deployment(token.as_deref(), Action::Admin)
+        .await?;
     s.revoke_token(&id).await?;
     Ok(StatusCode::NO_CONTENT)
 }

@@ -1,6 +1,8 @@
 // The web map: a top-down plot of the global map kept live from the change
 // feed (GET /v1/events), a robots panel (GET /v1/robots) and a text search
-// (POST /v1/query). Plain DOM and SVG: no framework, no build step, no CDN.
+// (POST /v1/query), for the map the picker chose (GET /v1/maps; `?map=NAME`,
+// whose routes are under /v1/maps/NAME). Plain DOM and SVG: no framework,
+// no build step, no CDN.
 "use strict";
 
 const SVG = "http://www.w3.org/2000/svg";
@@ -31,6 +33,32 @@ const TOKEN = (() => {
   }
   return given || sessionStorage.getItem("cograph-token");
 })();
+
+// The map shown: `?map=NAME` (default: the map of the routes under /v1).
+const MAP = new URLSearchParams(location.search).get("map") || "default";
+// Where its routes are.
+const ROUTES = MAP === "default" ? "/v1" : `/v1/maps/${encodeURIComponent(MAP)}`;
+
+// The picker lists the deployment's maps; choosing one opens the page on it.
+async function pickMaps() {
+  const picker = $("map-picker");
+  const r = await api("/v1/maps").catch(() => null);
+  const names = r && r.ok ? (await r.json()).maps.map((m) => m.name) : [MAP];
+  if (!names.includes(MAP)) names.push(MAP);
+  picker.replaceChildren(...names.map((name) => {
+    const o = document.createElement("option");
+    o.value = name;
+    o.textContent = name;
+    o.selected = name === MAP;
+    return o;
+  }));
+  picker.addEventListener("change", () => {
+    const params = new URLSearchParams(location.search);
+    if (picker.value === "default") params.delete("map"); else params.set("map", picker.value);
+    const rest = params.toString();
+    location.assign(location.pathname + (rest ? `?${rest}` : ""));
+  });
+}
 
 function api(path, options = {}) {
   const headers = { ...(options.headers || {}) };
@@ -149,7 +177,7 @@ function scheduleRobots() {
   robotsTimer = setTimeout(async () => {
     robotsTimer = null;
     try {
-      const r = await api("/v1/robots");
+      const r = await api(`${ROUTES}/robots`);
       if (r.ok) renderRobots((await r.json()).robots);
     } catch (_) {
       // The change feed reports the connection state; a missed refresh is redone on the next change.
@@ -201,7 +229,7 @@ async function search(text) {
   error.hidden = true;
   const list = $("results");
   list.replaceChildren();
-  const r = await api("/v1/query", {
+  const r = await api(`${ROUTES}/query`, {
     method: "POST",
     headers: { "content-type": "application/json" },
     body: JSON.stringify({ text, k: 5 }),
@@ -250,7 +278,7 @@ function tooltip(event) {
 function connect() {
   const status = $("status");
   // EventSource cannot set headers: the token goes as access_token.
-  const events = new EventSource(TOKEN ? `/v1/events?access_token=${encodeURIComponent(TOKEN)}` : "/v1/events");
+  const events = new EventSource(TOKEN ? `${ROUTES}/events?access_token=${encodeURIComponent(TOKEN)}` : `${ROUTES}/events`);
   events.addEventListener("open", () => {
     status.dataset.state = "live";
     status.textContent = "live";
@@ -261,7 +289,7 @@ function connect() {
     status.dataset.state = events.readyState === EventSource.CLOSED ? "down" : "connecting";
     status.textContent = events.readyState === EventSource.CLOSED ? "disconnected" : "reconnecting…";
     // A refused token closes the feed for good: say so rather than retry.
-    const probe = await api("/v1/robots").catch(() => null);
+    const probe = await api(`${ROUTES}/robots`).catch(() => null);
     if (probe && (probe.status === 401 || probe.status === 403)) {
       events.close();
       status.dataset.state = "down";
@@ -277,6 +305,7 @@ $("search").addEventListener("submit", (e) => {
 });
 $("map").addEventListener("mousemove", tooltip);
 $("map").addEventListener("mouseleave", () => { $("tooltip").hidden = true; });
+pickMaps();
 connect();
 scheduleRobots();
 render();

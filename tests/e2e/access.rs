@@ -15,6 +15,7 @@ fn token_request(role: Role, robot: Option<&str>) -> TokenRequest {
         role,
         robot: robot.map(Into::into),
         label: "e2e".into(),
+        maps: Vec::new(),
     }
 }
 

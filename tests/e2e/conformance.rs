@@ -29,6 +29,7 @@ async fn the_document_validates_and_the_api_keeps_to_it() {
                 role: Role::Admin,
                 robot: None,
                 label: "conformance".into(),
+                maps: Vec::new(),
             };
             let t = cograph_server::auth::create_token(&store, req)
                 .await

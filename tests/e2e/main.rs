@@ -10,6 +10,7 @@ mod conformance;
 mod fail_closed;
 mod full_disk;
 mod manifests;
+mod maps;
 mod merge;
 mod openapi;
 mod postgres;

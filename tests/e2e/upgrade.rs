@@ -115,6 +115,7 @@ async fn upgrade_answers_as_before(fixture: &Path) {
         role: Role::Operator,
         robot: None,
         label: "after the upgrade".into(),
+        maps: Vec::new(),
     };
     let refused = operator.create_token(&request).await.unwrap_err();
     assert_eq!(refused.status(), Some(403), "{name}: {refused}");

@@ -100,6 +100,7 @@ async fn grpc_uploads_lists_queries_and_streams_changes() {
             near: None,
             at: None,
             exact: false,
+            map: String::new(),
         })
         .await
         .unwrap();

@@ -45,6 +45,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
             role,
             robot: robot.map(Into::into),
             label: "upgrade fixture".into(),
+            maps: Vec::new(),
         };
         tokens.push(cograph_server::auth::create_token(&store, req).await?.token);
     }

@@ -34,6 +34,8 @@ mod foxglove;
 #[cfg(feature = "full")]
 mod local_server;
 #[cfg(feature = "full")]
+mod maps;
+#[cfg(feature = "full")]
 mod service;
 #[cfg(feature = "full")]
 mod sim;
@@ -118,6 +120,10 @@ enum Command {
     #[command(subcommand)]
     Bench(bench::BenchCommand),
     #[cfg(feature = "full")]
+    /// The deployment's maps: list, create (`--map` picks one elsewhere).
+    #[command(subcommand)]
+    Maps(maps::MapsCommand),
+    #[cfg(feature = "full")]
     /// Access tokens: create, list, revoke.
     #[command(subcommand)]
     Token(token::TokenCommand),
@@ -182,6 +188,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::CrashTest(a) => stress::crash::run(a),
         #[cfg(feature = "full")]
         Command::FailoverTest(a) => stress::failover::run(a),
+        #[cfg(feature = "full")]
+        Command::Maps(c) => maps::run(c),
         #[cfg(feature = "full")]
         Command::Token(c) => token::run(c),
         #[cfg(feature = "full")]

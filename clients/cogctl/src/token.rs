@@ -4,6 +4,7 @@
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
+use cograph_core::wire::MapName;
 use cograph_core::wire::api::{Role, TokenRequest, TokenView};
 use cograph_server::store::{Durability, Location, Store};
 
@@ -45,6 +46,10 @@ pub struct CreateArgs {
     /// What the token is for.
     #[arg(long, default_value = "")]
     label: String,
+    /// The maps the token may act on, comma-separated (default: every
+    /// map). A token limited to maps cannot manage tokens or maps.
+    #[arg(long, value_delimiter = ',', value_parser = |s: &str| MapName::new(s))]
+    maps: Vec<MapName>,
     #[command(flatten)]
     target: Target,
 }
@@ -98,6 +103,7 @@ async fn create(a: CreateArgs) -> anyhow::Result<()> {
         role: a.role,
         robot: a.robot,
         label: a.label,
+        maps: a.maps,
     };
     let created = match &a.target.db {
         Some(db) => {
@@ -131,15 +137,25 @@ async fn list(a: ListArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "{:<10} {:<9} {:<14} {:<26} {:<8} label",
-        "id", "role", "robot", "created", "state"
+        "{:<10} {:<9} {:<14} {:<16} {:<26} {:<8} label",
+        "id", "role", "robot", "maps", "created", "state"
     );
     for t in tokens {
+        let maps = if t.maps.is_empty() {
+            "all".to_owned()
+        } else {
+            t.maps
+                .iter()
+                .map(MapName::as_str)
+                .collect::<Vec<_>>()
+                .join(",")
+        };
         println!(
-            "{:<10} {:<9} {:<14} {:<26} {:<8} {}",
+            "{:<10} {:<9} {:<14} {:<16} {:<26} {:<8} {}",
             t.id,
             t.role,
             t.robot.as_deref().unwrap_or("-"),
+            maps,
             t.created_at,
             if t.revoked_at.is_some() {
                 "revoked"

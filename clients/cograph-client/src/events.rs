@@ -17,7 +17,7 @@ impl Client {
     ) -> Result<BoxStream<'static, Result<MapChange, ClientError>>, ClientError> {
         let r = self
             .http
-            .get(self.url("/v1/events"))
+            .get(self.map_url("/events"))
             .header(reqwest::header::ACCEPT, "text/event-stream")
             .send()
             .await?;

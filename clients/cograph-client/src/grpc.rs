@@ -29,6 +29,8 @@ type GrpcChannel =
 #[derive(Clone, Debug)]
 pub struct GrpcClient {
     inner: MapServiceClient<GrpcChannel>,
+    // The map every call is for (empty: `default`).
+    map: String,
 }
 
 impl GrpcClient {
@@ -51,7 +53,15 @@ impl GrpcClient {
             .await?;
         Ok(Self {
             inner: MapServiceClient::with_interceptor(channel, BearerInterceptor(token)),
+            map: String::new(),
         })
+    }
+
+    /// The same client, for map `map` (each request's `map`, and an
+    /// upload's `cograph-map` metadata).
+    pub fn in_map(mut self, map: &str) -> Self {
+        self.map = map.to_owned();
+        self
     }
 
     /// Uploads a protobuf delta, sent again while the service answers
@@ -59,10 +69,17 @@ impl GrpcClient {
     pub async fn upload(&mut self, bytes: &[u8]) -> Result<pb::UploadReply, ClientError> {
         let delta = pb::GraphDelta::decode(bytes)?;
         let inner = &self.inner;
+        let map: Option<tonic::metadata::AsciiMetadataValue> = match self.map.as_str() {
+            "" => None,
+            m => Some(m.parse().map_err(|_| ClientError::BadMap(m.to_owned()))?),
+        };
         retry_transient(|| {
             let mut c = inner.clone();
-            let delta = delta.clone();
-            async move { Ok(c.upload_delta(delta).await?.into_inner()) }
+            let mut request = tonic::Request::new(delta.clone());
+            if let Some(m) = &map {
+                request.metadata_mut().insert("cograph-map", m.clone());
+            }
+            async move { Ok(c.upload_delta(request).await?.into_inner()) }
         })
         .await
     }
@@ -71,7 +88,9 @@ impl GrpcClient {
     pub async fn robots(&mut self) -> Result<pb::ListRobotsReply, ClientError> {
         Ok(self
             .inner
-            .list_robots(pb::ListRobotsRequest {})
+            .list_robots(pb::ListRobotsRequest {
+                map: self.map.clone(),
+            })
             .await?
             .into_inner())
     }
@@ -80,7 +99,11 @@ impl GrpcClient {
     pub async fn map(&mut self, features: bool) -> Result<pb::GlobalMap, ClientError> {
         Ok(self
             .inner
-            .get_global_map(pb::GetGlobalMapRequest { features, at: None })
+            .get_global_map(pb::GetGlobalMapRequest {
+                features,
+                at: None,
+                map: self.map.clone(),
+            })
             .await?
             .into_inner())
     }
@@ -96,6 +119,7 @@ impl GrpcClient {
             .get_robot_graph(pb::GetRobotGraphRequest {
                 robot: robot.into(),
                 version,
+                map: self.map.clone(),
             })
             .await?
             .into_inner())
@@ -108,6 +132,7 @@ impl GrpcClient {
             .get_global_map(pb::GetGlobalMapRequest {
                 features: false,
                 at: Some(at.into()),
+                map: self.map.clone(),
             })
             .await?
             .into_inner())
@@ -117,7 +142,9 @@ impl GrpcClient {
     pub async fn map_history(&mut self) -> Result<pb::MapHistory, ClientError> {
         Ok(self
             .inner
-            .get_map_history(pb::GetMapHistoryRequest {})
+            .get_map_history(pb::GetMapHistoryRequest {
+                map: self.map.clone(),
+            })
             .await?
             .into_inner())
     }
@@ -128,13 +155,17 @@ impl GrpcClient {
             .inner
             .get_alignment_history(pb::GetAlignmentHistoryRequest {
                 robot: robot.into(),
+                map: self.map.clone(),
             })
             .await?
             .into_inner())
     }
 
-    /// A ranked query.
-    pub async fn query(&mut self, q: pb::QueryRequest) -> Result<pb::QueryReply, ClientError> {
+    /// A ranked query (in the client's map unless `q` names one).
+    pub async fn query(&mut self, mut q: pb::QueryRequest) -> Result<pb::QueryReply, ClientError> {
+        if q.map.is_empty() {
+            q.map.clone_from(&self.map);
+        }
         Ok(self.inner.query(q).await?.into_inner())
     }
 
@@ -142,7 +173,9 @@ impl GrpcClient {
     pub async fn watch(&mut self) -> Result<tonic::Streaming<pb::MapChange>, ClientError> {
         Ok(self
             .inner
-            .watch_map(pb::WatchMapRequest {})
+            .watch_map(pb::WatchMapRequest {
+                map: self.map.clone(),
+            })
             .await?
             .into_inner())
     }

@@ -14,11 +14,12 @@ mod grpc;
 #[cfg(feature = "grpc")]
 pub use grpc::GrpcClient;
 
-use cograph_core::wire::JsonDelta;
 use cograph_core::wire::api::{
-    AlignmentHistory, BackupInfo, ErrorBody, MapHistory, MapView, QueryRequest, QueryResponse,
-    RobotGraphView, RobotList, ServiceInfo, TokenCreated, TokenList, TokenRequest, UploadReceipt,
+    AlignmentHistory, BackupInfo, ErrorBody, MapHistory, MapInfo, MapList, MapRequest, MapView,
+    QueryRequest, QueryResponse, RobotGraphView, RobotList, ServiceInfo, TokenCreated, TokenList,
+    TokenRequest, UploadReceipt,
 };
+use cograph_core::wire::{JsonDelta, MapName};
 use serde::de::DeserializeOwned;
 
 /// The forms of the global map [`Client::export`] fetches.
@@ -67,6 +68,9 @@ pub enum ClientError {
     /// The token has characters a header cannot carry.
     #[error("the token is not a valid header value")]
     BadToken,
+    /// The map's name has characters gRPC metadata cannot carry.
+    #[error("{0:?} is not a map name")]
+    BadMap(String),
     /// A gRPC call failed.
     #[cfg(feature = "grpc")]
     #[error("grpc: {0}")]
@@ -110,7 +114,7 @@ impl ClientError {
             ),
             #[cfg(feature = "grpc")]
             Self::Connect(_) => true,
-            Self::Protobuf(_) | Self::BadToken | Self::Write(_) => false,
+            Self::Protobuf(_) | Self::BadToken | Self::BadMap(_) | Self::Write(_) => false,
         }
     }
 
@@ -202,6 +206,9 @@ where
 pub struct Client {
     http: reqwest::Client,
     base: String,
+    // Where the map's routes are: `/v1` (the map `default`) or
+    // `/v1/maps/{map}`.
+    map_routes: String,
 }
 
 impl Client {
@@ -210,6 +217,7 @@ impl Client {
         Self {
             http: reqwest::Client::new(),
             base: base.into().trim_end_matches('/').to_owned(),
+            map_routes: "/v1".into(),
         }
     }
 
@@ -229,7 +237,19 @@ impl Client {
         Ok(Self {
             http,
             base: base.into().trim_end_matches('/').to_owned(),
+            map_routes: "/v1".into(),
         })
+    }
+
+    /// The same client, for map `map` (`/v1/maps/{map}/…`; `default`: the
+    /// routes under `/v1`, as without it).
+    pub fn in_map(mut self, map: &str) -> Self {
+        self.map_routes = if map == MapName::DEFAULT {
+            "/v1".into()
+        } else {
+            format!("/v1/maps/{map}")
+        };
+        self
     }
 
     /// The service's address.
@@ -261,6 +281,11 @@ impl Client {
 
     fn url(&self, path: &str) -> String {
         format!("{}{path}", self.base)
+    }
+
+    // A route of the client's map: `path` after `/v1` or `/v1/maps/{map}`.
+    fn map_url(&self, path: &str) -> String {
+        format!("{}{}{path}", self.base, self.map_routes)
     }
 
     /// Uploads a JSON delta for `robot`.
@@ -296,7 +321,7 @@ impl Client {
         content_type: &str,
         body: Vec<u8>,
     ) -> Result<UploadReceipt, ClientError> {
-        let url = self.url(&format!("/v1/robots/{robot}/deltas"));
+        let url = self.map_url(&format!("/robots/{robot}/deltas"));
         retry_transient(|| async {
             let r = self
                 .http
@@ -310,6 +335,17 @@ impl Client {
         .await
     }
 
+    /// Every map of the deployment (`GET /v1/maps`).
+    pub async fn maps(&self) -> Result<MapList, ClientError> {
+        Self::answer(self.http.get(self.url("/v1/maps")).send().await?).await
+    }
+
+    /// Makes map `map` (`PUT /v1/maps/{map}`, admin), or answers it as it is.
+    pub async fn create_map(&self, map: &str, req: &MapRequest) -> Result<MapInfo, ClientError> {
+        let url = self.url(&format!("/v1/maps/{map}"));
+        Self::answer(self.http.put(url).json(req).send().await?).await
+    }
+
     /// Writes a consistent copy of the service's database (`GET /v1/backup`,
     /// admin) into `out`, as it arrives; what the copy holds.
     pub async fn backup(
@@ -317,7 +353,7 @@ impl Client {
         out: &mut (impl tokio::io::AsyncWrite + Unpin),
     ) -> Result<BackupInfo, ClientError> {
         use tokio::io::AsyncWriteExt;
-        let mut r = self.http.get(self.url("/v1/backup")).send().await?;
+        let mut r = self.http.get(self.map_url("/backup")).send().await?;
         if !r.status().is_success() {
             return Self::answer(r).await;
         }
@@ -356,7 +392,7 @@ impl Client {
 
     /// Every robot.
     pub async fn robots(&self) -> Result<RobotList, ClientError> {
-        Self::answer(self.http.get(self.url("/v1/robots")).send().await?).await
+        Self::answer(self.http.get(self.map_url("/robots")).send().await?).await
     }
 
     /// A robot's graph at `version` (default the latest).
@@ -367,7 +403,7 @@ impl Client {
     ) -> Result<RobotGraphView, ClientError> {
         let mut req = self
             .http
-            .get(self.url(&format!("/v1/robots/{robot}/graph")));
+            .get(self.map_url(&format!("/robots/{robot}/graph")));
         if let Some(v) = version {
             req = req.query(&[("version", v)]);
         }
@@ -376,7 +412,7 @@ impl Client {
 
     /// Every alignment decision about `robot`, oldest first.
     pub async fn alignments(&self, robot: &str) -> Result<AlignmentHistory, ClientError> {
-        let url = self.url(&format!("/v1/robots/{robot}/alignments"));
+        let url = self.map_url(&format!("/robots/{robot}/alignments"));
         Self::answer(self.http.get(url).send().await?).await
     }
 
@@ -384,7 +420,7 @@ impl Client {
     pub async fn map_at(&self, at: &str, features: bool) -> Result<MapView, ClientError> {
         let req = self
             .http
-            .get(self.url("/v1/map"))
+            .get(self.map_url("/map"))
             .query(&[("features", features.to_string().as_str()), ("at", at)]);
         Self::answer(req.send().await?).await
     }
@@ -392,14 +428,14 @@ impl Client {
     /// Every recorded change to the global map (one per stored delta),
     /// oldest first.
     pub async fn map_history(&self) -> Result<MapHistory, ClientError> {
-        Self::answer(self.http.get(self.url("/v1/map/history")).send().await?).await
+        Self::answer(self.http.get(self.map_url("/map/history")).send().await?).await
     }
 
     /// The global map, with features when asked.
     pub async fn map(&self, features: bool) -> Result<MapView, ClientError> {
         let req = self
             .http
-            .get(self.url("/v1/map"))
+            .get(self.map_url("/map"))
             .query(&[("features", features)]);
         Self::answer(req.send().await?).await
     }
@@ -415,7 +451,7 @@ impl Client {
         if let Some(at) = at {
             params.push(("at", at));
         }
-        let req = self.http.get(self.url("/v1/map")).query(&params);
+        let req = self.http.get(self.map_url("/map")).query(&params);
         Self::answer(req.send().await?).await
     }
 
@@ -451,12 +487,19 @@ impl Client {
 
     /// A ranked query.
     pub async fn query(&self, q: &QueryRequest) -> Result<QueryResponse, ClientError> {
-        Self::answer(self.http.post(self.url("/v1/query")).json(q).send().await?).await
+        Self::answer(
+            self.http
+                .post(self.map_url("/query"))
+                .json(q)
+                .send()
+                .await?,
+        )
+        .await
     }
 
     /// The service's dimensions, codecs and thresholds.
     pub async fn info(&self) -> Result<ServiceInfo, ClientError> {
-        Self::answer(self.http.get(self.url("/v1/info")).send().await?).await
+        Self::answer(self.http.get(self.map_url("/info")).send().await?).await
     }
 
     /// The Prometheus metrics text of `/metrics`.

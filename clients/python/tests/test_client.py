@@ -156,3 +156,27 @@ def test_a_backup_is_a_database_holding_every_delta(client, tmp_path):
     assert info["deltas"] == deltas >= 1
     assert info["last_order"] == last
     assert sum(r.version for r in client.robots()) >= deltas
+
+
+def test_a_map_of_its_own_keeps_its_robots_apart(client):
+    made = client.create_map("py-site")
+    assert made["name"] == "py-site" and made["thresholds"] == client.info()["thresholds"]
+    assert client.create_map("py-site") == made, "the same request again answers the map"
+    assert [m["name"] for m in client.maps()][:1] == ["default"]
+    assert "py-site" in {m["name"] for m in client.maps()}
+    seen = client.map(features=True).nodes[0]
+    with Client(URL, map="py-site") as site:
+        assert site.robots() == []
+        delta = Delta(
+            seq=1,
+            heading=0.0,
+            nodes=[Node(id=1, position=(0.0, 0.0, 0.5), size=(0.3, 0.3, 0.3), label=seen.label, feature=seen.feature)],
+        )
+        site.push("py_site_robot", delta)
+        assert [r.robot for r in site.robots()] == ["py_site_robot"]
+        assert len(site.map().nodes) == 1
+    assert "py_site_robot" not in {r.robot for r in client.robots()}
+    with Client(URL, map="nowhere") as none:
+        with pytest.raises(CographError) as e:
+            none.robots()
+        assert e.value.status == 404

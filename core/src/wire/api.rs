@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use super::JsonNode;
 use crate::graph::NodeId;
 use crate::merge::{GlobalNodeId, MergeConfig};
+use crate::wire::MapName;
 
 /// Whether a robot's frame is tied to the global frame yet.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -451,6 +452,10 @@ pub struct TokenRequest {
     /// What it is for, for people.
     #[serde(default)]
     pub label: String,
+    /// The maps it may act on; empty: every map. A token limited to maps
+    /// cannot manage tokens or maps.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub maps: Vec<MapName>,
 }
 
 /// A token as listed: never its secret.
@@ -470,6 +475,41 @@ pub struct TokenView {
     pub created_at: String,
     /// When it was revoked, if it was.
     pub revoked_at: Option<String>,
+    /// The maps it may act on; empty: every map.
+    #[serde(default)]
+    pub maps: Vec<MapName>,
+}
+
+/// `PUT /v1/maps/{map}`: a map to make.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct MapRequest {
+    /// Its merge thresholds; default: the server's (`[merge]`). They hold
+    /// for the map's whole life: a rebuild replays its deltas under them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thresholds: Option<MergeConfig>,
+}
+
+/// A map of the deployment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MapInfo {
+    /// Its name (`default`: the map of the routes without `/maps/{map}`).
+    pub name: MapName,
+    /// Its merge thresholds.
+    pub thresholds: MergeConfig,
+    /// When it was made (RFC 3339); None for `default`, which always is.
+    #[serde(default)]
+    pub created_at: Option<String>,
+}
+
+/// `GET /v1/maps`: every map, `default` first.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct MapList {
+    /// The maps.
+    pub maps: Vec<MapInfo>,
 }
 
 /// The answer to `POST /v1/tokens`: the token, shown this once.

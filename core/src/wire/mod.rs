@@ -18,6 +18,7 @@ mod decode;
 mod encode;
 mod error;
 mod json;
+mod map_name;
 mod quantize;
 mod query;
 pub mod spark_dsg;
@@ -27,6 +28,7 @@ pub use decode::{DecodeLimits, decode_delta};
 pub use encode::encode_delta;
 pub use error::WireError;
 pub use json::{JsonCodec, JsonDelta, JsonNode, shipped_fingerprint};
+pub use map_name::MapName;
 pub use quantize::{MAX_COORDINATE_M, MAX_SIZE_M, POSITION_STEP_M, SIZE_STEP_M};
 pub use query::{QueryError, map_query};
 

@@ -98,7 +98,7 @@ impl MapService {
             self.closing().await;
             return None;
         }
-        let mut changed = self.inner.tokens.subscribe();
+        let mut changed = self.inner.deployment.tokens.subscribe();
         loop {
             tokio::select! {
                 _ = changed.changed() => {}
@@ -115,7 +115,7 @@ impl MapService {
 
     /// Tells the change feeds that a token was revoked, so they check theirs.
     pub(crate) fn tokens_changed(&self) {
-        self.inner.tokens.send_modify(|n| *n += 1);
+        self.inner.deployment.tokens.send_modify(|n| *n += 1);
     }
 
     /// Resolves once [`Self::begin_shutdown`] was called.

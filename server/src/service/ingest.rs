@@ -34,7 +34,7 @@ const MAX_BATCH: usize = 64;
 /// still being stored; an earlier batch failed): a commit takes milliseconds.
 pub(super) const RETRY_SOON_MS: u64 = 200;
 
-fn shutting_down() -> ServiceError {
+pub(super) fn shutting_down() -> ServiceError {
     ServiceError::unavailable(
         "shutting_down",
         "the service is shutting down; send it again once it is back",

@@ -8,6 +8,8 @@
 //! - [`ingest`]: one delta, from bytes to a stored version.
 //! - [`lease`]: several instances on one PostgreSQL database: the writer's
 //!   lease, standbys that follow it and take over.
+//! - [`maps`]: many maps per deployment: each map's own service over its
+//!   own database, opened from the default map's list.
 //! - [`views`]: the team map rendered as the API's JSON model.
 //! - [`ann`]: the ANN index's follower, and when a query uses it.
 //! - [`changes`]: the change feed behind gRPC `WatchMap` and `GET /v1/events`.
@@ -27,6 +29,7 @@ pub mod codecs;
 mod disk;
 mod ingest;
 mod lease;
+mod maps;
 mod replay;
 mod retention;
 mod snapshot;
@@ -43,7 +46,7 @@ use cograph_core::wire::api::{
     AlignmentHistory, CodecInfo, MapChange, MapHistory, MapHistoryEntry, MapView, QueryRequest,
     QueryResponse, RobotGraphView, RobotList, ServiceInfo, TierInfo,
 };
-use cograph_core::wire::{AcceptRules, CodecFacts, DecodeLimits};
+use cograph_core::wire::{AcceptRules, CodecFacts, DecodeLimits, MapName};
 use tokio::sync::{RwLock, broadcast};
 
 use crate::metrics::ServiceMetrics;
@@ -132,6 +135,13 @@ struct State {
 }
 
 struct Inner {
+    // This map's name (`default` for the map of the routes without one).
+    name: MapName,
+    // What the deployment's maps share: the tokens and the list of maps
+    // (the default map's database), the text model.
+    deployment: Arc<maps::Deployment>,
+    // The other maps, on the default map's service; None on theirs.
+    maps: Option<maps::Maps>,
     config: ServiceConfig,
     codecs: CodecRegistry,
     // What every delta is checked against on the way in (limits, label
@@ -149,10 +159,6 @@ struct Inner {
     // Set when the server shuts down, so that change streams end and a
     // graceful shutdown does not wait on them forever.
     closing: tokio::sync::watch::Sender<bool>,
-    // Bumped when a token is revoked, so that the feeds it opened end.
-    tokens: tokio::sync::watch::Sender<u64>,
-    // The text model, when configured: text queries embed through it.
-    text: Option<Arc<TextEncoder>>,
     // Deltas to the writer (ingest::write_loop), the one task that changes
     // the map; None once closing began, so no new delta is taken.
     jobs: std::sync::Mutex<Option<tokio::sync::mpsc::Sender<ingest::Job>>>,
@@ -216,15 +222,9 @@ pub enum StartError {
 }
 
 impl MapService {
-    /// A service over `store`, with the global map rebuilt from it.
+    /// The deployment over `store`: the default map's service, with its
+    /// map rebuilt from it, and every other listed map opened beside it.
     pub async fn open(config: ServiceConfig, store: Store) -> Result<Self, StartError> {
-        let codecs = CodecRegistry::shipped()?;
-        if codecs.learned(&config.matching_codec).is_none() {
-            return Err(StartError::UnknownMatchingCodec(
-                config.matching_codec.clone(),
-                codecs.ids().join(", "),
-            ));
-        }
         let text = match &config.text_model {
             Some(dir) => {
                 let encoder = TextEncoder::load(dir)?;
@@ -233,6 +233,42 @@ impl MapService {
             }
             None => None,
         };
+        let deployment = Arc::new(maps::Deployment {
+            home: store.clone(),
+            tokens: tokio::sync::watch::Sender::new(0),
+            text,
+        });
+        let service = Self::start(
+            MapName::default_map(),
+            config,
+            store,
+            deployment,
+            Some(maps::Maps::new()),
+        )
+        .await?;
+        if let Err(e) = service.open_listed_maps().await {
+            service.close().await;
+            return Err(e);
+        }
+        Ok(service)
+    }
+
+    // Map `name`'s service over its own `store`, with its map rebuilt from
+    // it; `maps` holds the other maps on the default map's.
+    async fn start(
+        name: MapName,
+        config: ServiceConfig,
+        store: Store,
+        deployment: Arc<maps::Deployment>,
+        maps: Option<maps::Maps>,
+    ) -> Result<Self, StartError> {
+        let codecs = CodecRegistry::shipped()?;
+        if codecs.learned(&config.matching_codec).is_none() {
+            return Err(StartError::UnknownMatchingCodec(
+                config.matching_codec.clone(),
+                codecs.ids().join(", "),
+            ));
+        }
         let ann = config
             .ann
             .params()
@@ -259,6 +295,9 @@ impl MapService {
             .map(|n| governor::RateLimiter::keyed(governor::Quota::per_second(n)));
         let service = Self {
             inner: Arc::new(Inner {
+                name,
+                deployment,
+                maps,
                 config,
                 codecs,
                 rules,
@@ -266,8 +305,6 @@ impl MapService {
                 state: RwLock::new(state),
                 changes,
                 closing: tokio::sync::watch::Sender::new(false),
-                tokens: tokio::sync::watch::Sender::new(0),
-                text,
                 rate,
                 jobs: std::sync::Mutex::new(Some(jobs)),
                 writer: std::sync::Mutex::new(None),
@@ -292,9 +329,15 @@ impl MapService {
         Ok(service)
     }
 
-    /// The database.
+    /// This map's database.
     pub(crate) fn store(&self) -> &Store {
         &self.inner.store
+    }
+
+    /// The deployment's own database (the default map's): tokens, the
+    /// list of maps.
+    pub(crate) fn home(&self) -> &Store {
+        &self.inner.deployment.home
     }
 
     /// Takes one delta of `robot` from its rate budget, or says when the next fits.
@@ -353,9 +396,25 @@ impl MapService {
         }
     }
 
-    /// `GET /healthz`: `Err` says why the service cannot do what it promises.
+    /// `GET /healthz`: `Err` says why the service (any of its maps) cannot
+    /// do what it promises.
     pub fn health(&self) -> Result<(), ServiceError> {
-        self.check_health()
+        self.check_health()?;
+        for m in self.other_maps() {
+            m.check_health().map_err(|e| match e {
+                ServiceError::Unavailable {
+                    code,
+                    message,
+                    retry_after_ms,
+                } => ServiceError::unavailable(
+                    code,
+                    format!("map {}: {message}", m.map_name()),
+                    retry_after_ms,
+                ),
+                e => e,
+            })?;
+        }
+        Ok(())
     }
 
     /// What every delta is checked against on the way in, by
@@ -377,11 +436,15 @@ impl MapService {
     /// Ends every change stream (the server is shutting down).
     pub fn begin_shutdown(&self) {
         self.inner.closing.send_replace(true);
+        for m in self.other_maps() {
+            m.begin_shutdown();
+        }
     }
 
     /// Takes no more deltas, waits for the ones in flight, then closes the
     /// database cleanly.
     pub async fn close(&self) {
+        self.close_other_maps().await;
         // Uploads that were taken finish first (their requests may be gone).
         self.inner.uploads.close();
         self.inner.uploads.wait().await;
@@ -472,7 +535,7 @@ impl MapService {
                 "1 to 2048 bytes of text",
             ));
         }
-        let Some(encoder) = self.inner.text.clone() else {
+        let Some(encoder) = self.inner.deployment.text.clone() else {
             return Err(ServiceError::invalid(
                 "no_text_model",
                 "text",
@@ -489,7 +552,7 @@ impl MapService {
 
     /// Whether text queries are available.
     pub fn has_text_model(&self) -> bool {
-        self.inner.text.is_some()
+        self.inner.deployment.text.is_some()
     }
 
     /// `GET /v1/robots/{robot}/alignments`.

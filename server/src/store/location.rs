@@ -22,6 +22,16 @@ impl Location {
         }
     }
 
+    /// The folder that holds the maps besides `default` of the SQLite
+    /// file `path`: `<its stem>.maps` beside it (`cograph.db`:
+    /// `cograph.maps/`), one `<map>.db` each.
+    pub fn maps_folder(path: &Path) -> PathBuf {
+        let stem = path
+            .file_stem()
+            .map_or_else(|| "cograph".into(), |s| s.to_string_lossy().into_owned());
+        path.with_file_name(format!("{stem}.maps"))
+    }
+
     /// The SQLite file; None for PostgreSQL.
     pub fn file(&self) -> Option<&Path> {
         match self {

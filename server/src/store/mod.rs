@@ -20,6 +20,7 @@ use std::path::Path;
 use cograph_core::codec::TierCounts;
 use cograph_core::graph::{Edge, GraphDelta, NodeId, RobotName};
 use cograph_core::merge::AlignmentDecision;
+use cograph_core::wire::MapName;
 use cograph_core::wire::api::{Role, TokenView};
 
 use crate::auth::{IssuedToken, Principal};
@@ -227,6 +228,9 @@ pub(crate) fn time_bound(until: Option<std::time::SystemTime>) -> String {
 #[derive(Clone, Debug)]
 pub struct Store {
     backend: Backend,
+    // Where it is (for a map besides `default` on PostgreSQL, the
+    // database its schema is in).
+    location: Location,
 }
 
 #[derive(Clone, Debug)]
@@ -301,6 +305,17 @@ impl History {
 const NO_CAP: &str = "max_db_mb caps a SQLite file; on PostgreSQL, limit the \
     database's disk (a tablespace on its own volume) instead";
 
+/// A map of the deployment as the `maps` table lists it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct StoredMap {
+    /// Its name.
+    pub name: MapName,
+    /// Its merge thresholds, JSON (`MergeConfig`).
+    pub thresholds: String,
+    /// When it was listed (RFC 3339).
+    pub created_at: String,
+}
+
 impl Store {
     /// Opens (creating if missing) the SQLite database at `path` and
     /// migrates it, with [`Durability::Full`].
@@ -321,11 +336,68 @@ impl Store {
                 Backend::Sqlite(sqlite::Backend::open(path, durability, max_db_mb).await?)
             }
             Location::Postgres(_) if max_db_mb > 0 => return Err(StoreError::Unsupported(NO_CAP)),
-            Location::Postgres(url) => {
-                Backend::Postgres(postgres::Backend::open(url, durability).await?)
-            }
+            Location::Postgres(url) => Backend::Postgres(
+                postgres::Backend::open(url, durability, &MapName::default_map()).await?,
+            ),
         };
-        Ok(Self { backend })
+        Ok(Self {
+            backend,
+            location: at.clone(),
+        })
+    }
+
+    /// Where the database is.
+    pub fn location(&self) -> &Location {
+        &self.location
+    }
+
+    /// Opens map `map`'s own database beside the default map's at `base`,
+    /// made when missing: a SQLite file in the folder
+    /// [`Location::maps_folder`] names, or the schema `map_<name>` of the
+    /// PostgreSQL database. `default` is `base` itself.
+    pub async fn open_map(
+        base: &Location,
+        map: &MapName,
+        durability: Durability,
+        max_db_mb: u64,
+    ) -> Result<Self, StoreError> {
+        match base {
+            _ if map.is_default() => Self::open_with(base, durability, max_db_mb).await,
+            Location::File(path) => {
+                let folder = Location::maps_folder(path);
+                std::fs::create_dir_all(&folder).map_err(|source| StoreError::File {
+                    path: folder.display().to_string(),
+                    source,
+                })?;
+                let file = folder.join(format!("{map}.db"));
+                Self::open_with(&Location::File(file), durability, max_db_mb).await
+            }
+            Location::Postgres(_) if max_db_mb > 0 => Err(StoreError::Unsupported(NO_CAP)),
+            Location::Postgres(url) => Ok(Self {
+                backend: Backend::Postgres(postgres::Backend::open(url, durability, map).await?),
+                location: base.clone(),
+            }),
+        }
+    }
+
+    /// Lists map `name` with `thresholds` (JSON) unless listed (in the
+    /// default map's database): the map as listed.
+    pub async fn create_map(
+        &self,
+        name: &MapName,
+        thresholds: &str,
+    ) -> Result<StoredMap, StoreError> {
+        on_backend!(self, b => b.create_map(name, thresholds).await)
+    }
+
+    /// The listed map `name`.
+    pub async fn find_map(&self, name: &MapName) -> Result<Option<StoredMap>, StoreError> {
+        on_backend!(self, b => b.find_map(name).await)
+    }
+
+    /// Every listed map, by name.
+    pub async fn list_maps(&self) -> Result<Vec<StoredMap>, StoreError> {
+        on_backend!(self, b => b.list_maps().await)
     }
 
     /// Whether this is the PostgreSQL store.
@@ -540,8 +612,9 @@ impl Store {
         role: Role,
         robot: Option<&str>,
         label: &str,
+        maps: &[MapName],
     ) -> Result<TokenView, StoreError> {
-        on_backend!(self, b => b.create_token(issued, role, robot, label).await)
+        on_backend!(self, b => b.create_token(issued, role, robot, label, maps).await)
     }
 
     /// Every token, revoked ones included, oldest first.

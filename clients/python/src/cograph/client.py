@@ -59,13 +59,38 @@ UPLOAD_RETRIES = 8
 
 class Client:
     """A cograph map service at ``base_url`` (e.g. ``http://127.0.0.1:8080``),
-    with a ``token`` when the service checks them (default: ``$COGRAPH_TOKEN``).
-    Use it as a context manager, or call ``close()``."""
+    with a ``token`` when the service checks them (default: ``$COGRAPH_TOKEN``),
+    for one of its maps: ``map`` (default: ``$COGRAPH_MAP``, else
+    ``"default"``, the map of the routes under ``/v1``; others are under
+    ``/v1/maps/{map}``). Use it as a context manager, or call ``close()``."""
 
-    def __init__(self, base_url: str, token: Optional[str] = None, timeout: float = 30.0):
+    def __init__(
+        self,
+        base_url: str,
+        token: Optional[str] = None,
+        timeout: float = 30.0,
+        map: Optional[str] = None,
+    ):
         token = token if token is not None else os.environ.get("COGRAPH_TOKEN")
         headers = {"authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.Client(base_url=base_url.rstrip("/"), timeout=timeout, headers=headers)
+        self.map: str = map if map is not None else os.environ.get("COGRAPH_MAP", "default")
+        self._routes = "/v1" if self.map == "default" else f"/v1/maps/{self.map}"
+
+    def _in_map(self, path: str) -> str:
+        # A route of the client's map: ``path`` after ``/v1`` or ``/v1/maps/{map}``.
+        return f"{self._routes}{path}"
+
+    def maps(self) -> List[Dict[str, Any]]:
+        """Every map of the deployment, ``default`` first (``GET /v1/maps``):
+        each its ``name``, ``thresholds`` and ``created_at``."""
+        return self._answer(self._http.get("/v1/maps"))["maps"]
+
+    def create_map(self, name: str, thresholds: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
+        """Makes map ``name`` (``PUT /v1/maps/{map}``, admin), with merge
+        ``thresholds`` (default: the server's), or answers it as it is."""
+        body: Dict[str, Any] = {} if thresholds is None else {"thresholds": thresholds}
+        return self._answer(self._http.put(f"/v1/maps/{name}", json=body))
 
     def __enter__(self) -> "Client":
         return self
@@ -93,15 +118,15 @@ class Client:
 
     def info(self) -> Dict[str, Any]:
         """Feature dimension, codecs, merge thresholds, limits (``GET /v1/info``)."""
-        return self._answer(self._http.get("/v1/info"))
+        return self._answer(self._http.get(self._in_map("/info")))
 
     def robots(self) -> List[Robot]:
         """Every robot the service knows, by name."""
-        return [Robot.from_json(r) for r in self._answer(self._http.get("/v1/robots"))["robots"]]
+        return [Robot.from_json(r) for r in self._answer(self._http.get(self._in_map("/robots")))["robots"]]
 
     def alignments(self, robot: str) -> List[AlignmentDecision]:
         """Every alignment decision about ``robot``, oldest first."""
-        j = self._answer(self._http.get(f"/v1/robots/{robot}/alignments"))
+        j = self._answer(self._http.get(self._in_map(f"/robots/{robot}/alignments")))
         return [AlignmentDecision.from_json(a) for a in j["alignments"]]
 
     def map(self, features: bool = False, at: Optional[str] = None) -> GlobalMap:
@@ -109,12 +134,12 @@ class Client:
         params: Dict[str, str] = {"features": str(features).lower()}
         if at is not None:
             params["at"] = at
-        return GlobalMap.from_json(self._answer(self._http.get("/v1/map", params=params)))
+        return GlobalMap.from_json(self._answer(self._http.get(self._in_map("/map"), params=params)))
 
     def map_history(self) -> List[MapHistoryEntry]:
         """Every recorded change to the global map (one per stored delta),
         oldest first."""
-        j = self._answer(self._http.get("/v1/map/history"))
+        j = self._answer(self._http.get(self._in_map("/map/history")))
         return [MapHistoryEntry.from_json(c) for c in j["changes"]]
 
     def spark_dsg(self, at: Optional[str] = None) -> Dict[str, Any]:
@@ -122,7 +147,7 @@ class Client:
         params = {"format": "spark-dsg"}
         if at is not None:
             params["at"] = at
-        return self._answer(self._http.get("/v1/map", params=params))
+        return self._answer(self._http.get(self._in_map("/map"), params=params))
 
     def export_spark_dsg(self, path: Union[str, "os.PathLike[str]"], at: Optional[str] = None) -> Dict[str, Any]:
         """Writes the Spark-DSG JSON to ``path`` (whole or not at all) and returns it;
@@ -147,7 +172,7 @@ class Client:
         folder = os.path.dirname(os.path.abspath(path))
         fd, tmp = tempfile.mkstemp(dir=folder, suffix=".partial")
         try:
-            with os.fdopen(fd, "wb") as f, self._http.stream("GET", "/v1/backup") as r:
+            with os.fdopen(fd, "wb") as f, self._http.stream("GET", self._in_map("/backup")) as r:
                 if not r.is_success:
                     r.read()
                     self._answer(r)
@@ -202,7 +227,7 @@ class Client:
             body["at"] = at
         if exact:
             body["exact"] = True
-        j = self._answer(self._http.post("/v1/query", json=body))
+        j = self._answer(self._http.post(self._in_map("/query"), json=body))
         return [QueryHit.from_json(h) for h in j["results"]]
 
     def push(self, robot: str, delta: Union[Delta, Dict[str, Any]]) -> UploadReceipt:
@@ -214,7 +239,7 @@ class Client:
         body = delta.to_json() if isinstance(delta, Delta) else delta
         fallback = 0.2
         for attempt in range(UPLOAD_RETRIES + 1):
-            r = self._http.post(f"/v1/robots/{robot}/deltas", json=body)
+            r = self._http.post(self._in_map(f"/robots/{robot}/deltas"), json=body)
             try:
                 return UploadReceipt.from_json(self._answer(r))
             except CographError as e:
@@ -228,7 +253,7 @@ class Client:
         """The live change feed (``GET /v1/events``): a snapshot of the whole
         map, then every change, until the server stops or the caller stops
         iterating."""
-        with self._http.stream("GET", "/v1/events", timeout=httpx.Timeout(None, connect=10.0)) as r:
+        with self._http.stream("GET", self._in_map("/events"), timeout=httpx.Timeout(None, connect=10.0)) as r:
             if not r.is_success:
                 r.read()
                 self._answer(r)

@@ -12,29 +12,40 @@ use crate::store::{LeaseHolder, StoreError};
 /// The channel a batch's commit is announced on (`dialect::NOTIFY`).
 const CHANNEL: &str = "cograph_deltas";
 
-/// Stored batches as they commit: what a standby waits on to follow.
-pub struct Commits(sqlx::postgres::PgListener);
-
-impl Commits {
-    /// Until the next batch commits (those already heard come as one). A
-    /// connection lost meanwhile is made again; what was said while it was
-    /// gone is not heard, which the standby's tick covers.
-    pub async fn next(&mut self) -> Result<(), StoreError> {
-        self.0.recv().await?;
-        while self.0.next_buffered().is_some() {}
-        Ok(())
-    }
+/// Stored batches of one map as they commit: what a standby waits on to
+/// follow. Every map's commits are said on one channel, each with its
+/// schema (`dialect::NOTIFY`); this hears its own map's.
+pub struct Commits {
+    listener: sqlx::postgres::PgListener,
+    schema: String,
 }
 
-/// The map the lease is for (one map per database, for now).
-const MAP: &str = "default";
+impl Commits {
+    /// Until the next batch of this map commits (those already heard come
+    /// as one). A connection lost meanwhile is made again; what was said
+    /// while it was gone is not heard, which the standby's tick covers.
+    pub async fn next(&mut self) -> Result<(), StoreError> {
+        loop {
+            let mut ours = self.listener.recv().await?.payload() == self.schema;
+            while let Some(n) = self.listener.next_buffered() {
+                ours |= n.payload() == self.schema;
+            }
+            if ours {
+                return Ok(());
+            }
+        }
+    }
+}
 
 impl Backend {
     /// Listens for batches stored by any instance.
     pub(in crate::store) async fn commits(&self) -> Result<Commits, StoreError> {
         let mut listener = sqlx::postgres::PgListener::connect_with(&self.pool).await?;
         listener.listen(CHANNEL).await?;
-        Ok(Commits(listener))
+        Ok(Commits {
+            listener,
+            schema: self.schema.clone(),
+        })
     }
 
     /// Takes the lease for `holder` for `ttl_ms` if it is free or expired:
@@ -53,7 +64,7 @@ impl Backend {
              WHERE writer_lease.expires_at < now()
              RETURNING generation",
         )
-        .bind(MAP)
+        .bind(self.map.as_str())
         .bind(holder)
         .bind(ttl_ms as i64)
         .fetch_optional(&self.pool)
@@ -76,7 +87,7 @@ impl Backend {
             "UPDATE writer_lease SET expires_at = now() + $3 * interval '1 millisecond'
              WHERE map = $1 AND generation = $2",
         )
-        .bind(MAP)
+        .bind(self.map.as_str())
         .bind(generation)
         .bind(ttl_ms as i64)
         .execute(&self.pool)
@@ -96,7 +107,7 @@ impl Backend {
             "UPDATE writer_lease SET expires_at = now() - interval '1 millisecond'
              WHERE map = $1 AND generation = $2",
         )
-        .bind(MAP)
+        .bind(self.map.as_str())
         .bind(generation)
         .execute(&self.pool)
         .await?;
@@ -108,7 +119,7 @@ impl Backend {
         let row = sqlx::query(
             "SELECT generation, holder, expires_at > now() AS live FROM writer_lease WHERE map = $1",
         )
-        .bind(MAP)
+        .bind(self.map.as_str())
         .fetch_optional(&self.pool)
         .await?;
         row.map(|r| {
@@ -128,7 +139,7 @@ impl Backend {
         let ours = self.fence.load(Ordering::SeqCst);
         let now: Option<i64> =
             sqlx::query_scalar("SELECT generation FROM writer_lease WHERE map = $1 FOR SHARE")
-                .bind(MAP)
+                .bind(self.map.as_str())
                 .fetch_optional(&mut *conn)
                 .await?;
         if ours == 0 || now != Some(ours) {

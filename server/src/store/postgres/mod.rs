@@ -15,8 +15,9 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicI64;
 use std::time::Duration;
 
-use sqlx::ConnectOptions;
+use cograph_core::wire::MapName;
 use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
+use sqlx::{ConnectOptions, Connection};
 
 use crate::store::{Durability, StoreError};
 
@@ -26,6 +27,12 @@ use crate::store::{Durability, StoreError};
 )]
 #[path = "../sql/chunk.rs"]
 mod chunk;
+#[allow(
+    clippy::duplicate_mod,
+    reason = "the shared SQL, compiled once per dialect"
+)]
+#[path = "../sql/maps.rs"]
+mod maps;
 #[allow(
     clippy::duplicate_mod,
     reason = "the shared SQL, compiled once per dialect"
@@ -101,7 +108,9 @@ mod dialect {
 
     /// Said in a batch's transaction, heard once it commits: standbys
     /// follow at once instead of at their next tick.
-    pub(super) const NOTIFY: Option<&str> = Some("SELECT pg_notify('cograph_deltas', '')");
+    /// The payload is the map's schema: one channel carries every map's.
+    pub(super) const NOTIFY: Option<&str> =
+        Some("SELECT pg_notify('cograph_deltas', current_schema())");
 
     /// Each robot's nodes per (codec, code length) over the deltas up to
     /// `$1`, from the `tier_counts` JSON.
@@ -127,12 +136,22 @@ pub(super) struct Backend {
     // The writer's lease generation this instance holds (0: none): every
     // batch is stored only while the database still says it (`lease.rs`).
     fence: Arc<AtomicI64>,
+    // The map whose tables these are, and the schema they are in
+    // (`public` for `default`, `map_<name>` for every other).
+    map: MapName,
+    schema: String,
 }
 
 impl Backend {
-    /// Connects to the database `url` names with `durability` and migrates
-    /// it. The database must exist (`createdb`); its tables are made here.
-    pub(super) async fn open(url: &str, durability: Durability) -> Result<Self, StoreError> {
+    /// Connects to map `map`'s tables in the database `url` names with
+    /// `durability` and migrates them. The database must exist
+    /// (`createdb`); the tables (and, for a map besides `default`, its
+    /// schema `map_<name>`) are made here.
+    pub(super) async fn open(
+        url: &str,
+        durability: Durability,
+        map: &MapName,
+    ) -> Result<Self, StoreError> {
         let mut options = PgConnectOptions::from_str(url)?
             // Statements are few and fixed: the log says them only when slow.
             .log_statements(tracing::log::LevelFilter::Trace)
@@ -142,6 +161,21 @@ impl Backend {
             // the database server may lose the last ones, never half of one.
             options = options.options([("synchronous_commit", "off")]);
         }
+        let schema = if map.is_default() {
+            "public".to_owned()
+        } else {
+            // Map names are [a-z0-9_-]: quoted, a schema name as it is.
+            let schema = format!("map_{map}");
+            let mut conn = options.connect().await?;
+            sqlx::query(sqlx::AssertSqlSafe(format!(
+                "CREATE SCHEMA IF NOT EXISTS \"{schema}\""
+            )))
+            .execute(&mut conn)
+            .await?;
+            conn.close().await?;
+            options = options.options([("search_path", format!("\"{schema}\""))]);
+            schema
+        };
         let pool = PgPoolOptions::new()
             .max_connections(CONNECTIONS)
             .acquire_timeout(ACQUIRE_TIMEOUT)
@@ -152,6 +186,8 @@ impl Backend {
             pool,
             options,
             fence: Arc::new(AtomicI64::new(0)),
+            map: map.clone(),
+            schema,
         })
     }
 

@@ -1,5 +1,6 @@
 //! The `tokens` table: what [`crate::auth`] checks.
 
+use cograph_core::wire::MapName;
 use cograph_core::wire::api::{Role, TokenView};
 use sqlx::Row;
 
@@ -8,17 +9,20 @@ use crate::auth::{IssuedToken, Principal};
 use crate::store::{StoreError, now};
 
 impl Backend {
-    /// Stores a new token's hash with its role, robot and label.
+    /// Stores a new token's hash with its role, robot, label and maps
+    /// (empty: every map).
     pub async fn create_token(
         &self,
         issued: &IssuedToken,
         role: Role,
         robot: Option<&str>,
         label: &str,
+        maps: &[MapName],
     ) -> Result<TokenView, StoreError> {
         let created_at = now();
         sqlx::query(
-            "INSERT INTO tokens (id, hash, role, robot, label, created_at) VALUES ($1, $2, $3, $4, $5, $6)",
+            "INSERT INTO tokens (id, hash, role, robot, label, created_at, maps)
+             VALUES ($1, $2, $3, $4, $5, $6, $7)",
         )
         .bind(&issued.id)
         .bind(&issued.hash)
@@ -26,6 +30,7 @@ impl Backend {
         .bind(robot)
         .bind(label)
         .bind(&created_at)
+        .bind(join_maps(maps))
         .execute(&self.pool)
         .await?;
         Ok(TokenView {
@@ -35,13 +40,15 @@ impl Backend {
             label: label.into(),
             created_at,
             revoked_at: None,
+            maps: maps.to_vec(),
         })
     }
 
     /// Every token, revoked ones included, oldest first.
     pub async fn list_tokens(&self) -> Result<Vec<TokenView>, StoreError> {
         let rows = sqlx::query(
-            "SELECT id, role, robot, label, created_at, revoked_at FROM tokens ORDER BY created_at, id",
+            "SELECT id, role, robot, label, created_at, revoked_at, maps FROM tokens
+             ORDER BY created_at, id",
         )
         .fetch_all(&self.pool)
         .await?;
@@ -54,6 +61,7 @@ impl Backend {
                     label: r.try_get("label")?,
                     created_at: r.try_get("created_at")?,
                     revoked_at: r.try_get("revoked_at")?,
+                    maps: split_maps(&r.try_get::<String, _>("maps")?)?,
                 })
             })
             .collect()
@@ -73,7 +81,7 @@ impl Backend {
     /// The live token whose hash is `hash`.
     pub async fn find_token(&self, hash: &str) -> Result<Option<Principal>, StoreError> {
         let row = sqlx::query(
-            "SELECT id, role, robot FROM tokens WHERE hash = $1 AND revoked_at IS NULL",
+            "SELECT id, role, robot, maps FROM tokens WHERE hash = $1 AND revoked_at IS NULL",
         )
         .bind(hash)
         .fetch_optional(&self.pool)
@@ -83,6 +91,7 @@ impl Backend {
                 token_id: r.try_get("id")?,
                 role: role(&r.try_get::<String, _>("role")?)?,
                 robot: r.try_get("robot")?,
+                maps: split_maps(&r.try_get::<String, _>("maps")?)?,
             })
         })
         .transpose()
@@ -98,6 +107,21 @@ impl Backend {
         .await?;
         Ok(n > 0)
     }
+}
+
+// The stored form of a token's maps: comma-separated ('' for every map).
+fn join_maps(maps: &[MapName]) -> String {
+    maps.iter()
+        .map(MapName::as_str)
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+fn split_maps(s: &str) -> Result<Vec<MapName>, StoreError> {
+    s.split(',')
+        .filter(|m| !m.is_empty())
+        .map(|m| MapName::new(m).map_err(|_| StoreError::Corrupt(format!("token map {m:?}"))))
+        .collect()
 }
 
 fn role(s: &str) -> Result<Role, StoreError> {

@@ -30,6 +30,12 @@ mod chunk;
     clippy::duplicate_mod,
     reason = "the shared SQL, compiled once per dialect"
 )]
+#[path = "../sql/maps.rs"]
+mod maps;
+#[allow(
+    clippy::duplicate_mod,
+    reason = "the shared SQL, compiled once per dialect"
+)]
 #[path = "../sql/reads.rs"]
 mod reads;
 #[allow(
