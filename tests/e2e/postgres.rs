@@ -91,6 +91,24 @@ where
 }
 
 // The code of a refused upload.
+// Sends `delta` to `server` once (the clients send a 503 again, for as
+// long as Retry-After says): the code it was refused with.
+async fn refused_once(server: &TestServer, delta: &cograph_core::graph::GraphDelta) -> String {
+    let r = reqwest::Client::new()
+        .post(format!(
+            "{}/v1/robots/{}/deltas",
+            server.http_url, delta.robot
+        ))
+        .header("content-type", "application/x-protobuf")
+        .body(coded_protobuf(delta))
+        .send()
+        .await
+        .unwrap();
+    assert!(!r.status().is_success(), "{delta:?} was taken");
+    let body: cograph_core::wire::api::ErrorBody = r.json().await.unwrap();
+    body.error.code
+}
+
 fn refusal(e: cograph_client::ClientError) -> String {
     match e {
         cograph_client::ClientError::Api { body, .. } => body.error.code,
@@ -106,14 +124,16 @@ async fn one_writer_at_a_time_a_standby_follows_and_takes_over_and_a_fenced_writ
     }
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("cograph.db");
-    let config = || ServiceConfig {
-        lease_ms: 600,
+    let config = |lease_ms| ServiceConfig {
+        lease_ms,
         ..ServiceConfig::default()
     };
     let s = scene(&table(), 7);
     let (ra, rb) = (&s.robots[0], &s.robots[1]);
-    let a = TestServer::start(&db, config()).await;
-    let b = TestServer::start(&db, config()).await;
+    // The first renews (and notices a takeover) every 8 s, the second tries
+    // the lease every 200 ms.
+    let a = TestServer::start(&db, config(24_000)).await;
+    let b = TestServer::start(&db, config(600)).await;
     // The standby's change feed: the map as it stands, then its changes.
     let mut feed = b.client.events().await.unwrap();
     let first = feed.next().await.unwrap().unwrap();
@@ -166,15 +186,17 @@ async fn one_writer_at_a_time_a_standby_follows_and_takes_over_and_a_fenced_writ
             .is_ok()
     })
     .await;
+    // Until it notices (it renews every 8 s), the old writer's map is not
+    // the writer's: a delta out of sequence there is not refused for good
+    // (409) but sent to the writer (503 `not_writer`).
+    let mut gap = ra.delta.clone();
+    gap.seq = 3;
+    gap.nodes.truncate(1);
+    assert_eq!(refused_once(&a, &gap).await, "not_writer");
     let mut later = ra.delta.clone();
     later.seq = 2;
     later.nodes.truncate(1);
-    let e = a
-        .client
-        .push_protobuf(later.robot.as_str(), coded_protobuf(&later))
-        .await
-        .unwrap_err();
-    assert_eq!(refusal(e), "not_writer");
+    assert_eq!(refused_once(&a, &later).await, "not_writer");
     assert_eq!(
         rows.number(format!(
             "SELECT count(*) FROM deltas WHERE robot = '{}'",

@@ -224,7 +224,9 @@ impl MapService {
     pub(super) async fn write_loop(self, mut jobs: mpsc::Receiver<Job>) {
         // Two batches in flight at most: one being stored, one waiting.
         let (to_commit, batches) = mpsc::channel(1);
-        let committer = tokio::spawn(self.clone().commit_loop(batches));
+        let committer = tokio::spawn(tracing::Instrument::in_current_span(
+            self.clone().commit_loop(batches),
+        ));
         while let Some(first) = jobs.recv().await {
             let mut batch = vec![first];
             while batch.len() < MAX_BATCH {
@@ -322,6 +324,8 @@ impl MapService {
                     prepared.push((*p, job.reply));
                 }
                 Err(e) => {
+                    drop(state);
+                    let e = self.confirm_refusal(e).await;
                     let _ = job.reply.send(Err(e));
                 }
             }

@@ -124,13 +124,19 @@ impl MapService {
     /// following and taking it over as standby, until shutdown.
     pub(super) fn start_lease(&self) {
         if self.inner.lease.is_some() {
-            tokio::spawn(self.clone().lease_loop());
+            use tracing::Instrument;
+            let span = tracing::info_span!("lease", map = %self.map_name());
+            tokio::spawn(self.clone().lease_loop().instrument(span));
         }
     }
 
     async fn lease_loop(self) {
         let ttl = self.inner.config.lease_ms;
-        let tick = Duration::from_millis((ttl / 3).max(10));
+        // An interval, not a sleep per turn: commits are heard far more
+        // often than a tick, and a sleep made again at each would never end,
+        // so a busy writer would never renew its lease.
+        let mut ticks = tokio::time::interval(Duration::from_millis((ttl / 3).max(10)));
+        ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut closing = self.inner.closing.subscribe();
         let mut renewed = Instant::now();
         // A standby follows as each batch commits, not a tick later; the
@@ -155,7 +161,7 @@ impl MapService {
                 }
             };
             tokio::select! {
-                _ = tokio::time::sleep(tick) => {}
+                _ = ticks.tick() => {}
                 r = heard => {
                     // Only follow: the lease is tried at the tick, not at
                     // every commit (its row is the writer's fence).
@@ -194,6 +200,29 @@ impl MapService {
                 },
                 None => return,
             }
+        }
+    }
+
+    /// A delta the writer's map refused as out of sequence (409) is
+    /// refused for good only while this instance still holds the lease: a
+    /// writer paused past its lease, that has not noticed the takeover yet,
+    /// holds a map behind the new writer's. Then it steps down and the
+    /// delta is 503 `not_writer`; every other refusal is as it was.
+    pub(super) async fn confirm_refusal(&self, e: ServiceError) -> ServiceError {
+        let Some(g) = self.lease_generation().filter(|g| *g > 0) else {
+            return e;
+        };
+        if !matches!(e, ServiceError::Conflict { .. }) {
+            return e;
+        }
+        match self.inner.store.lease_holder().await {
+            Ok(Some(now)) if now.generation == g => e,
+            Ok(_) => {
+                self.step_down(g, "another instance took it over");
+                self.not_writer()
+            }
+            // Not known now: the robot asks again.
+            Err(err) => err.into(),
         }
     }
 

@@ -319,7 +319,11 @@ impl MapService {
                 lease,
             }),
         };
-        let writer = tokio::spawn(service.clone().write_loop(queue));
+        let span = tracing::info_span!("writer", map = %service.map_name());
+        let writer = tokio::spawn(tracing::Instrument::instrument(
+            service.clone().write_loop(queue),
+            span,
+        ));
         if let Ok(mut w) = service.inner.writer.lock() {
             *w = Some(writer);
         }

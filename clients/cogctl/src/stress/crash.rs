@@ -10,7 +10,7 @@
 //! were stored with the delta before a kill.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -198,8 +198,13 @@ impl ServerProcess {
             .args(["--http", &format!("127.0.0.1:{}", self.http)])
             .args(["--grpc", &format!("127.0.0.1:{}", self.grpc)])
             .arg("--no-text-model")
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
+            // Warnings unless asked for more (a failed drill's logs).
+            .env(
+                "RUST_LOG",
+                std::env::var("COGRAPH_DRILL_LOG").unwrap_or_else(|_| "warn".into()),
+            )
+            // The server logs to stdout; both go to its log.
+            .stdout(log.try_clone()?)
             .stderr(log)
             .spawn()
             .with_context(|| format!("starting {}", self.bin.display()))

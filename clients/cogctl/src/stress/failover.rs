@@ -1,13 +1,16 @@
 //! `cogctl failover-test`: two instances of the real server binary on one
-//! PostgreSQL database (README: "Outgrowing one machine"). Robots stream
-//! deltas to the instance that takes them, turning to the other on a 503
-//! `not_writer` or a refused connection, as an agent given both addresses
-//! would. The writer is killed with SIGKILL again and again, and started
-//! again (a standby then). Each kill is timed until the other instance took
-//! a delta (the failover); after each, every delta answered 2xx must be
-//! stored and each robot's graph must be its deltas applied in order. At the
-//! end no delta may be stored twice, and the standby's map must equal the
-//! writer's once it has followed.
+//! PostgreSQL database (README: "Outgrowing one machine"), serving several
+//! maps (`default` and `site-2`, `site-3`, …; the robots are dealt to them
+//! in turn). Robots stream deltas to the instance that takes them for their
+//! map, turning to the other on a 503 `not_writer` or a refused connection,
+//! as an agent given both addresses would. Each map has its own writer; the
+//! instance writing the next map in turn is killed with SIGKILL, again and
+//! again, and started again (a standby of every map then). Each kill is
+//! timed until the other instance took a delta of that map (the failover);
+//! after each, every delta answered 2xx must be stored and each robot's
+//! graph must be its deltas applied in order. At the end no delta may be
+//! stored twice, and each map's standby must equal its writer once it has
+//! followed.
 
 use std::path::PathBuf;
 use std::process::Child;
@@ -48,6 +51,18 @@ pub struct FailoverArgs {
     /// writer stops renewing.
     #[arg(long, default_value_t = 1000)]
     pub lease_ms: u64,
+    /// Maps the robots stream into (`default`, then `site-2`, …); at most
+    /// the robots.
+    #[arg(long, default_value_t = 3)]
+    pub maps: usize,
+}
+
+// The name of map `m` of the drill.
+fn map_name(m: usize) -> String {
+    match m {
+        0 => cograph_core::wire::MapName::DEFAULT.to_owned(),
+        m => format!("site-{}", m + 1),
+    }
 }
 
 /// What a failover test found.
@@ -67,11 +82,13 @@ pub struct FailoverReport {
     pub unexpected_errors: Vec<String>,
     /// Milliseconds from each kill to the first delta the other instance took.
     pub failover_ms: Vec<f64>,
-    /// Whether the standby's map equalled the writer's once it had followed.
+    /// Maps the robots streamed into.
+    pub maps: usize,
+    /// Whether every map's standby equalled its writer once it had followed.
     pub standby_equal: bool,
     /// Milliseconds the standby took to follow at the end.
     pub follow_ms: f64,
-    /// Nodes of the map at the end.
+    /// Nodes of the maps at the end, all told.
     pub map_nodes: usize,
     /// Wall time, seconds.
     pub seconds: f64,
@@ -109,12 +126,13 @@ fn render(args: &FailoverArgs, r: &FailoverReport) -> String {
     };
     let show = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.0} ms"));
     format!(
-        "{} writer kills, 2 instances on one PostgreSQL database, {} robots streaming {}-node deltas, lease {} ms, {:.1} s\n\
+        "{} writer kills, 2 instances on one PostgreSQL database, {} maps, {} robots streaming {}-node deltas, lease {} ms, {:.1} s\n\
          acknowledged deltas: {}; lost: {}; stored twice: {}; graphs not equal to their deltas in order: {}\n\
          errors besides the failovers' own: {}\n\
          failover (kill to the other instance's first delta): p50 {}, max {}\n\
-         the standby's map equals the writer's after following: {} ({} nodes, followed in {:.0} ms)",
+         each map's standby equals its writer after following: {} ({} nodes, followed in {:.0} ms)",
         r.kills,
+        r.maps,
         args.drill.robots,
         args.drill.nodes,
         args.lease_ms,
@@ -135,6 +153,11 @@ fn render(args: &FailoverArgs, r: &FailoverReport) -> String {
 /// Runs the drill and reports what it found.
 pub fn failover_test(args: &FailoverArgs) -> anyhow::Result<FailoverReport> {
     anyhow::ensure!(args.min_ms <= args.max_ms, "--min-ms is above --max-ms");
+    anyhow::ensure!(
+        (1..=args.drill.robots).contains(&args.maps),
+        "--maps: 1 to --robots ({})",
+        args.drill.robots
+    );
     anyhow::ensure!(
         args.db.starts_with("postgres://") || args.db.starts_with("postgresql://"),
         "--db: a postgres:// URL (instances share a PostgreSQL database)"
@@ -172,6 +195,11 @@ pub fn failover_test(args: &FailoverArgs) -> anyhow::Result<FailoverReport> {
         e.context(format!("the servers' logs:\n{logs}"))
     })?;
     report.seconds = started.elapsed().as_secs_f64();
+    if !report.passed() {
+        // What the servers said is what explains a failure: kept.
+        let kept = dir.keep();
+        eprintln!("the servers' logs are kept in {}", kept.display());
+    }
     Ok(report)
 }
 
@@ -181,11 +209,27 @@ struct Acks {
     last: Vec<AtomicU64>,
     /// Deltas answered 2xx, over the whole drill.
     answered: AtomicU64,
-    /// The instance that answered the latest delta.
-    writer: AtomicUsize,
-    /// Deltas each instance answered.
-    by: [AtomicU64; 2],
+    /// Per map: the instance that answered its latest delta.
+    writer: Vec<AtomicUsize>,
+    /// Per map: deltas each instance answered.
+    by: Vec<[AtomicU64; 2]>,
 }
+
+/// The two server processes; killed if the drill ends early (an error),
+/// so that none outlives it.
+struct Instances([Option<Child>; 2]);
+
+impl Drop for Instances {
+    fn drop(&mut self) {
+        for mut child in self.0.iter_mut().filter_map(Option::take) {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Per instance, a client of each map.
+type Clients = [Vec<Client>; 2];
 
 async fn drill(
     args: &FailoverArgs,
@@ -193,19 +237,36 @@ async fn drill(
     work: Arc<Workload>,
     bar: &indicatif::ProgressBar,
 ) -> anyhow::Result<FailoverReport> {
-    let clients = Arc::new([Client::new(servers[0].url()), Client::new(servers[1].url())]);
-    let mut children: [Option<Child>; 2] = [None, None];
-    // The first to start takes the lease; the second follows it.
+    let maps = args.maps;
+    let of = |i: usize| -> Vec<Client> {
+        (0..maps)
+            .map(|m| Client::new(servers[i].url()).in_map(&map_name(m)))
+            .collect()
+    };
+    let clients: Arc<Clients> = Arc::new([of(0), of(1)]);
+    let mut children = Instances([None, None]);
+    // The first to start takes every map's lease (the maps are made
+    // there); the second opens them all and follows.
     for i in 0..2 {
         let mut child = servers[i].spawn()?;
-        servers[i].ready(&mut child, &clients[i]).await?;
-        children[i] = Some(child);
+        servers[i].ready(&mut child, &clients[i][0]).await?;
+        if i == 0 {
+            for m in 1..maps {
+                clients[0][0]
+                    .create_map(&map_name(m), &Default::default())
+                    .await
+                    .with_context(|| format!("making map {}", map_name(m)))?;
+            }
+        }
+        children.0[i] = Some(child);
     }
     let acks = Arc::new(Acks {
         last: (0..args.drill.robots).map(|_| AtomicU64::new(0)).collect(),
         answered: AtomicU64::new(0),
-        writer: AtomicUsize::new(0),
-        by: [AtomicU64::new(0), AtomicU64::new(0)],
+        writer: (0..maps).map(|_| AtomicUsize::new(0)).collect(),
+        by: (0..maps)
+            .map(|_| [AtomicU64::new(0), AtomicU64::new(0)])
+            .collect(),
     });
     let mut rng = ChaCha8Rng::seed_from_u64(args.drill.seed);
     let mut report = FailoverReport::default();
@@ -221,7 +282,7 @@ async fn drill(
                 errors.clone(),
             );
             tokio::spawn(async move {
-                if let Some(e) = stream(&clients, &work.robots[r], r, &acks, &up).await
+                if let Some(e) = stream(&clients, &work.robots[r], r, r % maps, &acks, &up).await
                     && let Ok(mut errors) = errors.lock()
                 {
                     errors.push(e);
@@ -234,38 +295,42 @@ async fn drill(
             rng.random_range(args.min_ms..=args.max_ms),
         ))
         .await;
-        let w = acks.writer.load(Ordering::SeqCst);
+        // The writer of the next map in turn.
+        let m = report.kills % maps;
+        let w = acks.writer[m].load(Ordering::SeqCst);
         let other = 1 - w;
-        let before = acks.by[other].load(Ordering::SeqCst);
-        let mut child = children[w].take().context("the writer is not running")?;
+        let before = acks.by[m][other].load(Ordering::SeqCst);
+        let mut child = children.0[w].take().context("the writer is not running")?;
         child.kill().context("SIGKILL")?;
         child.wait()?;
         let killed = Instant::now();
         report.kills += 1;
         bar.inc(1);
-        // Until the other instance took a delta (or the robots are done).
-        while acks.by[other].load(Ordering::SeqCst) == before && !all_sent(&work, &acks) {
+        // Until the other instance took a delta of that map (or its robots
+        // are done).
+        while acks.by[m][other].load(Ordering::SeqCst) == before && !all_sent(&work, &acks, m, maps)
+        {
             if killed.elapsed() > Duration::from_secs(60) {
                 bail!("no instance took a delta within 60 s of killing the writer");
             }
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
-        if acks.by[other].load(Ordering::SeqCst) > before {
+        if acks.by[m][other].load(Ordering::SeqCst) > before {
             report
                 .failover_ms
                 .push(killed.elapsed().as_secs_f64() * 1e3);
         }
         // The killed instance comes back, a standby now.
         let mut child = servers[w].spawn()?;
-        servers[w].ready(&mut child, &clients[w]).await?;
-        children[w] = Some(child);
+        servers[w].ready(&mut child, &clients[w][0]).await?;
+        children.0[w] = Some(child);
         check(&clients[other], &work, &acks, &mut report).await?;
         bar.set_message(format!(
             "{} acknowledged, {} lost",
             acks.answered.load(Ordering::SeqCst),
             report.lost
         ));
-        if all_sent(&work, &acks) {
+        if (0..maps).all(|m| all_sent(&work, &acks, m, maps)) {
             break;
         }
     }
@@ -276,32 +341,40 @@ async fn drill(
     report
         .unexpected_errors
         .extend(errors.lock().map(|e| e.clone()).unwrap_or_default());
-    let w = acks.writer.load(Ordering::SeqCst);
-    check(&clients[w], &work, &acks, &mut report).await?;
-    finish(&clients, w, &work, &acks, &mut report).await?;
-    for mut child in children.into_iter().flatten() {
+    check(&clients[0], &work, &acks, &mut report).await?;
+    report.maps = maps;
+    report.standby_equal = true;
+    for m in 0..maps {
+        finish(&clients, m, &work, &acks, &mut report).await?;
+    }
+    for mut child in children.0.iter_mut().filter_map(Option::take) {
         stop_gracefully(&mut child)?;
     }
     Ok(report)
 }
 
-fn all_sent(work: &Workload, acks: &Acks) -> bool {
+// Whether every robot of map `m` (of `maps`) has had all its deltas taken.
+fn all_sent(work: &Workload, acks: &Acks, m: usize, maps: usize) -> bool {
     work.robots
         .iter()
         .zip(&acks.last)
-        .all(|(r, last)| last.load(Ordering::SeqCst) as usize >= r.bodies.len())
+        .enumerate()
+        .filter(|(r, _)| r % maps == m)
+        .all(|(_, (r, last))| last.load(Ordering::SeqCst) as usize >= r.bodies.len())
 }
 
-// Sends robot `r`'s deltas, each until one instance takes it, until they
-// are all in or `up` is cleared; an error that is not the failover's own.
+// Sends robot `r`'s deltas into map `m`, each until one instance takes it,
+// until they are all in or `up` is cleared; an error that is not the
+// failover's own.
 async fn stream(
-    clients: &[Client; 2],
+    clients: &Clients,
     robot: &RobotStream,
     r: usize,
+    m: usize,
     acks: &Acks,
     up: &AtomicBool,
 ) -> Option<String> {
-    let mut at = acks.writer.load(Ordering::SeqCst);
+    let mut at = acks.writer[m].load(Ordering::SeqCst);
     let first = acks.last[r].load(Ordering::SeqCst) + 1;
     for seq in first..=robot.bodies.len() as u64 {
         let body = &robot.bodies[seq as usize - 1];
@@ -309,15 +382,15 @@ async fn stream(
             if !up.load(Ordering::SeqCst) {
                 return None;
             }
-            match clients[at]
+            match clients[at][m]
                 .push_protobuf(robot.robot.as_str(), body.clone())
                 .await
             {
                 Ok(receipt) if receipt.version == seq => {
                     acks.last[r].store(seq, Ordering::SeqCst);
                     acks.answered.fetch_add(1, Ordering::SeqCst);
-                    acks.by[at].fetch_add(1, Ordering::SeqCst);
-                    acks.writer.store(at, Ordering::SeqCst);
+                    acks.by[m][at].fetch_add(1, Ordering::SeqCst);
+                    acks.writer[m].store(at, Ordering::SeqCst);
                     break;
                 }
                 Ok(receipt) => {
@@ -353,16 +426,18 @@ async fn stream(
     None
 }
 
-// On the writer: each robot's graph, at its latest stored version, is its
-// deltas 1..version applied in order.
+// On an instance (either reads what is stored): each robot's graph, at its
+// latest stored version in its map, is its deltas 1..version applied in
+// order.
 async fn check(
-    client: &Client,
+    clients: &[Client],
     work: &Workload,
     acks: &Acks,
     report: &mut FailoverReport,
 ) -> anyhow::Result<()> {
     report.acknowledged = acks.answered.load(Ordering::SeqCst);
-    for stream in &work.robots {
+    for (r, stream) in work.robots.iter().enumerate() {
+        let client = &clients[r % clients.len()];
         let view = match client.robot_graph(stream.robot.as_str(), None).await {
             Ok(v) => v,
             // None stored yet.
@@ -382,19 +457,28 @@ async fn check(
     Ok(())
 }
 
-// At the end, robots stopped: nothing acknowledged is missing, nothing is
-// stored twice, and the standby follows to the writer's very map.
+// At the end, robots stopped, for map `m`: nothing acknowledged is
+// missing, nothing is stored twice, and the standby follows to the
+// writer's very map.
 async fn finish(
-    clients: &[Client; 2],
-    w: usize,
+    clients: &Clients,
+    m: usize,
     work: &Workload,
     acks: &Acks,
     report: &mut FailoverReport,
 ) -> anyhow::Result<()> {
-    let list = clients[w].robots().await?;
-    let history = clients[w].map_history().await?;
+    let maps = clients[0].len();
+    let w = acks.writer[m].load(Ordering::SeqCst);
+    let (writer, standby) = (&clients[w][m], &clients[1 - w][m]);
+    let list = writer.robots().await?;
+    let history = writer.map_history().await?;
     report.acknowledged = acks.answered.load(Ordering::SeqCst);
-    for (r, stream) in work.robots.iter().enumerate() {
+    let ours = work
+        .robots
+        .iter()
+        .enumerate()
+        .filter(|(r, _)| r % maps == m);
+    for (r, stream) in ours {
         let version = list
             .robots
             .iter()
@@ -414,16 +498,31 @@ async fn finish(
             report.double_applied += 1;
         }
     }
-    let live = clients[w].map(true).await?;
-    report.map_nodes = live.nodes.len();
+    // A robot of another map in this map's history is stored in the wrong
+    // place: count it as stored twice.
+    report.double_applied += history
+        .changes
+        .iter()
+        .filter(|c| {
+            !work
+                .robots
+                .iter()
+                .enumerate()
+                .any(|(r, s)| r % maps == m && s.robot.as_str() == c.robot)
+        })
+        .count() as u64;
+    let live = writer.map(true).await?;
+    report.map_nodes += live.nodes.len();
     let started = Instant::now();
+    let mut equal = false;
     while started.elapsed() < Duration::from_secs(30) {
-        if clients[1 - w].map(true).await? == live {
-            report.standby_equal = true;
+        if standby.map(true).await? == live {
+            equal = true;
             break;
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    report.follow_ms = started.elapsed().as_secs_f64() * 1e3;
+    report.standby_equal &= equal;
+    report.follow_ms = report.follow_ms.max(started.elapsed().as_secs_f64() * 1e3);
     Ok(())
 }
