@@ -2,9 +2,12 @@
 //! version, the graphs merge into one global map, REST and gRPC answer.
 //!
 //! # Layout
-//! - [`service`]: [`MapService`], the transport-neutral service: ingest,
-//!   reads, queries, the change feed. It owns the [`cograph_core::merge::TeamMap`].
-//! - [`store`]: [`store::Store`], the SQLite database (sqlx, `migrations/`).
+//! - [`service`]: [`MapService`], the transport-neutral service of one map:
+//!   ingest, reads, queries, the change feed. It owns the map's
+//!   [`cograph_core::merge::TeamMap`]; the default map's service also holds
+//!   the deployment's other maps.
+//! - [`store`]: [`store::Store`], a map's database: a SQLite file or
+//!   PostgreSQL (sqlx, `migrations/`).
 //! - [`rest`]: the axum routes and their OpenAPI document; [`grpc`]: the
 //!   tonic `cograph.v1.MapService`.
 //! - [`error`]: [`ServiceError`], mapped to HTTP by `rest` and to gRPC by `grpc`.
@@ -56,7 +59,8 @@ pub enum RunError {
 }
 
 /// Opens the database at `db` (a SQLite file, created when missing, or a
-/// PostgreSQL database), migrates it and rebuilds the service's map from it.
+/// PostgreSQL database), migrates it and rebuilds the default map from it,
+/// then opens every other map it lists (each over its own database).
 pub async fn open(
     db: impl Into<store::Location>,
     config: ServiceConfig,

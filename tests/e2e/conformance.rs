@@ -57,8 +57,9 @@ async fn the_document_validates_and_the_api_keeps_to_it() {
             // Those two want the schema to say every semantic rule (a
             // robot's seq, the feature dimension), which a schema cannot.
             .args(["--exclude-checks", "negative_data_rejection,positive_data_acceptance"])
-            // The change feed streams until the client leaves.
+            // The change feed streams until the client leaves (each map's).
             .args(["--exclude-path", "/v1/events"])
+            .args(["--exclude-path", "/v1/maps/{map}/events"])
             .args(["--max-examples", &examples, "--seed", "1", "--request-timeout", "10"])
             .env("NO_COLOR", "1")
             .current_dir(dir.path());
@@ -66,7 +67,8 @@ async fn the_document_validates_and_the_api_keeps_to_it() {
             // A backup is a SQLite file's: on PostgreSQL it is 501 by
             // design (documented), which schemathesis counts as a server
             // error. tests/e2e/postgres.rs checks that answer.
-            st.args(["--exclude-path", "/v1/backup"]);
+            st.args(["--exclude-path", "/v1/backup"])
+                .args(["--exclude-path", "/v1/maps/{map}/backup"]);
         }
         if let Some(t) = &token {
             st.args(["-H", &format!("Authorization: Bearer {t}")]);

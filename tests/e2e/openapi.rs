@@ -48,12 +48,14 @@ async fn every_documented_route_is_served_and_the_docs_page_loads() {
             "{base}{}",
             path.replace("{robot}", "robot_a")
                 .replace("{file}", "map.js")
+                .replace("{map}", "default")
         );
         for method in methods.as_object().unwrap().keys() {
             let request = match method.as_str() {
                 "get" if path == "/v1/events" => continue, // a stream; the browser test reads it
                 "get" => http.get(&url),
                 "post" => http.post(&url).json(&serde_json::json!({})),
+                "put" => http.put(&url).json(&serde_json::json!({})),
                 "delete" => http.delete(&url),
                 other => panic!("{other} {path}: not a method the API uses"),
             };

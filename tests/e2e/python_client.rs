@@ -38,9 +38,9 @@ async fn the_python_clients_tests_pass_against_the_server() {
     // On PostgreSQL the backup test skips (a backup is a SQLite file's), and
     // nothing else does.
     let expected = if on_pg {
-        "10 passed, 1 skipped"
+        "11 passed, 1 skipped"
     } else {
-        "11 passed"
+        "12 passed"
     };
     assert!(
         summary.contains(expected) && (on_pg || !summary.contains("skipped")),

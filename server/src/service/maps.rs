@@ -31,6 +31,8 @@ pub(super) struct Deployment {
     pub(super) tokens: tokio::sync::watch::Sender<u64>,
     /// The text model, loaded once for every map.
     pub(super) text: Option<Arc<TextEncoder>>,
+    /// The codecs, loaded once for every map.
+    pub(super) codecs: Arc<super::CodecRegistry>,
 }
 
 /// The maps besides `default`, open on this instance.

@@ -143,7 +143,8 @@ struct Inner {
     // The other maps, on the default map's service; None on theirs.
     maps: Option<maps::Maps>,
     config: ServiceConfig,
-    codecs: CodecRegistry,
+    // The deployment's codecs (loaded once for every map).
+    codecs: Arc<CodecRegistry>,
     // What every delta is checked against on the way in (limits, label
     // vocabulary, codecs, dimension): the accept path's rules.
     rules: AcceptRules,
@@ -234,6 +235,7 @@ impl MapService {
             None => None,
         };
         let deployment = Arc::new(maps::Deployment {
+            codecs: Arc::new(CodecRegistry::shipped()?),
             home: store.clone(),
             tokens: tokio::sync::watch::Sender::new(0),
             text,
@@ -262,7 +264,7 @@ impl MapService {
         deployment: Arc<maps::Deployment>,
         maps: Option<maps::Maps>,
     ) -> Result<Self, StartError> {
-        let codecs = CodecRegistry::shipped()?;
+        let codecs = deployment.codecs.clone();
         if codecs.learned(&config.matching_codec).is_none() {
             return Err(StartError::UnknownMatchingCodec(
                 config.matching_codec.clone(),

@@ -74,8 +74,9 @@ class Client:
         token = token if token is not None else os.environ.get("COGRAPH_TOKEN")
         headers = {"authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.Client(base_url=base_url.rstrip("/"), timeout=timeout, headers=headers)
-        self.map: str = map if map is not None else os.environ.get("COGRAPH_MAP", "default")
-        self._routes = "/v1" if self.map == "default" else f"/v1/maps/{self.map}"
+        #: The map this client works on.
+        self.map_name: str = map if map is not None else os.environ.get("COGRAPH_MAP", "default")
+        self._routes = "/v1" if self.map_name == "default" else f"/v1/maps/{self.map_name}"
 
     def _in_map(self, path: str) -> str:
         # A route of the client's map: ``path`` after ``/v1`` or ``/v1/maps/{map}``.
