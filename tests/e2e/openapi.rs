@@ -10,7 +10,11 @@ use cograph_tests::TestServer;
 async fn every_documented_route_is_served_and_the_docs_page_loads() {
     let dir = tempfile::tempdir().unwrap();
     let server = TestServer::start(&dir.path().join("o.db"), ServiceConfig::default()).await;
-    let http = reqwest::Client::new();
+    // A route that hangs fails the test instead of stalling the suite.
+    let http = reqwest::Client::builder()
+        .timeout(std::time::Duration::from_secs(30))
+        .build()
+        .unwrap();
     let base = &server.http_url;
     let doc: serde_json::Value = http
         .get(format!("{base}/openapi.json"))
@@ -52,7 +56,8 @@ async fn every_documented_route_is_served_and_the_docs_page_loads() {
         );
         for method in methods.as_object().unwrap().keys() {
             let request = match method.as_str() {
-                "get" if path == "/v1/events" => continue, // a stream; the browser test reads it
+                // A stream (of the default map or a named one); the browser test reads it.
+                "get" if path.ends_with("/events") => continue,
                 "get" => http.get(&url),
                 "post" => http.post(&url).json(&serde_json::json!({})),
                 "put" => http.put(&url).json(&serde_json::json!({})),
