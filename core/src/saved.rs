@@ -24,17 +24,6 @@ impl<T> Visitor<'_> for Bytes<T> {
     }
 }
 
-/// `#[serde(with)]` for `Vec<u8>`: one run of bytes (serde's own form is
-/// a sequence of numbers, one call each).
-pub(crate) mod bytes {
-    use super::*;
-
-    /// Writes the bytes as one run.
-    pub fn serialize<S: Serializer>(v: &[u8], s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_bytes(v)
-    }
-}
-
 /// `#[serde(with)]` for `Vec<f32>`.
 pub(crate) mod f32s {
     use super::*;

@@ -75,7 +75,7 @@ fn a_loaded_map_goes_on_as_the_saved_one_would_have() {
         let mut decisions = Vec::new();
         for (i, (_, d)) in arrivals.iter().enumerate() {
             if i > 0 {
-                saved.push((i, live.save().unwrap()));
+                saved.push((i, live.save().unwrap().to_vec()));
             }
             let out = live.apply(d, AlignMode::Search).unwrap();
             withdrawn += out
@@ -130,7 +130,7 @@ fn bytes_of_another_form_or_basis_are_told_apart() {
     for (_, d) in sim.arrivals(Order::Batch).into_iter().take(4) {
         t.apply(&d, AlignMode::Search).unwrap();
     }
-    let bytes = t.save().unwrap();
+    let bytes = t.save().unwrap().to_vec();
     // The form leads: another one is refused by name.
     let mut other = bytes.clone();
     other[0] = 9;

@@ -18,7 +18,7 @@ pub struct SnapshotWrite {
     /// What it was made under (`TeamMap::basis`).
     pub basis: String,
     /// The saved map (`TeamMap::save`).
-    pub bytes: Vec<u8>,
+    pub bytes: cograph_core::merge::SavedBytes,
     /// The digest of the deltas it holds ([`digest_step`] over their
     /// content hashes in order, from zeros).
     pub digest: [u8; 32],
@@ -76,4 +76,13 @@ pub fn digest_step(before: [u8; 32], content_hash: &[u8]) -> [u8; 32] {
 // what the bytes hold is checked by the digest).
 pub(super) fn checksum(bytes: &[u8]) -> [u8; 16] {
     xxhash_rust::xxh3::xxh3_128(bytes).to_le_bytes()
+}
+
+/// [`checksum`] of the bytes that `saved`'s segments join into.
+pub(super) fn checksum_saved(saved: &cograph_core::merge::SavedBytes) -> [u8; 16] {
+    let mut h = xxhash_rust::xxh3::Xxh3::new();
+    for segment in saved.segments() {
+        h.update(segment);
+    }
+    h.digest128().to_le_bytes()
 }

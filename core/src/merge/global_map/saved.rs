@@ -7,6 +7,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 
+use rayon::prelude::*;
 use rstar::RTree;
 use serde::{Deserialize, Serialize};
 
@@ -85,10 +86,9 @@ impl GlobalMap {
     /// is saved as it is.
     pub(crate) fn saved<F>(&self, had_back: F) -> SavedMap<'_>
     where
-        F: Fn(&GlobalNode, Space, &Derived, &mut Vec<f32>) -> bool,
+        F: Fn(&GlobalNode, Space, &Derived, &mut Vec<f32>) -> bool + Sync,
     {
-        let mut buf = Vec::new();
-        let mut how = |n: &GlobalNode, space: Space| {
+        let how = |n: &GlobalNode, space: Space, buf: &mut Vec<f32>| {
             let held = match space {
                 Space::Query => self.features.get(n.id),
                 Space::Matching => self.matching.get(n.id),
@@ -96,15 +96,18 @@ impl GlobalMap {
             .unwrap_or_default();
             [Derived::Copy, Derived::Mean]
                 .into_iter()
-                .find(|d| had_back(n, space, d, &mut buf) && crate::vector::same_bits(&buf, held))
+                .find(|d| had_back(n, space, d, buf) && crate::vector::same_bits(buf, held))
                 .unwrap_or_else(|| Derived::Explicit(held.to_vec()))
         };
-        let query = self.nodes.values().map(|n| how(n, Space::Query)).collect();
-        let matching = self
+        // Every node's features are had back to be checked: on every core
+        // (a large map's save spent most of its time here, on one).
+        let (query, matching) = self
             .nodes
-            .values()
-            .map(|n| how(n, Space::Matching))
-            .collect();
+            .par_iter()
+            .map_init(Vec::new, |buf, (_, n)| {
+                (how(n, Space::Query, buf), how(n, Space::Matching, buf))
+            })
+            .unzip();
         SavedMap {
             nodes: &self.nodes,
             next_id: self.next_id,

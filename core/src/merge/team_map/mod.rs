@@ -18,7 +18,7 @@ mod fusion;
 mod links;
 mod snapshot;
 
-pub use snapshot::SnapshotError;
+pub use snapshot::{SavedBytes, SnapshotError};
 
 use std::collections::{BTreeMap, BTreeSet};
 

@@ -12,6 +12,7 @@
 //! are the ones the bytes were made under), and the cache of links (a
 //! function of the graphs; a replayed map starts without it too).
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 use rayon::prelude::*;
@@ -34,17 +35,12 @@ use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 /// refused, and the map is replayed under the new rule.
 const FORMAT: u32 = 6;
 
-// The saved form: the large parts (the global map, each robot's graph and
-// matching index) are each postcard bytes of their own, so that loading
-// reads them on every core at once instead of one after another.
-#[derive(Serialize)]
-struct Saved<'a> {
-    format: u32,
-    anchor: &'a Option<RobotName>,
-    #[serde(with = "crate::saved::bytes")]
-    map: Vec<u8>,
-    robots: Vec<(&'a RobotName, SavedRobot<'a>)>,
-}
+// The saved form, as postcard reads it back (`Loaded`): the form, the
+// anchor, the global map's bytes, then each robot's name and state, its
+// graph and matching index as bytes of their own (so that loading reads
+// the large parts on every core at once instead of one after another).
+// `save` writes the same bytes as segments, the large parts as they were
+// made, so that saving never copies them into one buffer.
 
 #[derive(Deserialize)]
 struct Loaded<'a> {
@@ -55,13 +51,10 @@ struct Loaded<'a> {
     robots: Vec<(RobotName, LoadedRobot<'a>)>,
 }
 
-// A robot's state as saved: its fields, the two large ones as bytes.
+// A robot's fields besides its graph and matching index, in the order
+// `LoadedRobot` reads them after those two.
 #[derive(Serialize)]
-struct SavedRobot<'a> {
-    #[serde(with = "crate::saved::bytes")]
-    graph: Vec<u8>,
-    #[serde(with = "crate::saved::bytes")]
-    index: Vec<u8>,
+struct SavedFields<'a> {
     heading: Option<f32>,
     alignment: &'a Option<Alignment>,
     last_attempt: (usize, usize, usize),
@@ -86,15 +79,24 @@ struct LoadedRobot<'a> {
     last_decision: Option<AlignmentKind>,
 }
 
-impl<'a> SavedRobot<'a> {
-    fn of(r: &'a RobotState) -> Result<Self, postcard::Error> {
+// A robot's part of the saved form, in order: its name and its graph's
+// length, the graph, its index's length, the index, its other fields.
+struct RobotPart {
+    head: Vec<u8>,
+    graph: Vec<u8>,
+    between: Vec<u8>,
+    index: Vec<u8>,
+    fields: Vec<u8>,
+}
+
+impl RobotPart {
+    fn of(name: &RobotName, r: &RobotState) -> Result<Self, postcard::Error> {
         let (graph, index) = rayon::join(
             || postcard::to_stdvec(&r.graph),
             || postcard::to_stdvec(&r.index),
         );
-        Ok(Self {
-            graph: graph?,
-            index: index?,
+        let (graph, index) = (graph?, index?);
+        let fields = SavedFields {
             heading: r.heading,
             alignment: &r.alignment,
             last_attempt: r.last_attempt,
@@ -103,7 +105,98 @@ impl<'a> SavedRobot<'a> {
             evidence_at: &r.evidence_at,
             evidence: r.evidence,
             last_decision: r.last_decision,
+        };
+        Ok(Self {
+            head: postcard::to_stdvec(&(name, graph.len()))?,
+            between: postcard::to_stdvec(&index.len())?,
+            fields: postcard::to_stdvec(&fields)?,
+            graph,
+            index,
         })
+    }
+
+    fn append_to(self, out: &mut SavedBytes) {
+        out.push_small(&self.head);
+        out.push_large(self.graph);
+        out.push_small(&self.between);
+        out.push_large(self.index);
+        out.push_small(&self.fields);
+    }
+}
+
+/// A saved team map ([`TeamMap::save`]): the bytes [`TeamMap::load`]
+/// reads, held as the segments they were made in, so that a large map is
+/// never copied into one buffer to be stored.
+#[derive(Debug, Default)]
+pub struct SavedBytes {
+    segments: Vec<Vec<u8>>,
+    // Whether the last segment takes small writes (it is not a large part).
+    open: bool,
+    len: usize,
+}
+
+impl SavedBytes {
+    fn push_small(&mut self, bytes: &[u8]) {
+        self.len += bytes.len();
+        match self.segments.last_mut() {
+            Some(last) if self.open => last.extend_from_slice(bytes),
+            _ => {
+                self.segments.push(bytes.to_vec());
+                self.open = true;
+            }
+        }
+    }
+
+    fn push_large(&mut self, bytes: Vec<u8>) {
+        self.len += bytes.len();
+        self.segments.push(bytes);
+        self.open = false;
+    }
+
+    /// The bytes' length.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are no bytes (never, for a saved map).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The segments, in order.
+    pub fn segments(&self) -> &[Vec<u8>] {
+        &self.segments
+    }
+
+    /// The bytes in pieces of `size` (the last one shorter), as one buffer
+    /// cut up would give them; a piece within one segment is borrowed.
+    pub fn pieces(&self, size: usize) -> Vec<Cow<'_, [u8]>> {
+        let size = size.max(1);
+        let mut pieces = Vec::with_capacity(self.len / size + 1);
+        let mut pending: Vec<u8> = Vec::new();
+        for segment in &self.segments {
+            let mut rest = segment.as_slice();
+            if !pending.is_empty() {
+                let take = rest.len().min(size - pending.len());
+                pending.extend_from_slice(&rest[..take]);
+                rest = &rest[take..];
+                if pending.len() == size {
+                    pieces.push(Cow::Owned(std::mem::take(&mut pending)));
+                }
+            }
+            let mut whole = rest.chunks_exact(size);
+            pieces.extend(whole.by_ref().map(Cow::Borrowed));
+            pending.extend_from_slice(whole.remainder());
+        }
+        if !pending.is_empty() {
+            pieces.push(Cow::Owned(pending));
+        }
+        pieces
+    }
+
+    /// The bytes in one buffer.
+    pub fn to_vec(&self) -> Vec<u8> {
+        self.segments.concat()
     }
 }
 
@@ -162,10 +255,10 @@ impl TeamMap {
         )
     }
 
-    /// The map's state as bytes ([`Self::load`] reads them back).
-    pub fn save(&self) -> Result<Vec<u8>, SnapshotError> {
+    /// The map's state as bytes ([`Self::load`] reads them, joined).
+    pub fn save(&self) -> Result<SavedBytes, SnapshotError> {
         let robots = &self.robots;
-        let (map, saved_robots) = rayon::join(
+        let (map, parts) = rayon::join(
             || {
                 postcard::to_stdvec(
                     &self
@@ -176,16 +269,19 @@ impl TeamMap {
             || {
                 robots
                     .par_iter()
-                    .map(|(name, r)| Ok((name, SavedRobot::of(r)?)))
+                    .map(|(name, r)| RobotPart::of(name, r))
                     .collect::<Result<Vec<_>, postcard::Error>>()
             },
         );
-        Ok(postcard::to_stdvec(&Saved {
-            format: FORMAT,
-            anchor: &self.anchor,
-            map: map?,
-            robots: saved_robots?,
-        })?)
+        let (map, parts) = (map?, parts?);
+        let mut out = SavedBytes::default();
+        out.push_small(&postcard::to_stdvec(&(FORMAT, &self.anchor, map.len()))?);
+        out.push_large(map);
+        out.push_small(&postcard::to_stdvec(&parts.len())?);
+        for part in parts {
+            part.append_to(&mut out);
+        }
+        Ok(out)
     }
 
     /// The map [`Self::save`] saved, under `config` and `matching` (which
@@ -234,6 +330,31 @@ impl TeamMap {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pieces_cut_the_joined_bytes_whatever_the_segments() {
+        let mut saved = SavedBytes::default();
+        saved.push_small(&[1, 2]);
+        saved.push_small(&[3]);
+        saved.push_large((10..30).collect());
+        saved.push_small(&[4]);
+        saved.push_large(vec![5; 7]);
+        saved.push_small(&[6, 7, 8]);
+        let joined = saved.to_vec();
+        assert_eq!(saved.len(), joined.len());
+        // Small writes after one another share a segment.
+        assert_eq!(saved.segments().len(), 5);
+        for size in [1, 2, 3, 5, 8, 20, 64] {
+            let pieces = saved.pieces(size);
+            assert_eq!(pieces.concat(), joined, "pieces of {size}");
+            let cut: Vec<&[u8]> = joined.chunks(size).collect();
+            assert_eq!(
+                pieces.iter().map(|p| p.len()).collect::<Vec<_>>(),
+                cut.iter().map(|c| c.len()).collect::<Vec<_>>(),
+                "pieces of {size}"
+            );
+        }
+    }
     use crate::merge::AlignMode;
     use crate::merge::global_map::{Derived, Space};
     use crate::simulation::{Order, SimConfig, Simulation};

@@ -8,7 +8,7 @@ use futures_util::TryStreamExt;
 use sqlx::{Connection, Row};
 
 use super::{Backend, Conn, dialect};
-use crate::store::snapshot::{PART_BYTES, checksum};
+use crate::store::snapshot::{PART_BYTES, checksum, checksum_saved};
 use crate::store::{RobotTotals, SnapshotInfo, SnapshotWrite, StoreError, digest_step, now};
 
 // The digest of the deltas up to `upto`, from the stored content hashes:
@@ -48,7 +48,7 @@ pub(super) async fn insert(
     w: &SnapshotWrite,
 ) -> Result<(), StoreError> {
     let by = super::chunk::received_by(conn, "snapshots", order).await?;
-    let checksum = checksum(&w.bytes);
+    let checksum = checksum_saved(&w.bytes);
     sqlx::query(
         "INSERT INTO snapshots (ingest_order, basis, digest, checksum, size, received_by, created_at, robots)
          VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
@@ -63,11 +63,11 @@ pub(super) async fn insert(
     .bind(&w.robots)
     .execute(&mut *conn)
     .await?;
-    for (i, part) in w.bytes.chunks(PART_BYTES).enumerate() {
+    for (i, part) in w.bytes.pieces(PART_BYTES).iter().enumerate() {
         sqlx::query("INSERT INTO snapshot_parts (ingest_order, part, bytes) VALUES ($1, $2, $3)")
             .bind(order)
             .bind(i as i64)
-            .bind(part)
+            .bind(&part[..])
             .execute(&mut *conn)
             .await?;
     }
