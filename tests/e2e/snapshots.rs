@@ -80,7 +80,7 @@ async fn restart_and_time_travel_from_saved_maps_equal_a_full_replay() {
     // Killed instead of stopped: no map saved at the end; the one saved
     // with delta n/4*4 is loaded and the deltas after it replayed.
     let pool = TestDb::open(&db).await;
-    for table in ["snapshot_parts", "snapshots"] {
+    for table in ["snapshot_pieces", "snapshot_parts", "snapshots"] {
         pool.exec(format!("DELETE FROM {table} WHERE ingest_order = {n}"))
             .await;
     }
@@ -166,4 +166,76 @@ async fn a_saved_map_that_fails_its_checks_is_passed_over() {
     let store = cograph_tests::open_store(&db).await;
     assert!(store.read_snapshot(newest).await.is_ok());
     store.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_unchanged_since_a_save_is_stored_once_and_loads_the_same() {
+    // Robot by robot: while one streams, the robots before it send nothing,
+    // so each save after the first stores their pieces by naming the parts
+    // stored before (snapshots of them deleted meanwhile, parts kept).
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    let server = TestServer::start(&db, config(2, 2)).await;
+    let sim = twin_room_team();
+    let mut arrivals = sim.arrivals(Order::Streaming);
+    arrivals.sort_by_key(|(robot, _)| *robot);
+    let times = push_timed(&server, &sim, &arrivals).await;
+    let live = server.client.map(true).await.unwrap();
+    server.stop().await;
+
+    let pool = TestDb::open(&db).await;
+    let named_again = pool
+        .number(
+            "SELECT COUNT(*) FROM snapshot_pieces WHERE robot IS NOT NULL \
+             AND origin <> ingest_order",
+        )
+        .await;
+    assert!(named_again > 0, "no robot's piece was named again");
+    let from_gone = pool
+        .number(
+            "SELECT COUNT(*) FROM snapshot_pieces p WHERE NOT EXISTS \
+             (SELECT 1 FROM snapshots s WHERE s.ingest_order = p.origin)",
+        )
+        .await;
+    assert!(
+        from_gone > 0,
+        "no piece outlived the snapshot that stored it"
+    );
+    // Only the newest two are kept, and every part left is named.
+    assert_eq!(pool.number("SELECT COUNT(*) FROM snapshots").await, 2);
+    let unnamed = pool
+        .number(
+            "SELECT COUNT(*) FROM snapshot_parts p WHERE NOT EXISTS \
+             (SELECT 1 FROM snapshot_pieces s WHERE s.origin = p.ingest_order \
+              AND p.part BETWEEN s.first_part AND s.last_part)",
+        )
+        .await;
+    assert_eq!(unnamed, 0, "parts no piece names");
+    // Killed after its last save: the newest is loaded, not a fresh one.
+    let n = times.len() as i64;
+    pool.exec(format!(
+        "DELETE FROM snapshot_pieces WHERE ingest_order = {n}; \
+         DELETE FROM snapshots WHERE ingest_order = {n};"
+    ))
+    .await;
+    pool.close().await;
+
+    let full = TestServer::start(&db, config(0, 2)).await;
+    let want = full
+        .client
+        .map_at(&times[times.len() - 3], true)
+        .await
+        .unwrap();
+    full.stop().await;
+    let loaded = TestServer::start(&db, config(2, 2)).await;
+    assert_eq!(loaded.client.map(true).await.unwrap(), live);
+    assert_eq!(
+        loaded
+            .client
+            .map_at(&times[times.len() - 3], true)
+            .await
+            .unwrap(),
+        want
+    );
+    loaded.stop().await;
 }

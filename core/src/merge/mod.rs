@@ -50,6 +50,6 @@ pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recogni
 pub use query_index::{QueryIndex, QueryRows, RowChanges, ScanMode, SeenRows};
 pub use team_map::{
     AlignMode, Alignment, AlignmentDecision, AlignmentKind, Anchors, IngestOutcome, MapChanges,
-    MergeError, RobotState, SavedBytes, SnapshotError, TeamMap,
+    MergeError, RobotState, SavedBytes, SavedPiece, Segments, SnapshotError, TeamMap,
 };
 pub use transform::Transform;

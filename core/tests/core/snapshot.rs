@@ -75,7 +75,7 @@ fn a_loaded_map_goes_on_as_the_saved_one_would_have() {
         let mut decisions = Vec::new();
         for (i, (_, d)) in arrivals.iter().enumerate() {
             if i > 0 {
-                saved.push((i, live.save().unwrap().to_vec()));
+                saved.push((i, live.save().unwrap().to_vec().unwrap()));
             }
             let out = live.apply(d, AlignMode::Search).unwrap();
             withdrawn += out
@@ -130,7 +130,7 @@ fn bytes_of_another_form_or_basis_are_told_apart() {
     for (_, d) in sim.arrivals(Order::Batch).into_iter().take(4) {
         t.apply(&d, AlignMode::Search).unwrap();
     }
-    let bytes = t.save().unwrap().to_vec();
+    let bytes = t.save().unwrap().to_vec().unwrap();
     // The form leads: another one is refused by name.
     let mut other = bytes.clone();
     other[0] = 9;
@@ -158,4 +158,55 @@ fn bytes_of_another_form_or_basis_are_told_apart() {
     assert_ne!(stricter.basis(), t.basis());
     assert_ne!(TeamMap::new(MergeConfig::default()).basis(), t.basis());
     assert_eq!(team().basis(), t.basis());
+}
+
+#[test]
+fn a_robot_left_out_of_a_save_is_the_robot_saved_before() {
+    // The stamp a robot had when saved, held since, means the very bytes
+    // saved: checked after every delta of an interleaved team (robots
+    // fusing into one another's global nodes and splitting out again), so
+    // two robots of three could be left out each time.
+    let sim = Simulation::generate(
+        &table(),
+        &SimConfig {
+            robots: 3,
+            ..SimConfig::default()
+        },
+    );
+    let mut t = team();
+    let mut saved: std::collections::HashMap<String, (u64, Vec<u8>)> = Default::default();
+    let (mut left_out, mut checked) = (0, 0);
+    for (_, d) in sim.arrivals(Order::Interleaved) {
+        t.apply(&d, AlignMode::Search).unwrap();
+        let full = t.save().unwrap();
+        let part = t
+            .save_leaving_out(|r, e| saved.get(r.as_str()).is_some_and(|(s, _)| *s == e))
+            .unwrap();
+        let mut joined = Vec::new();
+        for (p, whole) in part.pieces().iter().zip(full.pieces()) {
+            let bytes = whole.bytes().unwrap().to_vec();
+            match (p.bytes(), p.robot()) {
+                (Some(b), _) => assert_eq!(b.to_vec(), bytes),
+                (None, Some(r)) => {
+                    assert_eq!(saved[r.as_str()].1, bytes, "{r} left out, but changed");
+                    left_out += 1;
+                }
+                (None, None) => panic!("the global map's piece left out"),
+            }
+            joined.extend(p.bytes().map_or_else(
+                || saved[p.robot().unwrap().as_str()].1.clone(),
+                |b| b.to_vec(),
+            ));
+            checked += 1;
+        }
+        // The pieces joined are what loading reads.
+        assert_eq!(Some(joined), full.to_vec());
+        for p in full.pieces() {
+            if let Some(r) = p.robot() {
+                saved.insert(r.to_string(), (p.edit(), p.bytes().unwrap().to_vec()));
+            }
+        }
+    }
+    assert!(left_out > 0, "no robot was left out of {checked} pieces");
+    assert!(left_out < checked, "every robot was left out");
 }

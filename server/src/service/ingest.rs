@@ -416,6 +416,9 @@ impl MapService {
             return;
         }
         for (p, reply) in prepared {
+            if let Some(w) = &p.snapshot {
+                super::snapshot::stored(&mut state, w);
+            }
             let codec = p.dense.codec.as_ref().map(|c| c.id.as_str());
             for (&len, &n) in &p.counts {
                 let tier = inner.codecs.tier_name(codec, len);

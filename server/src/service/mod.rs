@@ -132,6 +132,10 @@ struct State {
     // The ingest order of the last stored delta the map holds (a standby
     // follows the writer's deltas after it); 0 before the first.
     order: i64,
+    // Each robot's edit stamp as the newest stored save of this map holds
+    // it: a save leaves out a robot that still has it (`snapshot`). Empty
+    // for a map just built, which saves every robot the first time.
+    saved_edits: BTreeMap<RobotName, u64>,
 }
 
 struct Inner {

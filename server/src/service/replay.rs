@@ -88,6 +88,7 @@ pub(super) async fn rebuild_from(
                     digest: [0; 32],
                     since_view: usize::MAX,
                     order: 0,
+                    saved_edits: BTreeMap::new(),
                 },
                 0,
             ),
@@ -196,6 +197,7 @@ async fn saved_map(
             digest,
             since_view: usize::MAX,
             order: info.order,
+            saved_edits: BTreeMap::new(),
         };
         return Ok(Some((state, info.order)));
     }

@@ -1,8 +1,11 @@
 //! Saving the team map (snapshots): the writer saves it every
 //! `snapshot_every` deltas, stored in the transaction of the delta it
 //! follows with the robots' facts as of that delta, and
-//! [`MapService::close`] saves it once more after the last delta.
-//! [`super::replay`] loads the latest one back.
+//! [`MapService::close`] saves it once more after the last delta. A robot
+//! with the edit stamp the newest stored save holds for it is left out of
+//! the save (neither serialised nor stored again: a large robot that sent
+//! nothing since costs nothing); the committer records the stamps once the
+//! save is stored. [`super::replay`] loads the latest one back.
 
 use std::collections::BTreeMap;
 
@@ -21,9 +24,17 @@ pub(super) fn due(config: &ServiceConfig, state: &State) -> bool {
 /// The map in `state`, saved, to be stored.
 pub(super) fn save(config: &ServiceConfig, state: &State) -> Result<SnapshotWrite, SnapshotError> {
     let started = std::time::Instant::now();
-    let bytes = state.team.save()?;
+    let saved = &state.saved_edits;
+    let bytes = state
+        .team
+        .save_leaving_out(|robot, edit| saved.get(robot) == Some(&edit))?;
     tracing::debug!(
         bytes = bytes.len(),
+        left_out = bytes
+            .pieces()
+            .iter()
+            .filter(|p| p.bytes().is_none())
+            .count(),
         ms = started.elapsed().as_secs_f64() * 1e3,
         "saved the map"
     );
@@ -35,6 +46,15 @@ pub(super) fn save(config: &ServiceConfig, state: &State) -> Result<SnapshotWrit
         spaced_secs: super::retention::snapshot_spacing(config),
         robots: save_meta(&state.meta),
     })
+}
+
+/// Notes the robots' edit stamps in `w` as stored (its batch committed).
+pub(super) fn stored(state: &mut State, w: &SnapshotWrite) {
+    for piece in w.bytes.pieces() {
+        if let Some(robot) = piece.robot() {
+            state.saved_edits.insert(robot.clone(), piece.edit());
+        }
+    }
 }
 
 /// The robots' facts as a snapshot keeps them.

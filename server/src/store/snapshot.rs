@@ -1,7 +1,8 @@
-//! Saved team maps (`snapshots`, `snapshot_parts`): stored with the delta
-//! they follow, in its transaction (or at shutdown, after the last delta),
-//! found for a time, and read back checked against their own checksum and
-//! against the deltas stored before them.
+//! Saved team maps (`snapshots`, `snapshot_pieces`, `snapshot_parts`):
+//! stored with the delta they follow, in its transaction (or at shutdown,
+//! after the last delta), a robot unchanged since the last save as the
+//! piece stored then, found for a time, and read back checked against each
+//! piece's checksum and against the deltas stored before them.
 
 use sha2::{Digest, Sha256};
 
@@ -17,7 +18,8 @@ pub(super) const PART_BYTES: usize = 256 << 10;
 pub struct SnapshotWrite {
     /// What it was made under (`TeamMap::basis`).
     pub basis: String,
-    /// The saved map (`TeamMap::save`).
+    /// The saved map (`TeamMap::save_leaving_out`): a piece left out is
+    /// stored as the newest piece of its robot with its edit stamp.
     pub bytes: cograph_core::merge::SavedBytes,
     /// The digest of the deltas it holds ([`digest_step`] over their
     /// content hashes in order, from zeros).
@@ -78,10 +80,10 @@ pub(super) fn checksum(bytes: &[u8]) -> [u8; 16] {
     xxhash_rust::xxh3::xxh3_128(bytes).to_le_bytes()
 }
 
-/// [`checksum`] of the bytes that `saved`'s segments join into.
-pub(super) fn checksum_saved(saved: &cograph_core::merge::SavedBytes) -> [u8; 16] {
+/// [`checksum`] of the bytes that `bytes`' segments join into.
+pub(super) fn checksum_segments(bytes: &cograph_core::merge::Segments) -> [u8; 16] {
     let mut h = xxhash_rust::xxh3::Xxh3::new();
-    for segment in saved.segments() {
+    for segment in bytes.segments() {
         h.update(segment);
     }
     h.digest128().to_le_bytes()

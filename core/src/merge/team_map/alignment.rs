@@ -331,9 +331,22 @@ impl TeamMap {
                 }
             }
         }
-        for (name, s) in self.robots.iter_mut() {
-            if s.alignment.is_none() {
-                s.last_attempt = best.get(name).map_or((0, 0, 0), |b| b.1);
+        // Only the pending robots whose attempt changed are written: a
+        // robot written is saved again (`robots.rs`).
+        let attempts: Vec<(RobotName, (usize, usize, usize))> = self
+            .robots
+            .iter()
+            .filter(|(_, s)| s.alignment.is_none())
+            .map(|(name, s)| {
+                let attempt = best.get(name).map_or((0, 0, 0), |b| b.1);
+                (name, s, attempt)
+            })
+            .filter(|(_, s, attempt)| s.last_attempt != *attempt)
+            .map(|(name, _, attempt)| (name.clone(), attempt))
+            .collect();
+        for (name, attempt) in attempts {
+            if let Some(s) = self.robots.get_mut(&name) {
+                s.last_attempt = attempt;
             }
         }
     }

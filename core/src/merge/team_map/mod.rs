@@ -16,9 +16,10 @@ mod alignment;
 mod evidence;
 mod fusion;
 mod links;
+mod robots;
 mod snapshot;
 
-pub use snapshot::{SavedBytes, SnapshotError};
+pub use snapshot::{SavedBytes, SavedPiece, Segments, SnapshotError};
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -267,6 +268,8 @@ pub struct RobotState {
     evidence: u64,
     // The kind of the latest decision about it (live or replayed).
     last_decision: Option<AlignmentKind>,
+    // Taken anew whenever the state can have changed (`robots.rs`).
+    edit: u64,
 }
 
 impl RobotState {
@@ -396,7 +399,7 @@ impl RobotState {
 #[derive(Clone, Debug)]
 pub struct TeamMap {
     config: MergeConfig,
-    robots: BTreeMap<RobotName, RobotState>,
+    robots: robots::Robots,
     map: GlobalMap,
     // The robot whose frame is the global frame, once one is aligned.
     anchor: Option<RobotName>,
@@ -423,7 +426,7 @@ impl TeamMap {
     pub fn new(config: MergeConfig) -> Self {
         Self {
             config,
-            robots: BTreeMap::new(),
+            robots: robots::Robots::default(),
             map: GlobalMap::default(),
             anchor: None,
             matching_codec: None,
@@ -636,21 +639,19 @@ impl TeamMap {
             changes: MapChanges::default(),
             unchanged: Vec::new(),
         };
-        let state = self
-            .robots
-            .entry(robot.clone())
-            .or_insert_with(|| RobotState {
-                graph: CoGraph::new(robot.clone()),
-                heading: None,
-                alignment: None,
-                last_attempt: (0, 0, 0),
-                assigned: BTreeMap::new(),
-                index: MatchIndex::default(),
-                spatial: RTree::new(),
-                evidence_at: BTreeMap::new(),
-                evidence: 0,
-                last_decision: None,
-            });
+        let state = self.robots.get_or_insert_with(&robot, || RobotState {
+            graph: CoGraph::new(robot.clone()),
+            heading: None,
+            alignment: None,
+            last_attempt: (0, 0, 0),
+            assigned: BTreeMap::new(),
+            index: MatchIndex::default(),
+            spatial: RTree::new(),
+            evidence_at: BTreeMap::new(),
+            evidence: 0,
+            last_decision: None,
+            edit: 0,
+        });
         let heading_changed = delta.heading.is_some() && delta.heading != state.heading;
         if delta.heading.is_some() {
             state.heading = delta.heading;

@@ -115,27 +115,29 @@ impl RobotPart {
         })
     }
 
-    fn append_to(self, out: &mut SavedBytes) {
+    fn segments(self) -> Segments {
+        let mut out = Segments::default();
         out.push_small(&self.head);
         out.push_large(self.graph);
         out.push_small(&self.between);
         out.push_large(self.index);
         out.push_small(&self.fields);
+        out
     }
 }
 
-/// A saved team map ([`TeamMap::save`]): the bytes [`TeamMap::load`]
-/// reads, held as the segments they were made in, so that a large map is
-/// never copied into one buffer to be stored.
+/// Bytes held as the segments they were made in: joined, they are one piece
+/// of a saved map ([`SavedPiece`]). A large part is never copied into one
+/// buffer with the rest to be stored.
 #[derive(Debug, Default)]
-pub struct SavedBytes {
+pub struct Segments {
     segments: Vec<Vec<u8>>,
     // Whether the last segment takes small writes (it is not a large part).
     open: bool,
     len: usize,
 }
 
-impl SavedBytes {
+impl Segments {
     fn push_small(&mut self, bytes: &[u8]) {
         self.len += bytes.len();
         match self.segments.last_mut() {
@@ -168,11 +170,11 @@ impl SavedBytes {
         &self.segments
     }
 
-    /// The bytes in pieces of `size` (the last one shorter), as one buffer
-    /// cut up would give them; a piece within one segment is borrowed.
-    pub fn pieces(&self, size: usize) -> Vec<Cow<'_, [u8]>> {
+    /// The bytes in parts of `size` (the last one shorter), as one buffer
+    /// cut up would give them; a part within one segment is borrowed.
+    pub fn parts(&self, size: usize) -> Vec<Cow<'_, [u8]>> {
         let size = size.max(1);
-        let mut pieces = Vec::with_capacity(self.len / size + 1);
+        let mut parts = Vec::with_capacity(self.len / size + 1);
         let mut pending: Vec<u8> = Vec::new();
         for segment in &self.segments {
             let mut rest = segment.as_slice();
@@ -181,22 +183,86 @@ impl SavedBytes {
                 pending.extend_from_slice(&rest[..take]);
                 rest = &rest[take..];
                 if pending.len() == size {
-                    pieces.push(Cow::Owned(std::mem::take(&mut pending)));
+                    parts.push(Cow::Owned(std::mem::take(&mut pending)));
                 }
             }
             let mut whole = rest.chunks_exact(size);
-            pieces.extend(whole.by_ref().map(Cow::Borrowed));
+            parts.extend(whole.by_ref().map(Cow::Borrowed));
             pending.extend_from_slice(whole.remainder());
         }
         if !pending.is_empty() {
-            pieces.push(Cow::Owned(pending));
+            parts.push(Cow::Owned(pending));
         }
-        pieces
+        parts
     }
 
     /// The bytes in one buffer.
     pub fn to_vec(&self) -> Vec<u8> {
         self.segments.concat()
+    }
+}
+
+/// One piece of a saved map: the global map (with the form and the anchor
+/// before it), or one robot. A map's saved bytes are its pieces' joined in
+/// order.
+#[derive(Debug)]
+pub struct SavedPiece {
+    robot: Option<RobotName>,
+    edit: u64,
+    bytes: Option<Segments>,
+}
+
+impl SavedPiece {
+    /// The robot it is (None: the global map's piece, which comes first).
+    pub fn robot(&self) -> Option<&RobotName> {
+        self.robot.as_ref()
+    }
+
+    /// The robot's edit stamp as saved: the same stamp, the same bytes.
+    pub fn edit(&self) -> u64 {
+        self.edit
+    }
+
+    /// Its bytes; None when left out because they were saved before
+    /// (`saved_before`, [`TeamMap::save_leaving_out`]).
+    pub fn bytes(&self) -> Option<&Segments> {
+        self.bytes.as_ref()
+    }
+}
+
+/// A saved team map ([`TeamMap::save`]), piece by piece.
+#[derive(Debug)]
+pub struct SavedBytes {
+    pieces: Vec<SavedPiece>,
+}
+
+impl SavedBytes {
+    /// The pieces, in order.
+    pub fn pieces(&self) -> &[SavedPiece] {
+        &self.pieces
+    }
+
+    /// The bytes of the pieces made this time.
+    pub fn len(&self) -> usize {
+        self.pieces
+            .iter()
+            .filter_map(|p| p.bytes.as_ref())
+            .map(Segments::len)
+            .sum()
+    }
+
+    /// Whether no piece was made (never: the global map's always is).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The bytes [`TeamMap::load`] reads; None if a piece was left out.
+    pub fn to_vec(&self) -> Option<Vec<u8>> {
+        let mut out = Vec::with_capacity(self.len());
+        for p in &self.pieces {
+            out.extend(p.bytes.as_ref()?.to_vec());
+        }
+        Some(out)
     }
 }
 
@@ -217,6 +283,7 @@ impl LoadedRobot<'_> {
             evidence_at: self.evidence_at,
             evidence: self.evidence,
             last_decision: self.last_decision,
+            edit: 0,
         })
     }
 }
@@ -257,6 +324,17 @@ impl TeamMap {
 
     /// The map's state as bytes ([`Self::load`] reads them, joined).
     pub fn save(&self) -> Result<SavedBytes, SnapshotError> {
+        self.save_leaving_out(|_, _| false)
+    }
+
+    /// As [`Self::save`], but the piece of each robot for which
+    /// `saved_before(robot, edit)` holds is left out (its bytes are the
+    /// ones saved when it had that edit stamp): a large robot that sent
+    /// nothing since is neither serialised nor stored again.
+    pub fn save_leaving_out<F>(&self, saved_before: F) -> Result<SavedBytes, SnapshotError>
+    where
+        F: Fn(&RobotName, u64) -> bool + Sync,
+    {
         let robots = &self.robots;
         let (map, parts) = rayon::join(
             || {
@@ -269,19 +347,33 @@ impl TeamMap {
             || {
                 robots
                     .par_iter()
-                    .map(|(name, r)| RobotPart::of(name, r))
+                    .map(|(name, r)| {
+                        let bytes = if saved_before(name, r.edit) {
+                            None
+                        } else {
+                            Some(RobotPart::of(name, r)?.segments())
+                        };
+                        Ok(SavedPiece {
+                            robot: Some(name.clone()),
+                            edit: r.edit,
+                            bytes,
+                        })
+                    })
                     .collect::<Result<Vec<_>, postcard::Error>>()
             },
         );
-        let (map, parts) = (map?, parts?);
-        let mut out = SavedBytes::default();
-        out.push_small(&postcard::to_stdvec(&(FORMAT, &self.anchor, map.len()))?);
-        out.push_large(map);
-        out.push_small(&postcard::to_stdvec(&parts.len())?);
-        for part in parts {
-            part.append_to(&mut out);
-        }
-        Ok(out)
+        let mut first = Segments::default();
+        let map = map?;
+        first.push_small(&postcard::to_stdvec(&(FORMAT, &self.anchor, map.len()))?);
+        first.push_large(map);
+        first.push_small(&postcard::to_stdvec(&robots.len())?);
+        let mut pieces = vec![SavedPiece {
+            robot: None,
+            edit: 0,
+            bytes: Some(first),
+        }];
+        pieces.extend(parts?);
+        Ok(SavedBytes { pieces })
     }
 
     /// The map [`Self::save`] saved, under `config` and `matching` (which
@@ -309,7 +401,7 @@ impl TeamMap {
                     .collect::<Result<BTreeMap<_, _>, postcard::Error>>()
             },
         );
-        let robots = robots?;
+        let robots = super::robots::Robots::loaded(robots?);
         let map = GlobalMap::from_saved(map?, |n, space, how, out| {
             member_feature(&robots, n, space, how, out)
         })
@@ -332,8 +424,8 @@ mod tests {
     use super::*;
 
     #[test]
-    fn pieces_cut_the_joined_bytes_whatever_the_segments() {
-        let mut saved = SavedBytes::default();
+    fn parts_cut_the_joined_bytes_whatever_the_segments() {
+        let mut saved = Segments::default();
         saved.push_small(&[1, 2]);
         saved.push_small(&[3]);
         saved.push_large((10..30).collect());
@@ -345,7 +437,7 @@ mod tests {
         // Small writes after one another share a segment.
         assert_eq!(saved.segments().len(), 5);
         for size in [1, 2, 3, 5, 8, 20, 64] {
-            let pieces = saved.pieces(size);
+            let pieces = saved.parts(size);
             assert_eq!(pieces.concat(), joined, "pieces of {size}");
             let cut: Vec<&[u8]> = joined.chunks(size).collect();
             assert_eq!(

@@ -1,14 +1,16 @@
-//! The saved maps' rows (`snapshots`, `snapshot_parts`; the forms are
-//! `store::snapshot`): stored with the delta they follow, in its
-//! transaction (or at shutdown, after the last delta), found for a time, and
-//! read back checked against their own checksum and against the deltas
-//! stored before them.
+//! The saved maps' rows (`snapshots`, `snapshot_pieces`, `snapshot_parts`;
+//! the forms are `store::snapshot`): stored with the delta they follow, in
+//! its transaction (or at shutdown, after the last delta), found for a time,
+//! and read back checked against each piece's checksum and against the
+//! deltas stored before them. A piece left out of a save (a robot unchanged
+//! since) is stored as a row naming the parts that hold it already; a part
+//! is deleted once no piece names it ([`sweep_parts`]).
 
 use futures_util::TryStreamExt;
 use sqlx::{Connection, Row};
 
 use super::{Backend, Conn, dialect};
-use crate::store::snapshot::{PART_BYTES, checksum, checksum_saved};
+use crate::store::snapshot::{PART_BYTES, checksum, checksum_segments};
 use crate::store::{RobotTotals, SnapshotInfo, SnapshotWrite, StoreError, digest_step, now};
 
 // The digest of the deltas up to `upto`, from the stored content hashes:
@@ -48,29 +50,83 @@ pub(super) async fn insert(
     w: &SnapshotWrite,
 ) -> Result<(), StoreError> {
     let by = super::chunk::received_by(conn, "snapshots", order).await?;
-    let checksum = checksum_saved(&w.bytes);
     sqlx::query(
-        "INSERT INTO snapshots (ingest_order, basis, digest, checksum, size, received_by, created_at, robots)
-         VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+        "INSERT INTO snapshots (ingest_order, basis, digest, size, received_by, created_at, robots)
+         VALUES ($1, $2, $3, 0, $4, $5, $6)",
     )
     .bind(order)
     .bind(&w.basis)
     .bind(&w.digest[..])
-    .bind(&checksum[..])
-    .bind(w.bytes.len() as i64)
     .bind(by)
     .bind(now())
     .bind(&w.robots)
     .execute(&mut *conn)
     .await?;
-    for (i, part) in w.bytes.pieces(PART_BYTES).iter().enumerate() {
-        sqlx::query("INSERT INTO snapshot_parts (ingest_order, part, bytes) VALUES ($1, $2, $3)")
+    let mut next_part = 0i64;
+    for (i, piece) in w.bytes.pieces().iter().enumerate() {
+        let robot = piece.robot().map(|r| r.as_str());
+        let edit = piece.edit() as i64;
+        let Some(bytes) = piece.bytes() else {
+            // Left out: the robot as its newest piece with this stamp holds it.
+            let copied = sqlx::query(
+                "INSERT INTO snapshot_pieces
+                     (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)
+                 SELECT $1, $2, robot, edit, origin, first_part, last_part, size, checksum
+                 FROM snapshot_pieces WHERE robot = $3 AND edit = $4
+                 ORDER BY ingest_order DESC LIMIT 1",
+            )
             .bind(order)
             .bind(i as i64)
+            .bind(robot)
+            .bind(edit)
+            .execute(&mut *conn)
+            .await?
+            .rows_affected();
+            if copied != 1 {
+                // The writer thought it stored; the batch fails and the map
+                // is rebuilt, which saves every robot again.
+                return Err(StoreError::Corrupt(format!(
+                    "the saved piece of robot {} to use again is gone",
+                    robot.unwrap_or("?")
+                )));
+            }
+            continue;
+        };
+        let first = next_part;
+        for part in bytes.parts(PART_BYTES) {
+            sqlx::query(
+                "INSERT INTO snapshot_parts (ingest_order, part, bytes) VALUES ($1, $2, $3)",
+            )
+            .bind(order)
+            .bind(next_part)
             .bind(&part[..])
             .execute(&mut *conn)
             .await?;
+            next_part += 1;
+        }
+        sqlx::query(
+            "INSERT INTO snapshot_pieces
+                 (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)
+             VALUES ($1, $2, $3, $4, $1, $5, $6, $7, $8)",
+        )
+        .bind(order)
+        .bind(i as i64)
+        .bind(robot)
+        .bind(edit)
+        .bind(first)
+        .bind(next_part - 1)
+        .bind(bytes.len() as i64)
+        .bind(&checksum_segments(bytes)[..])
+        .execute(&mut *conn)
+        .await?;
     }
+    sqlx::query(
+        "UPDATE snapshots SET size = (SELECT COALESCE(SUM(size), 0) FROM snapshot_pieces
+             WHERE ingest_order = $1) WHERE ingest_order = $1",
+    )
+    .bind(order)
+    .execute(&mut *conn)
+    .await?;
     if w.keep == 0 {
         return Ok(());
     }
@@ -86,22 +142,29 @@ pub(super) async fn insert(
         dialect::OFFSET_ALL,
     );
     let keep = w.keep as i64;
-    sqlx::query(sqlx::AssertSqlSafe(format!(
-        "DELETE FROM snapshot_parts WHERE ingest_order IN ({older})"
-    )))
-    .bind(keep)
-    .bind(w.spaced_secs as i64)
-    .execute(&mut *conn)
-    .await?;
-    sqlx::query(sqlx::AssertSqlSafe(format!(
-        "DELETE FROM snapshots WHERE ingest_order IN ({older})"
-    )))
-    .bind(keep)
-    .bind(w.spaced_secs as i64)
-    .execute(&mut *conn)
-    .await?;
+    for table in ["snapshot_pieces", "snapshots"] {
+        sqlx::query(sqlx::AssertSqlSafe(format!(
+            "DELETE FROM {table} WHERE ingest_order IN ({older})"
+        )))
+        .bind(keep)
+        .bind(w.spaced_secs as i64)
+        .execute(&mut *conn)
+        .await?;
+    }
+    sweep_parts(conn).await
+}
+
+/// Deletes the parts no piece names (their snapshots deleted, and no later
+/// one holding a robot as they saved it).
+pub(super) async fn sweep_parts(conn: &mut Conn) -> Result<(), StoreError> {
+    sqlx::query(SWEEP_PARTS).execute(&mut *conn).await?;
     Ok(())
 }
+
+/// The parts no piece names.
+pub(super) const SWEEP_PARTS: &str = "DELETE FROM snapshot_parts WHERE NOT EXISTS (
+     SELECT 1 FROM snapshot_pieces s WHERE s.origin = snapshot_parts.ingest_order
+       AND snapshot_parts.part BETWEEN s.first_part AND s.last_part)";
 
 impl Backend {
     /// Stores `w` as the map after the last stored delta (at shutdown),
@@ -117,7 +180,7 @@ impl Backend {
         let Some(order) = last else {
             return Ok(false);
         };
-        for table in ["snapshot_parts", "snapshots"] {
+        for table in ["snapshot_pieces", "snapshots"] {
             sqlx::query(sqlx::AssertSqlSafe(format!(
                 "DELETE FROM {table} WHERE ingest_order = $1"
             )))
@@ -125,6 +188,7 @@ impl Backend {
             .execute(&mut *tx)
             .await?;
         }
+        sweep_parts(&mut tx).await?;
         insert(&mut tx, order, w).await?;
         tx.commit().await?;
         Ok(true)
@@ -209,24 +273,49 @@ impl Backend {
 
 async fn read_checked(conn: &mut Conn, order: i64) -> Result<(Vec<u8>, [u8; 32]), StoreError> {
     let corrupt = |why: &str| StoreError::Corrupt(format!("snapshot {order}: {why}"));
-    let row = sqlx::query("SELECT digest, checksum, size FROM snapshots WHERE ingest_order = $1")
+    let row = sqlx::query("SELECT digest, size FROM snapshots WHERE ingest_order = $1")
         .bind(order)
         .fetch_optional(&mut *conn)
         .await?
         .ok_or_else(|| corrupt("gone"))?;
     let size = row.try_get::<i64, _>("size")? as usize;
+    let pieces = sqlx::query(
+        "SELECT piece, origin, first_part, last_part, size, checksum FROM snapshot_pieces
+         WHERE ingest_order = $1 ORDER BY piece",
+    )
+    .bind(order)
+    .fetch_all(&mut *conn)
+    .await?;
     let mut bytes = Vec::with_capacity(size);
-    {
-        let mut parts =
-            sqlx::query("SELECT bytes FROM snapshot_parts WHERE ingest_order = $1 ORDER BY part")
-                .bind(order)
-                .fetch(&mut *conn);
-        while let Some(part) = parts.try_next().await? {
-            bytes.extend_from_slice(part.try_get::<&[u8], _>("bytes")?);
+    for (i, piece) in pieces.iter().enumerate() {
+        if piece.try_get::<i64, _>("piece")? != i as i64 {
+            return Err(corrupt("a piece is missing"));
+        }
+        let start = bytes.len();
+        {
+            let mut parts = sqlx::query(
+                "SELECT bytes FROM snapshot_parts WHERE ingest_order = $1
+                   AND part BETWEEN $2 AND $3 ORDER BY part",
+            )
+            .bind(piece.try_get::<i64, _>("origin")?)
+            .bind(piece.try_get::<i64, _>("first_part")?)
+            .bind(piece.try_get::<i64, _>("last_part")?)
+            .fetch(&mut *conn);
+            while let Some(part) = parts.try_next().await? {
+                bytes.extend_from_slice(part.try_get::<&[u8], _>("bytes")?);
+            }
+        }
+        let held = &bytes[start..];
+        if held.len() != piece.try_get::<i64, _>("size")? as usize
+            || checksum(held)[..] != piece.try_get::<Vec<u8>, _>("checksum")?[..]
+        {
+            return Err(corrupt(&format!(
+                "the bytes of piece {i} do not match their checksum"
+            )));
         }
     }
-    if bytes.len() != size || checksum(&bytes)[..] != row.try_get::<Vec<u8>, _>("checksum")?[..] {
-        return Err(corrupt("its bytes do not match their checksum"));
+    if pieces.is_empty() || bytes.len() != size {
+        return Err(corrupt("its pieces do not add up to its size"));
     }
     let digest = stored_digest(conn, order).await?;
     if digest[..] != row.try_get::<Vec<u8>, _>("digest")?[..] {

@@ -194,12 +194,26 @@ async fn compact_timeline(
             .fetch_all(&mut *conn)
             .await?;
     for (order,) in older {
+        step(
+            conn,
+            "snapshot_pieces",
+            "DELETE FROM snapshot_pieces WHERE ingest_order = ?1",
+            &[order],
+            None,
+            longest,
+        )
+        .await?;
+        // Its parts but those a later saved map names (a robot unchanged
+        // since this one saved it).
         loop {
             let parts = step(
                 conn,
                 "snapshot_parts",
-                "DELETE FROM snapshot_parts WHERE rowid IN (SELECT rowid FROM snapshot_parts
-                     WHERE ingest_order = ?1 LIMIT ?2)",
+                "DELETE FROM snapshot_parts WHERE rowid IN (SELECT rowid FROM snapshot_parts p
+                     WHERE p.ingest_order = ?1 AND NOT EXISTS (
+                         SELECT 1 FROM snapshot_pieces s WHERE s.origin = p.ingest_order
+                           AND p.part BETWEEN s.first_part AND s.last_part)
+                     LIMIT ?2)",
                 &[order, PARTS],
                 None,
                 longest,
