@@ -13,7 +13,7 @@ and the service's default answer over REST) beside HNSW, each with its
 recall against Flat and the ratios.
 
 sqlite: plain SQLite (Python's sqlite3) in DIR, on the service's own schema
-(migrations/*.sql) with WAL and synchronous=FULL, writing what the service
+(migrations/sqlite/*.sql) with WAL and synchronous=FULL, writing what the service
 writes for a 50-node coded delta (the delta row; the touched nodes' open
 versions closed; 50 node rows with a 3-byte code; a few edge rows), one
 transaction per delta and then 16 per transaction, for S seconds each.
@@ -161,7 +161,7 @@ def sqlite_rate(path, per_tx, seconds):
     db.execute("PRAGMA journal_mode=WAL")
     db.execute("PRAGMA synchronous=FULL")
     root = pathlib.Path(__file__).resolve().parent.parent
-    for m in sorted((root / "migrations").glob("*.sql")):
+    for m in sorted((root / "migrations" / "sqlite").glob("*.sql")):
         db.executescript(m.read_text())
     for r in range(ROBOTS):
         db.execute("INSERT INTO robots (name, created_at) VALUES (?, ?)", (f"robot_{r}", "2026-01-01T00:00:00.000Z"))
