@@ -17,9 +17,11 @@ mod evidence;
 mod fusion;
 mod links;
 mod robots;
+mod saved_bytes;
 mod snapshot;
 
-pub use snapshot::{SavedBytes, SavedPiece, Segments, SnapshotError};
+pub use saved_bytes::{SavedBytes, SavedPiece, Segments};
+pub use snapshot::SnapshotError;
 
 use std::collections::{BTreeMap, BTreeSet};
 

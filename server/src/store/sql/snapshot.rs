@@ -62,8 +62,26 @@ pub(super) async fn insert(
     .bind(&w.robots)
     .execute(&mut *conn)
     .await?;
+    insert_pieces(conn, order, &w.bytes).await?;
+    sqlx::query(
+        "UPDATE snapshots SET size = (SELECT COALESCE(SUM(size), 0) FROM snapshot_pieces
+             WHERE ingest_order = $1) WHERE ingest_order = $1",
+    )
+    .bind(order)
+    .execute(&mut *conn)
+    .await?;
+    delete_older(conn, w).await
+}
+
+// Each piece of `bytes` as snapshot `order`'s: made this time, in parts of
+// its own; left out, as a row naming the parts that hold it already.
+async fn insert_pieces(
+    conn: &mut Conn,
+    order: i64,
+    bytes: &cograph_core::merge::SavedBytes,
+) -> Result<(), StoreError> {
     let mut next_part = 0i64;
-    for (i, piece) in w.bytes.pieces().iter().enumerate() {
+    for (i, piece) in bytes.pieces().iter().enumerate() {
         let robot = piece.robot().map(|r| r.as_str());
         let edit = piece.edit() as i64;
         let Some(bytes) = piece.bytes() else {
@@ -120,13 +138,13 @@ pub(super) async fn insert(
         .execute(&mut *conn)
         .await?;
     }
-    sqlx::query(
-        "UPDATE snapshots SET size = (SELECT COALESCE(SUM(size), 0) FROM snapshot_pieces
-             WHERE ingest_order = $1) WHERE ingest_order = $1",
-    )
-    .bind(order)
-    .execute(&mut *conn)
-    .await?;
+    Ok(())
+}
+
+// Deletes the snapshots beyond the newest `w.keep` (none when 0) but the
+// newest of every `w.spaced_secs` and the compacted history's base, then
+// the parts no piece names any more.
+async fn delete_older(conn: &mut Conn, w: &SnapshotWrite) -> Result<(), StoreError> {
     if w.keep == 0 {
         return Ok(());
     }
@@ -162,7 +180,7 @@ pub(super) async fn sweep_parts(conn: &mut Conn) -> Result<(), StoreError> {
 }
 
 /// The parts no piece names.
-pub(super) const SWEEP_PARTS: &str = "DELETE FROM snapshot_parts WHERE NOT EXISTS (
+const SWEEP_PARTS: &str = "DELETE FROM snapshot_parts WHERE NOT EXISTS (
      SELECT 1 FROM snapshot_pieces s WHERE s.origin = snapshot_parts.ingest_order
        AND snapshot_parts.part BETWEEN s.first_part AND s.last_part)";
 

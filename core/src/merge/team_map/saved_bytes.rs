@@ -1,0 +1,180 @@
+//! [`SavedBytes`]: a saved team map as it comes out of
+//! [`TeamMap::save`](super::TeamMap::save), piece by piece ([`SavedPiece`]:
+//! the global map's, then one per robot), each piece's bytes kept as the
+//! [`Segments`] they were made in, so that a large map is never copied
+//! into one buffer to be stored.
+
+use std::borrow::Cow;
+
+use crate::graph::RobotName;
+
+/// Bytes held as the segments they were made in: joined, they are one piece
+/// of a saved map ([`SavedPiece`]). A large part is never copied into one
+/// buffer with the rest to be stored.
+#[derive(Debug, Default)]
+pub struct Segments {
+    segments: Vec<Vec<u8>>,
+    // Whether the last segment takes small writes (it is not a large part).
+    open: bool,
+    len: usize,
+}
+
+impl Segments {
+    pub(super) fn push_small(&mut self, bytes: &[u8]) {
+        self.len += bytes.len();
+        match self.segments.last_mut() {
+            Some(last) if self.open => last.extend_from_slice(bytes),
+            _ => {
+                self.segments.push(bytes.to_vec());
+                self.open = true;
+            }
+        }
+    }
+
+    pub(super) fn push_large(&mut self, bytes: Vec<u8>) {
+        self.len += bytes.len();
+        self.segments.push(bytes);
+        self.open = false;
+    }
+
+    /// The bytes' length.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are no bytes (never, for a saved map).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The segments, in order.
+    pub fn segments(&self) -> &[Vec<u8>] {
+        &self.segments
+    }
+
+    /// The bytes in parts of `size` (the last one shorter), as one buffer
+    /// cut up would give them; a part within one segment is borrowed.
+    pub fn parts(&self, size: usize) -> Vec<Cow<'_, [u8]>> {
+        let size = size.max(1);
+        let mut parts = Vec::with_capacity(self.len / size + 1);
+        let mut pending: Vec<u8> = Vec::new();
+        for segment in &self.segments {
+            let mut rest = segment.as_slice();
+            if !pending.is_empty() {
+                let take = rest.len().min(size - pending.len());
+                pending.extend_from_slice(&rest[..take]);
+                rest = &rest[take..];
+                if pending.len() == size {
+                    parts.push(Cow::Owned(std::mem::take(&mut pending)));
+                }
+            }
+            let mut whole = rest.chunks_exact(size);
+            parts.extend(whole.by_ref().map(Cow::Borrowed));
+            pending.extend_from_slice(whole.remainder());
+        }
+        if !pending.is_empty() {
+            parts.push(Cow::Owned(pending));
+        }
+        parts
+    }
+
+    /// The bytes in one buffer.
+    pub fn to_vec(&self) -> Vec<u8> {
+        self.segments.concat()
+    }
+}
+
+/// One piece of a saved map: the global map (with the form and the anchor
+/// before it), or one robot. A map's saved bytes are its pieces' joined in
+/// order.
+#[derive(Debug)]
+pub struct SavedPiece {
+    pub(super) robot: Option<RobotName>,
+    pub(super) edit: u64,
+    pub(super) bytes: Option<Segments>,
+}
+
+impl SavedPiece {
+    /// The robot it is (None: the global map's piece, which comes first).
+    pub fn robot(&self) -> Option<&RobotName> {
+        self.robot.as_ref()
+    }
+
+    /// The robot's edit stamp as saved: the same stamp, the same bytes.
+    pub fn edit(&self) -> u64 {
+        self.edit
+    }
+
+    /// Its bytes; None when left out because they were saved before
+    /// (`saved_before`, [`TeamMap::save_leaving_out`](super::TeamMap::save_leaving_out)).
+    pub fn bytes(&self) -> Option<&Segments> {
+        self.bytes.as_ref()
+    }
+}
+
+/// A saved team map, piece by piece.
+#[derive(Debug)]
+pub struct SavedBytes {
+    pub(super) pieces: Vec<SavedPiece>,
+}
+
+impl SavedBytes {
+    /// The pieces, in order.
+    pub fn pieces(&self) -> &[SavedPiece] {
+        &self.pieces
+    }
+
+    /// The bytes of the pieces made this time.
+    pub fn len(&self) -> usize {
+        self.pieces
+            .iter()
+            .filter_map(|p| p.bytes.as_ref())
+            .map(Segments::len)
+            .sum()
+    }
+
+    /// Whether no piece was made (never: the global map's always is).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The bytes [`TeamMap::load`](super::TeamMap::load) reads; None if a
+    /// piece was left out.
+    pub fn to_vec(&self) -> Option<Vec<u8>> {
+        let mut out = Vec::with_capacity(self.len());
+        for p in &self.pieces {
+            out.extend(p.bytes.as_ref()?.to_vec());
+        }
+        Some(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parts_cut_the_joined_bytes_whatever_the_segments() {
+        let mut saved = Segments::default();
+        saved.push_small(&[1, 2]);
+        saved.push_small(&[3]);
+        saved.push_large((10..30).collect());
+        saved.push_small(&[4]);
+        saved.push_large(vec![5; 7]);
+        saved.push_small(&[6, 7, 8]);
+        let joined = saved.to_vec();
+        assert_eq!(saved.len(), joined.len());
+        // Small writes after one another share a segment.
+        assert_eq!(saved.segments().len(), 5);
+        for size in [1, 2, 3, 5, 8, 20, 64] {
+            let pieces = saved.parts(size);
+            assert_eq!(pieces.concat(), joined, "pieces of {size}");
+            let cut: Vec<&[u8]> = joined.chunks(size).collect();
+            assert_eq!(
+                pieces.iter().map(|p| p.len()).collect::<Vec<_>>(),
+                cut.iter().map(|c| c.len()).collect::<Vec<_>>(),
+                "pieces of {size}"
+            );
+        }
+    }
+}
