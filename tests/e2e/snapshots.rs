@@ -3,10 +3,12 @@
 //! and answer what a replay of every delta answers, global ids included; a
 //! saved map that fails its checks is passed over.
 
-use cograph_core::simulation::Order;
+use cograph_core::graph::RobotName;
+use cograph_core::shipped;
+use cograph_core::simulation::{Order, grid_robot};
 use cograph_server::ServiceConfig;
 use cograph_server::store::StoreError;
-use cograph_tests::{TestDb, TestServer, push_timed, twin_room_team};
+use cograph_tests::{TestDb, TestServer, coded_protobuf, push_timed, twin_room_team};
 
 fn config(every: usize, keep: usize) -> ServiceConfig {
     ServiceConfig {
@@ -238,4 +240,47 @@ async fn a_robot_unchanged_since_a_save_is_stored_once_and_loads_the_same() {
         want
     );
     loaded.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_chunk_of_the_global_map_unchanged_since_a_save_is_stored_once() {
+    // A grid robot of two chunks of ids first, then the team robot by
+    // robot: the grid's first chunk changes no more, so each save after
+    // names the parts stored before for it, and the map loads the same.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    let server = TestServer::start(&db, config(2, 2)).await;
+    let grid = RobotName::new("grid").unwrap();
+    for d in grid_robot(&shipped::table(), &grid, 5000, 500) {
+        server
+            .client
+            .push_protobuf(grid.as_str(), coded_protobuf(&d))
+            .await
+            .expect("grid delta accepted");
+    }
+    let sim = twin_room_team();
+    let mut arrivals = sim.arrivals(Order::Streaming);
+    arrivals.sort_by_key(|(robot, _)| *robot);
+    push_timed(&server, &sim, &arrivals).await;
+    let live = server.client.map(true).await.unwrap();
+    assert!(live.nodes.len() >= 5000, "{} nodes", live.nodes.len());
+    server.stop().await;
+
+    let pool = TestDb::open(&db).await;
+    let named_again = pool
+        .number(
+            "SELECT COUNT(*) FROM snapshot_pieces WHERE robot IS NULL AND piece > 0 \
+             AND origin <> ingest_order",
+        )
+        .await;
+    assert!(named_again > 0, "no chunk's piece was named again");
+    pool.close().await;
+
+    // Loaded from the newest save, and replayed whole: the same map.
+    let loaded = TestServer::start(&db, config(2, 2)).await;
+    assert_eq!(loaded.client.map(true).await.unwrap(), live);
+    loaded.stop().await;
+    let full = TestServer::start(&db, config(0, 2)).await;
+    assert_eq!(full.client.map(true).await.unwrap(), live);
+    full.stop().await;
 }

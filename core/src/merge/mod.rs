@@ -33,6 +33,7 @@
 
 pub mod ann_index;
 pub mod config;
+mod edit_stamp;
 pub mod feature_index;
 pub mod global_map;
 pub mod match_index;
@@ -50,6 +51,6 @@ pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recogni
 pub use query_index::{QueryIndex, QueryRows, RowChanges, ScanMode, SeenRows};
 pub use team_map::{
     AlignMode, Alignment, AlignmentDecision, AlignmentKind, Anchors, IngestOutcome, MapChanges,
-    MergeError, RobotState, SavedBytes, SavedPiece, Segments, SnapshotError, TeamMap,
+    MergeError, PieceKey, RobotState, SavedBytes, SavedPiece, Segments, SnapshotError, TeamMap,
 };
 pub use transform::Transform;

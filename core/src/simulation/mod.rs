@@ -7,12 +7,15 @@
 //!   the symmetric layout has twin rooms and a row of identical chairs).
 //! - [`robots`]: [`SimRobot`], what each robot sees (noise, missed and false
 //!   detections, label confusions, its own description rows) as deltas.
+//! - [`grid`]: [`grid_robot`], a robot of many nodes that never fuse (a
+//!   large map for tests).
 //! - [`score`]: objects found, duplicates, retrieval hits and alignment
 //!   errors of a merged map against the truth.
 //!
 //! Everything is a pure function of the table and a [`SimConfig`] (seeded).
 
 pub mod arrival;
+pub mod grid;
 pub mod house;
 pub mod robots;
 pub mod score;
@@ -21,6 +24,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 pub use arrival::Order;
+pub use grid::grid_robot;
 pub use house::{House, Layout, Room, SimObject};
 pub use robots::{Observed, SimRobot};
 pub use score::{

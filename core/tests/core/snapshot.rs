@@ -2,8 +2,11 @@
 //! that was saved (live search included), and bytes of another form or made
 //! under other thresholds are told apart.
 
-use cograph_core::merge::{AlignMode, AlignmentKind, MergeConfig, SnapshotError, TeamMap};
-use cograph_core::simulation::{Layout, Order, SimConfig, Simulation};
+use cograph_core::graph::RobotName;
+use cograph_core::merge::{
+    AlignMode, AlignmentKind, MergeConfig, PieceKey, SnapshotError, TeamMap,
+};
+use cograph_core::simulation::{Layout, Order, SimConfig, Simulation, grid_robot};
 
 use crate::fixtures::{default_codec, map_nodes, table};
 
@@ -160,6 +163,43 @@ fn bytes_of_another_form_or_basis_are_told_apart() {
     assert_eq!(team().basis(), t.basis());
 }
 
+// The pieces saved so far: each part's newest stamp and bytes.
+type Saved = std::collections::HashMap<PieceKey, (u64, Vec<u8>)>;
+
+// Saves `t` whole and leaving out what `saved` holds, checks that every
+// piece left out is, byte for byte, the piece saved before with that
+// stamp and that the pieces joined are what loading reads, then notes the
+// pieces as saved. (Pieces left out, pieces checked.)
+fn save_against(t: &TeamMap, saved: &mut Saved) -> (usize, usize) {
+    let full = t.save().unwrap();
+    let part = t
+        .save_leaving_out(|k, e| saved.get(k).is_some_and(|(s, _)| *s == e))
+        .unwrap();
+    let (mut left_out, mut joined) = (0, Vec::new());
+    for (p, whole) in part.pieces().iter().zip(full.pieces()) {
+        assert_eq!(p.key(), whole.key());
+        let bytes = whole.bytes().unwrap().to_vec();
+        match (p.bytes(), p.key()) {
+            (Some(b), _) => joined.extend(b.to_vec()),
+            (None, Some(k)) => {
+                assert_eq!(saved[k].1, bytes, "{k} left out, but changed");
+                joined.extend(&saved[k].1);
+                left_out += 1;
+            }
+            (None, None) => panic!("the head left out"),
+        }
+    }
+    assert_eq!(part.pieces().len(), full.pieces().len());
+    // The pieces joined are what loading reads.
+    assert_eq!(Some(joined), full.to_vec());
+    for p in full.pieces() {
+        if let Some(k) = p.key() {
+            saved.insert(k.clone(), (p.edit(), p.bytes().unwrap().to_vec()));
+        }
+    }
+    (left_out, full.pieces().len())
+}
+
 #[test]
 fn a_robot_left_out_of_a_save_is_the_robot_saved_before() {
     // The stamp a robot had when saved, held since, means the very bytes
@@ -174,39 +214,66 @@ fn a_robot_left_out_of_a_save_is_the_robot_saved_before() {
         },
     );
     let mut t = team();
-    let mut saved: std::collections::HashMap<String, (u64, Vec<u8>)> = Default::default();
+    let mut saved = Saved::default();
     let (mut left_out, mut checked) = (0, 0);
     for (_, d) in sim.arrivals(Order::Interleaved) {
         t.apply(&d, AlignMode::Search).unwrap();
-        let full = t.save().unwrap();
-        let part = t
-            .save_leaving_out(|r, e| saved.get(r.as_str()).is_some_and(|(s, _)| *s == e))
-            .unwrap();
-        let mut joined = Vec::new();
-        for (p, whole) in part.pieces().iter().zip(full.pieces()) {
-            let bytes = whole.bytes().unwrap().to_vec();
-            match (p.bytes(), p.robot()) {
-                (Some(b), _) => assert_eq!(b.to_vec(), bytes),
-                (None, Some(r)) => {
-                    assert_eq!(saved[r.as_str()].1, bytes, "{r} left out, but changed");
-                    left_out += 1;
-                }
-                (None, None) => panic!("the global map's piece left out"),
-            }
-            joined.extend(p.bytes().map_or_else(
-                || saved[p.robot().unwrap().as_str()].1.clone(),
-                |b| b.to_vec(),
-            ));
-            checked += 1;
-        }
-        // The pieces joined are what loading reads.
-        assert_eq!(Some(joined), full.to_vec());
-        for p in full.pieces() {
-            if let Some(r) = p.robot() {
-                saved.insert(r.to_string(), (p.edit(), p.bytes().unwrap().to_vec()));
-            }
-        }
+        let (l, c) = save_against(&t, &mut saved);
+        left_out += l;
+        checked += c;
     }
     assert!(left_out > 0, "no robot was left out of {checked} pieces");
     assert!(left_out < checked, "every robot was left out");
+}
+
+#[test]
+fn chunks_of_the_global_map_left_out_are_the_chunks_saved_before() {
+    // A map of several chunks of ids, then a team mapping elsewhere: the
+    // chunks they do not touch are left out of every save after, and each
+    // left out is the chunk saved before.
+    let mut t = team();
+    let grid = RobotName::new("grid").unwrap();
+    for d in grid_robot(&table(), &grid, 9000, 9000) {
+        t.apply(&d, AlignMode::Search).unwrap();
+    }
+    let mut saved = Saved::default();
+    let (left_out, pieces) = save_against(&t, &mut saved);
+    assert_eq!(left_out, 0);
+    let chunks = |t: &TeamMap| {
+        t.save()
+            .unwrap()
+            .pieces()
+            .iter()
+            .filter(|p| matches!(p.key(), Some(PieceKey::Chunk(_))))
+            .count()
+    };
+    assert!(chunks(&t) >= 3, "{} chunks of {pieces} pieces", chunks(&t));
+    let sim = Simulation::generate(
+        &table(),
+        &SimConfig {
+            robots: 2,
+            ..SimConfig::default()
+        },
+    );
+    let mut chunks_left_out = 0;
+    for (_, d) in sim.arrivals(Order::Interleaved) {
+        t.apply(&d, AlignMode::Search).unwrap();
+        let before = saved.clone();
+        save_against(&t, &mut saved);
+        chunks_left_out += saved
+            .iter()
+            .filter(|(k, (e, _))| {
+                matches!(k, PieceKey::Chunk(_)) && before.get(k).is_some_and(|(b, _)| b == e)
+            })
+            .count();
+    }
+    assert!(chunks_left_out > 0, "no chunk was left out");
+    // What was saved last loads to the map as it is.
+    let loaded = TeamMap::load(
+        MergeConfig::default(),
+        Some(default_codec()),
+        &t.save().unwrap().to_vec().unwrap(),
+    )
+    .unwrap();
+    same(&view(&loaded, false), &view(&t, false), "loaded");
 }

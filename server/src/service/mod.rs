@@ -41,7 +41,7 @@ use std::sync::Arc;
 
 use cograph_core::codec::TierCounts;
 use cograph_core::graph::RobotName;
-use cograph_core::merge::TeamMap;
+use cograph_core::merge::{PieceKey, TeamMap};
 use cograph_core::wire::api::{
     AlignmentHistory, CodecInfo, MapChange, MapHistory, MapHistoryEntry, MapView, QueryRequest,
     QueryResponse, RobotGraphView, RobotList, ServiceInfo, TierInfo,
@@ -132,10 +132,11 @@ struct State {
     // The ingest order of the last stored delta the map holds (a standby
     // follows the writer's deltas after it); 0 before the first.
     order: i64,
-    // Each robot's edit stamp as the newest stored save of this map holds
-    // it: a save leaves out a robot that still has it (`snapshot`). Empty
-    // for a map just built, which saves every robot the first time.
-    saved_edits: BTreeMap<RobotName, u64>,
+    // Each piece's edit stamp (a robot's, a chunk of the global map's) as
+    // the newest stored save of this map holds it: a save leaves out a
+    // piece that still has it (`snapshot`). Empty for a map just built,
+    // which saves every piece the first time.
+    saved_edits: BTreeMap<PieceKey, u64>,
 }
 
 struct Inner {

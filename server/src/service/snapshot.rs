@@ -1,11 +1,12 @@
 //! Saving the team map (snapshots): the writer saves it every
 //! `snapshot_every` deltas, stored in the transaction of the delta it
 //! follows with the robots' facts as of that delta, and
-//! [`MapService::close`] saves it once more after the last delta. A robot
-//! with the edit stamp the newest stored save holds for it is left out of
-//! the save (neither serialised nor stored again: a large robot that sent
-//! nothing since costs nothing); the committer records the stamps once the
-//! save is stored. [`super::replay`] loads the latest one back.
+//! [`MapService::close`] saves it once more after the last delta. A piece
+//! (a robot, a chunk of the global map's ids) with the edit stamp the
+//! newest stored save holds for it is left out of the save (neither
+//! serialised nor stored again: a large robot that sent nothing since, or
+//! the part of a large map nobody mapped since, costs nothing); the
+//! committer records the stamps once the save is stored. [`super::replay`] loads the latest one back.
 
 use std::collections::BTreeMap;
 
@@ -27,7 +28,7 @@ pub(super) fn save(config: &ServiceConfig, state: &State) -> Result<SnapshotWrit
     let saved = &state.saved_edits;
     let bytes = state
         .team
-        .save_leaving_out(|robot, edit| saved.get(robot) == Some(&edit))?;
+        .save_leaving_out(|key, edit| saved.get(key) == Some(&edit))?;
     tracing::debug!(
         bytes = bytes.len(),
         left_out = bytes
@@ -48,11 +49,11 @@ pub(super) fn save(config: &ServiceConfig, state: &State) -> Result<SnapshotWrit
     })
 }
 
-/// Notes the robots' edit stamps in `w` as stored (its batch committed).
+/// Notes the pieces' edit stamps in `w` as stored (its batch committed).
 pub(super) fn stored(state: &mut State, w: &SnapshotWrite) {
     for piece in w.bytes.pieces() {
-        if let Some(robot) = piece.robot() {
-            state.saved_edits.insert(robot.clone(), piece.edit());
+        if let Some(key) = piece.key() {
+            state.saved_edits.insert(key.clone(), piece.edit());
         }
     }
 }

@@ -1,7 +1,7 @@
 //! Saved team maps (`snapshots`, `snapshot_pieces`, `snapshot_parts`):
 //! stored with the delta they follow, in its transaction (or at shutdown,
-//! after the last delta), a robot unchanged since the last save as the
-//! piece stored then, found for a time, and read back checked against each
+//! after the last delta), a robot or a chunk of the global map unchanged
+//! since the last save as the piece stored then, found for a time, and read back checked against each
 //! piece's checksum and against the deltas stored before them.
 
 use sha2::{Digest, Sha256};
@@ -19,7 +19,8 @@ pub struct SnapshotWrite {
     /// What it was made under (`TeamMap::basis`).
     pub basis: String,
     /// The saved map (`TeamMap::save_leaving_out`): a piece left out is
-    /// stored as the newest piece of its robot with its edit stamp.
+    /// stored as the newest piece of its robot (or chunk) with its edit
+    /// stamp.
     pub bytes: cograph_core::merge::SavedBytes,
     /// The digest of the deltas it holds ([`digest_step`] over their
     /// content hashes in order, from zeros).

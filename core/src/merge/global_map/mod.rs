@@ -1,10 +1,11 @@
 //! [`GlobalMap`]: the nodes fused from every aligned robot, in the global frame.
 //!
-//! `saved.rs`: its saved form, its features told by how they are had back.
+//! `saved.rs`: its saved form, chunk by chunk of ids, its features told by
+//! how they are had back.
 
 mod saved;
 
-pub(crate) use saved::{Derived, LoadedMap, Space};
+pub(crate) use saved::{CHUNK_IDS, Derived, LoadedChunk, LoadedHead, Space};
 
 use std::collections::BTreeMap;
 
@@ -13,6 +14,7 @@ use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
 use super::MatchIndex;
+use super::edit_stamp::next_edit;
 use super::query_index::{QueryIndex, QueryRows, ScanMode};
 use crate::graph::{NodeId, RobotName};
 use crate::vector::{dot, normalize};
@@ -69,7 +71,8 @@ pub struct GlobalMap {
     // snapshot ([`GlobalMap::query_plan`]).
     features: QueryIndex,
     // Centres for radius look-ups (fusion and `near` queries); kept in step
-    // with `nodes` by every mutation below.
+    // with `nodes` by every mutation below. Not saved: its shape is never
+    // seen (`within` sorts), so a loaded map builds it again.
     index: RTree<Point>,
     // (low, high) → number of robot edges that map onto it; the edge exists
     // while the count is positive, so removing one robot's edge keeps another's.
@@ -78,6 +81,11 @@ pub struct GlobalMap {
     // compare), bucketed by label, each bucket one matrix, so a batch of
     // robot nodes meets the buckets it can match in matrix products.
     matching: MatchIndex,
+    // Chunk of ids (`id / CHUNK_IDS`) → the edit stamp it took when a node
+    // of it or an edge from one (its low end) last changed: every mutation
+    // below takes one, so a chunk with the stamp it was saved with is the
+    // chunk saved (`saved.rs`).
+    stamps: BTreeMap<u64, u64>,
 }
 
 /// A ranked query over the global map.
@@ -295,6 +303,7 @@ impl GlobalMap {
     ) -> GlobalNodeId {
         let id = self.next_id;
         self.next_id += 1;
+        self.touch(id);
         node.id = id;
         self.features.upsert(id, feature);
         self.matching.upsert(id, &node.label, match_feature);
@@ -305,6 +314,7 @@ impl GlobalMap {
 
     /// Mutable access to a node's members (the caller recomputes the rest).
     pub(crate) fn members_mut(&mut self, id: GlobalNodeId) -> Option<&mut Vec<Member>> {
+        self.touch(id);
         self.nodes.get_mut(&id).map(|n| &mut n.members)
     }
 
@@ -318,6 +328,7 @@ impl GlobalMap {
         label: String,
         match_feature: &[f32],
     ) {
+        self.touch(id);
         let Some(n) = self.nodes.get_mut(&id) else {
             return;
         };
@@ -334,6 +345,7 @@ impl GlobalMap {
     /// Sets a node's query feature.
     pub(crate) fn set_feature(&mut self, id: GlobalNodeId, feature: &[f32]) {
         if self.nodes.contains_key(&id) {
+            self.touch(id);
             self.features.upsert(id, feature);
         }
     }
@@ -341,6 +353,7 @@ impl GlobalMap {
     /// Removes a node (its edges must already be gone).
     pub(crate) fn remove(&mut self, id: GlobalNodeId) -> Option<GlobalNode> {
         let n = self.nodes.remove(&id)?;
+        self.touch(id);
         self.index.remove(&Point::new(n.position, id));
         self.features.remove(id);
         self.matching.remove(id);
@@ -349,6 +362,7 @@ impl GlobalMap {
 
     /// Counts one more robot edge onto (a, b); true when the edge is new.
     pub(crate) fn add_edge(&mut self, a: GlobalNodeId, b: GlobalNodeId) -> bool {
+        self.touch(a.min(b));
         let c = self.edges.entry((a.min(b), a.max(b))).or_insert(0);
         *c += 1;
         *c == 1
@@ -357,6 +371,7 @@ impl GlobalMap {
     /// Counts one robot edge off (a, b); true when the edge is gone.
     pub(crate) fn remove_edge(&mut self, a: GlobalNodeId, b: GlobalNodeId) -> bool {
         let key = (a.min(b), a.max(b));
+        self.touch(key.0);
         match self.edges.get_mut(&key) {
             Some(c) if *c > 1 => {
                 *c -= 1;
@@ -368,5 +383,10 @@ impl GlobalMap {
             }
             None => false,
         }
+    }
+
+    // Marks the chunk of `id` changed.
+    fn touch(&mut self, id: GlobalNodeId) {
+        self.stamps.insert(id / CHUNK_IDS, next_edit());
     }
 }

@@ -1,17 +1,22 @@
-//! The global map's saved form ([`SavedMap`] out, [`LoadedMap`] in): its
-//! nodes, spatial index and edges as they stand, the order of its query rows
-//! and of its matching buckets' rows, and each node's two features told by
-//! how they are had back ([`Derived`]): nearly always from the members (the
-//! robots' features are saved anyway), so a saved map holds each feature
-//! once instead of three times.
+//! The global map's saved form: a head ([`SavedHead`] out, [`LoadedHead`]
+//! in) with the next id and the order of its query rows and of its matching
+//! buckets' rows, then its nodes and edges chunk by chunk of ids
+//! ([`SavedChunk`], [`LoadedChunk`]), each chunk with the edit stamp it took
+//! when it last changed, so a save leaves out the chunks saved before. Each
+//! node's two features are told by how they are had back ([`Derived`]):
+//! nearly always from the members (the robots' features are saved anyway),
+//! so a saved map holds each feature once instead of three times. The
+//! spatial index is not saved: its shape is never seen, so a load builds it
+//! again from the centres.
 
 use std::collections::{BTreeMap, HashMap};
 
-use rayon::prelude::*;
 use rstar::RTree;
 use serde::{Deserialize, Serialize};
 
 use super::{GlobalMap, GlobalNode, GlobalNodeId, Point};
+use crate::graph::RobotName;
+use crate::merge::edit_stamp::next_edit;
 use crate::merge::{FeatureIndex, MatchIndex, QueryIndex};
 
 /// Which of a global node's features.
@@ -50,45 +55,108 @@ struct LoadedBucket {
     sum: Vec<f32>,
 }
 
-/// The global map to save.
+/// Ids per chunk of the saved global map: a chunk is saved (and stored)
+/// again only when one of its nodes or edges, or a robot with a member in
+/// it, changed. Small enough that a fusion here and there leaves most of a
+/// large map out; large enough that a map of a million nodes is a few
+/// hundred pieces.
+pub(crate) const CHUNK_IDS: u64 = 4096;
+
+/// The global map's head to save: what spans the whole map (the next id,
+/// the query rows' order and the matching buckets), small beside its
+/// nodes.
 #[derive(Serialize)]
-pub(crate) struct SavedMap<'a> {
-    nodes: &'a BTreeMap<GlobalNodeId, GlobalNode>,
+pub(crate) struct SavedHead<'a> {
     next_id: GlobalNodeId,
-    index: &'a RTree<Point>,
-    edges: &'a BTreeMap<(GlobalNodeId, GlobalNodeId), u32>,
     // The query rows' ids in slot order.
     slots: Vec<u64>,
     // The matching buckets, each with its ids row by row.
     buckets: Vec<SavedBucket<'a>>,
-    // Per node in id order: how each feature is had back.
-    pub(crate) query: Vec<Derived>,
-    pub(crate) matching: Vec<Derived>,
 }
 
-/// A saved global map read back, its features not yet had back.
+/// A saved head read back.
 #[derive(Deserialize)]
-pub(crate) struct LoadedMap {
-    nodes: BTreeMap<GlobalNodeId, GlobalNode>,
+pub(crate) struct LoadedHead {
     next_id: GlobalNodeId,
-    index: RTree<Point>,
-    edges: BTreeMap<(GlobalNodeId, GlobalNodeId), u32>,
     slots: Vec<u64>,
     buckets: Vec<LoadedBucket>,
-    query: Vec<Derived>,
-    matching: Vec<Derived>,
+}
+
+/// One chunk of ids to save: its nodes in id order, each with how its two
+/// features are had back (query, matching), and the edges whose low end is
+/// one of them.
+#[derive(Serialize)]
+pub(crate) struct SavedChunk<'a> {
+    pub(crate) nodes: Vec<(&'a GlobalNode, Derived, Derived)>,
+    edges: Vec<(&'a (GlobalNodeId, GlobalNodeId), &'a u32)>,
+}
+
+/// A saved chunk read back, its features not yet had back.
+#[derive(Deserialize)]
+pub(crate) struct LoadedChunk {
+    nodes: Vec<(GlobalNode, Derived, Derived)>,
+    edges: Vec<((GlobalNodeId, GlobalNodeId), u32)>,
+}
+
+fn ids_of(chunk: u64) -> std::ops::Range<GlobalNodeId> {
+    chunk * CHUNK_IDS..(chunk + 1).saturating_mul(CHUNK_IDS)
 }
 
 impl GlobalMap {
-    /// The saved form; `had_back(node, space, how, out)` puts in `out` the
+    /// The head of the saved form.
+    pub(crate) fn saved_head(&self) -> SavedHead<'_> {
+        SavedHead {
+            next_id: self.next_id,
+            slots: self.features.ids_in_slot_order().collect(),
+            buckets: self
+                .matching
+                .buckets()
+                .map(|(label, ids, sum)| SavedBucket { label, ids, sum })
+                .collect(),
+        }
+    }
+
+    /// The chunks that hold a node or an edge, in order, each with its edit
+    /// stamp.
+    pub(crate) fn chunks(&self) -> Vec<(u64, u64)> {
+        self.stamps
+            .iter()
+            .filter(|&(&c, _)| {
+                let ids = ids_of(c);
+                self.nodes.range(ids.clone()).next().is_some()
+                    || self
+                        .edges
+                        .range((ids.start, 0)..(ids.end, 0))
+                        .next()
+                        .is_some()
+            })
+            .map(|(&c, &stamp)| (c, stamp))
+            .collect()
+    }
+
+    /// The robots with a member in `chunk`, each once: what its features
+    /// are had back from.
+    pub(crate) fn chunk_robots(&self, chunk: u64) -> Vec<&RobotName> {
+        let mut robots: Vec<&RobotName> = self
+            .nodes
+            .range(ids_of(chunk))
+            .flat_map(|(_, n)| n.members.iter().map(|m| &m.robot))
+            .collect();
+        robots.sort_unstable();
+        robots.dedup();
+        robots
+    }
+
+    /// `chunk` to save; `had_back(node, space, how, out)` puts in `out` the
     /// feature that `how` ([`Derived::Copy`] or [`Derived::Mean`]) gives
     /// back for `node` (false: none), and a feature neither gives exactly
     /// is saved as it is.
-    pub(crate) fn saved<F>(&self, had_back: F) -> SavedMap<'_>
+    pub(crate) fn saved_chunk<F>(&self, chunk: u64, had_back: F) -> SavedChunk<'_>
     where
-        F: Fn(&GlobalNode, Space, &Derived, &mut Vec<f32>) -> bool + Sync,
+        F: Fn(&GlobalNode, Space, &Derived, &mut Vec<f32>) -> bool,
     {
-        let how = |n: &GlobalNode, space: Space, buf: &mut Vec<f32>| {
+        let mut buf = Vec::new();
+        let mut how = |n: &GlobalNode, space: Space| {
             let held = match space {
                 Space::Query => self.features.get(n.id),
                 Space::Matching => self.matching.get(n.id),
@@ -96,58 +164,48 @@ impl GlobalMap {
             .unwrap_or_default();
             [Derived::Copy, Derived::Mean]
                 .into_iter()
-                .find(|d| had_back(n, space, d, buf) && crate::vector::same_bits(buf, held))
+                .find(|d| had_back(n, space, d, &mut buf) && crate::vector::same_bits(&buf, held))
                 .unwrap_or_else(|| Derived::Explicit(held.to_vec()))
         };
-        // Every node's features are had back to be checked: on every core
-        // (a large map's save spent most of its time here, on one).
-        let (query, matching) = self
-            .nodes
-            .par_iter()
-            .map_init(Vec::new, |buf, (_, n)| {
-                (how(n, Space::Query, buf), how(n, Space::Matching, buf))
-            })
-            .unzip();
-        SavedMap {
-            nodes: &self.nodes,
-            next_id: self.next_id,
-            index: &self.index,
-            edges: &self.edges,
-            slots: self.features.ids_in_slot_order().collect(),
-            buckets: self
-                .matching
-                .buckets()
-                .map(|(label, ids, sum)| SavedBucket { label, ids, sum })
+        let ids = ids_of(chunk);
+        SavedChunk {
+            nodes: self
+                .nodes
+                .range(ids.clone())
+                .map(|(_, n)| (n, how(n, Space::Query), how(n, Space::Matching)))
                 .collect(),
-            query,
-            matching,
+            edges: self.edges.range((ids.start, 0)..(ids.end, 0)).collect(),
         }
     }
 
-    /// The map `saved` gave, its features had back through `had_back` (as
-    /// for [`Self::saved`]); Err names what does not fit together.
-    pub(crate) fn from_saved<F>(l: LoadedMap, had_back: F) -> Result<Self, String>
+    /// The map whose head and chunks were saved, its features had back
+    /// through `had_back` (as for [`Self::saved_chunk`]); Err names what
+    /// does not fit together.
+    pub(crate) fn from_saved<F>(
+        head: LoadedHead,
+        chunks: Vec<LoadedChunk>,
+        had_back: F,
+    ) -> Result<Self, String>
     where
         F: Fn(&GlobalNode, Space, &Derived, &mut Vec<f32>) -> bool + Sync,
     {
-        if l.query.len() != l.nodes.len() || l.matching.len() != l.nodes.len() {
-            return Err("a feature rule per node".into());
-        }
-        // Node id → its place in id order (where its rules are), and the node.
-        let place: HashMap<GlobalNodeId, (usize, &GlobalNode)> = l
-            .nodes
+        let l = head;
+        // Node id → the node and its two rules.
+        let place: HashMap<GlobalNodeId, (&GlobalNode, &Derived, &Derived)> = chunks
             .iter()
-            .enumerate()
-            .map(|(i, (&id, n))| (id, (i, n)))
+            .flat_map(|c| c.nodes.iter().map(|(n, q, m)| (n.id, (n, q, m))))
             .collect();
+        if place.len() != chunks.iter().map(|c| c.nodes.len()).sum::<usize>() {
+            return Err("a global node saved twice".into());
+        }
         // Node `id`'s feature in `space`, into `buf`.
         let back = |id: u64, space: Space, buf: &mut Vec<f32>| -> Result<(), String> {
-            let &(i, n) = place.get(&id).ok_or("a row of no node")?;
-            let rules = match space {
-                Space::Query => &l.query,
-                Space::Matching => &l.matching,
+            let &(n, query, matching) = place.get(&id).ok_or("a row of no node")?;
+            let rule = match space {
+                Space::Query => query,
+                Space::Matching => matching,
             };
-            match &rules[i] {
+            match rule {
                 Derived::Explicit(f) => {
                     buf.clear();
                     buf.extend_from_slice(f);
@@ -184,12 +242,32 @@ impl GlobalMap {
         };
         let (features, buckets) = rayon::join(query_rows, matching_rows);
         let (features, buckets) = (features?, buckets?);
+        drop(place);
+        let (mut nodes, mut edges, mut stamps) =
+            (BTreeMap::new(), BTreeMap::new(), BTreeMap::new());
+        for c in chunks {
+            for (n, _, _) in c.nodes {
+                stamps.entry(n.id / CHUNK_IDS).or_insert_with(next_edit);
+                nodes.insert(n.id, n);
+            }
+            for (e, count) in c.edges {
+                stamps.entry(e.0 / CHUNK_IDS).or_insert_with(next_edit);
+                edges.insert(e, count);
+            }
+        }
+        let index = RTree::bulk_load(
+            nodes
+                .values()
+                .map(|n: &GlobalNode| Point::new(n.position, n.id))
+                .collect(),
+        );
         Ok(Self {
-            nodes: l.nodes,
+            nodes,
             next_id: l.next_id,
             features,
-            index: l.index,
-            edges: l.edges,
+            index,
+            edges,
+            stamps,
             matching: MatchIndex::from_buckets(buckets),
         })
     }

@@ -20,7 +20,7 @@ mod robots;
 mod saved_bytes;
 mod snapshot;
 
-pub use saved_bytes::{SavedBytes, SavedPiece, Segments};
+pub use saved_bytes::{PieceKey, SavedBytes, SavedPiece, Segments};
 pub use snapshot::SnapshotError;
 
 use std::collections::{BTreeMap, BTreeSet};

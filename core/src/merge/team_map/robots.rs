@@ -8,19 +8,10 @@
 
 use std::collections::BTreeMap;
 use std::ops::Deref;
-use std::sync::OnceLock;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::RobotState;
 use crate::graph::RobotName;
-
-// Stamps are never handed out twice, in this process or (from a random
-// start) in any other one whose stamps a database may hold.
-fn next_edit() -> u64 {
-    static NEXT: OnceLock<AtomicU64> = OnceLock::new();
-    NEXT.get_or_init(|| AtomicU64::new(rand::random::<u64>() >> 1))
-        .fetch_add(1, Ordering::Relaxed)
-}
+use crate::merge::edit_stamp::next_edit;
 
 /// The robots' states by name.
 #[derive(Clone, Debug, Default)]

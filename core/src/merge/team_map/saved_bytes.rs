@@ -1,6 +1,7 @@
 //! [`SavedBytes`]: a saved team map as it comes out of
 //! [`TeamMap::save`](super::TeamMap::save), piece by piece ([`SavedPiece`]:
-//! the global map's, then one per robot), each piece's bytes kept as the
+//! the global map's head, a piece per chunk of its ids, then one per robot),
+//! each piece's bytes kept as the
 //! [`Segments`] they were made in, so that a large map is never copied
 //! into one buffer to be stored.
 
@@ -84,23 +85,52 @@ impl Segments {
     }
 }
 
-/// One piece of a saved map: the global map (with the form and the anchor
-/// before it), or one robot. A map's saved bytes are its pieces' joined in
-/// order.
+/// Which part of a map a piece of its saved form holds, besides the head
+/// (which comes first and is always saved).
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum PieceKey {
+    /// The global map's nodes and edges of one chunk of ids (numbered
+    /// `id / CHUNK_IDS`, `global_map/saved.rs`).
+    Chunk(u64),
+    /// One robot.
+    Robot(RobotName),
+}
+
+impl std::fmt::Display for PieceKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Chunk(c) => write!(f, "chunk {c} of the global map"),
+            Self::Robot(r) => write!(f, "robot {r}"),
+        }
+    }
+}
+
+/// One piece of a saved map: the global map's head (with the form and the
+/// anchor before it), one chunk of the global map, or one robot. A map's
+/// saved bytes are its pieces' joined in order.
 #[derive(Debug)]
 pub struct SavedPiece {
-    pub(super) robot: Option<RobotName>,
+    pub(super) key: Option<PieceKey>,
     pub(super) edit: u64,
     pub(super) bytes: Option<Segments>,
 }
 
 impl SavedPiece {
-    /// The robot it is (None: the global map's piece, which comes first).
-    pub fn robot(&self) -> Option<&RobotName> {
-        self.robot.as_ref()
+    /// The part it holds (None: the head, which comes first).
+    pub fn key(&self) -> Option<&PieceKey> {
+        self.key.as_ref()
     }
 
-    /// The robot's edit stamp as saved: the same stamp, the same bytes.
+    /// The robot it is, if it is one.
+    pub fn robot(&self) -> Option<&RobotName> {
+        match &self.key {
+            Some(PieceKey::Robot(r)) => Some(r),
+            _ => None,
+        }
+    }
+
+    /// The part's edit stamp as saved: the same stamp, the same bytes
+    /// (never 0 but for the head).
     pub fn edit(&self) -> u64 {
         self.edit
     }
@@ -133,7 +163,7 @@ impl SavedBytes {
             .sum()
     }
 
-    /// Whether no piece was made (never: the global map's always is).
+    /// Whether no piece was made (never: the head always is).
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }

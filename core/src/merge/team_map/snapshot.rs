@@ -15,6 +15,7 @@
 //! function of the graphs; a replayed map starts without it too).
 
 use std::collections::BTreeMap;
+use std::hash::{Hash, Hasher};
 
 use rayon::prelude::*;
 use rstar::RTree;
@@ -22,36 +23,32 @@ use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
 use super::fusion::member_feature;
-use super::saved_bytes::{SavedBytes, SavedPiece, Segments};
+use super::saved_bytes::{PieceKey, SavedBytes, SavedPiece, Segments};
 use super::{Alignment, AlignmentKind, RobotState, TeamMap};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, NodeId, RobotName};
-use crate::merge::global_map::LoadedMap;
+use crate::merge::global_map::{LoadedChunk, LoadedHead};
 use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 
 /// Bumped whenever the saved form changes, or what the same deltas build
 /// (4: coded nodes matched by their first-tier code, not projected; 5: the
 /// global map and each robot's graph and matching index as parts of their
 /// own; 6: a matching index's ids of one feature on one row and its buckets
-/// by place, a raw feature as the wire's bytes): older bytes are then
+/// by place, a raw feature as the wire's bytes; 7: the global map as a head
+/// and chunks of ids, without its spatial index): older bytes are then
 /// refused, and the map is replayed under the new rule.
-const FORMAT: u32 = 6;
+const FORMAT: u32 = 7;
 
-// The saved form, as postcard reads it back (`Loaded`): the form, the
-// anchor, the global map's bytes, then each robot's name and state, its
-// graph and matching index as bytes of their own (so that loading reads
-// the large parts on every core at once instead of one after another).
-// `save` writes the same bytes as segments, the large parts as they were
-// made, so that saving never copies them into one buffer.
-
-#[derive(Deserialize)]
-struct Loaded<'a> {
-    anchor: Option<RobotName>,
-    #[serde(borrow)]
-    map: &'a [u8],
-    #[serde(borrow)]
-    robots: Vec<(RobotName, LoadedRobot<'a>)>,
-}
+// The saved form, in postcard, piece by piece (`SavedBytes`):
+// - the head: the form, the anchor, the global map's head as bytes, the
+//   number of chunks and the number of robots;
+// - each chunk of the global map as bytes;
+// - each robot: its name and state, its graph and matching index as bytes
+//   of their own.
+// Each large part is bytes of its own so that loading reads them on every
+// core at once instead of one after another; `save` writes them as the
+// segments they were made in, so that saving never copies them into one
+// buffer.
 
 // A robot's fields besides its graph and matching index, in the order
 // `LoadedRobot` reads them after those two.
@@ -195,28 +192,34 @@ impl TeamMap {
     /// nothing since is neither serialised nor stored again.
     pub fn save_leaving_out<F>(&self, saved_before: F) -> Result<SavedBytes, SnapshotError>
     where
-        F: Fn(&RobotName, u64) -> bool + Sync,
+        F: Fn(&PieceKey, u64) -> bool + Sync,
     {
         let robots = &self.robots;
-        let (map, parts) = rayon::join(
+        let ((head, chunks), robot_pieces) = rayon::join(
             || {
-                postcard::to_stdvec(
-                    &self
-                        .map
-                        .saved(|n, space, how, out| member_feature(robots, n, space, how, out)),
+                rayon::join(
+                    || postcard::to_stdvec(&self.map.saved_head()),
+                    || {
+                        self.map
+                            .chunks()
+                            .into_par_iter()
+                            .map(|(c, stamp)| self.chunk_piece(c, stamp, &saved_before))
+                            .collect::<Result<Vec<_>, postcard::Error>>()
+                    },
                 )
             },
             || {
                 robots
                     .par_iter()
                     .map(|(name, r)| {
-                        let bytes = if saved_before(name, r.edit) {
+                        let key = PieceKey::Robot(name.clone());
+                        let bytes = if saved_before(&key, r.edit) {
                             None
                         } else {
                             Some(RobotPart::of(name, r)?.segments())
                         };
                         Ok(SavedPiece {
-                            robot: Some(name.clone()),
+                            key: Some(key),
                             edit: r.edit,
                             bytes,
                         })
@@ -224,18 +227,59 @@ impl TeamMap {
                     .collect::<Result<Vec<_>, postcard::Error>>()
             },
         );
+        let (head, chunks) = (head?, chunks?);
         let mut first = Segments::default();
-        let map = map?;
-        first.push_small(&postcard::to_stdvec(&(FORMAT, &self.anchor, map.len()))?);
-        first.push_large(map);
-        first.push_small(&postcard::to_stdvec(&robots.len())?);
+        first.push_small(&postcard::to_stdvec(&(FORMAT, &self.anchor, head.len()))?);
+        first.push_large(head);
+        first.push_small(&postcard::to_stdvec(&(chunks.len(), robots.len()))?);
         let mut pieces = vec![SavedPiece {
-            robot: None,
+            key: None,
             edit: 0,
             bytes: Some(first),
         }];
-        pieces.extend(parts?);
+        pieces.extend(chunks);
+        pieces.extend(robot_pieces?);
         Ok(SavedBytes { pieces })
+    }
+
+    // The piece of the global map's `chunk` (which took edit stamp
+    // `stamp`), left out if `saved_before`. Its features are had back from
+    // its members' robots, so its edit is the chunk's stamp with theirs.
+    fn chunk_piece<F>(
+        &self,
+        chunk: u64,
+        stamp: u64,
+        saved_before: &F,
+    ) -> postcard::Result<SavedPiece>
+    where
+        F: Fn(&PieceKey, u64) -> bool,
+    {
+        let mut hasher = std::hash::DefaultHasher::new();
+        (chunk, stamp).hash(&mut hasher);
+        for robot in self.map.chunk_robots(chunk) {
+            (robot, self.robots.get(robot).map(|r| r.edit)).hash(&mut hasher);
+        }
+        // Never 0, the head's.
+        let edit = (hasher.finish() >> 1).max(1);
+        let key = PieceKey::Chunk(chunk);
+        let bytes = if saved_before(&key, edit) {
+            None
+        } else {
+            let robots = &self.robots;
+            let saved = self.map.saved_chunk(chunk, |n, space, how, out| {
+                member_feature(robots, n, space, how, out)
+            });
+            let bytes = postcard::to_stdvec(&saved)?;
+            let mut out = Segments::default();
+            out.push_small(&postcard::to_stdvec(&bytes.len())?);
+            out.push_large(bytes);
+            Some(out)
+        };
+        Ok(SavedPiece {
+            key: Some(key),
+            edit,
+            bytes,
+        })
     }
 
     /// The map [`Self::save`] saved, under `config` and `matching` (which
@@ -250,21 +294,30 @@ impl TeamMap {
         if found != FORMAT {
             return Err(SnapshotError::Format { found });
         }
-        let loaded: Loaded = postcard::from_bytes(rest)?;
-        // The parts at once: the global map beside the robots, and each
-        // robot's graph beside its matching index.
-        let (map, robots) = rayon::join(
-            || postcard::from_bytes::<LoadedMap>(loaded.map),
+        let (anchor, head, chunks, robots) = split(rest)?;
+        // The parts at once: the global map beside the robots, each chunk
+        // on a core, and each robot's graph beside its matching index.
+        let ((head, chunks), robots) = rayon::join(
             || {
-                loaded
-                    .robots
+                rayon::join(
+                    || postcard::from_bytes::<LoadedHead>(head),
+                    || {
+                        chunks
+                            .into_par_iter()
+                            .map(postcard::from_bytes::<LoadedChunk>)
+                            .collect::<Result<Vec<_>, _>>()
+                    },
+                )
+            },
+            || {
+                robots
                     .into_par_iter()
                     .map(|(name, r)| Ok((name, r.state()?)))
                     .collect::<Result<BTreeMap<_, _>, postcard::Error>>()
             },
         );
         let robots = super::robots::Robots::loaded(robots?);
-        let map = GlobalMap::from_saved(map?, |n, space, how, out| {
+        let map = GlobalMap::from_saved(head?, chunks?, |n, space, how, out| {
             member_feature(&robots, n, space, how, out)
         })
         .map_err(SnapshotError::Inconsistent)?;
@@ -272,7 +325,7 @@ impl TeamMap {
             config,
             robots,
             map,
-            anchor: loaded.anchor,
+            anchor,
             matching_codec: matching,
             links: BTreeMap::new(),
             cache: Default::default(),
@@ -281,12 +334,69 @@ impl TeamMap {
     }
 }
 
+// The saved form after the form's number, in its parts: the anchor, the
+// global map's head, its chunks and the robots (their large parts still
+// bytes), checking that nothing follows the last robot.
+#[allow(clippy::type_complexity)]
+fn split(
+    bytes: &[u8],
+) -> Result<
+    (
+        Option<RobotName>,
+        &[u8],
+        Vec<&[u8]>,
+        Vec<(RobotName, LoadedRobot<'_>)>,
+    ),
+    SnapshotError,
+> {
+    let ((anchor, head, chunks, robots), mut rest): ((Option<RobotName>, &[u8], usize, usize), _) =
+        postcard::take_from_bytes(bytes)?;
+    // Counts from the bytes, so no more room than the bytes can fill.
+    let mut chunk_bytes = Vec::with_capacity(chunks.min(rest.len()));
+    for _ in 0..chunks {
+        let (c, r) = postcard::take_from_bytes::<&[u8]>(rest)?;
+        chunk_bytes.push(c);
+        rest = r;
+    }
+    let mut robot_parts = Vec::with_capacity(robots.min(rest.len()));
+    for _ in 0..robots {
+        let (robot, r) = postcard::take_from_bytes::<(RobotName, LoadedRobot)>(rest)?;
+        robot_parts.push(robot);
+        rest = r;
+    }
+    if !rest.is_empty() {
+        return Err(SnapshotError::Inconsistent(format!(
+            "{} bytes after the last robot",
+            rest.len()
+        )));
+    }
+    Ok((anchor, head, chunk_bytes, robot_parts))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::merge::AlignMode;
     use crate::merge::global_map::{Derived, Space};
     use crate::simulation::{Order, SimConfig, Simulation};
+
+    // Each node's (query, matching) rules, as the chunks save them.
+    fn rules(team: &TeamMap) -> Vec<(GlobalNodeId, Derived, Derived)> {
+        let robots = &team.robots;
+        team.map
+            .chunks()
+            .into_iter()
+            .flat_map(|(c, _)| {
+                team.map
+                    .saved_chunk(c, |n, space, how, out| {
+                        member_feature(robots, n, space, how, out)
+                    })
+                    .nodes
+                    .into_iter()
+                    .map(|(n, q, m)| (n.id, q, m))
+            })
+            .collect()
+    }
 
     #[test]
     fn every_global_feature_is_saved_as_the_rule_that_gives_it_back() {
@@ -305,34 +415,29 @@ mod tests {
             team.apply(&d, AlignMode::Search).unwrap();
             // After every delta, not only the last: a query feature left
             // behind by fusion would be saved as it is.
-            let robots = &team.robots;
-            let saved = team
-                .map
-                .saved(|n, space, how, out| member_feature(robots, n, space, how, out));
             assert!(
-                !saved
-                    .query
+                !rules(&team)
                     .iter()
-                    .any(|d| matches!(d, Derived::Explicit(_)))
+                    .any(|(_, q, _)| matches!(q, Derived::Explicit(_)))
             );
         }
-        let robots = &team.robots;
-        let saved = team
-            .map
-            .saved(|n, space, how, out| member_feature(robots, n, space, how, out));
-        let rules: Vec<&Derived> = saved.query.iter().chain(&saved.matching).collect();
+        let saved = rules(&team);
+        assert_eq!(saved.len(), team.map.len(), "every node in a chunk");
         let fused = team.map.nodes().filter(|n| n.members.len() > 1).count();
         assert!(fused > 5, "{fused} fused nodes");
-        assert!(rules.iter().any(|d| matches!(d, Derived::Mean)));
-        assert!(rules.iter().any(|d| matches!(d, Derived::Copy)));
+        let all: Vec<&Derived> = saved.iter().flat_map(|(_, q, m)| [q, m]).collect();
+        assert!(all.iter().any(|d| matches!(d, Derived::Mean)));
+        assert!(all.iter().any(|d| matches!(d, Derived::Copy)));
         assert!(
-            !rules.iter().any(|d| matches!(d, Derived::Explicit(_))),
+            !all.iter().any(|d| matches!(d, Derived::Explicit(_))),
             "a feature saved as it is"
         );
         // And each rule gives the feature back bit for bit.
-        for (n, d) in team.map.nodes().zip(&saved.query) {
+        let robots = &team.robots;
+        for (id, q, _) in &saved {
+            let n = team.map.node(*id).unwrap();
             let mut back = Vec::new();
-            assert!(member_feature(robots, n, Space::Query, d, &mut back));
+            assert!(member_feature(robots, n, Space::Query, q, &mut back));
             let held = team.map.feature(n.id).unwrap();
             assert!(
                 back.iter()

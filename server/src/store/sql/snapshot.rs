@@ -2,8 +2,9 @@
 //! the forms are `store::snapshot`): stored with the delta they follow, in
 //! its transaction (or at shutdown, after the last delta), found for a time,
 //! and read back checked against each piece's checksum and against the
-//! deltas stored before them. A piece left out of a save (a robot unchanged
-//! since) is stored as a row naming the parts that hold it already; a part
+//! deltas stored before them. A piece left out of a save (a robot or a chunk
+//! of the global map unchanged since) is stored as a row naming the parts
+//! that hold it already; a part
 //! is deleted once no piece names it ([`sweep_parts`]).
 
 use futures_util::TryStreamExt;
@@ -73,6 +74,20 @@ pub(super) async fn insert(
     delete_older(conn, w).await
 }
 
+// A piece left out, as its newest row with its stamp ($3) holds it: a
+// robot's ($4), or a chunk of the global map's (no robot; its stamp alone
+// tells it).
+const COPY_ROBOT: &str = "INSERT INTO snapshot_pieces
+         (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)
+     SELECT $1, $2, robot, edit, origin, first_part, last_part, size, checksum
+     FROM snapshot_pieces WHERE edit = $3 AND robot = $4
+     ORDER BY ingest_order DESC LIMIT 1";
+const COPY_CHUNK: &str = "INSERT INTO snapshot_pieces
+         (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)
+     SELECT $1, $2, robot, edit, origin, first_part, last_part, size, checksum
+     FROM snapshot_pieces WHERE edit = $3 AND robot IS NULL AND piece > 0
+     ORDER BY ingest_order DESC LIMIT 1";
+
 // Each piece of `bytes` as snapshot `order`'s: made this time, in parts of
 // its own; left out, as a row naming the parts that hold it already.
 async fn insert_pieces(
@@ -85,27 +100,29 @@ async fn insert_pieces(
         let robot = piece.robot().map(|r| r.as_str());
         let edit = piece.edit() as i64;
         let Some(bytes) = piece.bytes() else {
-            // Left out: the robot as its newest piece with this stamp holds it.
-            let copied = sqlx::query(
-                "INSERT INTO snapshot_pieces
-                     (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)
-                 SELECT $1, $2, robot, edit, origin, first_part, last_part, size, checksum
-                 FROM snapshot_pieces WHERE robot = $3 AND edit = $4
-                 ORDER BY ingest_order DESC LIMIT 1",
-            )
+            // Left out: the part as its newest piece with this stamp holds it.
+            let copy = sqlx::query(match robot {
+                Some(_) => COPY_ROBOT,
+                None => COPY_CHUNK,
+            })
             .bind(order)
             .bind(i as i64)
-            .bind(robot)
-            .bind(edit)
+            .bind(edit);
+            let copied = match robot {
+                Some(r) => copy.bind(r),
+                None => copy,
+            }
             .execute(&mut *conn)
             .await?
             .rows_affected();
             if copied != 1 {
                 // The writer thought it stored; the batch fails and the map
-                // is rebuilt, which saves every robot again.
+                // is rebuilt, which saves every piece again.
                 return Err(StoreError::Corrupt(format!(
-                    "the saved piece of robot {} to use again is gone",
-                    robot.unwrap_or("?")
+                    "the saved piece of {} to use again is gone",
+                    piece
+                        .key()
+                        .map_or_else(|| "the head".into(), ToString::to_string)
                 )));
             }
             continue;
