@@ -267,9 +267,11 @@ async fn a_chunk_of_the_global_map_unchanged_since_a_save_is_stored_once() {
     server.stop().await;
 
     let pool = TestDb::open(&db).await;
+    // Pieces 0 and 1 are the top and the global map's head; the chunks
+    // follow, robots last.
     let named_again = pool
         .number(
-            "SELECT COUNT(*) FROM snapshot_pieces WHERE robot IS NULL AND piece > 0 \
+            "SELECT COUNT(*) FROM snapshot_pieces WHERE robot IS NULL AND piece > 1 \
              AND origin <> ingest_order",
         )
         .await;

@@ -186,7 +186,7 @@ fn save_against(t: &TeamMap, saved: &mut Saved) -> (usize, usize) {
                 joined.extend(&saved[k].1);
                 left_out += 1;
             }
-            (None, None) => panic!("the head left out"),
+            (None, None) => panic!("the top left out"),
         }
     }
     assert_eq!(part.pieces().len(), full.pieces().len());

@@ -86,6 +86,14 @@ pub struct GlobalMap {
     // below takes one, so a chunk with the stamp it was saved with is the
     // chunk saved (`saved.rs`).
     stamps: BTreeMap<u64, u64>,
+    // The stamp the head (the next id, the query rows' order, the matching
+    // buckets) took when it last changed: by every mutation that inserts,
+    // removes or sets a feature.
+    head_stamp: u64,
+    // Each chunk's robots with a member in it, as of the chunk's stamp
+    // (`saved.rs`): a save asks for every chunk's, and a chunk unchanged
+    // since is not walked again.
+    robots_by_chunk: saved::RobotsByChunk,
 }
 
 /// A ranked query over the global map.
@@ -304,6 +312,7 @@ impl GlobalMap {
         let id = self.next_id;
         self.next_id += 1;
         self.touch(id);
+        self.head_stamp = next_edit();
         node.id = id;
         self.features.upsert(id, feature);
         self.matching.upsert(id, &node.label, match_feature);
@@ -328,10 +337,11 @@ impl GlobalMap {
         label: String,
         match_feature: &[f32],
     ) {
-        self.touch(id);
         let Some(n) = self.nodes.get_mut(&id) else {
             return;
         };
+        self.stamps.insert(id / CHUNK_IDS, next_edit());
+        self.head_stamp = next_edit();
         self.matching.upsert(id, &label, match_feature);
         if n.position != position {
             self.index.remove(&Point::new(n.position, id));
@@ -346,6 +356,7 @@ impl GlobalMap {
     pub(crate) fn set_feature(&mut self, id: GlobalNodeId, feature: &[f32]) {
         if self.nodes.contains_key(&id) {
             self.touch(id);
+            self.head_stamp = next_edit();
             self.features.upsert(id, feature);
         }
     }
@@ -354,6 +365,7 @@ impl GlobalMap {
     pub(crate) fn remove(&mut self, id: GlobalNodeId) -> Option<GlobalNode> {
         let n = self.nodes.remove(&id)?;
         self.touch(id);
+        self.head_stamp = next_edit();
         self.index.remove(&Point::new(n.position, id));
         self.features.remove(id);
         self.matching.remove(id);

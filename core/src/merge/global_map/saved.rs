@@ -10,6 +10,7 @@
 //! again from the centres.
 
 use std::collections::{BTreeMap, HashMap};
+use std::sync::Mutex;
 
 use rstar::RTree;
 use serde::{Deserialize, Serialize};
@@ -98,6 +99,18 @@ pub(crate) struct LoadedChunk {
     edges: Vec<((GlobalNodeId, GlobalNodeId), u32)>,
 }
 
+/// Each chunk's robots with a member in it, as of the chunk's stamp: kept
+/// between saves so that a chunk unchanged since is not walked again. A
+/// copied map starts without (it fills again on the next save).
+#[derive(Debug, Default)]
+pub(crate) struct RobotsByChunk(Mutex<HashMap<u64, (u64, Vec<RobotName>)>>);
+
+impl Clone for RobotsByChunk {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
 fn ids_of(chunk: u64) -> std::ops::Range<GlobalNodeId> {
     chunk * CHUNK_IDS..(chunk + 1).saturating_mul(CHUNK_IDS)
 }
@@ -134,9 +147,26 @@ impl GlobalMap {
             .collect()
     }
 
-    /// The robots with a member in `chunk`, each once: what its features
-    /// are had back from.
-    pub(crate) fn chunk_robots(&self, chunk: u64) -> Vec<&RobotName> {
+    /// The stamp the head took when it last changed.
+    pub(crate) fn head_stamp(&self) -> u64 {
+        self.head_stamp
+    }
+
+    /// The robots with a member in `chunk`, each once, in order: what its
+    /// features are had back from.
+    pub(crate) fn chunk_robots(&self, chunk: u64) -> Vec<RobotName> {
+        let stamp = self.stamps.get(&chunk).copied();
+        let mut known = self
+            .robots_by_chunk
+            .0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        if let Some((s, robots)) = known.get(&chunk)
+            && Some(*s) == stamp
+        {
+            return robots.clone();
+        }
+        drop(known);
         let mut robots: Vec<&RobotName> = self
             .nodes
             .range(ids_of(chunk))
@@ -144,6 +174,15 @@ impl GlobalMap {
             .collect();
         robots.sort_unstable();
         robots.dedup();
+        let robots: Vec<RobotName> = robots.into_iter().cloned().collect();
+        if let Some(stamp) = stamp {
+            known = self
+                .robots_by_chunk
+                .0
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            known.insert(chunk, (stamp, robots.clone()));
+        }
         robots
     }
 
@@ -268,6 +307,8 @@ impl GlobalMap {
             index,
             edges,
             stamps,
+            head_stamp: next_edit(),
+            robots_by_chunk: RobotsByChunk::default(),
             matching: MatchIndex::from_buckets(buckets),
         })
     }

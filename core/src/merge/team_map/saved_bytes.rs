@@ -1,6 +1,7 @@
 //! [`SavedBytes`]: a saved team map as it comes out of
 //! [`TeamMap::save`](super::TeamMap::save), piece by piece ([`SavedPiece`]:
-//! the global map's head, a piece per chunk of its ids, then one per robot),
+//! the top, the global map's head, a piece per chunk of its ids, then one
+//! per robot),
 //! each piece's bytes kept as the
 //! [`Segments`] they were made in, so that a large map is never copied
 //! into one buffer to be stored.
@@ -85,10 +86,13 @@ impl Segments {
     }
 }
 
-/// Which part of a map a piece of its saved form holds, besides the head
-/// (which comes first and is always saved).
+/// Which part of a map a piece of its saved form holds, besides the top
+/// (the form, the anchor and the counts: first, and always saved).
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum PieceKey {
+    /// The global map's head: its next id, the order of its query rows and
+    /// of its matching buckets' rows.
+    Head,
     /// The global map's nodes and edges of one chunk of ids (numbered
     /// `id / CHUNK_IDS`, `global_map/saved.rs`).
     Chunk(u64),
@@ -99,14 +103,15 @@ pub enum PieceKey {
 impl std::fmt::Display for PieceKey {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
+            Self::Head => write!(f, "the global map's head"),
             Self::Chunk(c) => write!(f, "chunk {c} of the global map"),
             Self::Robot(r) => write!(f, "robot {r}"),
         }
     }
 }
 
-/// One piece of a saved map: the global map's head (with the form and the
-/// anchor before it), one chunk of the global map, or one robot. A map's
+/// One piece of a saved map: the top (the form, the anchor, the counts),
+/// the global map's head, one chunk of the global map, or one robot. A map's
 /// saved bytes are its pieces' joined in order.
 #[derive(Debug)]
 pub struct SavedPiece {
@@ -116,7 +121,7 @@ pub struct SavedPiece {
 }
 
 impl SavedPiece {
-    /// The part it holds (None: the head, which comes first).
+    /// The part it holds (None: the top, which comes first).
     pub fn key(&self) -> Option<&PieceKey> {
         self.key.as_ref()
     }
@@ -130,7 +135,7 @@ impl SavedPiece {
     }
 
     /// The part's edit stamp as saved: the same stamp, the same bytes
-    /// (never 0 but for the head).
+    /// (never 0 but for the top's).
     pub fn edit(&self) -> u64 {
         self.edit
     }
@@ -163,7 +168,7 @@ impl SavedBytes {
             .sum()
     }
 
-    /// Whether no piece was made (never: the head always is).
+    /// Whether no piece was made (never: the top always is).
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }

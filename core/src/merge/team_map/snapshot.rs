@@ -40,8 +40,9 @@ use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 const FORMAT: u32 = 7;
 
 // The saved form, in postcard, piece by piece (`SavedBytes`):
-// - the head: the form, the anchor, the global map's head as bytes, the
-//   number of chunks and the number of robots;
+// - the top: the form, the anchor, the number of chunks and the number of
+//   robots;
+// - the global map's head as bytes;
 // - each chunk of the global map as bytes;
 // - each robot: its name and state, its graph and matching index as bytes
 //   of their own.
@@ -195,10 +196,20 @@ impl TeamMap {
         F: Fn(&PieceKey, u64) -> bool + Sync,
     {
         let robots = &self.robots;
+        let head_edit = self.map.head_stamp().max(1);
         let ((head, chunks), robot_pieces) = rayon::join(
             || {
                 rayon::join(
-                    || postcard::to_stdvec(&self.map.saved_head()),
+                    || -> postcard::Result<Option<Segments>> {
+                        if saved_before(&PieceKey::Head, head_edit) {
+                            return Ok(None);
+                        }
+                        let bytes = postcard::to_stdvec(&self.map.saved_head())?;
+                        let mut out = Segments::default();
+                        out.push_small(&postcard::to_stdvec(&bytes.len())?);
+                        out.push_large(bytes);
+                        Ok(Some(out))
+                    },
                     || {
                         self.map
                             .chunks()
@@ -228,15 +239,21 @@ impl TeamMap {
             },
         );
         let (head, chunks) = (head?, chunks?);
+        let top = (FORMAT, &self.anchor, chunks.len(), robots.len());
         let mut first = Segments::default();
-        first.push_small(&postcard::to_stdvec(&(FORMAT, &self.anchor, head.len()))?);
-        first.push_large(head);
-        first.push_small(&postcard::to_stdvec(&(chunks.len(), robots.len()))?);
-        let mut pieces = vec![SavedPiece {
-            key: None,
-            edit: 0,
-            bytes: Some(first),
-        }];
+        first.push_small(&postcard::to_stdvec(&top)?);
+        let mut pieces = vec![
+            SavedPiece {
+                key: None,
+                edit: 0,
+                bytes: Some(first),
+            },
+            SavedPiece {
+                key: Some(PieceKey::Head),
+                edit: head_edit,
+                bytes: head,
+            },
+        ];
         pieces.extend(chunks);
         pieces.extend(robot_pieces?);
         Ok(SavedBytes { pieces })
@@ -257,7 +274,7 @@ impl TeamMap {
         let mut hasher = std::hash::DefaultHasher::new();
         (chunk, stamp).hash(&mut hasher);
         for robot in self.map.chunk_robots(chunk) {
-            (robot, self.robots.get(robot).map(|r| r.edit)).hash(&mut hasher);
+            (&robot, self.robots.get(&robot).map(|r| r.edit)).hash(&mut hasher);
         }
         // Never 0, the head's.
         let edit = (hasher.finish() >> 1).max(1);
@@ -349,8 +366,9 @@ fn split(
     ),
     SnapshotError,
 > {
-    let ((anchor, head, chunks, robots), mut rest): ((Option<RobotName>, &[u8], usize, usize), _) =
+    let ((anchor, chunks, robots), rest): ((Option<RobotName>, usize, usize), _) =
         postcard::take_from_bytes(bytes)?;
+    let (head, mut rest) = postcard::take_from_bytes::<&[u8]>(rest)?;
     // Counts from the bytes, so no more room than the bytes can fill.
     let mut chunk_bytes = Vec::with_capacity(chunks.min(rest.len()));
     for _ in 0..chunks {

@@ -75,14 +75,14 @@ pub(super) async fn insert(
 }
 
 // A piece left out, as its newest row with its stamp ($3) holds it: a
-// robot's ($4), or a chunk of the global map's (no robot; its stamp alone
-// tells it).
+// robot's ($4), or a part of the global map's (its head or a chunk: no
+// robot, and its stamp alone tells it).
 const COPY_ROBOT: &str = "INSERT INTO snapshot_pieces
          (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)
      SELECT $1, $2, robot, edit, origin, first_part, last_part, size, checksum
      FROM snapshot_pieces WHERE edit = $3 AND robot = $4
      ORDER BY ingest_order DESC LIMIT 1";
-const COPY_CHUNK: &str = "INSERT INTO snapshot_pieces
+const COPY_GLOBAL: &str = "INSERT INTO snapshot_pieces
          (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)
      SELECT $1, $2, robot, edit, origin, first_part, last_part, size, checksum
      FROM snapshot_pieces WHERE edit = $3 AND robot IS NULL AND piece > 0
@@ -103,7 +103,7 @@ async fn insert_pieces(
             // Left out: the part as its newest piece with this stamp holds it.
             let copy = sqlx::query(match robot {
                 Some(_) => COPY_ROBOT,
-                None => COPY_CHUNK,
+                None => COPY_GLOBAL,
             })
             .bind(order)
             .bind(i as i64)
@@ -122,7 +122,7 @@ async fn insert_pieces(
                     "the saved piece of {} to use again is gone",
                     piece
                         .key()
-                        .map_or_else(|| "the head".into(), ToString::to_string)
+                        .map_or_else(|| "the top".into(), ToString::to_string)
                 )));
             }
             continue;
@@ -177,6 +177,14 @@ async fn delete_older(conn: &mut Conn, w: &SnapshotWrite) -> Result<(), StoreErr
         dialect::OFFSET_ALL,
     );
     let keep = w.keep as i64;
+    // The snapshots whose parts may lose their last piece.
+    let origins: Vec<i64> = sqlx::query_scalar(sqlx::AssertSqlSafe(format!(
+        "SELECT DISTINCT origin FROM snapshot_pieces WHERE ingest_order IN ({older})"
+    )))
+    .bind(keep)
+    .bind(w.spaced_secs as i64)
+    .fetch_all(&mut *conn)
+    .await?;
     for table in ["snapshot_pieces", "snapshots"] {
         sqlx::query(sqlx::AssertSqlSafe(format!(
             "DELETE FROM {table} WHERE ingest_order IN ({older})"
@@ -186,20 +194,40 @@ async fn delete_older(conn: &mut Conn, w: &SnapshotWrite) -> Result<(), StoreErr
         .execute(&mut *conn)
         .await?;
     }
-    sweep_parts(conn).await
+    sweep_parts(conn, &origins).await
 }
 
-/// Deletes the parts no piece names (their snapshots deleted, and no later
-/// one holding a robot as they saved it).
-pub(super) async fn sweep_parts(conn: &mut Conn) -> Result<(), StoreError> {
-    sqlx::query(SWEEP_PARTS).execute(&mut *conn).await?;
+/// Deletes the parts that snapshots `origins` stored and no piece names any
+/// more (their snapshots deleted, and no later one holding the part they
+/// saved as it is): the gaps between the ranges their pieces still name.
+/// Only those snapshots' pieces are read, so a sweep costs what the
+/// deleted snapshots held, not what the database does.
+pub(super) async fn sweep_parts(conn: &mut Conn, origins: &[i64]) -> Result<(), StoreError> {
+    for &origin in origins {
+        let named: Vec<(i64, i64)> = sqlx::query_as(
+            "SELECT DISTINCT first_part, last_part FROM snapshot_pieces WHERE origin = $1
+             ORDER BY first_part",
+        )
+        .bind(origin)
+        .fetch_all(&mut *conn)
+        .await?;
+        let mut from = 0i64;
+        for (first, last) in named.into_iter().chain([(i64::MAX, i64::MAX)]) {
+            if first > from {
+                sqlx::query(
+                    "DELETE FROM snapshot_parts WHERE ingest_order = $1 AND part >= $2 AND part < $3",
+                )
+                .bind(origin)
+                .bind(from)
+                .bind(first)
+                .execute(&mut *conn)
+                .await?;
+            }
+            from = from.max(last.saturating_add(1));
+        }
+    }
     Ok(())
 }
-
-/// The parts no piece names.
-const SWEEP_PARTS: &str = "DELETE FROM snapshot_parts WHERE NOT EXISTS (
-     SELECT 1 FROM snapshot_pieces s WHERE s.origin = snapshot_parts.ingest_order
-       AND snapshot_parts.part BETWEEN s.first_part AND s.last_part)";
 
 impl Backend {
     /// Stores `w` as the map after the last stored delta (at shutdown),
@@ -215,6 +243,12 @@ impl Backend {
         let Some(order) = last else {
             return Ok(false);
         };
+        let origins: Vec<i64> = sqlx::query_scalar(
+            "SELECT DISTINCT origin FROM snapshot_pieces WHERE ingest_order = $1",
+        )
+        .bind(order)
+        .fetch_all(&mut *tx)
+        .await?;
         for table in ["snapshot_pieces", "snapshots"] {
             sqlx::query(sqlx::AssertSqlSafe(format!(
                 "DELETE FROM {table} WHERE ingest_order = $1"
@@ -223,7 +257,7 @@ impl Backend {
             .execute(&mut *tx)
             .await?;
         }
-        sweep_parts(&mut tx).await?;
+        sweep_parts(&mut tx, &origins).await?;
         insert(&mut tx, order, w).await?;
         tx.commit().await?;
         Ok(true)
