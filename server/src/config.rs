@@ -64,6 +64,12 @@ pub struct ServiceConfig {
     /// A saved map takes about 3.3 KB per node. 0: never save one, and
     /// always replay every delta.
     pub snapshot_every: usize,
+    /// Save the team map also once no delta came for this long, ms, if it
+    /// changed since its last save (with `snapshot_every` > 0): so that
+    /// the costly save after a bulk load falls in the quiet after it, not
+    /// in the traffic that follows, and a restart then replays nothing. 0:
+    /// only every `snapshot_every` deltas and at shutdown.
+    pub snapshot_idle_ms: u64,
     /// Saved maps kept, the newest; older ones are deleted. 0: every one is
     /// kept (a look back with features or a query then loads a saved map
     /// near any time, at the cost of the database's size; without features
@@ -201,6 +207,7 @@ impl Default for ServiceConfig {
             max_connections: 1024,
             text_model: None,
             snapshot_every: 1000,
+            snapshot_idle_ms: 1000,
             snapshot_keep: 4,
             ann: AnnConfig::default(),
             retention: RetentionConfig::default(),

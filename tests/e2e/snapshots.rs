@@ -10,11 +10,31 @@ use cograph_server::ServiceConfig;
 use cograph_server::store::StoreError;
 use cograph_tests::{TestDb, TestServer, coded_protobuf, push_timed, twin_room_team};
 
+// Saves every `every` deltas, `keep` kept, none for being idle (so the
+// snapshots are where the tests expect them, however slow the machine).
 fn config(every: usize, keep: usize) -> ServiceConfig {
     ServiceConfig {
         snapshot_every: every,
         snapshot_keep: keep,
+        snapshot_idle_ms: 0,
         ..ServiceConfig::default()
+    }
+}
+
+// The stored snapshots' orders, newest first, polled until `done` holds of
+// them (at most 60 s).
+async fn snapshots_until(db: &std::path::Path, done: impl Fn(&[i64]) -> bool) -> Vec<i64> {
+    let pool = TestDb::open(db).await;
+    let started = std::time::Instant::now();
+    loop {
+        let orders = pool
+            .numbers("SELECT ingest_order FROM snapshots ORDER BY ingest_order DESC")
+            .await;
+        if done(&orders) || started.elapsed() > std::time::Duration::from_secs(60) {
+            pool.close().await;
+            return orders;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
 }
 
@@ -285,4 +305,40 @@ async fn a_chunk_of_the_global_map_unchanged_since_a_save_is_stored_once() {
     let full = TestServer::start(&db, config(0, 2)).await;
     assert_eq!(full.client.map(true).await.unwrap(), live);
     full.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_writer_idle_after_deltas_saves_the_map_once() {
+    // Far fewer deltas than `snapshot_every`: only being idle saves.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    let server = TestServer::start(
+        &db,
+        ServiceConfig {
+            snapshot_every: 1000,
+            snapshot_keep: 4,
+            snapshot_idle_ms: 100,
+            ..ServiceConfig::default()
+        },
+    )
+    .await;
+    let sim = twin_room_team();
+    let arrivals = sim.arrivals(Order::Streaming);
+    let n = arrivals.len() as i64;
+    push_timed(&server, &sim, &arrivals[..arrivals.len() - 1]).await;
+    let first = snapshots_until(&db, |o| o.first() == Some(&(n - 1))).await;
+    assert_eq!(first, vec![n - 1], "saved once idle, after the last delta");
+    // Idle on: nothing new, so no save more.
+    tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+    assert_eq!(snapshots_until(&db, |_| true).await, vec![n - 1]);
+    push_timed(&server, &sim, &arrivals[arrivals.len() - 1..]).await;
+    let second = snapshots_until(&db, |o| o.first() == Some(&n)).await;
+    assert_eq!(second, vec![n, n - 1]);
+    let live = server.client.map(true).await.unwrap();
+    server.stop().await;
+    // The shutdown had nothing more to save, and a start loads the map.
+    assert_eq!(snapshots_until(&db, |_| true).await, vec![n, n - 1]);
+    let loaded = TestServer::start(&db, config(1000, 4)).await;
+    assert_eq!(loaded.client.map(true).await.unwrap(), live);
+    loaded.stop().await;
 }

@@ -125,6 +125,16 @@ impl TestDb {
         .expect("the number reads")
     }
 
+    /// The integers `sql` selects, one per row.
+    pub async fn numbers(&self, sql: impl Into<String>) -> Vec<i64> {
+        let sql = sqlx::AssertSqlSafe(sql.into());
+        match self {
+            Self::Sqlite(p) => sqlx::query_scalar(sql).fetch_all(p).await,
+            Self::Postgres(p) => sqlx::query_scalar(sql).fetch_all(p).await,
+        }
+        .expect("the numbers read")
+    }
+
     /// Closes the pool.
     pub async fn close(self) {
         match self {

@@ -64,6 +64,17 @@ pub(super) struct Job {
 
 type Reply = oneshot::Sender<Result<UploadReceipt, ServiceError>>;
 
+/// What the writer hands the committer, stored in order.
+enum ToCommit {
+    /// Applied deltas.
+    Batch(Batch),
+    /// The map saved while the writer was idle (`snapshot_idle_ms`), as of
+    /// the last delta applied: stored once the batches before it are, as
+    /// the map after the last stored delta, unless the map was rebuilt
+    /// since (its generation then).
+    Saved(u64, SnapshotWrite),
+}
+
 /// Applied deltas on their way to the committer.
 struct Batch {
     // The map's generation they were applied to.
@@ -227,7 +238,31 @@ impl MapService {
         let committer = tokio::spawn(tracing::Instrument::in_current_span(
             self.clone().commit_loop(batches),
         ));
-        while let Some(first) = jobs.recv().await {
+        let idle = self.inner.config.snapshot_idle_ms;
+        loop {
+            let next = if idle == 0 {
+                jobs.recv().await
+            } else {
+                match tokio::time::timeout(std::time::Duration::from_millis(idle), jobs.recv())
+                    .await
+                {
+                    Ok(next) => next,
+                    Err(_) => {
+                        if let Some((generation, w)) = self.save_when_idle().await
+                            && to_commit
+                                .send(ToCommit::Saved(generation, w))
+                                .await
+                                .is_err()
+                        {
+                            break;
+                        }
+                        continue;
+                    }
+                }
+            };
+            let Some(first) = next else {
+                break;
+            };
             let mut batch = vec![first];
             while batch.len() < MAX_BATCH {
                 match jobs.try_recv() {
@@ -236,7 +271,7 @@ impl MapService {
                 }
             }
             if let Some(b) = self.apply_batch(batch).await
-                && to_commit.send(b).await.is_err()
+                && to_commit.send(ToCommit::Batch(b)).await.is_err()
             {
                 break;
             }
@@ -344,9 +379,12 @@ impl MapService {
     }
 
     // The committer: stores each applied batch, then answers and announces.
-    async fn commit_loop(self, mut batches: mpsc::Receiver<Batch>) {
-        while let Some(batch) = batches.recv().await {
-            self.commit_batch(batch).await;
+    async fn commit_loop(self, mut batches: mpsc::Receiver<ToCommit>) {
+        while let Some(next) = batches.recv().await {
+            match next {
+                ToCommit::Batch(batch) => self.commit_batch(batch).await,
+                ToCommit::Saved(generation, w) => self.store_idle_save(generation, &w).await,
+            }
         }
     }
 

@@ -1,7 +1,9 @@
 //! Saving the team map (snapshots): the writer saves it every
 //! `snapshot_every` deltas, stored in the transaction of the delta it
 //! follows with the robots' facts as of that delta, and
-//! [`MapService::close`] saves it once more after the last delta. A piece
+//! [`MapService::close`] saves it once more after the last delta; so does
+//! a writer idle for `snapshot_idle_ms` ([`MapService::save_when_idle`]),
+//! stored by the committer after the batches before it. A piece
 //! (a robot, a chunk of the global map's ids) with the edit stamp the
 //! newest stored save holds for it is left out of the save (neither
 //! serialised nor stored again: a large robot that sent nothing since, or
@@ -75,6 +77,73 @@ pub(super) fn load_meta(saved: &str) -> Option<BTreeMap<RobotName, RobotMeta>> {
 }
 
 impl MapService {
+    /// The map saved because the writer has been idle for
+    /// `snapshot_idle_ms` since a delta no save holds, with the map's
+    /// generation; None when nothing changed or the service may not save
+    /// now. The committer stores it after the batches before it
+    /// ([`Self::store_idle_save`]).
+    pub(super) async fn save_when_idle(&self) -> Option<(u64, SnapshotWrite)> {
+        let inner = &self.inner;
+        if inner.config.snapshot_every == 0
+            || self.writes_stopped().is_some()
+            || self.disk_full().is_some()
+            || self.is_standby()
+        {
+            return None;
+        }
+        // Read before the lock: a rebuild after it makes this save stale.
+        let generation = inner.generation.load(std::sync::atomic::Ordering::SeqCst);
+        let mut state = inner.state.write().await;
+        if state.since_snapshot == 0 {
+            return None;
+        }
+        // Due again after `snapshot_every` more if this one fails.
+        state.since_snapshot = 0;
+        // Under the read lock: queries go on meanwhile.
+        let state = state.downgrade();
+        match save(&inner.config, &state) {
+            Ok(w) => Some((generation, w)),
+            Err(e) => {
+                tracing::warn!("saving the map failed: {e}");
+                None
+            }
+        }
+    }
+
+    /// Stores a map saved while idle, as the map after the last stored
+    /// delta (every batch before it is stored), unless the map was rebuilt
+    /// since `generation`. A failure loses nothing: the deltas are stored,
+    /// and the next save holds them.
+    pub(super) async fn store_idle_save(&self, generation: u64, w: &SnapshotWrite) {
+        let inner = &self.inner;
+        let current = || inner.generation.load(std::sync::atomic::Ordering::SeqCst);
+        if generation != current() {
+            return;
+        }
+        let started = std::time::Instant::now();
+        match inner.store.save_snapshot(w).await {
+            Ok(stored) => {
+                let mut state = inner.state.write().await;
+                if stored && generation == current() {
+                    self::stored(&mut state, w);
+                }
+                tracing::debug!(
+                    ms = started.elapsed().as_secs_f64() * 1e3,
+                    "stored the map saved while idle"
+                );
+            }
+            Err(e) => {
+                if e.is_disk_full() {
+                    self.mark_disk_full(e.to_string());
+                }
+                if let crate::store::StoreError::Fenced(why) = &e {
+                    self.fenced(why);
+                }
+                tracing::warn!("storing the map saved while idle failed: {e}");
+            }
+        }
+    }
+
     // At shutdown, once every delta is stored: saves the map after the last
     // one (unless it is saved already, the map and the database may be
     // apart, or another instance writes), so the next start loads it
