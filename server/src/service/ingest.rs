@@ -3,7 +3,8 @@
 //! codes, in the upload's task; then check against the robot's history
 //! (retry, conflict, gap), merge
 //! (the writer task, a batch at a time, the map's write lock taken for one
-//! delta at a time; every `snapshot_every` deltas the map is saved, and
+//! delta at a time; every `snapshot_every` deltas the map is saved (and
+//! once the writer is idle for `snapshot_idle_ms`, `snapshot.rs`), and
 //! when the timeline is due the global map is taken whole as a view, both
 //! under the read lock, to be stored with the delta), store with its batch
 //! and each delta's change to the global map (the timeline) in one
