@@ -39,6 +39,14 @@ impl Segments {
         self.open = false;
     }
 
+    // `bytes` as postcard writes a byte string: its length, then it.
+    pub(super) fn length_prefixed(bytes: Vec<u8>) -> Result<Self, postcard::Error> {
+        let mut out = Self::default();
+        out.push_small(&postcard::to_stdvec(&bytes.len())?);
+        out.push_large(bytes);
+        Ok(out)
+    }
+
     /// The bytes' length.
     pub fn len(&self) -> usize {
         self.len

@@ -1,18 +1,21 @@
 //! A team map as bytes and back ([`TeamMap::save`], [`TeamMap::load`]), so
 //! that a restart or a look at the past starts from a saved state instead of
-//! replaying every delta. The bytes come out in pieces (`saved_bytes.rs`),
-//! the global map's and one per robot, and a robot saved before with the
-//! edit stamp it still has can be left out ([`TeamMap::save_leaving_out`]).
+//! replaying every delta. The bytes come out in pieces (`saved_bytes.rs`):
+//! the top, the global map's head, its chunks of ids and one per robot; a
+//! piece saved before with the edit stamp it still has can be left out
+//! ([`TeamMap::save_leaving_out`]).
 //!
 //! What is saved is the state the deltas built, every index as it stands
-//! (bucket sums, row orders, tree shapes), so a loaded map goes on exactly as
-//! the saved one would have: the same global ids, the same scores, the same
-//! decisions. A global node's features are saved as the rule that gives
-//! them back from its members' bit for bit (its only member's, or their unit
-//! mean; checked as it is saved), so each feature is saved once. Two things are not saved: the thresholds and the matching
-//! codec (the loader passes them, and [`TeamMap::basis`] says whether they
-//! are the ones the bytes were made under), and the cache of links (a
-//! function of the graphs; a replayed map starts without it too).
+//! (bucket sums, row orders, tree shapes) but the global map's spatial
+//! index, whose shape is never seen (a load builds it again), so a loaded
+//! map goes on exactly as the saved one would have: the same global ids,
+//! the same scores, the same decisions. A global node's features are saved
+//! as the rule that gives them back from its members' bit for bit (its
+//! only member's, or their unit mean; checked as it is saved), so each
+//! feature is saved once. Two things are not saved: the thresholds and the
+//! matching codec (the loader passes them, and [`TeamMap::basis`] says
+//! whether they are the ones the bytes were made under), and the cache of
+//! links (a function of the graphs; a replayed map starts without it too).
 
 use std::collections::BTreeMap;
 use std::hash::{Hash, Hasher};
@@ -187,10 +190,11 @@ impl TeamMap {
         self.save_leaving_out(|_, _| false)
     }
 
-    /// As [`Self::save`], but the piece of each robot for which
-    /// `saved_before(robot, edit)` holds is left out (its bytes are the
-    /// ones saved when it had that edit stamp): a large robot that sent
-    /// nothing since is neither serialised nor stored again.
+    /// As [`Self::save`], but each piece (a robot, the global map's head or
+    /// one of its chunks) for which `saved_before(key, edit)` holds is left
+    /// out (its bytes are the ones saved when it had that edit stamp): a
+    /// large robot that sent nothing since, or the part of a large map
+    /// nobody mapped into, is neither serialised nor stored again.
     pub fn save_leaving_out<F>(&self, saved_before: F) -> Result<SavedBytes, SnapshotError>
     where
         F: Fn(&PieceKey, u64) -> bool + Sync,
@@ -205,10 +209,7 @@ impl TeamMap {
                             return Ok(None);
                         }
                         let bytes = postcard::to_stdvec(&self.map.saved_head())?;
-                        let mut out = Segments::default();
-                        out.push_small(&postcard::to_stdvec(&bytes.len())?);
-                        out.push_large(bytes);
-                        Ok(Some(out))
+                        Segments::length_prefixed(bytes).map(Some)
                     },
                     || {
                         self.map
@@ -276,7 +277,7 @@ impl TeamMap {
         for robot in self.map.chunk_robots(chunk) {
             (&robot, self.robots.get(&robot).map(|r| r.edit)).hash(&mut hasher);
         }
-        // Never 0, the head's.
+        // Never 0, the top's.
         let edit = (hasher.finish() >> 1).max(1);
         let key = PieceKey::Chunk(chunk);
         let bytes = if saved_before(&key, edit) {
@@ -286,11 +287,7 @@ impl TeamMap {
             let saved = self.map.saved_chunk(chunk, |n, space, how, out| {
                 member_feature(robots, n, space, how, out)
             });
-            let bytes = postcard::to_stdvec(&saved)?;
-            let mut out = Segments::default();
-            out.push_small(&postcard::to_stdvec(&bytes.len())?);
-            out.push_large(bytes);
-            Some(out)
+            Some(Segments::length_prefixed(postcard::to_stdvec(&saved)?)?)
         };
         Ok(SavedPiece {
             key: Some(key),
