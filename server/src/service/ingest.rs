@@ -379,6 +379,19 @@ impl MapService {
         })
     }
 
+    // What a failed write says about the service beyond itself: a full disk
+    // (writes refused until space returns) or another instance holding the
+    // lease (this one stands by). Every write the writer's side makes
+    // passes its failure here.
+    pub(super) fn note_write_failure(&self, e: &crate::store::StoreError) {
+        if e.is_disk_full() {
+            self.mark_disk_full(e.to_string());
+        }
+        if let crate::store::StoreError::Fenced(why) = e {
+            self.fenced(why);
+        }
+    }
+
     // The committer: stores each applied batch, then answers and announces.
     async fn commit_loop(self, mut batches: mpsc::Receiver<ToCommit>) {
         while let Some(next) = batches.recv().await {
@@ -407,12 +420,7 @@ impl MapService {
         } else {
             let writes: Vec<DeltaWrite<'_>> = prepared.iter().map(|(p, _)| p.write()).collect();
             inner.store.write_batch(&writes).await.map_err(|e| {
-                if e.is_disk_full() {
-                    self.mark_disk_full(e.to_string());
-                }
-                if let crate::store::StoreError::Fenced(why) = &e {
-                    self.fenced(why);
-                }
+                self.note_write_failure(&e);
                 ServiceError::from(e)
             })
         };

@@ -77,6 +77,16 @@ pub(super) fn load_meta(saved: &str) -> Option<BTreeMap<RobotName, RobotMeta>> {
 }
 
 impl MapService {
+    // Whether saving the map is on and this instance may store it now (not
+    // when the map and the database may be apart, the disk is full, or
+    // another instance writes).
+    fn may_save(&self) -> bool {
+        self.inner.config.snapshot_every > 0
+            && self.writes_stopped().is_none()
+            && self.disk_full().is_none()
+            && !self.is_standby()
+    }
+
     /// The map saved because the writer has been idle for
     /// `snapshot_idle_ms` since a delta no save holds, with the map's
     /// generation; None when nothing changed or the service may not save
@@ -84,11 +94,7 @@ impl MapService {
     /// ([`Self::store_idle_save`]).
     pub(super) async fn save_when_idle(&self) -> Option<(u64, SnapshotWrite)> {
         let inner = &self.inner;
-        if inner.config.snapshot_every == 0
-            || self.writes_stopped().is_some()
-            || self.disk_full().is_some()
-            || self.is_standby()
-        {
+        if !self.may_save() {
             return None;
         }
         // Read before the lock: a rebuild after it makes this save stale.
@@ -133,12 +139,7 @@ impl MapService {
                 );
             }
             Err(e) => {
-                if e.is_disk_full() {
-                    self.mark_disk_full(e.to_string());
-                }
-                if let crate::store::StoreError::Fenced(why) = &e {
-                    self.fenced(why);
-                }
+                self.note_write_failure(&e);
                 tracing::warn!("storing the map saved while idle failed: {e}");
             }
         }
@@ -150,11 +151,7 @@ impl MapService {
     // instead of replaying.
     pub(super) async fn save_at_close(&self) {
         let inner = &self.inner;
-        if inner.config.snapshot_every == 0
-            || self.writes_stopped().is_some()
-            || self.disk_full().is_some()
-            || self.is_standby()
-        {
+        if !self.may_save() {
             return;
         }
         let state = inner.state.read().await;

@@ -5,7 +5,7 @@
 
 mod saved;
 
-pub(crate) use saved::{CHUNK_IDS, Derived, LoadedChunk, LoadedHead, Space};
+pub(crate) use saved::{Derived, LoadedChunk, LoadedHead, Space};
 
 use std::collections::BTreeMap;
 
@@ -81,7 +81,7 @@ pub struct GlobalMap {
     // compare), bucketed by label, each bucket one matrix, so a batch of
     // robot nodes meets the buckets it can match in matrix products.
     matching: MatchIndex,
-    // Chunk of ids (`id / CHUNK_IDS`) → the edit stamp it took when a node
+    // Chunk of ids (`saved::chunk_of`) → the edit stamp it took when a node
     // of it or an edge from one (its low end) last changed: every mutation
     // below takes one, so a chunk with the stamp it was saved with is the
     // chunk saved (`saved.rs`).
@@ -337,11 +337,14 @@ impl GlobalMap {
         label: String,
         match_feature: &[f32],
     ) {
+        if !self.nodes.contains_key(&id) {
+            return;
+        }
+        self.touch(id);
+        self.head_stamp = next_edit();
         let Some(n) = self.nodes.get_mut(&id) else {
             return;
         };
-        self.stamps.insert(id / CHUNK_IDS, next_edit());
-        self.head_stamp = next_edit();
         self.matching.upsert(id, &label, match_feature);
         if n.position != position {
             self.index.remove(&Point::new(n.position, id));
@@ -399,6 +402,6 @@ impl GlobalMap {
 
     // Marks the chunk of `id` changed.
     fn touch(&mut self, id: GlobalNodeId) {
-        self.stamps.insert(id / CHUNK_IDS, next_edit());
+        self.stamps.insert(saved::chunk_of(id), next_edit());
     }
 }

@@ -111,6 +111,12 @@ impl Clone for RobotsByChunk {
     }
 }
 
+/// The chunk of ids `id` is in.
+pub(super) fn chunk_of(id: GlobalNodeId) -> u64 {
+    id / CHUNK_IDS
+}
+
+// The ids of `chunk`.
 fn ids_of(chunk: u64) -> std::ops::Range<GlobalNodeId> {
     chunk * CHUNK_IDS..(chunk + 1).saturating_mul(CHUNK_IDS)
 }
@@ -286,11 +292,11 @@ impl GlobalMap {
             (BTreeMap::new(), BTreeMap::new(), BTreeMap::new());
         for c in chunks {
             for (n, _, _) in c.nodes {
-                stamps.entry(n.id / CHUNK_IDS).or_insert_with(next_edit);
+                stamps.entry(chunk_of(n.id)).or_insert_with(next_edit);
                 nodes.insert(n.id, n);
             }
             for (e, count) in c.edges {
-                stamps.entry(e.0 / CHUNK_IDS).or_insert_with(next_edit);
+                stamps.entry(chunk_of(e.0)).or_insert_with(next_edit);
                 edges.insert(e, count);
             }
         }

@@ -102,7 +102,7 @@ pub enum PieceKey {
     /// of its matching buckets' rows.
     Head,
     /// The global map's nodes and edges of one chunk of ids (numbered
-    /// `id / CHUNK_IDS`, `global_map/saved.rs`).
+    /// `chunk_of(id)`, `global_map/saved.rs`).
     Chunk(u64),
     /// One robot.
     Robot(RobotName),
