@@ -25,6 +25,27 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
+/// Dot product of floats with int8 values (each the float it is), by the
+/// adds of [`dot`]: a row held as int8 bytes and a factor is scored without
+/// making its floats.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2", "aarch64+neon"))]
+pub fn dot_i8(a: &[f32], b: &[i8]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, &y)| x * y as f32)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            acc[i] += x[i] * y[i] as f32;
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
 /// `out[i * n + j]` = the dot product of row `i` of `a` (`m` rows) with row
 /// `j` of `b` (`n` rows), both row-major with `dim` columns: one blocked
 /// matrix product (`matrixmultiply`'s GEMM), not `m * n` calls of [`dot`].

@@ -56,9 +56,16 @@ impl QuantizedFeature {
     /// The floats it stands for (the one rule, on ingest and replay alike):
     /// the very floats a division of the wire's floats by `norm` gives.
     pub fn values(&self) -> Vec<f32> {
-        self.bytes
+        Self::values_of(&self.bytes, self.scale, self.norm)
+    }
+
+    /// The floats of `bytes` under `scale` and `norm`: [`Self::values`]
+    /// for a feature held as its parts (the query rows hold a raw feature
+    /// so, [`crate::merge::QueryIndex`]).
+    pub fn values_of(bytes: &[i8], scale: f32, norm: f32) -> Vec<f32> {
+        bytes
             .iter()
-            .map(|&b| b as f32 / 127.0 * self.scale / self.norm)
+            .map(|&b| b as f32 / 127.0 * scale / norm)
             .collect()
     }
 }

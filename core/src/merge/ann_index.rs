@@ -247,13 +247,13 @@ impl AnnIndex {
             .copied()
             .filter(|id| held.at.contains_key(id))
             .collect();
-        let mut fresh: Vec<(u64, &[f32], u64)> = Vec::new();
+        let mut fresh: Vec<(u64, std::borrow::Cow<'_, [f32]>, u64)> = Vec::new();
         for &slot in &changes.slots {
             let Some((id, row)) = rows.row(slot) else {
                 continue;
             };
             // What tells a row changed: a hash of its exact values.
-            let print = hash_bits(row);
+            let print = hash_bits(&row);
             if held.at.get(&id).map(|p| p.print) != Some(print) {
                 fresh.push((id, row, print));
             }
@@ -266,7 +266,9 @@ impl AnnIndex {
         let stale = have == 0 || held.dim != rows.dim() || want >= 2 * have || 2 * want <= have;
         if stale {
             drop(held);
-            let all: Vec<(u64, &[f32])> = (0..rows.len()).filter_map(|s| rows.row(s)).collect();
+            // A row held as its bytes is made floats here, for the training.
+            let all: Vec<_> = (0..rows.len()).filter_map(|s| rows.row(s)).collect();
+            let all: Vec<(u64, &[f32])> = all.iter().map(|(id, f)| (*id, f.as_ref())).collect();
             let built = build(&self.params, rows.dim(), &all);
             let n = built.at.len();
             if let Ok(mut slot) = self.lists.write() {
@@ -279,10 +281,10 @@ impl AnnIndex {
             };
         }
         // Placed outside the write lock: searches go on meanwhile.
-        let feats: Vec<&[f32]> = fresh.iter().map(|r| r.1).collect();
+        let feats: Vec<&[f32]> = fresh.iter().map(|r| r.1.as_ref()).collect();
         let nearest = nearest_lists(&held.centroids, held.dim, &feats);
         drop(held);
-        let codes: Vec<Vec<i8>> = fresh.iter().map(|r| ann_codes(r.1)).collect();
+        let codes: Vec<Vec<i8>> = fresh.iter().map(|r| ann_codes(&r.1)).collect();
         if let Ok(mut lists) = self.lists.write() {
             for id in &gone {
                 lists.remove(*id);

@@ -48,7 +48,7 @@ pub use feature_index::FeatureIndex;
 pub use global_map::{GlobalMap, GlobalNode, GlobalNodeId, MapQuery, Member, QueryHit, QueryPlan};
 pub use match_index::{MatchIndex, MatchQuery};
 pub use place_recognition::{Correspondence, Hypothesis, PlaceRecognizer, Recognition};
-pub use query_index::{QueryIndex, QueryRows, RowChanges, ScanMode, SeenRows};
+pub use query_index::{QueryIndex, QueryRow, QueryRows, RowChanges, ScanMode, SeenRows};
 pub use team_map::{
     AlignMode, Alignment, AlignmentDecision, AlignmentKind, Anchors, IngestOutcome, MapChanges,
     MergeError, PieceKey, RobotState, SavedBytes, SavedPiece, Segments, SnapshotError, TeamMap,

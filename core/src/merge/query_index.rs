@@ -8,15 +8,19 @@
 //!   that chunk first (`Arc::make_mut`), and only that one. Every write
 //!   stamps its chunk, so that a follower (the ANN index) finds what changed
 //!   by comparing stamps, without holding the rows.
-//! - Each row is kept twice: exact (f32) and as int8 codes with a per-row
-//!   scale. A query scans the codes (a quarter of the memory traffic), keeps a
-//!   short list in a bounded heap, and re-ranks the short list exactly, so its
-//!   top k are the exact top k unless one of them fell outside the short list
-//!   by more than the codes' error. [`ScanMode::Exact`] scans the f32 rows.
+//! - Each row is kept as int8 codes with a per-row scale, and exactly: a
+//!   raw feature as it came off the wire ([`QueryRow::Wire`]) by its bytes,
+//!   which are its codes, and the scale and norm that make its floats
+//!   (a quarter of the floats' memory), any other as f32. A query scans
+//!   the codes (a quarter of the memory traffic), keeps a short list in a
+//!   bounded heap, and re-ranks the short list exactly, so its top k are the
+//!   exact top k unless one of them fell outside the short list by more than
+//!   the codes' error. [`ScanMode::Exact`] scores every row exactly.
 //! - The inner loops (the int8 scan here, `vector::dot` for the exact
 //!   scores) are compiled for several instruction sets and chosen at run
 //!   time (`multiversion`: AVX-512, AVX2, NEON, or the baseline).
 
+use std::borrow::Cow;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
@@ -26,7 +30,8 @@ use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 
 use multiversion::multiversion;
 
-use crate::vector::dot;
+use crate::graph::QuantizedFeature;
+use crate::vector::{dot, dot_i8};
 
 /// Rows per chunk: the unit a snapshot shares and a write copies (at 384
 /// dims about 1 MB).
@@ -53,16 +58,62 @@ pub enum ScanMode {
     Exact,
 }
 
+/// A row as given to [`QueryIndex::upsert_row`].
+#[derive(Clone, Copy, Debug)]
+pub enum QueryRow<'a> {
+    /// The floats.
+    Floats(&'a [f32]),
+    /// A raw feature as the wire carries it: held as its bytes, its floats
+    /// those [`QuantizedFeature::values`] gives.
+    Wire(&'a QuantizedFeature),
+}
+
+// How a row's exact floats are held.
+#[derive(Clone, Debug)]
+enum Exact {
+    // The row's codes are the feature's bytes: its floats are
+    // `QuantizedFeature::values_of(codes, scale, norm)`.
+    Wire { scale: f32, norm: f32 },
+    Floats(Box<[f32]>),
+}
+
 #[derive(Clone, Debug, Default)]
 struct Chunk {
     // Taken from `STAMPS` at every write: a chunk whose stamp a follower
     // saw is the same rows ([`QueryRows::changes_since`]).
     stamp: u64,
     ids: Vec<u64>,
-    exact: Vec<f32>,
+    exact: Vec<Exact>,
     codes: Vec<i8>,
     // code * scale ≈ exact, row by row.
     scales: Vec<f32>,
+}
+
+impl Chunk {
+    fn codes(&self, r: usize, dim: usize) -> &[i8] {
+        &self.codes[r * dim..(r + 1) * dim]
+    }
+
+    // Row r's exact floats.
+    fn exact(&self, r: usize, dim: usize) -> Cow<'_, [f32]> {
+        match &self.exact[r] {
+            Exact::Wire { scale, norm } => Cow::Owned(QuantizedFeature::values_of(
+                self.codes(r, dim),
+                *scale,
+                *norm,
+            )),
+            Exact::Floats(f) => Cow::Borrowed(f),
+        }
+    }
+
+    // `query`'s dot product with row r's exact floats (a wire row's summed
+    // from its bytes, its factor taken out).
+    fn exact_dot(&self, query: &[f32], r: usize, dim: usize) -> f32 {
+        match &self.exact[r] {
+            Exact::Wire { scale, norm } => dot_i8(query, self.codes(r, dim)) / 127.0 * scale / norm,
+            Exact::Floats(f) => dot(query, f),
+        }
+    }
 }
 
 /// Stamps of chunk writes, unique in the process (so that a chunk of one
@@ -192,7 +243,7 @@ impl QueryIndex {
     }
 
     /// The exact feature of `id`.
-    pub fn get(&self, id: u64) -> Option<&[f32]> {
+    pub fn get(&self, id: u64) -> Option<Cow<'_, [f32]>> {
         let &slot = self.slot_of.get(&id)?;
         Some(self.rows.exact(slot))
     }
@@ -216,11 +267,20 @@ impl QueryIndex {
     /// Inserts or replaces the feature of `id`; false (and no row for `id`)
     /// when its length differs from the rows already held.
     pub fn upsert(&mut self, id: u64, feature: &[f32]) -> bool {
+        self.upsert_row(id, QueryRow::Floats(feature))
+    }
+
+    /// [`Self::upsert`] of a row as it is given.
+    pub fn upsert_row(&mut self, id: u64, row: QueryRow<'_>) -> bool {
+        let len = match row {
+            QueryRow::Floats(f) => f.len(),
+            QueryRow::Wire(q) => q.bytes.len(),
+        };
         if self.rows.len == 0 {
-            self.rows.dim = feature.len();
+            self.rows.dim = len;
         }
         let dim = self.rows.dim;
-        if feature.len() != dim || dim == 0 {
+        if len != dim || dim == 0 {
             self.remove(id);
             return false;
         }
@@ -232,7 +292,7 @@ impl QueryIndex {
                 s
             }
         };
-        self.rows.set(slot, feature);
+        self.rows.set(slot, row);
         true
     }
 
@@ -267,9 +327,14 @@ impl QueryRows {
         (slot / CHUNK_ROWS, slot % CHUNK_ROWS)
     }
 
-    fn exact(&self, slot: usize) -> &[f32] {
+    fn exact(&self, slot: usize) -> Cow<'_, [f32]> {
         let (c, r) = Self::at(slot);
-        &self.chunks[c].exact[r * self.dim..(r + 1) * self.dim]
+        self.chunks[c].exact(r, self.dim)
+    }
+
+    fn exact_dot(&self, query: &[f32], slot: usize) -> f32 {
+        let (c, r) = Self::at(slot);
+        self.chunks[c].exact_dot(query, r, self.dim)
     }
 
     // Appends a zero row for `id`; its slot.
@@ -282,26 +347,39 @@ impl QueryRows {
             self.chunks.push(Arc::new(Chunk {
                 stamp: 0,
                 ids: Vec::with_capacity(CHUNK_ROWS),
-                exact: Vec::with_capacity(CHUNK_ROWS * dim),
+                exact: Vec::with_capacity(CHUNK_ROWS),
                 codes: Vec::with_capacity(CHUNK_ROWS * dim),
                 scales: Vec::with_capacity(CHUNK_ROWS),
             }));
         }
         let ch = write(&mut self.chunks, c);
         ch.ids.push(id);
-        ch.exact.resize(ch.exact.len() + dim, 0.0);
+        ch.exact.push(Exact::Floats(Box::default()));
         ch.codes.resize(ch.codes.len() + dim, 0);
         ch.scales.push(0.0);
         self.len += 1;
         slot
     }
 
-    fn set(&mut self, slot: usize, feature: &[f32]) {
+    fn set(&mut self, slot: usize, row: QueryRow<'_>) {
         let dim = self.dim;
         let (c, r) = Self::at(slot);
         let ch = write(&mut self.chunks, c);
-        ch.exact[r * dim..(r + 1) * dim].copy_from_slice(feature);
-        ch.scales[r] = quantize(feature, &mut ch.codes[r * dim..(r + 1) * dim]);
+        let codes = &mut ch.codes[r * dim..(r + 1) * dim];
+        match row {
+            QueryRow::Floats(f) => {
+                ch.scales[r] = quantize(f, codes);
+                ch.exact[r] = Exact::Floats(f.into());
+            }
+            QueryRow::Wire(q) => {
+                codes.copy_from_slice(&q.bytes);
+                ch.scales[r] = q.scale / 127.0 / q.norm;
+                ch.exact[r] = Exact::Wire {
+                    scale: q.scale,
+                    norm: q.norm,
+                };
+            }
+        }
     }
 
     // Moves the last row into `slot` and drops the last; the moved row's id
@@ -314,14 +392,14 @@ impl QueryRows {
             let src = &self.chunks[lc];
             let (id, exact, codes, scale) = (
                 src.ids[lr],
-                src.exact[lr * dim..(lr + 1) * dim].to_vec(),
+                src.exact[lr].clone(),
                 src.codes[lr * dim..(lr + 1) * dim].to_vec(),
                 src.scales[lr],
             );
             let (c, r) = Self::at(slot);
             let ch = write(&mut self.chunks, c);
             ch.ids[r] = id;
-            ch.exact[r * dim..(r + 1) * dim].copy_from_slice(&exact);
+            ch.exact[r] = exact;
             ch.codes[r * dim..(r + 1) * dim].copy_from_slice(&codes);
             ch.scales[r] = scale;
             id
@@ -329,7 +407,7 @@ impl QueryRows {
         let (lc, _) = Self::at(last);
         let ch = write(&mut self.chunks, lc);
         ch.ids.pop();
-        ch.exact.truncate(ch.exact.len() - dim);
+        ch.exact.pop();
         ch.codes.truncate(ch.codes.len() - dim);
         ch.scales.pop();
         if ch.ids.is_empty() {
@@ -340,7 +418,7 @@ impl QueryRows {
     }
 
     /// The row in `slot`: its id and exact feature; None past the end.
-    pub fn row(&self, slot: usize) -> Option<(u64, &[f32])> {
+    pub fn row(&self, slot: usize) -> Option<(u64, Cow<'_, [f32]>)> {
         (slot < self.len).then(|| {
             let (c, r) = Self::at(slot);
             (self.chunks[c].ids[r], self.exact(slot))
@@ -405,7 +483,7 @@ impl QueryRows {
                 let short = self.scan_codes(query, shortlist(k), slots);
                 let mut top = TopK::new(k);
                 for (s, slot) in short {
-                    let score = dot(query, self.exact(slot));
+                    let score = self.exact_dot(query, slot);
                     top.offer(Scored { id: s.id, score }, slot);
                 }
                 top.into_sorted()
@@ -420,7 +498,7 @@ impl QueryRows {
             Some(slots) => {
                 for &slot in slots.iter().filter(|&&s| s < self.len) {
                     let (c, r) = Self::at(slot);
-                    let score = dot(query, self.exact(slot));
+                    let score = self.exact_dot(query, slot);
                     top.offer(
                         Scored {
                             id: self.chunks[c].ids[r],
@@ -432,9 +510,8 @@ impl QueryRows {
             }
             None => {
                 for (c, ch) in self.chunks.iter().enumerate() {
-                    let rows = ch.ids.iter().zip(ch.exact.chunks_exact(self.dim));
-                    for (r, (&id, row)) in rows.enumerate() {
-                        let score = dot(query, row);
+                    for (r, &id) in ch.ids.iter().enumerate() {
+                        let score = ch.exact_dot(query, r, self.dim);
                         top.offer(Scored { id, score }, c * CHUNK_ROWS + r);
                     }
                 }
@@ -553,6 +630,15 @@ mod tests {
         assert_eq!(&codes[1..7], &[3, -3, 1, -1, 127, -4]);
     }
 
+    // A unit raw feature as the team map holds one: the wire's bytes and
+    // scale, and the norm `Feature::normalize` notes.
+    fn wire(rng: &mut impl Rng, dim: usize) -> QuantizedFeature {
+        let bytes: Vec<i8> = (0..dim).map(|_| rng.random_range(-127..=127)).collect();
+        let mut q = QuantizedFeature::from_wire(rng.random_range(0.1..3.0), bytes);
+        q.norm = crate::vector::norm(&q.values());
+        q
+    }
+
     // The plain answer: every row scored exactly, sorted whole.
     fn brute(rows: &[(u64, Vec<f32>)], q: &[f32], k: usize) -> Vec<u64> {
         let mut s: Vec<Scored> = rows
@@ -572,15 +658,26 @@ mod tests {
         let dim = 40;
         let mut idx = QueryIndex::default();
         let mut truth: Vec<(u64, Vec<f32>)> = Vec::new();
+        // Every third row held as a raw feature's bytes; a replaced row
+        // changes how it is held.
+        let mut put = |idx: &mut QueryIndex, id: u64, rng: &mut rand_chacha::ChaCha8Rng| {
+            if rng.random_range(0..3) == 0 {
+                let q = wire(rng, dim);
+                assert!(idx.upsert_row(id, QueryRow::Wire(&q)));
+                q.values()
+            } else {
+                let f = unit(rng, dim);
+                assert!(idx.upsert(id, &f));
+                f
+            }
+        };
         for id in 0..(3 * CHUNK_ROWS as u64 + 17) {
-            let f = unit(&mut rng, dim);
-            assert!(idx.upsert(id, &f));
+            let f = put(&mut idx, id, &mut rng);
             truth.push((id, f));
         }
         // Replace some, remove some (from the middle, the first and the last chunk).
         for id in (0..truth.len() as u64).step_by(7) {
-            let f = unit(&mut rng, dim);
-            idx.upsert(id, &f);
+            let f = put(&mut idx, id, &mut rng);
             truth.iter_mut().find(|r| r.0 == id).unwrap().1 = f;
         }
         for id in [0u64, 5, 600, 1000, 3 * CHUNK_ROWS as u64 + 16] {
@@ -589,7 +686,7 @@ mod tests {
         }
         assert_eq!(idx.len(), truth.len());
         for (id, f) in &truth {
-            assert_eq!(idx.get(*id), Some(f.as_slice()));
+            assert_eq!(idx.get(*id).as_deref(), Some(f.as_slice()));
         }
         let rows = idx.snapshot();
         for _ in 0..20 {

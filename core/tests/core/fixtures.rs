@@ -146,6 +146,6 @@ pub fn map_nodes(
 ) -> Vec<(cograph_core::merge::GlobalNode, Option<Vec<f32>>)> {
     t.map()
         .nodes()
-        .map(|n| (n.clone(), t.map().feature(n.id).map(<[f32]>::to_vec)))
+        .map(|n| (n.clone(), t.map().feature(n.id).map(|f| f.to_vec())))
         .collect()
 }

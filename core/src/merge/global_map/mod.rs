@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::MatchIndex;
 use super::edit_stamp::next_edit;
-use super::query_index::{QueryIndex, QueryRows, ScanMode};
+use super::query_index::{QueryIndex, QueryRow, QueryRows, ScanMode};
 use crate::graph::{NodeId, RobotName};
 use crate::vector::{dot, normalize};
 
@@ -161,7 +161,7 @@ impl GlobalMap {
     }
 
     /// The node's feature (what queries rank by).
-    pub fn feature(&self, id: GlobalNodeId) -> Option<&[f32]> {
+    pub fn feature(&self, id: GlobalNodeId) -> Option<std::borrow::Cow<'_, [f32]>> {
         self.features.get(id)
     }
 
@@ -306,7 +306,7 @@ impl GlobalMap {
     pub(crate) fn insert(
         &mut self,
         mut node: GlobalNode,
-        feature: &[f32],
+        feature: QueryRow<'_>,
         match_feature: &[f32],
     ) -> GlobalNodeId {
         let id = self.next_id;
@@ -314,7 +314,7 @@ impl GlobalMap {
         self.touch(id);
         self.head_stamp = next_edit();
         node.id = id;
-        self.features.upsert(id, feature);
+        self.features.upsert_row(id, feature);
         self.matching.upsert(id, &node.label, match_feature);
         self.index.insert(Point::new(node.position, id));
         self.nodes.insert(id, node);

@@ -9,6 +9,7 @@
 //! spatial index is not saved: its shape is never seen, so a load builds it
 //! again from the centres.
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Mutex;
 
@@ -16,9 +17,9 @@ use rstar::RTree;
 use serde::{Deserialize, Serialize};
 
 use super::{GlobalMap, GlobalNode, GlobalNodeId, Point};
-use crate::graph::RobotName;
+use crate::graph::{QuantizedFeature, RobotName};
 use crate::merge::edit_stamp::next_edit;
-use crate::merge::{FeatureIndex, MatchIndex, QueryIndex};
+use crate::merge::{FeatureIndex, MatchIndex, QueryIndex, QueryRow};
 
 /// Which of a global node's features.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -204,12 +205,12 @@ impl GlobalMap {
         let mut how = |n: &GlobalNode, space: Space| {
             let held = match space {
                 Space::Query => self.features.get(n.id),
-                Space::Matching => self.matching.get(n.id),
+                Space::Matching => self.matching.get(n.id).map(Cow::Borrowed),
             }
             .unwrap_or_default();
             [Derived::Copy, Derived::Mean]
                 .into_iter()
-                .find(|d| had_back(n, space, d, &mut buf) && crate::vector::same_bits(&buf, held))
+                .find(|d| had_back(n, space, d, &mut buf) && crate::vector::same_bits(&buf, &held))
                 .unwrap_or_else(|| Derived::Explicit(held.to_vec()))
         };
         let ids = ids_of(chunk);
@@ -224,15 +225,18 @@ impl GlobalMap {
     }
 
     /// The map whose head and chunks were saved, its features had back
-    /// through `had_back` (as for [`Self::saved_chunk`]); Err names what
-    /// does not fit together.
-    pub(crate) fn from_saved<F>(
+    /// through `had_back` (as for [`Self::saved_chunk`]), a query row that
+    /// [`Derived::Copy`] gives held as the raw feature `copied_wire` names
+    /// (the very floats); Err names what does not fit together.
+    pub(crate) fn from_saved<'r, F, W>(
         head: LoadedHead,
         chunks: Vec<LoadedChunk>,
         had_back: F,
+        copied_wire: W,
     ) -> Result<Self, String>
     where
         F: Fn(&GlobalNode, Space, &Derived, &mut Vec<f32>) -> bool + Sync,
+        W: Fn(&GlobalNode) -> Option<&'r QuantizedFeature> + Sync,
     {
         let l = head;
         // Node id → the node and its two rules.
@@ -266,8 +270,17 @@ impl GlobalMap {
             let mut features = QueryIndex::default();
             let mut buf = Vec::new();
             for &id in &l.slots {
-                back(id, Space::Query, &mut buf)?;
-                features.upsert(id, &buf);
+                let wire = match place.get(&id) {
+                    Some(&(n, Derived::Copy, _)) => copied_wire(n),
+                    _ => None,
+                };
+                match wire {
+                    Some(q) => features.upsert_row(id, QueryRow::Wire(q)),
+                    None => {
+                        back(id, Space::Query, &mut buf)?;
+                        features.upsert(id, &buf)
+                    }
+                };
             }
             Ok::<_, String>(features)
         };

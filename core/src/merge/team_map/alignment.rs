@@ -454,7 +454,7 @@ mod tests {
                         |f: Option<&[f32]>| f.map(|f| f.iter().map(|x| x.to_bits()).collect());
                     (
                         n.clone(),
-                        bits(t.map.feature(n.id)),
+                        bits(t.map.feature(n.id).as_deref()),
                         bits(t.map.match_feature(n.id)),
                     )
                 })

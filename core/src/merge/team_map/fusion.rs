@@ -6,9 +6,9 @@ use std::borrow::Cow;
 use std::collections::BTreeMap;
 
 use super::{Alignment, IngestOutcome, MapChanges, RobotState, TeamMap};
-use crate::graph::{Edge, NodeId, RobotName};
+use crate::graph::{Edge, Feature, NodeId, QuantizedFeature, RobotName};
 use crate::merge::global_map::{Derived, Space};
-use crate::merge::{GlobalNode, GlobalNodeId, Member};
+use crate::merge::{GlobalNode, GlobalNodeId, Member, QueryRow};
 use crate::vector::{dot, normalize};
 
 impl TeamMap {
@@ -128,7 +128,11 @@ impl TeamMap {
                     label: node.label.clone(),
                     members: vec![member],
                 },
-                &feature,
+                match &node.feature {
+                    // Its floats are `feature`: held as the wire's bytes.
+                    Feature::Quantized(q) => QueryRow::Wire(q),
+                    _ => QueryRow::Floats(&feature),
+                },
                 matching,
             ),
         };
@@ -281,6 +285,25 @@ fn counted<'a>(
     match space {
         Space::Query => rn.feature.dense(),
         Space::Matching => rn.feature.dense_len().map(|_| Cow::Borrowed(mf)),
+    }
+}
+
+/// The raw feature of global node `node`'s only member, when it counts and
+/// is held as the wire carried it: what [`Derived::Copy`] gives its query
+/// row then, to be held so ([`QueryRow::Wire`]).
+pub(super) fn copied_wire<'a>(
+    robots: &'a BTreeMap<RobotName, RobotState>,
+    node: &GlobalNode,
+) -> Option<&'a QuantizedFeature> {
+    let [m] = node.members.as_slice() else {
+        return None;
+    };
+    let s = robots.get(&m.robot)?;
+    s.alignment?;
+    s.matching(m.node)?;
+    match &s.graph.nodes().get(&m.node)?.feature {
+        Feature::Quantized(q) => Some(q),
+        Feature::Dense(_) | Feature::Code(_) => None,
     }
 }
 

@@ -25,7 +25,7 @@ use rstar::RTree;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
-use super::fusion::member_feature;
+use super::fusion::{copied_wire, member_feature};
 use super::saved_bytes::{PieceKey, SavedBytes, SavedPiece, Segments};
 use super::{Alignment, AlignmentKind, RobotState, TeamMap};
 use crate::codec::FeatureCodec;
@@ -331,9 +331,12 @@ impl TeamMap {
             },
         );
         let robots = super::robots::Robots::loaded(robots?);
-        let map = GlobalMap::from_saved(head?, chunks?, |n, space, how, out| {
-            member_feature(&robots, n, space, how, out)
-        })
+        let map = GlobalMap::from_saved(
+            head?,
+            chunks?,
+            |n, space, how, out| member_feature(&robots, n, space, how, out),
+            |n| copied_wire(&robots, n),
+        )
         .map_err(SnapshotError::Inconsistent)?;
         Ok(Self {
             config,
@@ -456,7 +459,7 @@ mod tests {
             let held = team.map.feature(n.id).unwrap();
             assert!(
                 back.iter()
-                    .zip(held)
+                    .zip(held.iter())
                     .all(|(a, b)| a.to_bits() == b.to_bits())
             );
         }
