@@ -2,43 +2,55 @@
 //! so that comparing a batch of new nodes with the whole map is one blocked
 //! matrix product (`matrixmultiply`'s GEMM) instead of a loop of dot products.
 //!
-//! Ids with the very same feature (bit for bit) share one row. Matching
-//! features are mostly a short code decoded (a coded node's, or a raw one
-//! projected), so many nodes hold the same one: 1e6 noisy views of the
-//! table's rows made 179,089 distinct 3-number codes, and a simulated team's
-//! 257,402 coded nodes 424. A row is scored once for all the ids on it.
+//! - A row is held as int8 codes and one scale (value = code × scale): a
+//!   quarter of the floats' memory. A feature is held as the floats of its
+//!   codes, so a matching feature is rounded once, when it comes (by at most
+//!   half a step of max / 127 per value), and a feature already made of
+//!   codes ([`FeatureIndex::get`]'s) is held as exactly those floats: copied
+//!   from one index into another, saved and loaded, it does not move.
+//! - Ids with the very same feature (bit for bit) share one row. Matching
+//!   features are mostly a short code decoded (a coded node's, or a raw one
+//!   projected), so many nodes hold the same one: 1e6 noisy views of the
+//!   table's rows made 179,089 distinct 3-number codes, and a simulated
+//!   team's 257,402 coded nodes 424. A row is scored once for all the ids on
+//!   it.
 
 use rustc_hash::FxHashMap as HashMap;
+use std::hash::Hasher;
 
 use serde::{Deserialize, Serialize};
 
-use crate::vector::{dot, hash_bits, same_bits};
+use crate::vector::dot_i8;
 
-/// Unit-norm features by id, as rows of one matrix, one row per distinct
-/// feature.
+/// Unit-norm features by id, as rows of one matrix of codes, one row per
+/// distinct feature.
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(from = "SavedIndex")]
 pub struct FeatureIndex {
     // Row length; set by the first insert, and features of another length are
     // refused (they cannot be compared with the rest).
     dim: usize,
-    // The distinct features, row after row.
-    rows: Vec<f32>,
+    // The distinct features' codes, row after row, and each row's scale.
+    codes: Vec<i8>,
+    scales: Vec<f32>,
     // Row r is the feature of `first[r]`, and of `more[r]` when others share it.
     first: Vec<u64>,
     more: HashMap<usize, Vec<u64>>,
     row_of: HashMap<u64, usize>,
-    // A row's bits hashed → the row (a second row of the same hash, which
-    // only a collision makes, is simply not shared).
+    // A row's codes and scale hashed → the row (a second row of the same
+    // hash, which only a collision makes, is simply not shared).
     by_value: HashMap<u64, usize>,
 }
 
-// The saved form: the dimension, the rows, and each row's ids.
+// The saved form: the dimension, the rows (codes and scales), and each
+// row's ids.
 #[derive(Serialize, Deserialize)]
 struct SavedIndex {
     dim: usize,
+    #[serde(with = "crate::saved::i8s")]
+    codes: Vec<i8>,
     #[serde(with = "crate::saved::f32s")]
-    rows: Vec<f32>,
+    scales: Vec<f32>,
     first: Vec<u64>,
     more: Vec<(usize, Vec<u64>)>,
 }
@@ -49,8 +61,10 @@ impl Serialize for FeatureIndex {
         #[derive(Serialize)]
         struct Borrowed<'a> {
             dim: usize,
+            #[serde(with = "crate::saved::i8s")]
+            codes: &'a [i8],
             #[serde(with = "crate::saved::f32s")]
-            rows: &'a [f32],
+            scales: &'a [f32],
             first: &'a [u64],
             more: Vec<(usize, &'a [u64])>,
         }
@@ -62,7 +76,8 @@ impl Serialize for FeatureIndex {
         more.sort_unstable_by_key(|(r, _)| *r);
         Borrowed {
             dim: self.dim,
-            rows: &self.rows,
+            codes: &self.codes,
+            scales: &self.scales,
             first: &self.first,
             more,
         }
@@ -74,14 +89,22 @@ impl From<SavedIndex> for FeatureIndex {
     fn from(s: SavedIndex) -> Self {
         let mut out = Self {
             dim: s.dim,
-            rows: s.rows,
+            codes: s.codes,
+            scales: s.scales,
             first: s.first,
             ..Self::default()
         };
-        // Bytes that do not hold whole rows give an index of the rows they hold.
-        let whole = out.rows.len().checked_div(out.dim).unwrap_or(0);
+        // Only whole rows that have a scale and an id count.
+        let whole = out
+            .codes
+            .len()
+            .checked_div(out.dim)
+            .unwrap_or(0)
+            .min(out.scales.len())
+            .min(out.first.len());
         out.first.truncate(whole);
-        out.rows.truncate(whole * out.dim);
+        out.scales.truncate(whole);
+        out.codes.truncate(whole * out.dim);
         for (r, &id) in out.first.iter().enumerate() {
             out.row_of.insert(id, r);
         }
@@ -94,7 +117,7 @@ impl From<SavedIndex> for FeatureIndex {
             }
         }
         for r in 0..whole {
-            let h = hash_bits(out.row(r));
+            let h = hash_row(out.codes(r), out.scales[r]);
             out.by_value.entry(h).or_insert(r);
         }
         out
@@ -108,10 +131,47 @@ const GEMM_MIN_QUERIES: usize = 8;
 /// Columns compared per GEMM call: the score block stays in cache (m × 2048 floats).
 const BLOCK: usize = 2048;
 
+// A row's codes and scale hashed (rows of the same bits hash alike).
+fn hash_row(codes: &[i8], scale: f32) -> u64 {
+    let mut h = rustc_hash::FxHasher::default();
+    h.write(bytemuck::cast_slice(codes));
+    h.write_u32(scale.to_bits());
+    h.finish()
+}
+
+/// The codes and scale a feature is held as (value = code × scale): those
+/// whose floats are the feature's very bits when it is made of codes (a
+/// held feature, copied or saved), else the nearest codes of max / 127.
+fn held_codes(feature: &[f32]) -> (Vec<i8>, f32) {
+    let mut codes = vec![0i8; feature.len()];
+    let scale = super::query_index::quantize(feature, &mut codes);
+    let exact = |codes: &[i8], s: f32| {
+        codes
+            .iter()
+            .zip(feature)
+            .all(|(&c, x)| (c as f32 * s).to_bits() == x.to_bits())
+    };
+    if scale == 0.0 || exact(&codes, scale) {
+        return (codes, scale);
+    }
+    // max / 127 of a row made of codes may round one step off its scale.
+    for s in [scale.next_up(), scale.next_down()] {
+        let near: Vec<i8> = feature
+            .iter()
+            .map(|v| (v / s).round().clamp(-127.0, 127.0) as i8)
+            .collect();
+        if exact(&near, s) {
+            return (near, s);
+        }
+    }
+    (codes, scale)
+}
+
 impl FeatureIndex {
     /// Room for `more` ids of `dim` values without growing (a bulk load).
     pub fn reserve(&mut self, more: usize, dim: usize) {
-        self.rows.reserve(more * dim);
+        self.codes.reserve(more * dim);
+        self.scales.reserve(more);
         self.first.reserve(more);
         self.row_of.reserve(more);
     }
@@ -131,8 +191,24 @@ impl FeatureIndex {
         self.row_of.is_empty()
     }
 
-    fn row(&self, r: usize) -> &[f32] {
-        &self.rows[r * self.dim..(r + 1) * self.dim]
+    /// The floats `feature` is held as (what [`Self::get`] gives back once
+    /// it is upserted).
+    pub fn held_form(feature: &[f32]) -> Vec<f32> {
+        let (codes, scale) = held_codes(feature);
+        codes.iter().map(|&c| c as f32 * scale).collect()
+    }
+
+    fn codes(&self, r: usize) -> &[i8] {
+        &self.codes[r * self.dim..(r + 1) * self.dim]
+    }
+
+    fn row(&self, r: usize) -> Vec<f32> {
+        let s = self.scales[r];
+        self.codes(r).iter().map(|&c| c as f32 * s).collect()
+    }
+
+    fn same_row(&self, r: usize, codes: &[i8], scale: f32) -> bool {
+        self.scales[r].to_bits() == scale.to_bits() && self.codes(r) == codes
     }
 
     // Calls `f` with each id on row `r`.
@@ -143,8 +219,9 @@ impl FeatureIndex {
         }
     }
 
-    /// Inserts or replaces the feature of `id`; false (and nothing stored)
-    /// when its length differs from the features already held.
+    /// Inserts or replaces the feature of `id` (held as [`Self::held_form`]
+    /// gives it); false (and nothing stored) when its length differs from
+    /// the features already held.
     pub fn upsert(&mut self, id: u64, feature: &[f32]) -> bool {
         if self.row_of.is_empty() {
             self.dim = feature.len();
@@ -153,15 +230,16 @@ impl FeatureIndex {
             self.remove(id);
             return false;
         }
+        let (codes, scale) = held_codes(feature);
         if let Some(&r) = self.row_of.get(&id) {
-            if same_bits(self.row(r), feature) {
+            if self.same_row(r, &codes, scale) {
                 return true;
             }
             self.remove(id);
         }
-        let h = hash_bits(feature);
+        let h = hash_row(&codes, scale);
         match self.by_value.get(&h) {
-            Some(&r) if same_bits(self.row(r), feature) => {
+            Some(&r) if self.same_row(r, &codes, scale) => {
                 self.more.entry(r).or_default().push(id);
                 self.row_of.insert(id, r);
             }
@@ -171,15 +249,15 @@ impl FeatureIndex {
                     self.by_value.insert(h, r);
                 }
                 self.first.push(id);
-                self.rows.extend_from_slice(feature);
+                self.codes.extend_from_slice(&codes);
+                self.scales.push(scale);
                 self.row_of.insert(id, r);
             }
         }
         true
     }
 
-    /// Removes `id`'s feature (a row no id holds any more gives its place
-    /// to the last row).
+    /// Removes `id` (its row goes when no other id shares it).
     pub fn remove(&mut self, id: u64) {
         let Some(r) = self.row_of.remove(&id) else {
             return;
@@ -198,22 +276,23 @@ impl FeatureIndex {
         self.drop_row(r);
     }
 
-    // Drops row `r` (no id holds it): the last row moves into its place.
+    // Drops row `r`: the last row moves into its place.
     fn drop_row(&mut self, r: usize) {
-        let h = hash_bits(self.row(r));
+        let h = hash_row(self.codes(r), self.scales[r]);
         if self.by_value.get(&h) == Some(&r) {
             self.by_value.remove(&h);
         }
         let last = self.first.len() - 1;
         if r != last {
-            let moved = hash_bits(self.row(last));
+            let moved = hash_row(self.codes(last), self.scales[last]);
             if let Some(at) = self.by_value.get_mut(&moved)
                 && *at == last
             {
                 *at = r;
             }
-            self.rows
+            self.codes
                 .copy_within(last * self.dim..(last + 1) * self.dim, r * self.dim);
+            self.scales[r] = self.scales[last];
             self.first[r] = self.first[last];
             if let Some(more) = self.more.remove(&last) {
                 self.more.insert(r, more);
@@ -225,11 +304,12 @@ impl FeatureIndex {
             }
         }
         self.first.pop();
-        self.rows.truncate(last * self.dim);
+        self.scales.pop();
+        self.codes.truncate(last * self.dim);
     }
 
-    /// Every id held, row by row (the order [`Self::upsert`] rebuilds the
-    /// same rows from).
+    /// Every id held, row by row (the order an upsert of each rebuilds the
+    /// same rows in).
     pub fn ids(&self) -> Vec<u64> {
         let mut out = Vec::with_capacity(self.len());
         for r in 0..self.first.len() {
@@ -238,23 +318,30 @@ impl FeatureIndex {
         out
     }
 
-    /// The feature of `id`.
-    pub fn get(&self, id: u64) -> Option<&[f32]> {
+    /// The feature of `id`, as held.
+    pub fn get(&self, id: u64) -> Option<Vec<f32>> {
         let r = *self.row_of.get(&id)?;
         Some(self.row(r))
     }
 
+    /// The cosine of unit `query` with `id`'s feature as held, summed from
+    /// its codes: the one score of a single row, whatever else is asked.
+    pub fn score(&self, id: u64, query: &[f32]) -> Option<f32> {
+        let r = *self.row_of.get(&id)?;
+        (query.len() == self.dim).then(|| dot_i8(query, self.codes(r)) * self.scales[r])
+    }
+
     /// For each query, the ids whose cosine with it is at least `min_cos`,
-    /// best first (ties by id), at most `k` of them. Queries of the wrong
-    /// length match nothing.
+    /// best first (ties by id), at most `k`.
     pub fn top_matches(&self, queries: &[&[f32]], min_cos: f32, k: usize) -> Vec<Vec<(u64, f32)>> {
         let mut out = vec![Vec::new(); queries.len()];
         self.top_matches_into(queries, min_cos, k, &mut out);
         out
     }
 
-    /// [`Self::top_matches`] merged into existing lists (best first, at
-    /// most `k`): `out[i]` belongs to `queries[i]`.
+    /// [`Self::top_matches`] merged into `out` (one list per query, which may
+    /// already hold hits from another index), so that several indexes can
+    /// be searched into one answer.
     pub fn top_matches_into(
         &self,
         queries: &[&[f32]],
@@ -269,26 +356,32 @@ impl FeatureIndex {
             return;
         }
         if valid.len() < GEMM_MIN_QUERIES {
-            // Too few queries to repay packing the rows for a GEMM.
             for &q in &valid {
                 let hits = &mut out[q];
-                for (j, row) in self.rows.chunks_exact(self.dim).enumerate() {
-                    let s = dot(queries[q], row);
+                for (j, codes) in self.codes.chunks_exact(self.dim).enumerate() {
+                    let s = dot_i8(queries[q], codes) * self.scales[j];
                     self.offer(hits, j, s, min_cos, k);
                 }
             }
             return;
         }
+        // Queries as one row-major matrix, rows made floats a block at a
+        // time, scored block by block.
         let m = valid.len();
         let a: Vec<f32> = valid
             .iter()
             .flat_map(|&q| queries[q].iter().copied())
             .collect();
         let mut scores = vec![0.0f32; m * BLOCK];
+        let mut b = Vec::with_capacity(BLOCK * self.dim);
         for start in (0..self.first.len()).step_by(BLOCK) {
             let n = BLOCK.min(self.first.len() - start);
-            let b = &self.rows[start * self.dim..(start + n) * self.dim];
-            crate::vector::dots_abt(&a, m, b, n, self.dim, &mut scores);
+            b.clear();
+            for r in start..start + n {
+                let s = self.scales[r];
+                b.extend(self.codes(r).iter().map(|&c| c as f32 * s));
+            }
+            crate::vector::dots_abt(&a, m, &b, n, self.dim, &mut scores);
             for (qi, &q) in valid.iter().enumerate() {
                 let hits = &mut out[q];
                 for (j, &s) in scores[qi * n..(qi + 1) * n].iter().enumerate() {
@@ -328,6 +421,37 @@ fn insert_sorted(hits: &mut Vec<(u64, f32)>, hit: (u64, f32), k: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn a_held_feature_is_held_again_as_its_very_bits() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for dim in [3usize, 40, 384] {
+            for _ in 0..200 {
+                let mut f: Vec<f32> = (0..dim).map(|_| rng.random_range(-1.0..1.0)).collect();
+                crate::vector::normalize(&mut f);
+                let held = FeatureIndex::held_form(&f);
+                // Rounded by at most half a step of max / 127.
+                let step = f.iter().fold(0.0f32, |m, v| m.max(v.abs())) / 127.0;
+                assert!(
+                    held.iter()
+                        .zip(&f)
+                        .all(|(h, x)| (h - x).abs() <= 0.5 * step * 1.001)
+                );
+                let again = FeatureIndex::held_form(&held);
+                assert!(crate::vector::same_bits(&again, &held));
+                // Copied into another index, it is the same bits.
+                let (mut a, mut b) = (FeatureIndex::default(), FeatureIndex::default());
+                a.upsert(1, &f);
+                b.upsert(1, &a.get(1).expect("held"));
+                assert_eq!(b.get(1), a.get(1));
+                assert_eq!(
+                    a.score(1, &f).map(f32::to_bits),
+                    b.score(1, &f).map(f32::to_bits)
+                );
+            }
+        }
+    }
 
     #[test]
     fn top_matches_agree_with_dot_products_across_blocks_and_removals() {
@@ -352,7 +476,12 @@ mod tests {
         let got = index.top_matches(&[&q], 0.9, 50);
         let mut want: Vec<(u64, f32)> = (0..n)
             .filter(|i| i % 3 != 0)
-            .map(|i| (i, dot(&q, &feature(i))))
+            .map(|i| {
+                (
+                    i,
+                    crate::vector::dot(&q, &FeatureIndex::held_form(&feature(i))),
+                )
+            })
             .filter(|&(_, c)| c >= 0.9)
             .collect();
         want.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
@@ -371,7 +500,7 @@ mod tests {
                 assert!((g.1 - h.1).abs() < 1e-5);
             }
         }
-        assert_eq!(index.get(5).map(<[f32]>::to_vec), Some(feature(5)));
+        assert_eq!(index.get(5), Some(FeatureIndex::held_form(&feature(5))));
         assert!(index.get(6).is_none());
     }
 
@@ -410,12 +539,16 @@ mod tests {
             } else {
                 unit(id % 5)
             };
-            assert_eq!(index.get(id), Some(want.as_slice()), "id {id}");
+            assert_eq!(
+                index.get(id),
+                Some(FeatureIndex::held_form(&want)),
+                "id {id}"
+            );
         }
         // Upserting the ids row by row builds the same rows; so does a save.
         let mut again = FeatureIndex::default();
         for id in index.ids() {
-            assert!(again.upsert(id, index.get(id).expect("held")));
+            assert!(again.upsert(id, &index.get(id).expect("held")));
         }
         let bytes = postcard::to_stdvec(&index).expect("saved");
         let loaded: FeatureIndex = postcard::from_bytes(&bytes).expect("loaded");

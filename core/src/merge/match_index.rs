@@ -89,8 +89,11 @@ impl MatchIndex {
         slot
     }
 
-    /// Inserts or replaces `id`'s feature under `label`.
+    /// Inserts or replaces `id`'s feature under `label` (held as
+    /// [`FeatureIndex::held_form`] gives it; the bucket's sum adds what is
+    /// held, so a removal takes off just what was added).
     pub fn upsert(&mut self, id: u64, label: &str, feature: &[f32]) {
+        let feature = &FeatureIndex::held_form(feature)[..];
         // The same label, others in the bucket: replaced in its row, the sum
         // changed as a removal and an insertion would change it (a bucket of
         // one is emptied and filled again, its sum from zero, as before).
@@ -101,7 +104,7 @@ impl MatchIndex {
             && let Some(old) = bucket.features.get(id)
             && old.len() == feature.len()
         {
-            bucket.sum.iter_mut().zip(old).for_each(|(a, b)| *a -= b);
+            bucket.sum.iter_mut().zip(&old).for_each(|(a, b)| *a -= b);
             bucket
                 .sum
                 .iter_mut()
@@ -135,7 +138,7 @@ impl MatchIndex {
             return;
         };
         if let Some(f) = bucket.features.get(id) {
-            bucket.sum.iter_mut().zip(f).for_each(|(a, b)| *a -= b);
+            bucket.sum.iter_mut().zip(&f).for_each(|(a, b)| *a -= b);
         }
         bucket.features.remove(id);
         if bucket.features.is_empty() {
@@ -164,10 +167,21 @@ impl MatchIndex {
             .into()
     }
 
-    /// The feature of `id`.
-    pub fn get(&self, id: u64) -> Option<&[f32]> {
+    /// The feature of `id`, as held.
+    pub fn get(&self, id: u64) -> Option<Vec<f32>> {
         let &slot = self.label_of.get(&id)?;
         self.buckets.get(slot as usize)?.features.get(id)
+    }
+
+    /// Whether `id` has a feature here.
+    pub fn contains(&self, id: u64) -> bool {
+        self.label_of.contains_key(&id)
+    }
+
+    /// The cosine of unit `query` with `id`'s feature ([`FeatureIndex::score`]).
+    pub fn score(&self, id: u64, query: &[f32]) -> Option<f32> {
+        let &slot = self.label_of.get(&id)?;
+        self.buckets.get(slot as usize)?.features.score(id, query)
     }
 
     /// For each query, the ids whose cosine with it is at least `min_cos`,
@@ -266,7 +280,7 @@ mod tests {
         // Relabelling moves a node between buckets.
         index.upsert(0, "table", &chair);
         assert_eq!(index.len(), 30);
-        assert_eq!(index.get(0), Some(&chair[..]));
+        assert_eq!(index.get(0), Some(chair.to_vec()));
         let exact = &index.top_matches(&[q], 0.5, 20, 0)[0];
         assert_eq!(exact.len(), 10);
         index.remove(0);

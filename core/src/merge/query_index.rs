@@ -563,7 +563,7 @@ impl QueryRows {
 // per instruction set too: the baseline rounds by calling `roundf` per
 // value, which was most of the cost of loading a large map's rows.
 #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
-fn quantize(x: &[f32], codes: &mut [i8]) -> f32 {
+pub(crate) fn quantize(x: &[f32], codes: &mut [i8]) -> f32 {
     let max = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
     if max == 0.0 || !max.is_finite() {
         codes.iter_mut().for_each(|c| *c = 0);
@@ -660,7 +660,7 @@ mod tests {
         let mut truth: Vec<(u64, Vec<f32>)> = Vec::new();
         // Every third row held as a raw feature's bytes; a replaced row
         // changes how it is held.
-        let mut put = |idx: &mut QueryIndex, id: u64, rng: &mut rand_chacha::ChaCha8Rng| {
+        let put = |idx: &mut QueryIndex, id: u64, rng: &mut rand_chacha::ChaCha8Rng| {
             if rng.random_range(0..3) == 0 {
                 let q = wire(rng, dim);
                 assert!(idx.upsert_row(id, QueryRow::Wire(&q)));

@@ -17,7 +17,7 @@ use super::MatchIndex;
 use super::edit_stamp::next_edit;
 use super::query_index::{QueryIndex, QueryRow, QueryRows, ScanMode};
 use crate::graph::{NodeId, RobotName};
-use crate::vector::{dot, normalize};
+use crate::vector::normalize;
 
 /// A global node's id; never reused, so clients can follow a node over time.
 pub type GlobalNodeId = u64;
@@ -166,8 +166,14 @@ impl GlobalMap {
     }
 
     /// The node's feature in the matching space.
-    pub fn match_feature(&self, id: GlobalNodeId) -> Option<&[f32]> {
+    pub fn match_feature(&self, id: GlobalNodeId) -> Option<Vec<f32>> {
         self.matching.get(id)
+    }
+
+    /// The cosine of unit `query` (in the matching space) with the node's
+    /// matching feature ([`MatchIndex::score`]).
+    pub fn match_score(&self, id: GlobalNodeId, query: &[f32]) -> Option<f32> {
+        self.matching.score(id, query)
     }
 
     /// The index of matching features (for batched comparisons).
@@ -279,7 +285,7 @@ impl GlobalMap {
         };
         let score = |n: &GlobalNode| QueryHit {
             node: n.id,
-            score: self.matching.get(n.id).map_or(-1.0, |f| dot(&e, f)),
+            score: self.matching.score(n.id, &e).unwrap_or(-1.0),
         };
         let mut hits: Vec<QueryHit> = match q.near {
             Some((center, radius)) => self

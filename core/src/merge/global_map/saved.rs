@@ -205,12 +205,18 @@ impl GlobalMap {
         let mut how = |n: &GlobalNode, space: Space| {
             let held = match space {
                 Space::Query => self.features.get(n.id),
-                Space::Matching => self.matching.get(n.id).map(Cow::Borrowed),
+                Space::Matching => self.matching.get(n.id).map(Cow::Owned),
             }
             .unwrap_or_default();
+            // A matching feature is held rounded to its codes: what a rule
+            // gives is compared as the index would hold it.
+            let same = |buf: &[f32]| match space {
+                Space::Query => crate::vector::same_bits(buf, &held),
+                Space::Matching => crate::vector::same_bits(&FeatureIndex::held_form(buf), &held),
+            };
             [Derived::Copy, Derived::Mean]
                 .into_iter()
-                .find(|d| had_back(n, space, d, &mut buf) && crate::vector::same_bits(&buf, &held))
+                .find(|d| had_back(n, space, d, &mut buf) && same(&buf))
                 .unwrap_or_else(|| Derived::Explicit(held.to_vec()))
         };
         let ids = ids_of(chunk);

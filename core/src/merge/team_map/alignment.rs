@@ -455,7 +455,7 @@ mod tests {
                     (
                         n.clone(),
                         bits(t.map.feature(n.id).as_deref()),
-                        bits(t.map.match_feature(n.id)),
+                        bits(t.map.match_feature(n.id).as_deref()),
                     )
                 })
                 .collect::<Vec<(_, Option<Vec<u32>>, Option<Vec<u32>>)>>()

@@ -16,7 +16,6 @@ use rstar::primitives::GeomWithData;
 use super::{RobotState, TeamMap};
 use crate::graph::{EXPLORED_CELL_M, NodeId, explored_cell};
 use crate::merge::Transform;
-use crate::vector::dot;
 
 type Spatial = RTree<GeomWithData<[f32; 3], NodeId>>;
 
@@ -124,10 +123,13 @@ impl TeamMap {
         within(&other.spatial, at, self.config.d_merge)
             .into_iter()
             .any(|c| {
-                let (Some(on), Some(of)) = (other.graph.nodes().get(&c), other.matching(c)) else {
+                let (Some(on), Some(cos)) = (
+                    other.graph.nodes().get(&c),
+                    other.index.score(u64::from(c), &f),
+                ) else {
                     return false;
                 };
-                on.label == node.label || dot(f, of) >= self.config.tau_sim
+                on.label == node.label || cos >= self.config.tau_sim
             })
     }
 }

@@ -9,7 +9,7 @@ use super::{Alignment, IngestOutcome, MapChanges, RobotState, TeamMap};
 use crate::graph::{Edge, Feature, NodeId, QuantizedFeature, RobotName};
 use crate::merge::global_map::{Derived, Space};
 use crate::merge::{GlobalNode, GlobalNodeId, Member, QueryRow};
-use crate::vector::{dot, normalize};
+use crate::vector::normalize;
 
 impl TeamMap {
     // Ties a robot to the global frame with `alignment` and fuses its whole
@@ -98,10 +98,7 @@ impl TeamMap {
                 } else {
                     self.config.tau_sim
                 };
-                let c = self
-                    .map
-                    .match_feature(g.id)
-                    .map_or(-1.0, |f| dot(matching, f));
+                let c = self.map.match_score(g.id, &matching).unwrap_or(-1.0);
                 (c, bar, g.id)
             })
             .filter(|&(c, bar, _)| c >= bar)
@@ -133,7 +130,7 @@ impl TeamMap {
                     Feature::Quantized(q) => QueryRow::Wire(q),
                     _ => QueryRow::Floats(&feature),
                 },
-                matching,
+                &matching,
             ),
         };
         changes.upsert(gid);
@@ -183,7 +180,7 @@ impl TeamMap {
             let (Some(a), Some(rn)) = (s.alignment, s.graph.nodes().get(&m.node)) else {
                 continue;
             };
-            if rn.feature.dense_len().is_none() || s.matching(m.node).is_none() {
+            if rn.feature.dense_len().is_none() || !s.has_matching(m.node) {
                 continue;
             }
             let p = a.transform.apply(rn.position);
@@ -284,7 +281,7 @@ fn counted<'a>(
     let mf = s.matching(m.node)?;
     match space {
         Space::Query => rn.feature.dense(),
-        Space::Matching => rn.feature.dense_len().map(|_| Cow::Borrowed(mf)),
+        Space::Matching => rn.feature.dense_len().map(|_| Cow::Owned(mf)),
     }
 }
 
@@ -300,7 +297,9 @@ pub(super) fn copied_wire<'a>(
     };
     let s = robots.get(&m.robot)?;
     s.alignment?;
-    s.matching(m.node)?;
+    if !s.has_matching(m.node) {
+        return None;
+    }
     match &s.graph.nodes().get(&m.node)?.feature {
         Feature::Quantized(q) => Some(q),
         Feature::Dense(_) | Feature::Code(_) => None,

@@ -20,7 +20,6 @@ use crate::graph::{NodeId, RobotName};
 use crate::merge::place_recognition::wins_clearly;
 use crate::merge::transform::wrap_angle;
 use crate::merge::{Correspondence, MatchQuery, PlaceRecognizer};
-use crate::vector::dot;
 
 /// What the evidence between robots `lo` and `hi` (lower name first) says.
 #[derive(Clone, Debug, PartialEq)]
@@ -116,7 +115,7 @@ impl TeamMap {
         since: u64,
     ) {
         matches.retain(|id, _| source.graph.nodes().contains_key(id));
-        let (ids, queries): (Vec<NodeId>, Vec<MatchQuery<'_>>) = source
+        let searching: Vec<(&crate::graph::Node, Vec<f32>)> = source
             .graph
             .nodes()
             .values()
@@ -127,15 +126,18 @@ impl TeamMap {
                         .get(&n.id)
                         .is_none_or(|&(v, _)| v > since)
             })
-            .filter_map(|n| {
-                let feature = source.matching(n.id)?;
-                Some((
+            .filter_map(|n| Some((n, source.matching(n.id)?)))
+            .collect();
+        let (ids, queries): (Vec<NodeId>, Vec<MatchQuery<'_>>) = searching
+            .iter()
+            .map(|(n, feature)| {
+                (
                     n.id,
                     MatchQuery {
                         label: &n.label,
                         feature,
                     },
-                ))
+                )
             })
             .unzip();
         if ids.is_empty() {
@@ -153,10 +155,7 @@ impl TeamMap {
         for ((id, q), hits) in ids.into_iter().zip(&queries).zip(found) {
             let mut exact: Vec<(u64, f32)> = hits
                 .into_iter()
-                .filter_map(|(t, _)| {
-                    let f = target.index.get(t)?;
-                    Some((t, dot(q.feature, f)))
-                })
+                .filter_map(|(t, _)| Some((t, target.index.score(t, q.feature)?)))
                 .filter(|&(_, c)| c >= tau)
                 .collect();
             exact.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));

@@ -31,7 +31,7 @@ use rstar::RTree;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
-use super::{GlobalMap, GlobalNodeId, MapQuery, MatchIndex, MergeConfig, Transform};
+use super::{FeatureIndex, GlobalMap, GlobalNodeId, MapQuery, MatchIndex, MergeConfig, Transform};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, Node, NodeId, RobotName};
 
@@ -309,7 +309,8 @@ impl RobotState {
             }
         }
         for ((n, m), same_label) in delta.nodes.iter().zip(matching).zip(same_label) {
-            let same = same_label && self.index.get(u64::from(n.id)) == Some(m.as_slice());
+            let same =
+                same_label && self.index.get(u64::from(n.id)).as_deref() == Some(m.as_slice());
             let anchor = self.evidence_at.get(&n.id).map(|&(_, p)| p);
             let near = anchor.is_some_and(|p| distance(p, n.position) <= evidence_move);
             // The same feature under the same label is left as it is: an
@@ -360,8 +361,13 @@ impl RobotState {
     }
 
     // Node `id`'s feature in the matching space.
-    fn matching(&self, id: NodeId) -> Option<&[f32]> {
+    fn matching(&self, id: NodeId) -> Option<Vec<f32>> {
         self.index.get(u64::from(id))
+    }
+
+    // Whether node `id` has a feature in the matching space.
+    fn has_matching(&self, id: NodeId) -> bool {
+        self.index.contains(u64::from(id))
     }
 
     /// The robot's graph (features unit-norm, dense) in its own frame.
@@ -451,13 +457,15 @@ impl TeamMap {
     // Each node's feature in the matching space, in `nodes` order. A node
     // that carried a code of the matching codec is matched by it decoded. A
     // node the robot sends again with the very feature its graph holds keeps
-    // the matching feature it has. Only raw features are projected.
+    // the matching feature it has. Only raw features are projected. Each is
+    // given as the matching index holds it (`FeatureIndex::held_form`), so
+    // what is compared with the held one is what would be held.
     fn matching_features(&self, delta: &GraphDelta, anchors: &Anchors) -> Vec<Vec<f32>> {
         let state = self.robots.get(&delta.robot);
         let known = |n: &Node| -> Option<Vec<f32>> {
             let state = state?;
             let held = state.graph.nodes().get(&n.id)?;
-            (held.feature == n.feature).then(|| state.matching(n.id).map(<[f32]>::to_vec))?
+            (held.feature == n.feature).then(|| state.matching(n.id))?
         };
         let mut out: Vec<Option<Vec<f32>>> = vec![None; delta.nodes.len()];
         self.decode_anchors(delta, anchors, &mut out);
@@ -480,7 +488,10 @@ impl TeamMap {
                 *m = fresh.next();
             }
         }
-        out.into_iter().flatten().collect()
+        out.into_iter()
+            .flatten()
+            .map(|m| FeatureIndex::held_form(&m))
+            .collect()
     }
 
     // Fills `out` (in `delta.nodes` order) with the decoded anchors of the
@@ -669,7 +680,7 @@ impl TeamMap {
             .zip(&matching)
             .filter(|(n, m)| {
                 state.graph.nodes().get(&n.id) == Some(*n)
-                    && state.matching(n.id) == Some(m.as_slice())
+                    && state.matching(n.id).as_deref() == Some(m.as_slice())
             })
             .map(|(n, _)| n.id)
             .collect();
@@ -824,7 +835,8 @@ mod tests {
             panic!("the simulator sends dense features")
         };
         crate::vector::normalize(&mut f);
-        assert_eq!(bits(&held(&team, b.id)), bits(&team.project(&[&f])[0]));
+        let projected = FeatureIndex::held_form(&team.project(&[&f])[0]);
+        assert_eq!(bits(&held(&team, b.id)), bits(&projected));
     }
 
     /// A coded node is compared by its first-tier code decoded, whatever

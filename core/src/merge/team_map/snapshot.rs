@@ -38,9 +38,11 @@ use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 /// global map and each robot's graph and matching index as parts of their
 /// own; 6: a matching index's ids of one feature on one row and its buckets
 /// by place, a raw feature as the wire's bytes; 7: the global map as a head
-/// and chunks of ids, without its spatial index): older bytes are then
-/// refused, and the map is replayed under the new rule.
-const FORMAT: u32 = 7;
+/// and chunks of ids, without its spatial index; 8: matching features held
+/// as int8 codes and a scale per row, which also changes what the same
+/// deltas build): older bytes are then refused, and the map is replayed
+/// under the new rule.
+const FORMAT: u32 = 8;
 
 // The saved form, in postcard, piece by piece (`SavedBytes`):
 // - the top: the form, the anchor, the number of chunks and the number of
