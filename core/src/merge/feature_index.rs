@@ -131,6 +131,9 @@ const GEMM_MIN_QUERIES: usize = 8;
 /// Columns compared per GEMM call: the score block stays in cache (m × 2048 floats).
 const BLOCK: usize = 2048;
 
+/// Rows an index's codes grow by at least.
+const GROW_ROWS: usize = 16;
+
 // A row's codes and scale hashed (rows of the same bits hash alike).
 fn hash_row(codes: &[i8], scale: f32) -> u64 {
     let mut h = rustc_hash::FxHasher::default();
@@ -249,6 +252,13 @@ impl FeatureIndex {
                     self.by_value.insert(h, r);
                 }
                 self.first.push(id);
+                // Grown by a quarter, not doubled: a large index's codes
+                // are most of its memory, and doubling leaves up to half
+                // of them unused.
+                if self.codes.capacity() - self.codes.len() < self.dim {
+                    self.codes
+                        .reserve_exact(self.codes.len() / 4 + GROW_ROWS * self.dim);
+                }
                 self.codes.extend_from_slice(&codes);
                 self.scales.push(scale);
                 self.row_of.insert(id, r);

@@ -146,9 +146,10 @@ impl TeamMap {
         let width = self.config.max_matches_per_node.max(1);
         let tau = self.config.tau_sim;
         // Twice the width from the index, then every cosine again with the
-        // one `dot`: the index scores few queries row by row and many by
-        // GEMM, whose sums differ in the last bits, and the vote must not
-        // depend on how many nodes a delta happened to carry.
+        // one row score (`MatchIndex::score`): the index scores few queries
+        // row by row and many by GEMM, whose sums differ in the last bits,
+        // and the vote must not depend on how many nodes a delta happened
+        // to carry.
         let found = target
             .index
             .top_matches(&queries, tau, 2 * width, self.config.probe_labels);
