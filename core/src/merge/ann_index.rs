@@ -266,10 +266,7 @@ impl AnnIndex {
         let stale = have == 0 || held.dim != rows.dim() || want >= 2 * have || 2 * want <= have;
         if stale {
             drop(held);
-            // A row held as its bytes is made floats here, for the training.
-            let all: Vec<_> = (0..rows.len()).filter_map(|s| rows.row(s)).collect();
-            let all: Vec<(u64, &[f32])> = all.iter().map(|(id, f)| (*id, f.as_ref())).collect();
-            let built = build(&self.params, rows.dim(), &all);
+            let built = build(&self.params, rows);
             let n = built.at.len();
             if let Ok(mut slot) = self.lists.write() {
                 *slot = built;
@@ -355,9 +352,17 @@ impl AnnIndex {
 }
 
 // Lists for `rows`: centroids trained on a sample, every row placed.
-fn build(params: &AnnParams, dim: usize, rows: &[(u64, &[f32])]) -> Lists {
-    let n = params.lists_for(rows.len());
-    let centroids = train(rows, n, dim);
+fn build(params: &AnnParams, rows: &QueryRows) -> Lists {
+    let (dim, len) = (rows.dim(), rows.len());
+    let n = params.lists_for(len);
+    // An evenly spread sample to train on (deterministic: the same rows
+    // give the same centroids).
+    let take = (n * SAMPLE_PER_LIST).min(len);
+    let sample: Vec<_> = (0..take)
+        .filter_map(|i| rows.row(i * len / take).map(|r| r.1))
+        .collect();
+    let sample: Vec<&[f32]> = sample.iter().map(|f| f.as_ref()).collect();
+    let centroids = train(&sample, n, dim);
     let mut lists = Lists {
         dim,
         centroid_codes: ann_codes(&centroids),
@@ -365,26 +370,34 @@ fn build(params: &AnnParams, dim: usize, rows: &[(u64, &[f32])]) -> Lists {
         lists: vec![List::default(); n],
         at: HashMap::default(),
     };
-    if rows.is_empty() || dim == 0 {
+    if len == 0 || dim == 0 {
         return lists;
     }
-    let feats: Vec<&[f32]> = rows.iter().map(|r| r.1).collect();
-    let nearest = nearest_lists(&lists.centroids, dim, &feats);
-    lists.at.reserve(rows.len());
-    for (&(id, row), list) in rows.iter().zip(nearest) {
-        lists.insert(id, list, &ann_codes(row), hash_bits(row));
+    lists.at.reserve(len);
+    // A block of rows at a time: a row held as its bytes is made floats
+    // here, and only a block of them is held at once.
+    for start in (0..len).step_by(BUILD_BLOCK) {
+        let block: Vec<_> = (start..len.min(start + BUILD_BLOCK))
+            .filter_map(|s| rows.row(s))
+            .collect();
+        let feats: Vec<&[f32]> = block.iter().map(|r| r.1.as_ref()).collect();
+        let nearest = nearest_lists(&lists.centroids, dim, &feats);
+        for ((id, row), list) in block.iter().zip(nearest) {
+            lists.insert(*id, list, &ann_codes(row), hash_bits(row));
+        }
     }
     lists
 }
 
-// `n` unit centroids by spherical k-means on an evenly spread sample of
-// `rows` (deterministic: the same rows give the same centroids).
-fn train(rows: &[(u64, &[f32])], n: usize, dim: usize) -> Vec<f32> {
-    if rows.is_empty() || dim == 0 {
+/// Rows placed at once by a build.
+const BUILD_BLOCK: usize = 16_384;
+
+// `n` unit centroids by spherical k-means on `sample`.
+fn train(sample: &[&[f32]], n: usize, dim: usize) -> Vec<f32> {
+    if sample.is_empty() || dim == 0 {
         return Vec::new();
     }
-    let take = (n * SAMPLE_PER_LIST).min(rows.len());
-    let sample: Vec<&[f32]> = (0..take).map(|i| rows[i * rows.len() / take].1).collect();
+    let take = sample.len();
     // Seeded with every (take / n)th sample row.
     let mut centroids: Vec<f32> = (0..n)
         .flat_map(|i| sample[i * take / n].iter().copied())

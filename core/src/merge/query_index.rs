@@ -323,6 +323,15 @@ impl QueryRows {
         self.len == 0
     }
 
+    /// How many rows are held as a raw feature's bytes ([`QueryRow::Wire`]).
+    pub fn wire_rows(&self) -> usize {
+        self.chunks
+            .iter()
+            .flat_map(|c| &c.exact)
+            .filter(|e| matches!(e, Exact::Wire { .. }))
+            .count()
+    }
+
     fn at(slot: usize) -> (usize, usize) {
         (slot / CHUNK_ROWS, slot % CHUNK_ROWS)
     }

@@ -7,11 +7,38 @@ use cograph_core::merge::{
     AlignMode, AlignmentKind, MergeConfig, PieceKey, SnapshotError, TeamMap,
 };
 use cograph_core::simulation::{Layout, Order, SimConfig, Simulation, grid_robot};
+use cograph_core::wire::{AcceptRules, DeltaBody, accept_delta, encode_delta};
 
 use crate::fixtures::{default_codec, map_nodes, table};
 
 fn team() -> TeamMap {
     TeamMap::with_matching_codec(MergeConfig::default(), default_codec())
+}
+
+#[test]
+fn a_raw_node_of_its_own_is_queried_by_its_wire_bytes_before_and_after_a_load() {
+    // The grid robot's deltas through the wire: their raw features arrive
+    // as the wire's bytes, and its nodes (1 m apart) fuse with none.
+    let (mut t, grid) = (team(), RobotName::new("grid").unwrap());
+    let (rules, vocabulary) = (AcceptRules::shipped(), cograph_core::shipped::vocabulary());
+    for d in grid_robot(&table(), &grid, 1500, 500) {
+        let bytes = encode_delta(&d, &vocabulary).unwrap();
+        let d = accept_delta(DeltaBody::Protobuf(&bytes), Some("grid"), &rules).unwrap();
+        t.apply(&d, AlignMode::Search).unwrap();
+    }
+    assert_eq!(t.map().len(), 1500);
+    assert_eq!(t.map().query_rows().wire_rows(), 1500);
+    // Each row's floats are its member's, bit for bit.
+    let bits = |f: &[f32]| f.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let graph = t.robots()[&grid].graph();
+    for n in t.map().nodes() {
+        let member = graph.nodes()[&n.members[0].node].feature.dense().unwrap();
+        assert_eq!(bits(&t.map().feature(n.id).unwrap()), bits(&member));
+    }
+    let bytes = t.save().unwrap().to_vec().unwrap();
+    let loaded = TeamMap::load(MergeConfig::default(), Some(default_codec()), &bytes).unwrap();
+    assert_eq!(loaded.map().query_rows().wire_rows(), 1500);
+    assert_eq!(view(&loaded, false), view(&t, false));
 }
 
 // Everything a client can read of a team map, in a comparable form; with
