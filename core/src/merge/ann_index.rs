@@ -403,7 +403,7 @@ fn train(sample: &[&[f32]], n: usize, dim: usize) -> Vec<f32> {
         .flat_map(|i| sample[i * take / n].iter().copied())
         .collect();
     for _ in 0..KMEANS_ROUNDS {
-        let nearest = nearest_lists(&centroids, dim, &sample);
+        let nearest = nearest_lists(&centroids, dim, sample);
         let mut sums = vec![0.0f32; n * dim];
         let mut counts = vec![0usize; n];
         for (row, &c) in sample.iter().zip(&nearest) {

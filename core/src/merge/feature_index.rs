@@ -142,29 +142,40 @@ fn hash_row(codes: &[i8], scale: f32) -> u64 {
     h.finish()
 }
 
+/// The float of code `c` under `scale`: the one rule of a held value.
+fn value(c: i8, scale: f32) -> f32 {
+    c as f32 * scale
+}
+
+/// The floats of a row's codes ([`value`] each).
+pub(crate) fn floats_of(codes: &[i8], scale: f32) -> impl Iterator<Item = f32> + '_ {
+    codes.iter().map(move |&c| value(c, scale))
+}
+
 /// The codes and scale a feature is held as (value = code × scale): those
 /// whose floats are the feature's very bits when it is made of codes (a
 /// held feature, copied or saved), else the nearest codes of max / 127.
-fn held_codes(feature: &[f32]) -> (Vec<i8>, f32) {
+pub(crate) fn held_codes(feature: &[f32]) -> (Vec<i8>, f32) {
     let mut codes = vec![0i8; feature.len()];
     let scale = super::query_index::quantize(feature, &mut codes);
     let exact = |codes: &[i8], s: f32| {
         codes
             .iter()
             .zip(feature)
-            .all(|(&c, x)| (c as f32 * s).to_bits() == x.to_bits())
+            .all(|(&c, x)| value(c, s).to_bits() == x.to_bits())
     };
     if scale == 0.0 || exact(&codes, scale) {
         return (codes, scale);
     }
     // max / 127 of a row made of codes may round one step off its scale.
+    // A fresh feature fails at its first values, so each try stops there.
     for s in [scale.next_up(), scale.next_down()] {
-        let near: Vec<i8> = feature
+        let code = |v: f32| (v / s).round().clamp(-127.0, 127.0) as i8;
+        if feature
             .iter()
-            .map(|v| (v / s).round().clamp(-127.0, 127.0) as i8)
-            .collect();
-        if exact(&near, s) {
-            return (near, s);
+            .all(|&v| value(code(v), s).to_bits() == v.to_bits())
+        {
+            return (feature.iter().map(|&v| code(v)).collect(), s);
         }
     }
     (codes, scale)
@@ -198,7 +209,7 @@ impl FeatureIndex {
     /// it is upserted).
     pub fn held_form(feature: &[f32]) -> Vec<f32> {
         let (codes, scale) = held_codes(feature);
-        codes.iter().map(|&c| c as f32 * scale).collect()
+        floats_of(&codes, scale).collect()
     }
 
     fn codes(&self, r: usize) -> &[i8] {
@@ -206,8 +217,7 @@ impl FeatureIndex {
     }
 
     fn row(&self, r: usize) -> Vec<f32> {
-        let s = self.scales[r];
-        self.codes(r).iter().map(|&c| c as f32 * s).collect()
+        floats_of(self.codes(r), self.scales[r]).collect()
     }
 
     fn same_row(&self, r: usize, codes: &[i8], scale: f32) -> bool {
@@ -226,23 +236,28 @@ impl FeatureIndex {
     /// gives it); false (and nothing stored) when its length differs from
     /// the features already held.
     pub fn upsert(&mut self, id: u64, feature: &[f32]) -> bool {
+        let (codes, scale) = held_codes(feature);
+        self.upsert_codes(id, &codes, scale)
+    }
+
+    /// [`Self::upsert`] of a feature's codes and scale ([`held_codes`]).
+    pub(crate) fn upsert_codes(&mut self, id: u64, codes: &[i8], scale: f32) -> bool {
         if self.row_of.is_empty() {
-            self.dim = feature.len();
+            self.dim = codes.len();
         }
-        if feature.len() != self.dim || self.dim == 0 {
+        if codes.len() != self.dim || self.dim == 0 {
             self.remove(id);
             return false;
         }
-        let (codes, scale) = held_codes(feature);
         if let Some(&r) = self.row_of.get(&id) {
-            if self.same_row(r, &codes, scale) {
+            if self.same_row(r, codes, scale) {
                 return true;
             }
             self.remove(id);
         }
-        let h = hash_row(&codes, scale);
+        let h = hash_row(codes, scale);
         match self.by_value.get(&h) {
-            Some(&r) if self.same_row(r, &codes, scale) => {
+            Some(&r) if self.same_row(r, codes, scale) => {
                 self.more.entry(r).or_default().push(id);
                 self.row_of.insert(id, r);
             }
@@ -259,7 +274,7 @@ impl FeatureIndex {
                     self.codes
                         .reserve_exact(self.codes.len() / 4 + GROW_ROWS * self.dim);
                 }
-                self.codes.extend_from_slice(&codes);
+                self.codes.extend_from_slice(codes);
                 self.scales.push(scale);
                 self.row_of.insert(id, r);
             }
@@ -383,13 +398,12 @@ impl FeatureIndex {
             .flat_map(|&q| queries[q].iter().copied())
             .collect();
         let mut scores = vec![0.0f32; m * BLOCK];
-        let mut b = Vec::with_capacity(BLOCK * self.dim);
+        let mut b = Vec::with_capacity(BLOCK.min(self.first.len()) * self.dim);
         for start in (0..self.first.len()).step_by(BLOCK) {
             let n = BLOCK.min(self.first.len() - start);
             b.clear();
             for r in start..start + n {
-                let s = self.scales[r];
-                b.extend(self.codes(r).iter().map(|&c| c as f32 * s));
+                b.extend(floats_of(self.codes(r), self.scales[r]));
             }
             crate::vector::dots_abt(&a, m, &b, n, self.dim, &mut scores);
             for (qi, &q) in valid.iter().enumerate() {

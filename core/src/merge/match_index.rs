@@ -11,6 +11,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::FeatureIndex;
+use super::feature_index::{floats_of, held_codes};
 use crate::vector::dot;
 
 /// Matching features by id, bucketed by label.
@@ -93,7 +94,10 @@ impl MatchIndex {
     /// [`FeatureIndex::held_form`] gives it; the bucket's sum adds what is
     /// held, so a removal takes off just what was added).
     pub fn upsert(&mut self, id: u64, label: &str, feature: &[f32]) {
-        let feature = &FeatureIndex::held_form(feature)[..];
+        // Rounded to its codes once: the row and the sum take the same.
+        let (codes, scale) = held_codes(feature);
+        let held: Vec<f32> = floats_of(&codes, scale).collect();
+        let feature = &held[..];
         // The same label, others in the bucket: replaced in its row, the sum
         // changed as a removal and an insertion would change it (a bucket of
         // one is emptied and filled again, its sum from zero, as before).
@@ -110,13 +114,13 @@ impl MatchIndex {
                 .iter_mut()
                 .zip(feature)
                 .for_each(|(a, b)| *a += b);
-            bucket.features.upsert(id, feature);
+            bucket.features.upsert_codes(id, &codes, scale);
             return;
         }
         self.remove(id);
         let slot = self.bucket_for(label);
         let bucket = &mut self.buckets[slot];
-        if bucket.features.upsert(id, feature) {
+        if bucket.features.upsert_codes(id, &codes, scale) {
             if bucket.sum.is_empty() {
                 bucket.sum = vec![0.0; feature.len()];
             }

@@ -117,19 +117,29 @@ impl TeamMap {
         other: &RobotState,
         at: [f32; 3],
     ) -> bool {
-        let (Some(node), Some(f)) = (from.graph.nodes().get(&id), from.matching(id)) else {
+        let Some(node) = from.graph.nodes().get(&id) else {
             return true;
         };
+        if !from.has_matching(id) {
+            return true;
+        }
+        // Made floats only for a neighbour of another label (this runs for
+        // every node of every hypothesis).
+        let mut f: Option<Vec<f32>> = None;
         within(&other.spatial, at, self.config.d_merge)
             .into_iter()
             .any(|c| {
-                let (Some(on), Some(cos)) = (
-                    other.graph.nodes().get(&c),
-                    other.index.score(u64::from(c), &f),
-                ) else {
+                let Some(on) = other.graph.nodes().get(&c) else {
                     return false;
                 };
-                on.label == node.label || cos >= self.config.tau_sim
+                if on.label == node.label {
+                    return other.has_matching(c);
+                }
+                let f = f.get_or_insert_with(|| from.matching(id).unwrap_or_default());
+                other
+                    .index
+                    .score(u64::from(c), f)
+                    .is_some_and(|cos| cos >= self.config.tau_sim)
             })
     }
 }

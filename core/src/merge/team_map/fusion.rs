@@ -278,10 +278,15 @@ fn counted<'a>(
     let s = robots.get(&m.robot)?;
     s.alignment?;
     let rn = s.graph.nodes().get(&m.node)?;
-    let mf = s.matching(m.node)?;
+    if !s.has_matching(m.node) {
+        return None;
+    }
     match space {
         Space::Query => rn.feature.dense(),
-        Space::Matching => rn.feature.dense_len().map(|_| Cow::Owned(mf)),
+        Space::Matching => rn
+            .feature
+            .dense_len()
+            .and(s.matching(m.node).map(Cow::Owned)),
     }
 }
 
