@@ -7,19 +7,25 @@
 /// every CPU gets the same bits (merge decisions compare these sums).
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2", "aarch64+neon"))]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    // Eight independent sums, so the compiler can keep them in one SIMD
-    // register; a single running sum is a serial chain of float adds.
+    dot_of(a, b)
+}
+
+// The sums of [`dot`] and [`dot_i8`], inlined into each one's compiled
+// versions: eight independent sums, so the compiler can keep them in one
+// SIMD register; a single running sum is a serial chain of float adds.
+#[inline(always)]
+fn dot_of<T: Copy + Into<f32>>(a: &[f32], b: &[T]) -> f32 {
     let mut acc = [0.0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
     let tail: f32 = ca
         .remainder()
         .iter()
         .zip(cb.remainder())
-        .map(|(x, y)| x * y)
+        .map(|(x, &y)| x * y.into())
         .sum();
     for (x, y) in ca.zip(cb) {
         for i in 0..8 {
-            acc[i] += x[i] * y[i];
+            acc[i] += x[i] * y[i].into();
         }
     }
     acc.iter().sum::<f32>() + tail
@@ -30,20 +36,7 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
 /// making its floats.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl", "x86_64+avx2", "aarch64+neon"))]
 pub fn dot_i8(a: &[f32], b: &[i8]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, &y)| x * y as f32)
-        .sum();
-    for (x, y) in ca.zip(cb) {
-        for i in 0..8 {
-            acc[i] += x[i] * y[i] as f32;
-        }
-    }
-    acc.iter().sum::<f32>() + tail
+    dot_of(a, b)
 }
 
 /// `out[i * n + j]` = the dot product of row `i` of `a` (`m` rows) with row
