@@ -59,7 +59,7 @@ pub(crate) mod f32s {
     }
 }
 
-/// `#[serde(with)]` for `Vec<i8>`.
+/// `#[serde(with)]` for `Vec<i8>` and `Arc<[i8]>`.
 pub(crate) mod i8s {
     use super::*;
 
@@ -69,7 +69,9 @@ pub(crate) mod i8s {
     }
 
     /// Reads what [`serialize`] wrote.
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<i8>, D::Error> {
-        d.deserialize_bytes(Bytes(|b| Some(bytemuck::cast_slice::<u8, i8>(b).to_vec())))
+    pub fn deserialize<'de, D: Deserializer<'de>, T: From<Vec<i8>>>(d: D) -> Result<T, D::Error> {
+        let v: Vec<i8> =
+            d.deserialize_bytes(Bytes(|b| Some(bytemuck::cast_slice::<u8, i8>(b).to_vec())))?;
+        Ok(v.into())
     }
 }

@@ -256,7 +256,7 @@ mod saved_nodes {
                     Kind::Quantized => Feature::Quantized(QuantizedFeature {
                         scale: n.scale[0],
                         norm: n.scale[1],
-                        bytes: n.code,
+                        bytes: n.code.into(),
                     }),
                 };
                 let node = Node {

@@ -1,4 +1,5 @@
 use std::borrow::Cow;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize, Serializer};
 
@@ -38,9 +39,10 @@ pub struct QuantizedFeature {
     /// What the values are divided by: 1 off the wire, the norm once
     /// normalised ([`Feature::normalize`]).
     pub norm: f32,
-    /// One byte per dimension.
+    /// One byte per dimension; shared (not copied) by the query row of a
+    /// global node that is this node alone.
     #[serde(with = "crate::saved::i8s")]
-    pub bytes: Vec<i8>,
+    pub bytes: Arc<[i8]>,
 }
 
 impl QuantizedFeature {
@@ -49,7 +51,7 @@ impl QuantizedFeature {
         Self {
             scale,
             norm: 1.0,
-            bytes,
+            bytes: bytes.into(),
         }
     }
 

@@ -11,7 +11,8 @@
 //! - Each row is kept as int8 codes with a per-row scale, and exactly: a
 //!   raw feature as it came off the wire ([`QueryRow::Wire`]) by its bytes,
 //!   which are its codes, and the scale and norm that make its floats
-//!   (a quarter of the floats' memory), any other as f32. A query scans
+//!   (a quarter of the floats' memory; the bytes are the robot graph
+//!   node's own `Arc`, shared, not copied), any other as f32 beside its codes. A query scans
 //!   the codes (a quarter of the memory traffic), keeps a short list in a
 //!   bounded heap, and re-ranks the short list exactly, so its top k are the
 //!   exact top k unless one of them fell outside the short list by more than
@@ -33,8 +34,8 @@ use multiversion::multiversion;
 use crate::graph::QuantizedFeature;
 use crate::vector::{dot, dot_i8};
 
-/// Rows per chunk: the unit a snapshot shares and a write copies (at 384
-/// dims about 1 MB).
+/// Rows per chunk: the unit a snapshot shares and a write copies (a chunk
+/// of f32 rows at 384 dims is about 1 MB; a raw row is a pointer to its bytes).
 pub const CHUNK_ROWS: usize = 512;
 
 /// Re-ranked short list of a quantized scan: this many times `k`, and at
@@ -63,18 +64,72 @@ pub enum ScanMode {
 pub enum QueryRow<'a> {
     /// The floats.
     Floats(&'a [f32]),
-    /// A raw feature as the wire carries it: held as its bytes, its floats
-    /// those [`QuantizedFeature::values`] gives.
+    /// A raw feature as the wire carries it: held as its bytes (the same
+    /// `Arc`, not a copy), its floats those [`QuantizedFeature::values`] gives.
     Wire(&'a QuantizedFeature),
 }
 
-// How a row's exact floats are held.
+// How a row is held: its codes (what the scan reads) and its exact floats.
 #[derive(Clone, Debug)]
-enum Exact {
-    // The row's codes are the feature's bytes: its floats are
-    // `QuantizedFeature::values_of(codes, scale, norm)`.
-    Wire { scale: f32, norm: f32 },
-    Floats(Box<[f32]>),
+enum Held {
+    // A raw feature's bytes, shared with the robot graph's node (one copy):
+    // they are its codes, and its floats are
+    // `QuantizedFeature::values_of(bytes, scale, norm)`.
+    Wire {
+        bytes: Arc<[i8]>,
+        scale: f32,
+        norm: f32,
+    },
+    // The floats, and their codes (`quantize`).
+    Floats { floats: Box<[f32]>, codes: Box<[i8]> },
+}
+
+impl Held {
+    // `row` held, and its codes' scale (code × scale ≈ value).
+    fn of(row: QueryRow<'_>) -> (Self, f32) {
+        match row {
+            QueryRow::Floats(f) => {
+                let mut codes = vec![0i8; f.len()].into_boxed_slice();
+                let scale = quantize(f, &mut codes);
+                let floats = f.into();
+                (Self::Floats { floats, codes }, scale)
+            }
+            QueryRow::Wire(q) => {
+                let held = Self::Wire {
+                    bytes: q.bytes.clone(),
+                    scale: q.scale,
+                    norm: q.norm,
+                };
+                (held, q.scale / 127.0 / q.norm)
+            }
+        }
+    }
+
+    fn codes(&self) -> &[i8] {
+        match self {
+            Self::Wire { bytes, .. } => bytes,
+            Self::Floats { codes, .. } => codes,
+        }
+    }
+
+    // The exact floats.
+    fn exact(&self) -> Cow<'_, [f32]> {
+        match self {
+            Self::Wire { bytes, scale, norm } => {
+                Cow::Owned(QuantizedFeature::values_of(bytes, *scale, *norm))
+            }
+            Self::Floats { floats, .. } => Cow::Borrowed(floats),
+        }
+    }
+
+    // `query`'s dot product with the exact floats (a wire row's summed from
+    // its bytes, its factor taken out).
+    fn exact_dot(&self, query: &[f32]) -> f32 {
+        match self {
+            Self::Wire { bytes, scale, norm } => dot_i8(query, bytes) / 127.0 * scale / norm,
+            Self::Floats { floats, .. } => dot(query, floats),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Default)]
@@ -83,37 +138,9 @@ struct Chunk {
     // saw is the same rows ([`QueryRows::changes_since`]).
     stamp: u64,
     ids: Vec<u64>,
-    exact: Vec<Exact>,
-    codes: Vec<i8>,
-    // code * scale ≈ exact, row by row.
+    rows: Vec<Held>,
+    // Row r's codes × scales[r] ≈ its exact floats; side by side, for the scan.
     scales: Vec<f32>,
-}
-
-impl Chunk {
-    fn codes(&self, r: usize, dim: usize) -> &[i8] {
-        &self.codes[r * dim..(r + 1) * dim]
-    }
-
-    // Row r's exact floats.
-    fn exact(&self, r: usize, dim: usize) -> Cow<'_, [f32]> {
-        match &self.exact[r] {
-            Exact::Wire { scale, norm } => Cow::Owned(QuantizedFeature::values_of(
-                self.codes(r, dim),
-                *scale,
-                *norm,
-            )),
-            Exact::Floats(f) => Cow::Borrowed(f),
-        }
-    }
-
-    // `query`'s dot product with row r's exact floats (a wire row's summed
-    // from its bytes, its factor taken out).
-    fn exact_dot(&self, query: &[f32], r: usize, dim: usize) -> f32 {
-        match &self.exact[r] {
-            Exact::Wire { scale, norm } => dot_i8(query, self.codes(r, dim)) / 127.0 * scale / norm,
-            Exact::Floats(f) => dot(query, f),
-        }
-    }
 }
 
 /// Stamps of chunk writes, unique in the process (so that a chunk of one
@@ -284,15 +311,13 @@ impl QueryIndex {
             self.remove(id);
             return false;
         }
-        let slot = match self.slot_of.get(&id) {
-            Some(&s) => s,
+        match self.slot_of.get(&id) {
+            Some(&s) => self.rows.set(s, row),
             None => {
-                let s = self.rows.push(id, dim);
+                let s = self.rows.push(id, row);
                 self.slot_of.insert(id, s);
-                s
             }
-        };
-        self.rows.set(slot, row);
+        }
         true
     }
 
@@ -327,8 +352,8 @@ impl QueryRows {
     pub fn wire_rows(&self) -> usize {
         self.chunks
             .iter()
-            .flat_map(|c| &c.exact)
-            .filter(|e| matches!(e, Exact::Wire { .. }))
+            .flat_map(|c| &c.rows)
+            .filter(|h| matches!(h, Held::Wire { .. }))
             .count()
     }
 
@@ -338,16 +363,16 @@ impl QueryRows {
 
     fn exact(&self, slot: usize) -> Cow<'_, [f32]> {
         let (c, r) = Self::at(slot);
-        self.chunks[c].exact(r, self.dim)
+        self.chunks[c].rows[r].exact()
     }
 
     fn exact_dot(&self, query: &[f32], slot: usize) -> f32 {
         let (c, r) = Self::at(slot);
-        self.chunks[c].exact_dot(query, r, self.dim)
+        self.chunks[c].rows[r].exact_dot(query)
     }
 
-    // Appends a zero row for `id`; its slot.
-    fn push(&mut self, id: u64, dim: usize) -> usize {
+    // Appends `row` for `id`; its slot.
+    fn push(&mut self, id: u64, row: QueryRow<'_>) -> usize {
         let slot = self.len;
         let (c, _) = Self::at(slot);
         if c == self.chunks.len() {
@@ -356,74 +381,45 @@ impl QueryRows {
             self.chunks.push(Arc::new(Chunk {
                 stamp: 0,
                 ids: Vec::with_capacity(CHUNK_ROWS),
-                exact: Vec::with_capacity(CHUNK_ROWS),
-                codes: Vec::with_capacity(CHUNK_ROWS * dim),
+                rows: Vec::with_capacity(CHUNK_ROWS),
                 scales: Vec::with_capacity(CHUNK_ROWS),
             }));
         }
+        let (held, scale) = Held::of(row);
         let ch = write(&mut self.chunks, c);
         ch.ids.push(id);
-        ch.exact.push(Exact::Floats(Box::default()));
-        ch.codes.resize(ch.codes.len() + dim, 0);
-        ch.scales.push(0.0);
+        ch.rows.push(held);
+        ch.scales.push(scale);
         self.len += 1;
         slot
     }
 
     fn set(&mut self, slot: usize, row: QueryRow<'_>) {
-        let dim = self.dim;
         let (c, r) = Self::at(slot);
+        let (held, scale) = Held::of(row);
         let ch = write(&mut self.chunks, c);
-        let codes = &mut ch.codes[r * dim..(r + 1) * dim];
-        match row {
-            QueryRow::Floats(f) => {
-                ch.scales[r] = quantize(f, codes);
-                ch.exact[r] = Exact::Floats(f.into());
-            }
-            QueryRow::Wire(q) => {
-                codes.copy_from_slice(&q.bytes);
-                ch.scales[r] = q.scale / 127.0 / q.norm;
-                ch.exact[r] = Exact::Wire {
-                    scale: q.scale,
-                    norm: q.norm,
-                };
-            }
-        }
+        ch.rows[r] = held;
+        ch.scales[r] = scale;
     }
 
     // Moves the last row into `slot` and drops the last; the moved row's id
     // (None when `slot` was the last).
     fn swap_remove(&mut self, slot: usize) -> Option<u64> {
         let last = self.len - 1;
-        let dim = self.dim;
-        let moved = (slot != last).then(|| {
-            let (lc, lr) = Self::at(last);
-            let src = &self.chunks[lc];
-            let (id, exact, codes, scale) = (
-                src.ids[lr],
-                src.exact[lr].clone(),
-                src.codes[lr * dim..(lr + 1) * dim].to_vec(),
-                src.scales[lr],
-            );
-            let (c, r) = Self::at(slot);
-            let ch = write(&mut self.chunks, c);
-            ch.ids[r] = id;
-            ch.exact[r] = exact;
-            ch.codes[r * dim..(r + 1) * dim].copy_from_slice(&codes);
-            ch.scales[r] = scale;
-            id
-        });
         let (lc, _) = Self::at(last);
         let ch = write(&mut self.chunks, lc);
-        ch.ids.pop();
-        ch.exact.pop();
-        ch.codes.truncate(ch.codes.len() - dim);
-        ch.scales.pop();
+        let taken = ch.ids.pop().zip(ch.rows.pop()).zip(ch.scales.pop());
         if ch.ids.is_empty() {
             self.chunks.pop();
         }
         self.len -= 1;
-        moved
+        let ((id, held), scale) = taken.filter(|_| slot != last)?;
+        let (c, r) = Self::at(slot);
+        let ch = write(&mut self.chunks, c);
+        ch.ids[r] = id;
+        ch.rows[r] = held;
+        ch.scales[r] = scale;
+        Some(id)
     }
 
     /// The row in `slot`: its id and exact feature; None past the end.
@@ -520,7 +516,7 @@ impl QueryRows {
             None => {
                 for (c, ch) in self.chunks.iter().enumerate() {
                     for (r, &id) in ch.ids.iter().enumerate() {
-                        let score = ch.exact_dot(query, r, self.dim);
+                        let score = ch.rows[r].exact_dot(query);
                         top.offer(Scored { id, score }, c * CHUNK_ROWS + r);
                     }
                 }
@@ -538,7 +534,7 @@ impl QueryRows {
                 for &slot in slots.iter().filter(|&&s| s < self.len) {
                     let (c, r) = Self::at(slot);
                     let ch = &self.chunks[c];
-                    let d = dots_i8_one(&q, &ch.codes[r * self.dim..(r + 1) * self.dim]);
+                    let d = dots_i8_one(&q, ch.rows[r].codes());
                     let score = d as f32 * ch.scales[r];
                     top.offer(
                         Scored {
@@ -551,9 +547,12 @@ impl QueryRows {
             }
             None => {
                 let mut dots = vec![0i32; CHUNK_ROWS];
+                let mut codes: Vec<&[i8]> = Vec::with_capacity(CHUNK_ROWS);
                 for (c, ch) in self.chunks.iter().enumerate() {
                     let rows = ch.ids.len();
-                    dots_i8(&q, &ch.codes, &mut dots[..rows]);
+                    codes.clear();
+                    codes.extend(ch.rows.iter().map(Held::codes));
+                    dots_i8_rows(&q, &codes, &mut dots[..rows]);
                     let scored = dots[..rows].iter().zip(&ch.scales).zip(&ch.ids);
                     for (r, ((&d, &scale), &id)) in scored.enumerate() {
                         let score = d as f32 * scale;
@@ -592,26 +591,42 @@ pub(crate) fn dots_i8_one(a: &[i8], b: &[i8]) -> i32 {
     d[0]
 }
 
-// `out[r]` = the int8 query's dot product with int8 row r (exact in i32:
-// 127² × a dimension far below 2^17 fits).
+// `out[r]` = the int8 query's dot product with int8 row r of `rows`, the
+// rows one after another.
 #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
 pub(crate) fn dots_i8(q: &[i8], rows: &[i8], out: &mut [i32]) {
     for (row, o) in rows.chunks_exact(q.len()).zip(out) {
-        let mut acc = [0i32; 32];
-        let (cq, cr) = (q.chunks_exact(32), row.chunks_exact(32));
-        let tail: i32 = cq
-            .remainder()
-            .iter()
-            .zip(cr.remainder())
-            .map(|(&x, &y)| x as i32 * y as i32)
-            .sum();
-        for (x, y) in cq.zip(cr) {
-            for i in 0..32 {
-                acc[i] += x[i] as i16 as i32 * y[i] as i16 as i32;
-            }
-        }
-        *o = acc.iter().sum::<i32>() + tail;
+        *o = dot_codes(q, row);
     }
+}
+
+// [`dots_i8`] of rows held apart (the query index's: a raw row is the
+// robot graph's own bytes).
+#[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
+fn dots_i8_rows(q: &[i8], rows: &[&[i8]], out: &mut [i32]) {
+    for (row, o) in rows.iter().zip(out) {
+        *o = dot_codes(q, row);
+    }
+}
+
+// The int8 dot product (exact in i32: 127² × a dimension far below 2^17
+// fits); inlined into each instruction set's compiled callers.
+#[inline(always)]
+fn dot_codes(q: &[i8], row: &[i8]) -> i32 {
+    let mut acc = [0i32; 32];
+    let (cq, cr) = (q.chunks_exact(32), row.chunks_exact(32));
+    let tail: i32 = cq
+        .remainder()
+        .iter()
+        .zip(cr.remainder())
+        .map(|(&x, &y)| x as i32 * y as i32)
+        .sum();
+    for (x, y) in cq.zip(cr) {
+        for i in 0..32 {
+            acc[i] += x[i] as i16 as i32 * y[i] as i16 as i32;
+        }
+    }
+    acc.iter().sum::<i32>() + tail
 }
 
 #[cfg(test)]
