@@ -1,6 +1,7 @@
-//! [`FeatureIndex`]: unit features kept as the rows of one contiguous matrix,
-//! so that comparing a batch of new nodes with the whole map is one blocked
-//! matrix product (`matrixmultiply`'s GEMM) instead of a loop of dot products.
+//! [`FeatureIndex`]: unit features kept as the rows of a matrix, so that
+//! comparing a batch of new nodes with the whole map is one blocked matrix
+//! product (`matrixmultiply`'s GEMM, a block of rows made floats at a time)
+//! instead of a loop of dot products.
 //!
 //! - A row is held as int8 codes and one scale (value = code × scale): a
 //!   quarter of the floats' memory. A feature is held as the floats of its
@@ -8,6 +9,9 @@
 //!   half a step of max / 127 per value), and a feature already made of
 //!   codes ([`FeatureIndex::get`]'s) is held as exactly those floats: copied
 //!   from one index into another, saved and loaded, it does not move.
+//! - A row's codes are one `Arc` ([`HeldRow`]): the global map's node of one
+//!   robot node holds that node's very row ([`FeatureIndex::upsert_held`]),
+//!   not a copy of it.
 //! - Ids with the very same feature (bit for bit) share one row. Matching
 //!   features are mostly a short code decoded (a coded node's, or a raw one
 //!   projected), so many nodes hold the same one: 1e6 noisy views of the
@@ -17,6 +21,7 @@
 
 use rustc_hash::FxHashMap as HashMap;
 use std::hash::Hasher;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -30,8 +35,9 @@ pub struct FeatureIndex {
     // Row length; set by the first insert, and features of another length are
     // refused (they cannot be compared with the rest).
     dim: usize,
-    // The distinct features' codes, row after row, and each row's scale.
-    codes: Vec<i8>,
+    // The distinct features' codes, a row each (shared with other indexes'
+    // rows of the same feature), and each row's scale.
+    rows: Vec<Arc<[i8]>>,
     scales: Vec<f32>,
     // Row r is the feature of `first[r]`, and of `more[r]` when others share it.
     first: Vec<u64>,
@@ -74,9 +80,11 @@ impl Serialize for FeatureIndex {
             .map(|(&r, ids)| (r, ids.as_slice()))
             .collect();
         more.sort_unstable_by_key(|(r, _)| *r);
+        // The saved form is the rows one after another.
+        let codes: Vec<i8> = self.rows.iter().flat_map(|r| r.iter().copied()).collect();
         Borrowed {
             dim: self.dim,
-            codes: &self.codes,
+            codes: &codes,
             scales: &self.scales,
             first: &self.first,
             more,
@@ -89,13 +97,12 @@ impl From<SavedIndex> for FeatureIndex {
     fn from(s: SavedIndex) -> Self {
         let mut out = Self {
             dim: s.dim,
-            codes: s.codes,
             scales: s.scales,
             first: s.first,
             ..Self::default()
         };
         // Only whole rows that have a scale and an id count.
-        let whole = out
+        let whole = s
             .codes
             .len()
             .checked_div(out.dim)
@@ -104,7 +111,14 @@ impl From<SavedIndex> for FeatureIndex {
             .min(out.first.len());
         out.first.truncate(whole);
         out.scales.truncate(whole);
-        out.codes.truncate(whole * out.dim);
+        if whole > 0 {
+            out.rows = s
+                .codes
+                .chunks_exact(out.dim)
+                .take(whole)
+                .map(Arc::from)
+                .collect();
+        }
         for (r, &id) in out.first.iter().enumerate() {
             out.row_of.insert(id, r);
         }
@@ -130,9 +144,6 @@ const GEMM_MIN_QUERIES: usize = 8;
 
 /// Columns compared per GEMM call: the score block stays in cache (m × 2048 floats).
 const BLOCK: usize = 2048;
-
-/// Rows an index's codes grow by at least.
-const GROW_ROWS: usize = 16;
 
 // A row's codes and scale hashed (rows of the same bits hash alike).
 fn hash_row(codes: &[i8], scale: f32) -> u64 {
@@ -181,10 +192,35 @@ pub(crate) fn held_codes(feature: &[f32]) -> (Vec<i8>, f32) {
     (codes, scale)
 }
 
+/// A feature as an index holds it: its codes (value = code × scale), shared.
+#[derive(Clone, Debug)]
+pub(crate) struct HeldRow {
+    /// The codes; every index that holds this row holds this `Arc`.
+    pub codes: Arc<[i8]>,
+    /// The scale.
+    pub scale: f32,
+}
+
+impl HeldRow {
+    /// The row `feature` is held as ([`held_codes`]).
+    pub fn of(feature: &[f32]) -> Self {
+        let (codes, scale) = held_codes(feature);
+        Self {
+            codes: codes.into(),
+            scale,
+        }
+    }
+
+    /// Its floats ([`floats_of`]).
+    pub fn floats(&self) -> Vec<f32> {
+        floats_of(&self.codes, self.scale).collect()
+    }
+}
+
 impl FeatureIndex {
-    /// Room for `more` ids of `dim` values without growing (a bulk load).
-    pub fn reserve(&mut self, more: usize, dim: usize) {
-        self.codes.reserve(more * dim);
+    /// Room for `more` ids without growing (a bulk load).
+    pub fn reserve(&mut self, more: usize) {
+        self.rows.reserve(more);
         self.scales.reserve(more);
         self.first.reserve(more);
         self.row_of.reserve(more);
@@ -213,7 +249,7 @@ impl FeatureIndex {
     }
 
     fn codes(&self, r: usize) -> &[i8] {
-        &self.codes[r * self.dim..(r + 1) * self.dim]
+        &self.rows[r]
     }
 
     fn row(&self, r: usize) -> Vec<f32> {
@@ -236,12 +272,22 @@ impl FeatureIndex {
     /// gives it); false (and nothing stored) when its length differs from
     /// the features already held.
     pub fn upsert(&mut self, id: u64, feature: &[f32]) -> bool {
-        let (codes, scale) = held_codes(feature);
-        self.upsert_codes(id, &codes, scale)
+        self.upsert_held(id, &HeldRow::of(feature))
     }
 
-    /// [`Self::upsert`] of a feature's codes and scale ([`held_codes`]).
-    pub(crate) fn upsert_codes(&mut self, id: u64, codes: &[i8], scale: f32) -> bool {
+    /// The row `id`'s feature is held as (to be held by another index too).
+    pub(crate) fn held(&self, id: u64) -> Option<HeldRow> {
+        let r = *self.row_of.get(&id)?;
+        Some(HeldRow {
+            codes: self.rows[r].clone(),
+            scale: self.scales[r],
+        })
+    }
+
+    /// [`Self::upsert`] of a held row: a new row of the index is that very
+    /// `Arc`, not a copy.
+    pub(crate) fn upsert_held(&mut self, id: u64, row: &HeldRow) -> bool {
+        let (codes, scale) = (&row.codes[..], row.scale);
         if self.row_of.is_empty() {
             self.dim = codes.len();
         }
@@ -267,14 +313,7 @@ impl FeatureIndex {
                     self.by_value.insert(h, r);
                 }
                 self.first.push(id);
-                // Grown by a quarter, not doubled: a large index's codes
-                // are most of its memory, and doubling leaves up to half
-                // of them unused.
-                if self.codes.capacity() - self.codes.len() < self.dim {
-                    self.codes
-                        .reserve_exact(self.codes.len() / 4 + GROW_ROWS * self.dim);
-                }
-                self.codes.extend_from_slice(codes);
+                self.rows.push(row.codes.clone());
                 self.scales.push(scale);
                 self.row_of.insert(id, r);
             }
@@ -315,8 +354,7 @@ impl FeatureIndex {
             {
                 *at = r;
             }
-            self.codes
-                .copy_within(last * self.dim..(last + 1) * self.dim, r * self.dim);
+            self.rows.swap(r, last);
             self.scales[r] = self.scales[last];
             self.first[r] = self.first[last];
             if let Some(more) = self.more.remove(&last) {
@@ -330,7 +368,7 @@ impl FeatureIndex {
         }
         self.first.pop();
         self.scales.pop();
-        self.codes.truncate(last * self.dim);
+        self.rows.pop();
     }
 
     /// Every id held, row by row (the order an upsert of each rebuilds the
@@ -383,7 +421,7 @@ impl FeatureIndex {
         if valid.len() < GEMM_MIN_QUERIES {
             for &q in &valid {
                 let hits = &mut out[q];
-                for (j, codes) in self.codes.chunks_exact(self.dim).enumerate() {
+                for (j, codes) in self.rows.iter().enumerate() {
                     let s = dot_i8(queries[q], codes) * self.scales[j];
                     self.offer(hits, j, s, min_cos, k);
                 }

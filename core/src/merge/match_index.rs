@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::FeatureIndex;
-use super::feature_index::{floats_of, held_codes};
+use super::feature_index::HeldRow;
 use crate::vector::dot;
 
 /// Matching features by id, bucketed by label.
@@ -95,8 +95,19 @@ impl MatchIndex {
     /// held, so a removal takes off just what was added).
     pub fn upsert(&mut self, id: u64, label: &str, feature: &[f32]) {
         // Rounded to its codes once: the row and the sum take the same.
-        let (codes, scale) = held_codes(feature);
-        let held: Vec<f32> = floats_of(&codes, scale).collect();
+        self.upsert_held(id, label, &HeldRow::of(feature));
+    }
+
+    /// The row `id`'s feature is held as.
+    pub(crate) fn held(&self, id: u64) -> Option<HeldRow> {
+        let &slot = self.label_of.get(&id)?;
+        self.buckets.get(slot as usize)?.features.held(id)
+    }
+
+    /// [`Self::upsert`] of a row another index holds: held as that very row
+    /// ([`FeatureIndex::upsert_held`]).
+    pub(crate) fn upsert_held(&mut self, id: u64, label: &str, row: &HeldRow) {
+        let held = row.floats();
         let feature = &held[..];
         // The same label, others in the bucket: replaced in its row, the sum
         // changed as a removal and an insertion would change it (a bucket of
@@ -114,13 +125,13 @@ impl MatchIndex {
                 .iter_mut()
                 .zip(feature)
                 .for_each(|(a, b)| *a += b);
-            bucket.features.upsert_codes(id, &codes, scale);
+            bucket.features.upsert_held(id, row);
             return;
         }
         self.remove(id);
         let slot = self.bucket_for(label);
         let bucket = &mut self.buckets[slot];
-        if bucket.features.upsert_codes(id, &codes, scale) {
+        if bucket.features.upsert_held(id, row) {
             if bucket.sum.is_empty() {
                 bucket.sum = vec![0.0; feature.len()];
             }

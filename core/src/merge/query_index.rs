@@ -81,7 +81,10 @@ enum Held {
         norm: f32,
     },
     // The floats, and their codes (`quantize`).
-    Floats { floats: Box<[f32]>, codes: Box<[i8]> },
+    Floats {
+        floats: Box<[f32]>,
+        codes: Box<[i8]>,
+    },
 }
 
 impl Held {
@@ -273,6 +276,16 @@ impl QueryIndex {
     pub fn get(&self, id: u64) -> Option<Cow<'_, [f32]>> {
         let &slot = self.slot_of.get(&id)?;
         Some(self.rows.exact(slot))
+    }
+
+    /// The bytes `id`'s row is held as, when it is a raw feature's.
+    #[cfg(test)]
+    pub(crate) fn wire_bytes(&self, id: u64) -> Option<&Arc<[i8]>> {
+        let (c, r) = QueryRows::at(*self.slot_of.get(&id)?);
+        match &self.rows.chunks[c].rows[r] {
+            Held::Wire { bytes, .. } => Some(bytes),
+            Held::Floats { .. } => None,
+        }
     }
 
     /// The slot (row number in [`Self::snapshot`]) of `id`.

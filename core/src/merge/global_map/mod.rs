@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::MatchIndex;
 use super::edit_stamp::next_edit;
+use super::feature_index::HeldRow;
 use super::query_index::{QueryIndex, QueryRow, QueryRows, ScanMode};
 use crate::graph::{NodeId, RobotName};
 use crate::vector::normalize;
@@ -176,6 +177,12 @@ impl GlobalMap {
         self.matching.score(id, query)
     }
 
+    /// The query rows' index.
+    #[cfg(test)]
+    pub(crate) fn query_index(&self) -> &QueryIndex {
+        &self.features
+    }
+
     /// The index of matching features (for batched comparisons).
     pub fn matching_index(&self) -> &MatchIndex {
         &self.matching
@@ -313,7 +320,7 @@ impl GlobalMap {
         &mut self,
         mut node: GlobalNode,
         feature: QueryRow<'_>,
-        match_feature: &[f32],
+        match_feature: &HeldRow,
     ) -> GlobalNodeId {
         let id = self.next_id;
         self.next_id += 1;
@@ -321,7 +328,7 @@ impl GlobalMap {
         self.head_stamp = next_edit();
         node.id = id;
         self.features.upsert_row(id, feature);
-        self.matching.upsert(id, &node.label, match_feature);
+        self.matching.upsert_held(id, &node.label, match_feature);
         self.index.insert(Point::new(node.position, id));
         self.nodes.insert(id, node);
         id

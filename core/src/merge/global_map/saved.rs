@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use super::{GlobalMap, GlobalNode, GlobalNodeId, Point};
 use crate::graph::{QuantizedFeature, RobotName};
 use crate::merge::edit_stamp::next_edit;
+use crate::merge::feature_index::HeldRow;
 use crate::merge::{FeatureIndex, MatchIndex, QueryIndex, QueryRow};
 
 /// Which of a global node's features.
@@ -233,16 +234,19 @@ impl GlobalMap {
     /// The map whose head and chunks were saved, its features had back
     /// through `had_back` (as for [`Self::saved_chunk`]), a query row that
     /// [`Derived::Copy`] gives held as the raw feature `copied_wire` names
-    /// (the very floats); Err names what does not fit together.
-    pub(crate) fn from_saved<'r, F, W>(
+    /// (the very floats), a matching row it gives as the very row
+    /// `copied_row` names; Err names what does not fit together.
+    pub(crate) fn from_saved<'r, F, W, R>(
         head: LoadedHead,
         chunks: Vec<LoadedChunk>,
         had_back: F,
         copied_wire: W,
+        copied_row: R,
     ) -> Result<Self, String>
     where
         F: Fn(&GlobalNode, Space, &Derived, &mut Vec<f32>) -> bool + Sync,
         W: Fn(&GlobalNode) -> Option<&'r QuantizedFeature> + Sync,
+        R: Fn(&GlobalNode) -> Option<HeldRow> + Sync,
     {
         let l = head;
         // Node id → the node and its two rules.
@@ -295,10 +299,19 @@ impl GlobalMap {
             let mut buf = Vec::new();
             for b in &l.buckets {
                 let mut rows = FeatureIndex::default();
-                rows.reserve(b.ids.len(), b.sum.len());
+                rows.reserve(b.ids.len());
                 for &id in &b.ids {
-                    back(id, Space::Matching, &mut buf)?;
-                    rows.upsert(id, &buf);
+                    let row = match place.get(&id) {
+                        Some(&(n, _, Derived::Copy)) => copied_row(n),
+                        _ => None,
+                    };
+                    match row {
+                        Some(row) => rows.upsert_held(id, &row),
+                        None => {
+                            back(id, Space::Matching, &mut buf)?;
+                            rows.upsert(id, &buf)
+                        }
+                    };
                 }
                 buckets.push((b.label.clone(), rows, b.sum.clone()));
             }

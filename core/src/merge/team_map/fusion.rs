@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 
 use super::{Alignment, IngestOutcome, MapChanges, RobotState, TeamMap};
 use crate::graph::{Edge, Feature, NodeId, QuantizedFeature, RobotName};
+use crate::merge::feature_index::HeldRow;
 use crate::merge::global_map::{Derived, Space};
 use crate::merge::{GlobalNode, GlobalNodeId, Member, QueryRow};
 use crate::vector::normalize;
@@ -81,9 +82,10 @@ impl TeamMap {
         let (Some(alignment), Some(node)) = (state.alignment, state.graph.nodes().get(&id)) else {
             return None;
         };
-        let (Some(feature), Some(matching)) = (node.feature.dense(), state.matching(id)) else {
+        let (Some(feature), Some(row)) = (node.feature.dense(), state.matching_row(id)) else {
             return None;
         };
+        let matching = row.floats();
         let t = alignment.transform;
         let center = t.apply(node.position);
         let best = self
@@ -130,7 +132,7 @@ impl TeamMap {
                     Feature::Quantized(q) => QueryRow::Wire(q),
                     _ => QueryRow::Floats(&feature),
                 },
-                &matching,
+                &row,
             ),
         };
         changes.upsert(gid);
@@ -309,6 +311,22 @@ pub(super) fn copied_wire<'a>(
         Feature::Quantized(q) => Some(q),
         Feature::Dense(_) | Feature::Code(_) => None,
     }
+}
+
+/// The matching row of global node `node`'s only member, when it counts:
+/// what [`Derived::Copy`] gives its matching feature, to be held as that
+/// very row.
+pub(super) fn copied_row(
+    robots: &BTreeMap<RobotName, RobotState>,
+    node: &GlobalNode,
+) -> Option<HeldRow> {
+    let [m] = node.members.as_slice() else {
+        return None;
+    };
+    let s = robots.get(&m.robot)?;
+    s.alignment?;
+    s.graph.nodes().get(&m.node)?.feature.dense_len()?;
+    s.matching_row(m.node)
 }
 
 /// What `how` makes of global node `node`'s members' features in `space`,

@@ -31,6 +31,7 @@ use rstar::RTree;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
+use super::feature_index::HeldRow;
 use super::{FeatureIndex, GlobalMap, GlobalNodeId, MapQuery, MatchIndex, MergeConfig, Transform};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, Node, NodeId, RobotName};
@@ -363,6 +364,11 @@ impl RobotState {
     // Node `id`'s feature in the matching space.
     fn matching(&self, id: NodeId) -> Option<Vec<f32>> {
         self.index.get(u64::from(id))
+    }
+
+    // Node `id`'s matching row, for the global map to hold too.
+    fn matching_row(&self, id: NodeId) -> Option<HeldRow> {
+        self.index.held(u64::from(id))
     }
 
     // Whether node `id` has a feature in the matching space.
@@ -925,6 +931,51 @@ mod tests {
             "{as_raw} of {} match as raw",
             higher.len()
         );
+    }
+
+    /// A global node of one raw robot node holds that node's very bytes as
+    /// its query row and its very matching row, not copies of them: as it is
+    /// fused, and after a save and a load.
+    #[test]
+    fn a_node_of_one_member_holds_its_members_rows_themselves() {
+        use crate::wire::{AcceptRules, DeltaBody, accept_delta, encode_delta};
+        use std::sync::Arc;
+        let codec = crate::shipped::codec(crate::shipped::DEFAULT_CODEC)
+            .and_then(Result::ok)
+            .expect("the shipped codec");
+        let grid = RobotName::new("grid").unwrap();
+        let (rules, vocabulary) = (AcceptRules::shipped(), crate::shipped::vocabulary());
+        let mut team = TeamMap::with_matching_codec(MergeConfig::default(), codec.clone());
+        let table = crate::shipped::table();
+        for d in crate::simulation::grid_robot(&table, &grid, 600, 200) {
+            let bytes = encode_delta(&d, &vocabulary).unwrap();
+            let d = accept_delta(DeltaBody::Protobuf(&bytes), Some("grid"), &rules).unwrap();
+            team.apply(&d, AlignMode::Search).unwrap();
+        }
+        let check = |t: &TeamMap| {
+            assert_eq!(t.map.len(), 600);
+            let s = &t.robots[&grid];
+            for n in t.map.nodes() {
+                let m = n.members[0].node;
+                let Feature::Quantized(q) = &s.graph.nodes()[&m].feature else {
+                    panic!("node {m} came as the wire's bytes")
+                };
+                let wire = t.map.query_index().wire_bytes(n.id).expect("a raw row");
+                assert!(Arc::ptr_eq(wire, &q.bytes), "query row of {}", n.id);
+                let (global, own) = (t.map.matching_index().held(n.id), s.matching_row(m));
+                let (global, own) = (global.expect("global row"), own.expect("robot row"));
+                assert!(
+                    Arc::ptr_eq(&global.codes, &own.codes),
+                    "matching row of {}",
+                    n.id
+                );
+                assert_eq!(global.scale.to_bits(), own.scale.to_bits());
+            }
+        };
+        check(&team);
+        let bytes = team.save().unwrap().to_vec().unwrap();
+        let loaded = TeamMap::load(MergeConfig::default(), Some(codec), &bytes).unwrap();
+        check(&loaded);
     }
 
     /// A node sent again exactly as the graph holds it changes nothing: no

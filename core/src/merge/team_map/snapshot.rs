@@ -25,7 +25,7 @@ use rstar::RTree;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
-use super::fusion::{copied_wire, member_feature};
+use super::fusion::{copied_row, copied_wire, member_feature};
 use super::saved_bytes::{PieceKey, SavedBytes, SavedPiece, Segments};
 use super::{Alignment, AlignmentKind, RobotState, TeamMap};
 use crate::codec::FeatureCodec;
@@ -338,6 +338,7 @@ impl TeamMap {
             chunks?,
             |n, space, how, out| member_feature(&robots, n, space, how, out),
             |n| copied_wire(&robots, n),
+            |n| copied_row(&robots, n),
         )
         .map_err(SnapshotError::Inconsistent)?;
         Ok(Self {
