@@ -12,8 +12,10 @@
 //!   raw feature as it came off the wire ([`QueryRow::Wire`]) by its bytes,
 //!   which are its codes, and the scale and norm that make its floats
 //!   (a quarter of the floats' memory; the bytes are the robot graph
-//!   node's own `Arc`, shared, not copied), any other as f32 beside its codes. A query scans
-//!   the codes (a quarter of the memory traffic), keeps a short list in a
+//!   node's own `Arc`, shared, not copied), any other as f32, its codes
+//!   with the chunk's other float rows' codes, one after another. A query
+//!   scans the codes (a quarter of the memory traffic; a raw row's bytes,
+//!   apart on the heap, fetched a few rows ahead), keeps a short list in a
 //!   bounded heap, and re-ranks the short list exactly, so its top k are the
 //!   exact top k unless one of them fell outside the short list by more than
 //!   the codes' error. [`ScanMode::Exact`] scores every row exactly.
@@ -37,6 +39,9 @@ use crate::vector::{dot, dot_i8};
 /// Rows per chunk: the unit a snapshot shares and a write copies (a chunk
 /// of f32 rows at 384 dims is about 1 MB; a raw row is a pointer to its bytes).
 pub const CHUNK_ROWS: usize = 512;
+
+// A chunk's row numbers fit the u16 its float codes name their row by.
+const _: () = assert!(CHUNK_ROWS <= 1 << 16);
 
 /// Re-ranked short list of a quantized scan: this many times `k`, and at
 /// least [`MIN_SHORTLIST`].
@@ -69,9 +74,8 @@ pub enum QueryRow<'a> {
     Wire(&'a QuantizedFeature),
 }
 
-// How a row is held: its codes (what the scan reads) and its exact floats.
-#[derive(Clone, Debug)]
-enum Held {
+// A row apart from its place: what is put in a chunk and taken out of it.
+enum Row {
     // A raw feature's bytes, shared with the robot graph's node (one copy):
     // they are its codes, and its floats are
     // `QuantizedFeature::values_of(bytes, scale, norm)`.
@@ -80,19 +84,19 @@ enum Held {
         scale: f32,
         norm: f32,
     },
-    // The floats, and their codes (`quantize`).
+    // The floats and their codes (`quantize`).
     Floats {
         floats: Box<[f32]>,
-        codes: Box<[i8]>,
+        codes: Vec<i8>,
     },
 }
 
-impl Held {
-    // `row` held, and its codes' scale (code × scale ≈ value).
+impl Row {
+    // `row` as held, and its codes' scale (code × scale ≈ value).
     fn of(row: QueryRow<'_>) -> (Self, f32) {
         match row {
             QueryRow::Floats(f) => {
-                let mut codes = vec![0i8; f.len()].into_boxed_slice();
+                let mut codes = vec![0i8; f.len()];
                 let scale = quantize(f, &mut codes);
                 let floats = f.into();
                 (Self::Floats { floats, codes }, scale)
@@ -107,14 +111,25 @@ impl Held {
             }
         }
     }
+}
 
-    fn codes(&self) -> &[i8] {
-        match self {
-            Self::Wire { bytes, .. } => bytes,
-            Self::Floats { codes, .. } => codes,
-        }
-    }
+// How a chunk holds a row: a raw one by its (shared) bytes, any other by its
+// floats and its codes' place among the chunk's float codes, which lie one
+// after another (a scan of them is one run of memory).
+#[derive(Clone, Debug)]
+enum Held {
+    Wire {
+        bytes: Arc<[i8]>,
+        scale: f32,
+        norm: f32,
+    },
+    Floats {
+        floats: Box<[f32]>,
+        at: u32,
+    },
+}
 
+impl Held {
     // The exact floats.
     fn exact(&self) -> Cow<'_, [f32]> {
         match self {
@@ -144,6 +159,80 @@ struct Chunk {
     rows: Vec<Held>,
     // Row r's codes × scales[r] ≈ its exact floats; side by side, for the scan.
     scales: Vec<f32>,
+    // The float rows' codes, row after row: the `at`-th is of row owner[at].
+    codes: Vec<i8>,
+    owner: Vec<u16>,
+}
+
+impl Chunk {
+    // Row r's codes.
+    fn codes(&self, r: usize, dim: usize) -> &[i8] {
+        match &self.rows[r] {
+            Held::Wire { bytes, .. } => bytes,
+            Held::Floats { at, .. } => {
+                let at = *at as usize;
+                &self.codes[at * dim..(at + 1) * dim]
+            }
+        }
+    }
+
+    // Holds `row` as row r (a new last row when r is the length).
+    fn put(&mut self, r: usize, (row, scale): (Row, f32), dim: usize) {
+        if r < self.rows.len() {
+            self.release(r, dim);
+        }
+        let held = match row {
+            Row::Wire { bytes, scale, norm } => Held::Wire { bytes, scale, norm },
+            Row::Floats { floats, codes } => {
+                let at = self.owner.len() as u32;
+                self.codes.extend_from_slice(&codes);
+                // A chunk holds at most CHUNK_ROWS rows, which u16 counts.
+                self.owner.push(r as u16);
+                Held::Floats { floats, at }
+            }
+        };
+        if r < self.rows.len() {
+            self.rows[r] = held;
+            self.scales[r] = scale;
+        } else {
+            self.rows.push(held);
+            self.scales.push(scale);
+        }
+    }
+
+    // Takes the last row out: its id, the row and its codes' scale.
+    fn take_last(&mut self, dim: usize) -> Option<(u64, Row, f32)> {
+        let r = self.rows.len().checked_sub(1)?;
+        let codes = self.codes(r, dim).to_vec();
+        self.release(r, dim);
+        let (id, held, scale) = (self.ids.pop()?, self.rows.pop()?, self.scales.pop()?);
+        let row = match held {
+            Held::Wire { bytes, scale, norm } => Row::Wire { bytes, scale, norm },
+            Held::Floats { floats, .. } => Row::Floats { floats, codes },
+        };
+        Some((id, row, scale))
+    }
+
+    // Frees row r's place among the float codes (the last float row's codes
+    // move into it); the row itself stays, to be replaced or dropped.
+    fn release(&mut self, r: usize, dim: usize) {
+        let Held::Floats { at, .. } = self.rows[r] else {
+            return;
+        };
+        let at = at as usize;
+        let last = self.owner.len() - 1;
+        if at != last {
+            self.codes
+                .copy_within(last * dim..(last + 1) * dim, at * dim);
+            let moved = self.owner[last];
+            self.owner[at] = moved;
+            if let Held::Floats { at: a, .. } = &mut self.rows[moved as usize] {
+                *a = at as u32;
+            }
+        }
+        self.owner.pop();
+        self.codes.truncate(last * dim);
+    }
 }
 
 /// Stamps of chunk writes, unique in the process (so that a chunk of one
@@ -387,7 +476,7 @@ impl QueryRows {
     // Appends `row` for `id`; its slot.
     fn push(&mut self, id: u64, row: QueryRow<'_>) -> usize {
         let slot = self.len;
-        let (c, _) = Self::at(slot);
+        let (c, r) = Self::at(slot);
         if c == self.chunks.len() {
             // Whole at once: grown row by row, a chunk was copied a few
             // times over as it filled.
@@ -396,23 +485,20 @@ impl QueryRows {
                 ids: Vec::with_capacity(CHUNK_ROWS),
                 rows: Vec::with_capacity(CHUNK_ROWS),
                 scales: Vec::with_capacity(CHUNK_ROWS),
+                codes: Vec::new(),
+                owner: Vec::new(),
             }));
         }
-        let (held, scale) = Held::of(row);
         let ch = write(&mut self.chunks, c);
         ch.ids.push(id);
-        ch.rows.push(held);
-        ch.scales.push(scale);
+        ch.put(r, Row::of(row), self.dim);
         self.len += 1;
         slot
     }
 
     fn set(&mut self, slot: usize, row: QueryRow<'_>) {
         let (c, r) = Self::at(slot);
-        let (held, scale) = Held::of(row);
-        let ch = write(&mut self.chunks, c);
-        ch.rows[r] = held;
-        ch.scales[r] = scale;
+        write(&mut self.chunks, c).put(r, Row::of(row), self.dim);
     }
 
     // Moves the last row into `slot` and drops the last; the moved row's id
@@ -421,17 +507,16 @@ impl QueryRows {
         let last = self.len - 1;
         let (lc, _) = Self::at(last);
         let ch = write(&mut self.chunks, lc);
-        let taken = ch.ids.pop().zip(ch.rows.pop()).zip(ch.scales.pop());
+        let taken = ch.take_last(self.dim);
         if ch.ids.is_empty() {
             self.chunks.pop();
         }
         self.len -= 1;
-        let ((id, held), scale) = taken.filter(|_| slot != last)?;
+        let (id, row, scale) = taken.filter(|_| slot != last)?;
         let (c, r) = Self::at(slot);
         let ch = write(&mut self.chunks, c);
         ch.ids[r] = id;
-        ch.rows[r] = held;
-        ch.scales[r] = scale;
+        ch.put(r, (row, scale), self.dim);
         Some(id)
     }
 
@@ -547,7 +632,7 @@ impl QueryRows {
                 for &slot in slots.iter().filter(|&&s| s < self.len) {
                     let (c, r) = Self::at(slot);
                     let ch = &self.chunks[c];
-                    let d = dots_i8_one(&q, ch.rows[r].codes());
+                    let d = dots_i8_one(&q, ch.codes(r, self.dim));
                     let score = d as f32 * ch.scales[r];
                     top.offer(
                         Scored {
@@ -564,7 +649,7 @@ impl QueryRows {
                 for (c, ch) in self.chunks.iter().enumerate() {
                     let rows = ch.ids.len();
                     codes.clear();
-                    codes.extend(ch.rows.iter().map(Held::codes));
+                    codes.extend((0..rows).map(|r| ch.codes(r, self.dim)));
                     dots_i8_rows(&q, &codes, &mut dots[..rows]);
                     let scored = dots[..rows].iter().zip(&ch.scales).zip(&ch.ids);
                     for (r, ((&d, &scale), &id)) in scored.enumerate() {
@@ -617,9 +702,34 @@ pub(crate) fn dots_i8(q: &[i8], rows: &[i8], out: &mut [i32]) {
 // robot graph's own bytes).
 #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
 fn dots_i8_rows(q: &[i8], rows: &[&[i8]], out: &mut [i32]) {
-    for (row, o) in rows.iter().zip(out) {
+    for (i, (row, o)) in rows.iter().zip(out).enumerate() {
+        if let Some(ahead) = rows.get(i + PREFETCH_AHEAD) {
+            prefetch(ahead);
+        }
         *o = dot_codes(q, row);
     }
+}
+
+// Rows held apart are fetched this many rows ahead of the one scored: the
+// memory's prefetcher follows one run, not rows scattered over the heap.
+const PREFETCH_AHEAD: usize = 8;
+
+// Asks for `row`'s cache lines to be fetched (a hint: it reads and changes
+// nothing).
+#[inline(always)]
+fn prefetch(row: &[i8]) {
+    #[cfg(target_arch = "x86_64")]
+    for line in row.chunks(64) {
+        // SAFETY: SSE is part of every x86_64 CPU; a prefetch neither reads
+        // into the program nor faults, and `line` is a live slice.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(
+                line.as_ptr().cast(),
+            )
+        };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = row;
 }
 
 // The int8 dot product (exact in i32: 127² × a dimension far below 2^17
