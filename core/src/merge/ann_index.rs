@@ -10,9 +10,12 @@
 //!   neighbours are in few lists: on 1e6 clustered rows this finds the
 //!   exact neighbours that an HNSW graph (`hnsw_rs`) missed, whatever its
 //!   search width (see the README's *At scale*).
-//! - Each list holds its rows as int8 codes on one scale (a quarter of the
-//!   f32 rows), scanned with the query scan's own SIMD loop
-//!   (`query_index::dots_i8`).
+//! - Each list holds its raw rows by the query rows' own bytes (the robot
+//!   graph node's `Arc`, shared, not copied) and the scale of their values,
+//!   and its other rows as int8 codes on one scale (a quarter of the f32
+//!   row), one after another; both scanned with the query scan's own SIMD
+//!   loops (`query_index::dots_i8`, and `dots_i8_rows` for rows apart, which
+//!   fetches rows ahead).
 //! - It follows the [`QueryIndex`](super::QueryIndex) by snapshots
 //!   ([`AnnIndex::follow`]): only the chunks written since the last one are
 //!   read (known by their stamps), a row whose values changed moves to its
@@ -26,14 +29,14 @@
 //!   (a node added since the last follow is not proposed), never a wrong
 //!   score.
 
-use std::cmp::Reverse;
+use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
-use std::sync::{Mutex, RwLock};
+use std::sync::{Arc, Mutex, RwLock};
 
 use rayon::prelude::*;
 use rustc_hash::FxHashMap as HashMap;
 
-use super::query_index::{QueryRows, SeenRows, dots_i8};
+use super::query_index::{QueryRows, SeenRows, dots_i8, dots_i8_rows};
 use crate::vector::{dots_abt, hash_bits};
 
 /// IVF parameters.
@@ -92,10 +95,11 @@ pub struct FollowStats {
     pub rebuilt: bool,
 }
 
-/// The codes' one scale, so that the dot product of two codes is their
-/// cosine times a constant and needs no norms (the rows are unit vectors,
-/// whose components stay well inside ±0.4; a larger one is clamped, which
-/// only blurs a candidate).
+/// The query's and the centroids' codes' one scale, and a row's of its
+/// own, so that the dot product of two codes is their cosine times a
+/// constant and needs no norms (the rows are unit vectors, whose components
+/// stay well inside ±0.4; a larger one is clamped, which only blurs a
+/// candidate).
 const ANN_SCALE: f32 = 127.0 / 0.4;
 
 fn ann_codes(x: &[f32]) -> Vec<i8> {
@@ -118,21 +122,63 @@ pub const MIN_SCAN_ROWS: usize = 2048;
 /// The fewest candidates a search proposes.
 const MIN_PROPOSALS: usize = 64;
 
-// Where a row is: its list, its place there, and a hash of its exact
-// values (what tells that it changed).
+// Where a row is: its list, its place there (in the list's raw rows when
+// `wire`), and a hash of its exact values (what tells that it changed).
 #[derive(Clone, Copy, Debug)]
 struct Place {
     list: u32,
     row: u32,
+    wire: bool,
     print: u64,
 }
 
-// One list's rows.
+// A row as a list is given it: a raw row's bytes as the query row holds
+// them (shared) and the scale of their values, any other's codes on
+// ANN_SCALE.
+enum AnnRow {
+    Wire(Arc<[i8]>, f32),
+    Codes(Vec<i8>),
+}
+
+impl AnnRow {
+    // Row `slot` of `rows`, whose values are `row`.
+    fn of(rows: &QueryRows, slot: usize, row: &[f32]) -> Self {
+        match rows.wire_codes(slot) {
+            Some((codes, scale)) => Self::Wire(codes, scale),
+            None => Self::Codes(ann_codes(row)),
+        }
+    }
+}
+
+// One list's rows: those of their own codes one after another (scanned as
+// one run of memory), the raw ones by their shared bytes.
 #[derive(Clone, Debug, Default)]
 struct List {
     ids: Vec<u64>,
     // ids.len() × dim codes on ANN_SCALE.
     codes: Vec<i8>,
+    wire_ids: Vec<u64>,
+    // Each raw row's bytes and the scale of their values.
+    wire: Vec<(Arc<[i8]>, f32)>,
+}
+
+// A proposal: its score (ANN_SCALE × its cosine, about) and id; greater is
+// better, ties to the lower id.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Proposal(f32, u64);
+
+impl Eq for Proposal {}
+
+impl Ord for Proposal {
+    fn cmp(&self, o: &Self) -> Ordering {
+        self.0.total_cmp(&o.0).then(o.1.cmp(&self.1))
+    }
+}
+
+impl PartialOrd for Proposal {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
 }
 
 // The centroids and their lists.
@@ -149,33 +195,57 @@ struct Lists {
 }
 
 impl Lists {
-    fn insert(&mut self, id: u64, list: u32, codes: &[i8], print: u64) {
+    fn insert(&mut self, id: u64, list: u32, held: AnnRow, print: u64) {
         self.remove(id);
         let l = &mut self.lists[list as usize];
-        let row = l.ids.len() as u32;
-        l.ids.push(id);
-        l.codes.extend_from_slice(codes);
-        self.at.insert(id, Place { list, row, print });
+        let (row, wire) = match held {
+            AnnRow::Codes(codes) => {
+                l.ids.push(id);
+                l.codes.extend_from_slice(&codes);
+                (l.ids.len() - 1, false)
+            }
+            AnnRow::Wire(bytes, scale) => {
+                l.wire_ids.push(id);
+                l.wire.push((bytes, scale));
+                (l.wire_ids.len() - 1, true)
+            }
+        };
+        let row = row as u32;
+        self.at.insert(
+            id,
+            Place {
+                list,
+                row,
+                wire,
+                print,
+            },
+        );
     }
 
-    // Takes `id` out of its list (the list's last row moves into its place).
+    // Takes `id` out of its list (the last row of its kind moves into its
+    // place).
     fn remove(&mut self, id: u64) {
         let Some(p) = self.at.remove(&id) else {
             return;
         };
         let dim = self.dim;
         let l = &mut self.lists[p.list as usize];
-        let (r, last) = (p.row as usize, l.ids.len() - 1);
-        if r != last {
-            let moved = l.ids[last];
-            l.ids[r] = moved;
+        let r = p.row as usize;
+        let ids = if p.wire {
+            l.wire.swap_remove(r);
+            &mut l.wire_ids
+        } else {
+            let last = l.ids.len() - 1;
             l.codes.copy_within(last * dim..(last + 1) * dim, r * dim);
-            if let Some(m) = self.at.get_mut(&moved) {
-                m.row = p.row;
-            }
+            l.codes.truncate(last * dim);
+            &mut l.ids
+        };
+        ids.swap_remove(r);
+        if let Some(&moved) = ids.get(r)
+            && let Some(m) = self.at.get_mut(&moved)
+        {
+            m.row = p.row;
         }
-        l.ids.pop();
-        l.codes.truncate(last * dim);
     }
 }
 
@@ -247,7 +317,7 @@ impl AnnIndex {
             .copied()
             .filter(|id| held.at.contains_key(id))
             .collect();
-        let mut fresh: Vec<(u64, std::borrow::Cow<'_, [f32]>, u64)> = Vec::new();
+        let mut fresh: Vec<(u64, std::borrow::Cow<'_, [f32]>, u64, usize)> = Vec::new();
         for &slot in &changes.slots {
             let Some((id, row)) = rows.row(slot) else {
                 continue;
@@ -255,7 +325,7 @@ impl AnnIndex {
             // What tells a row changed: a hash of its exact values.
             let print = hash_bits(&row);
             if held.at.get(&id).map(|p| p.print) != Some(print) {
-                fresh.push((id, row, print));
+                fresh.push((id, row, print, slot));
             }
         }
         let new_ids = fresh.iter().filter(|r| !held.at.contains_key(&r.0)).count();
@@ -281,13 +351,13 @@ impl AnnIndex {
         let feats: Vec<&[f32]> = fresh.iter().map(|r| r.1.as_ref()).collect();
         let nearest = nearest_lists(&held.centroids, held.dim, &feats);
         drop(held);
-        let codes: Vec<Vec<i8>> = fresh.iter().map(|r| ann_codes(&r.1)).collect();
+        let held: Vec<AnnRow> = fresh.iter().map(|r| AnnRow::of(rows, r.3, &r.1)).collect();
         if let Ok(mut lists) = self.lists.write() {
             for id in &gone {
                 lists.remove(*id);
             }
-            for ((r, list), c) in fresh.iter().zip(nearest).zip(&codes) {
-                lists.insert(r.0, list, c, r.2);
+            for ((r, list), h) in fresh.iter().zip(nearest).zip(held) {
+                lists.insert(r.0, list, h, r.2);
             }
         }
         FollowStats {
@@ -329,25 +399,36 @@ impl AnnIndex {
         near.select_nth_unstable_by(probe - 1, |a, b| b.cmp(a));
         let n = self.proposals(k);
         // The worst kept on top.
-        let mut best: BinaryHeap<Reverse<(i32, Reverse<u64>)>> = BinaryHeap::with_capacity(n + 1);
+        let mut best: BinaryHeap<Reverse<Proposal>> = BinaryHeap::with_capacity(n + 1);
+        let mut offer = |entry: Reverse<Proposal>| {
+            if best.len() < n {
+                best.push(entry);
+            } else if best.peek().is_some_and(|w| entry < *w) {
+                best.pop();
+                best.push(entry);
+            }
+        };
+        let mut codes: Vec<&[i8]> = Vec::new();
         for &(_, i) in &near[..probe] {
             let l = &lists.lists[i];
             scores.clear();
             scores.resize(l.ids.len(), 0);
             dots_i8(&q, &l.codes, &mut scores);
             for (&id, &s) in l.ids.iter().zip(&scores) {
-                let entry = Reverse((s, Reverse(id)));
-                if best.len() < n {
-                    best.push(entry);
-                } else if best.peek().is_some_and(|w| entry < *w) {
-                    best.pop();
-                    best.push(entry);
-                }
+                offer(Reverse(Proposal(s as f32 / ANN_SCALE, id)));
+            }
+            scores.clear();
+            scores.resize(l.wire.len(), 0);
+            codes.clear();
+            codes.extend(l.wire.iter().map(|w| &w.0[..]));
+            dots_i8_rows(&q, &codes, &mut scores);
+            for ((&id, &s), w) in l.wire_ids.iter().zip(&scores).zip(&l.wire) {
+                offer(Reverse(Proposal(s as f32 * w.1, id)));
             }
         }
-        let mut out: Vec<(i32, Reverse<u64>)> = best.into_iter().map(|r| r.0).collect();
+        let mut out: Vec<Proposal> = best.into_iter().map(|r| r.0).collect();
         out.sort_unstable_by(|a, b| b.cmp(a));
-        out.into_iter().map(|(_, id)| id.0).collect()
+        out.into_iter().map(|p| p.1).collect()
     }
 }
 
@@ -378,12 +459,13 @@ fn build(params: &AnnParams, rows: &QueryRows) -> Lists {
     // here, and only a block of them is held at once.
     for start in (0..len).step_by(BUILD_BLOCK) {
         let block: Vec<_> = (start..len.min(start + BUILD_BLOCK))
-            .filter_map(|s| rows.row(s))
+            .filter_map(|s| rows.row(s).map(|(id, row)| (s, id, row)))
             .collect();
-        let feats: Vec<&[f32]> = block.iter().map(|r| r.1.as_ref()).collect();
+        let feats: Vec<&[f32]> = block.iter().map(|r| r.2.as_ref()).collect();
         let nearest = nearest_lists(&lists.centroids, dim, &feats);
-        for ((id, row), list) in block.iter().zip(nearest) {
-            lists.insert(*id, list, &ann_codes(row), hash_bits(row));
+        for ((slot, id, row), list) in block.iter().zip(nearest) {
+            let held = AnnRow::of(rows, *slot, row);
+            lists.insert(*id, list, held, hash_bits(row));
         }
     }
     lists
@@ -520,6 +602,71 @@ mod tests {
             hit += got.iter().filter(|s| exact.contains(&s.id)).count();
         }
         hit as f64 / (k * queries.len()) as f64
+    }
+
+    #[test]
+    fn a_raw_row_is_held_as_its_own_bytes_and_found_beside_float_rows() {
+        use crate::graph::QuantizedFeature;
+        use crate::merge::QueryRow;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let dim = 48;
+        let data = Clusters::new(&mut rng, dim);
+        let mut idx = QueryIndex::default();
+        let mut raw = Vec::new();
+        // Every other row as the wire carries a raw feature (bytes of at
+        // most 127 and a scale), the rest as floats.
+        let mut add = |idx: &mut QueryIndex, id: u64, f: &[f32]| {
+            if id % 2 == 1 {
+                idx.upsert(id, f);
+                return;
+            }
+            let max = f.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let bytes = f.iter().map(|v| (v / max * 127.0).round() as i8).collect();
+            let q = QuantizedFeature::from_wire(max, bytes);
+            idx.upsert_row(id, QueryRow::Wire(&q));
+            raw.push((id, q));
+        };
+        for (i, f) in data.rows(&mut rng, 6_000).iter().enumerate() {
+            add(&mut idx, i as u64, f);
+        }
+        let ann = AnnIndex::new(AnnParams::default());
+        assert!(ann.follow(&idx.snapshot()).rebuilt);
+        // Rows that come after the build are placed one by one.
+        for (i, f) in data.rows(&mut rng, 300).iter().enumerate() {
+            add(&mut idx, 10_000 + i as u64, f);
+        }
+        let next = ann.follow(&idx.snapshot());
+        assert!(!next.rebuilt && next.inserted >= 300);
+        assert_eq!(ann.len(), 6_300);
+        let lists = ann.lists.read().unwrap();
+        for (id, q) in &raw {
+            let p = lists.at[id];
+            assert!(p.wire, "row {id} is held by its bytes");
+            let held = &lists.lists[p.list as usize].wire[p.row as usize];
+            assert!(Arc::ptr_eq(&held.0, &q.bytes), "row {id}");
+        }
+        drop(lists);
+        let queries = data.rows(&mut rng, 40);
+        assert!(recall(&idx, &ann, &queries, 10) >= 0.95);
+        // Raw rows removed, and raw rows made float rows: every place still
+        // names its row.
+        for id in (0..2_000u64).step_by(4) {
+            idx.remove(id);
+        }
+        let floats = data.rows(&mut rng, 100);
+        for (i, f) in floats.iter().enumerate() {
+            idx.upsert(2_000 + 2 * i as u64, f);
+        }
+        ann.follow(&idx.snapshot());
+        assert_eq!(ann.len(), 6_300 - 500);
+        let lists = ann.lists.read().unwrap();
+        for (&id, p) in &lists.at {
+            let l = &lists.lists[p.list as usize];
+            let ids = if p.wire { &l.wire_ids } else { &l.ids };
+            assert_eq!(ids[p.row as usize], id);
+            assert_eq!(l.codes.len(), l.ids.len() * dim);
+        }
+        assert!(!lists.at[&2_000].wire && lists.at[&2_400].wire);
     }
 
     #[test]

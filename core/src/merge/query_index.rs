@@ -520,6 +520,17 @@ impl QueryRows {
         Some(id)
     }
 
+    /// The bytes of the raw row in `slot` (the very `Arc`) and the scale that
+    /// makes their values (byte × scale); None for any other row.
+    pub(crate) fn wire_codes(&self, slot: usize) -> Option<(Arc<[i8]>, f32)> {
+        let (c, r) = Self::at(slot);
+        let ch = self.chunks.get(c)?;
+        match ch.rows.get(r)? {
+            Held::Wire { bytes, .. } => Some((bytes.clone(), ch.scales[r])),
+            Held::Floats { .. } => None,
+        }
+    }
+
     /// The row in `slot`: its id and exact feature; None past the end.
     pub fn row(&self, slot: usize) -> Option<(u64, Cow<'_, [f32]>)> {
         (slot < self.len).then(|| {
@@ -698,10 +709,10 @@ pub(crate) fn dots_i8(q: &[i8], rows: &[i8], out: &mut [i32]) {
     }
 }
 
-// [`dots_i8`] of rows held apart (the query index's: a raw row is the
-// robot graph's own bytes).
+// [`dots_i8`] of rows held apart (the query index's and the ANN index's: a
+// raw row is the robot graph's own bytes).
 #[multiversion(targets("x86_64+avx512f+avx512bw+avx512vl", "x86_64+avx2", "aarch64+neon"))]
-fn dots_i8_rows(q: &[i8], rows: &[&[i8]], out: &mut [i32]) {
+pub(crate) fn dots_i8_rows(q: &[i8], rows: &[&[i8]], out: &mut [i32]) {
     for (i, (row, o)) in rows.iter().zip(out).enumerate() {
         if let Some(ahead) = rows.get(i + PREFETCH_AHEAD) {
             prefetch(ahead);
