@@ -203,7 +203,11 @@ impl Chunk {
     // Takes the last row out: its id, the row and its codes' scale.
     fn take_last(&mut self, dim: usize) -> Option<(u64, Row, f32)> {
         let r = self.rows.len().checked_sub(1)?;
-        let codes = self.codes(r, dim).to_vec();
+        // A float row's codes are copied out before its place is given up.
+        let codes = match self.rows[r] {
+            Held::Floats { .. } => self.codes(r, dim).to_vec(),
+            Held::Wire { .. } => Vec::new(),
+        };
         self.release(r, dim);
         let (id, held, scale) = (self.ids.pop()?, self.rows.pop()?, self.scales.pop()?);
         let row = match held {
