@@ -138,6 +138,29 @@ pub fn rank_of(scores: &[f32], target: usize) -> usize {
         .count()
 }
 
+/// Rows held apart (each its own allocation) are fetched this many rows
+/// ahead of the one scored: the memory's prefetcher follows one run, not
+/// rows scattered over the heap.
+pub(crate) const PREFETCH_AHEAD: usize = 8;
+
+/// Asks for `row`'s cache lines to be fetched (a hint: it reads and
+/// changes nothing).
+#[inline(always)]
+pub(crate) fn prefetch(row: &[i8]) {
+    #[cfg(target_arch = "x86_64")]
+    for line in row.chunks(64) {
+        // SAFETY: SSE is part of every x86_64 CPU; a prefetch neither reads
+        // into the program nor faults, and `line` is a live slice.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(
+                line.as_ptr().cast(),
+            )
+        };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = row;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -25,7 +25,7 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::vector::dot_i8;
+use crate::vector::{PREFETCH_AHEAD, dot_i8, prefetch};
 
 /// Unit-norm features by id, as rows of one matrix of codes, one row per
 /// distinct feature.
@@ -422,6 +422,10 @@ impl FeatureIndex {
             for &q in &valid {
                 let hits = &mut out[q];
                 for (j, codes) in self.rows.iter().enumerate() {
+                    // Rows are allocations of their own: fetched ahead.
+                    if let Some(ahead) = self.rows.get(j + PREFETCH_AHEAD) {
+                        prefetch(ahead);
+                    }
                     let s = dot_i8(queries[q], codes) * self.scales[j];
                     self.offer(hits, j, s, min_cos, k);
                 }
@@ -441,6 +445,9 @@ impl FeatureIndex {
             let n = BLOCK.min(self.first.len() - start);
             b.clear();
             for r in start..start + n {
+                if let Some(ahead) = self.rows.get(r + PREFETCH_AHEAD) {
+                    prefetch(ahead);
+                }
                 b.extend(floats_of(self.codes(r), self.scales[r]));
             }
             crate::vector::dots_abt(&a, m, &b, n, self.dim, &mut scores);

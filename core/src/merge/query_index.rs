@@ -34,7 +34,7 @@ use std::sync::atomic::{AtomicU64, Ordering as AtomicOrdering};
 use multiversion::multiversion;
 
 use crate::graph::QuantizedFeature;
-use crate::vector::{dot, dot_i8};
+use crate::vector::{PREFETCH_AHEAD, dot, dot_i8, prefetch};
 
 /// Rows per chunk: the unit a snapshot shares and a write copies (a chunk
 /// of f32 rows at 384 dims is about 1 MB; a raw row is a pointer to its bytes).
@@ -723,28 +723,6 @@ pub(crate) fn dots_i8_rows(q: &[i8], rows: &[&[i8]], out: &mut [i32]) {
         }
         *o = dot_codes(q, row);
     }
-}
-
-// Rows held apart are fetched this many rows ahead of the one scored: the
-// memory's prefetcher follows one run, not rows scattered over the heap.
-const PREFETCH_AHEAD: usize = 8;
-
-// Asks for `row`'s cache lines to be fetched (a hint: it reads and changes
-// nothing).
-#[inline(always)]
-fn prefetch(row: &[i8]) {
-    #[cfg(target_arch = "x86_64")]
-    for line in row.chunks(64) {
-        // SAFETY: SSE is part of every x86_64 CPU; a prefetch neither reads
-        // into the program nor faults, and `line` is a live slice.
-        unsafe {
-            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T1 }>(
-                line.as_ptr().cast(),
-            )
-        };
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = row;
 }
 
 // The int8 dot product (exact in i32: 127² × a dimension far below 2^17
