@@ -1,6 +1,6 @@
 //! Times the ANN index in this process, with no server beside it: an
 //! `AnnIndex` over N clustered float rows (the shipped table's rows plus
-//! noise), then top-10 queries drawn the same way, each its candidates and
+//! noise, `simulation::clustered`, as `cogctl bench query` draws them), then top-10 queries drawn the same way, each its candidates and
 //! the exact ranking of those, as the service runs them. Three rounds of
 //! 200 queries, each round's p50; a quick A/B of the index's code from one
 //! commit to another (`cogctl bench query` times the same while the server
@@ -13,27 +13,7 @@ use std::time::Instant;
 
 use cograph_core::merge::query_index::{QueryIndex, ScanMode};
 use cograph_core::merge::{AnnIndex, AnnParams};
-use cograph_core::table::EmbeddingTable;
-use rand::{Rng, SeedableRng};
-
-// `n` unit rows, each a table row plus uniform noise of about the
-// deviation `cogctl bench query` adds (0.023).
-fn clustered(table: &EmbeddingTable, n: usize, seed: u64) -> Vec<Vec<f32>> {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let half = 0.023 * 3f32.sqrt();
-    (0..n)
-        .map(|_| {
-            let row = rng.random_range(0..table.rows.len());
-            let mut f: Vec<f32> = table
-                .embedding(row)
-                .iter()
-                .map(|x| x + rng.random_range(-half..half))
-                .collect();
-            cograph_core::vector::normalize(&mut f);
-            f
-        })
-        .collect()
-}
+use cograph_core::simulation::clustered;
 
 fn main() {
     let arg = std::env::args().nth(1);
@@ -47,7 +27,7 @@ fn main() {
     };
     let table = cograph_core::shipped::table();
     let mut index = QueryIndex::default();
-    for (i, f) in clustered(&table, n, 1).iter().enumerate() {
+    for (i, (_, f)) in clustered(&table, n, 1).iter().enumerate() {
         index.upsert(i as u64, f);
     }
     let rows = index.snapshot();
@@ -63,7 +43,7 @@ fn main() {
     for (round, qs) in queries.chunks(200).enumerate() {
         let mut ms: Vec<f64> = qs
             .iter()
-            .map(|q| {
+            .map(|(_, q)| {
                 let started = Instant::now();
                 let slots: Vec<usize> = ann
                     .candidates(q, 10)

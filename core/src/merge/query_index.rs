@@ -76,19 +76,11 @@ pub enum QueryRow<'a> {
 
 // A row apart from its place: what is put in a chunk and taken out of it.
 enum Row {
-    // A raw feature's bytes, shared with the robot graph's node (one copy):
-    // they are its codes, and its floats are
-    // `QuantizedFeature::values_of(bytes, scale, norm)`.
-    Wire {
-        bytes: Arc<[i8]>,
-        scale: f32,
-        norm: f32,
-    },
+    // A raw feature, its bytes shared with the robot graph's node (one
+    // copy): they are its codes, and its floats `QuantizedFeature::values`.
+    Wire(QuantizedFeature),
     // The floats and their codes (`quantize`).
-    Floats {
-        floats: Box<[f32]>,
-        codes: Vec<i8>,
-    },
+    Floats { floats: Box<[f32]>, codes: Vec<i8> },
 }
 
 impl Row {
@@ -101,14 +93,7 @@ impl Row {
                 let floats = f.into();
                 (Self::Floats { floats, codes }, scale)
             }
-            QueryRow::Wire(q) => {
-                let held = Self::Wire {
-                    bytes: q.bytes.clone(),
-                    scale: q.scale,
-                    norm: q.norm,
-                };
-                (held, q.scale / 127.0 / q.norm)
-            }
+            QueryRow::Wire(q) => (Self::Wire(q.clone()), q.scale / 127.0 / q.norm),
         }
     }
 }
@@ -118,24 +103,15 @@ impl Row {
 // after another (a scan of them is one run of memory).
 #[derive(Clone, Debug)]
 enum Held {
-    Wire {
-        bytes: Arc<[i8]>,
-        scale: f32,
-        norm: f32,
-    },
-    Floats {
-        floats: Box<[f32]>,
-        at: u32,
-    },
+    Wire(QuantizedFeature),
+    Floats { floats: Box<[f32]>, at: u32 },
 }
 
 impl Held {
     // The exact floats.
     fn exact(&self) -> Cow<'_, [f32]> {
         match self {
-            Self::Wire { bytes, scale, norm } => {
-                Cow::Owned(QuantizedFeature::values_of(bytes, *scale, *norm))
-            }
+            Self::Wire(q) => Cow::Owned(q.values()),
             Self::Floats { floats, .. } => Cow::Borrowed(floats),
         }
     }
@@ -144,7 +120,7 @@ impl Held {
     // its bytes, its factor taken out).
     fn exact_dot(&self, query: &[f32]) -> f32 {
         match self {
-            Self::Wire { bytes, scale, norm } => dot_i8(query, bytes) / 127.0 * scale / norm,
+            Self::Wire(q) => dot_i8(query, &q.bytes) / 127.0 * q.scale / q.norm,
             Self::Floats { floats, .. } => dot(query, floats),
         }
     }
@@ -168,7 +144,7 @@ impl Chunk {
     // Row r's codes.
     fn codes(&self, r: usize, dim: usize) -> &[i8] {
         match &self.rows[r] {
-            Held::Wire { bytes, .. } => bytes,
+            Held::Wire(q) => &q.bytes,
             Held::Floats { at, .. } => {
                 let at = *at as usize;
                 &self.codes[at * dim..(at + 1) * dim]
@@ -182,7 +158,7 @@ impl Chunk {
             self.release(r, dim);
         }
         let held = match row {
-            Row::Wire { bytes, scale, norm } => Held::Wire { bytes, scale, norm },
+            Row::Wire(q) => Held::Wire(q),
             Row::Floats { floats, codes } => {
                 let at = self.owner.len() as u32;
                 self.codes.extend_from_slice(&codes);
@@ -206,12 +182,12 @@ impl Chunk {
         // A float row's codes are copied out before its place is given up.
         let codes = match self.rows[r] {
             Held::Floats { .. } => self.codes(r, dim).to_vec(),
-            Held::Wire { .. } => Vec::new(),
+            Held::Wire(_) => Vec::new(),
         };
         self.release(r, dim);
         let (id, held, scale) = (self.ids.pop()?, self.rows.pop()?, self.scales.pop()?);
         let row = match held {
-            Held::Wire { bytes, scale, norm } => Row::Wire { bytes, scale, norm },
+            Held::Wire(q) => Row::Wire(q),
             Held::Floats { floats, .. } => Row::Floats { floats, codes },
         };
         Some((id, row, scale))
@@ -376,7 +352,7 @@ impl QueryIndex {
     pub(crate) fn wire_bytes(&self, id: u64) -> Option<&Arc<[i8]>> {
         let (c, r) = QueryRows::at(*self.slot_of.get(&id)?);
         match &self.rows.chunks[c].rows[r] {
-            Held::Wire { bytes, .. } => Some(bytes),
+            Held::Wire(q) => Some(&q.bytes),
             Held::Floats { .. } => None,
         }
     }
@@ -459,7 +435,7 @@ impl QueryRows {
         self.chunks
             .iter()
             .flat_map(|c| &c.rows)
-            .filter(|h| matches!(h, Held::Wire { .. }))
+            .filter(|h| matches!(h, Held::Wire(_)))
             .count()
     }
 
@@ -530,7 +506,7 @@ impl QueryRows {
         let (c, r) = Self::at(slot);
         let ch = self.chunks.get(c)?;
         match ch.rows.get(r)? {
-            Held::Wire { bytes, .. } => Some((bytes.clone(), ch.scales[r])),
+            Held::Wire(q) => Some((q.bytes.clone(), ch.scales[r])),
             Held::Floats { .. } => None,
         }
     }

@@ -7,6 +7,8 @@
 //!   the symmetric layout has twin rooms and a row of identical chairs).
 //! - [`robots`]: [`SimRobot`], what each robot sees (noise, missed and false
 //!   detections, label confusions, its own description rows) as deltas.
+//! - [`clustered`]: clustered, realistic features for benchmarks (the
+//!   shipped table's rows plus noise).
 //! - [`grid`]: [`grid_robot`], a robot of many nodes that never fuse (a
 //!   large map for tests).
 //! - [`score`]: objects found, duplicates, retrieval hits and alignment
@@ -15,6 +17,7 @@
 //! Everything is a pure function of the table and a [`SimConfig`] (seeded).
 
 pub mod arrival;
+pub mod clustered;
 pub mod grid;
 pub mod house;
 pub mod robots;
@@ -24,6 +27,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 pub use arrival::Order;
+pub use clustered::clustered;
 pub use grid::grid_robot;
 pub use house::{House, Layout, Room, SimObject};
 pub use robots::{Observed, SimRobot};

@@ -2,13 +2,12 @@
 //! against a running server. `scripts/bench-anchors` runs them beside the
 //! anchors (faiss, plain SQLite) and prints the ratios.
 //!
-//! - [`vectors`]: clustered, realistic features (the shipped table's rows
-//!   plus noise), the same for cograph and the anchors.
-//! - [`query`]: `bench query`: fill a map with N nodes of those features,
+//! - [`query`]: `bench query`: fill a map with N nodes of clustered,
+//!   realistic features (`cograph_core::simulation::clustered`: the shipped
+//!   table's rows plus noise, the same for cograph and the anchors),
 //!   then time top-k queries over REST and keep their answers.
 
 pub mod query;
-pub mod vectors;
 
 use clap::Subcommand;
 

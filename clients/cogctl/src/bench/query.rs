@@ -27,9 +27,9 @@ use cograph_core::wire::api::QueryRequest;
 use cograph_core::wire::{AcceptRules, DeltaBody, accept_delta, encode_delta};
 use serde::Serialize;
 
-use super::vectors::clustered;
 use crate::server_arg::ServerArg;
 use crate::stress::load::percentile;
+use cograph_core::simulation::clustered;
 
 /// Options of `cogctl bench query`.
 #[derive(Args, Debug)]

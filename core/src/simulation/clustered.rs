@@ -3,7 +3,7 @@
 //! real objects look like this (many views of few classes), and uniform
 //! random 384-d vectors do not: an ANN index's recall on those means nothing.
 
-use cograph_core::table::EmbeddingTable;
+use crate::table::EmbeddingTable;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -25,7 +25,7 @@ pub fn clustered(table: &EmbeddingTable, n: usize, seed: u64) -> Vec<(usize, Vec
                 .iter()
                 .map(|x| x + noise.sample(&mut rng))
                 .collect();
-            cograph_core::vector::normalize(&mut f);
+            crate::vector::normalize(&mut f);
             (row, f)
         })
         .collect()
@@ -37,13 +37,13 @@ mod tests {
 
     #[test]
     fn features_are_unit_and_near_their_row_and_repeatable() {
-        let table = cograph_core::shipped::table();
+        let table = crate::shipped::table();
         let a = clustered(&table, 50, 3);
         assert_eq!(a, clustered(&table, 50, 3));
         for (row, f) in &a {
-            let c = cograph_core::vector::dot(f, table.embedding(*row));
+            let c = crate::vector::dot(f, table.embedding(*row));
             assert!((0.8..0.97).contains(&c), "cosine to its row {c}");
-            assert!((cograph_core::vector::norm(f) - 1.0).abs() < 1e-4);
+            assert!((crate::vector::norm(f) - 1.0).abs() < 1e-4);
         }
     }
 }
