@@ -107,11 +107,15 @@ impl Transform {
     /// How far apart `self` and `other` put any of `points` (metres): the
     /// largest distance between the two images of one point.
     pub fn disagreement(&self, other: &Self, points: impl IntoIterator<Item = [f32; 3]>) -> f32 {
+        // Each rotation made once, not per point (a robot's every node is
+        // asked at each re-alignment check); the same sums as `apply`.
+        let (ra, rb) = (self.rotation(), other.rotation());
+        let (ta, tb) = (Vector3::from(self.translation), Vector3::from(other.translation));
         points
             .into_iter()
             .map(|p| {
-                let (a, b) = (self.apply(p), other.apply(p));
-                Vector3::from(a).metric_distance(&Vector3::from(b))
+                let p = Vector3::from(p);
+                (ra * p + ta).metric_distance(&(rb * p + tb))
             })
             .fold(0.0, f32::max)
     }
@@ -173,5 +177,31 @@ mod tests {
         assert_eq!(fixed.yaw, 0.0);
         assert!(fixed.disagreement(&t, local) > 1.0);
         assert!(Transform::fit(&[], None).is_none());
+    }
+
+    #[test]
+    fn disagreement_is_the_largest_distance_between_the_two_images_exactly() {
+        let a = Transform {
+            yaw: 0.7,
+            translation: [1.5, -0.25, 0.1],
+        };
+        let b = Transform {
+            yaw: 0.71,
+            translation: [1.52, -0.2, 0.1],
+        };
+        let points: Vec<[f32; 3]> = (0..200)
+            .map(|i| {
+                let f = i as f32;
+                [(f * 0.37).sin() * 9.0, (f * 0.11).cos() * 7.0, f * 0.01]
+            })
+            .collect();
+        let want = points
+            .iter()
+            .map(|&p| Vector3::from(a.apply(p)).metric_distance(&Vector3::from(b.apply(p))))
+            .fold(0.0, f32::max);
+        // The very bits: re-alignment decisions replayed must not change.
+        assert_eq!(a.disagreement(&b, points.iter().copied()), want);
+        assert!(want > 0.05);
+        assert_eq!(a.disagreement(&a, points), 0.0);
     }
 }
