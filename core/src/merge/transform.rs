@@ -110,7 +110,10 @@ impl Transform {
         // Each rotation made once, not per point (a robot's every node is
         // asked at each re-alignment check); the same sums as `apply`.
         let (ra, rb) = (self.rotation(), other.rotation());
-        let (ta, tb) = (Vector3::from(self.translation), Vector3::from(other.translation));
+        let (ta, tb) = (
+            Vector3::from(self.translation),
+            Vector3::from(other.translation),
+        );
         points
             .into_iter()
             .map(|p| {
@@ -118,6 +121,17 @@ impl Transform {
                 (ra * p + ta).metric_distance(&(rb * p + tb))
             })
             .fold(0.0, f32::max)
+    }
+
+    /// At least [`Self::disagreement`] over any points within `reach` of the
+    /// local origin, found without them: the translations' distance plus
+    /// how far the rotations' difference (`2 sin(Δyaw/2)` of the radius)
+    /// moves a point at `reach`, widened well past `f32` rounding, so that
+    /// a bound below a threshold means the points' own figure is below it.
+    pub fn disagreement_bound(&self, other: &Self, reach: f32) -> f32 {
+        let dt = Vector3::from(self.translation).metric_distance(&Vector3::from(other.translation));
+        let turn = 2.0 * ((self.yaw - other.yaw) / 2.0).sin().abs();
+        (turn * reach + dt) * 1.001 + 1e-6 * reach + 1e-4
     }
 
     /// The axis-aligned size, in the global frame, of a local axis-aligned box
@@ -202,6 +216,49 @@ mod tests {
         // The very bits: re-alignment decisions replayed must not change.
         assert_eq!(a.disagreement(&b, points.iter().copied()), want);
         assert!(want > 0.05);
-        assert_eq!(a.disagreement(&a, points), 0.0);
+        assert_eq!(a.disagreement(&a, points.iter().copied()), 0.0);
+        let reach = points
+            .iter()
+            .map(|p| Vector3::from(*p).norm())
+            .fold(0.0, f32::max);
+        let bound = a.disagreement_bound(&b, reach);
+        assert!(
+            bound >= want && bound < want * 1.5,
+            "{bound} against {want}"
+        );
+    }
+
+    #[test]
+    fn disagreement_bound_holds_over_turns_shifts_and_far_points() {
+        for i in 0..500 {
+            let f = i as f32;
+            let a = Transform {
+                yaw: (f * 0.731).sin() * 3.1,
+                translation: [(f * 0.3).cos() * 50.0, (f * 0.17).sin() * 50.0, f * 0.001],
+            };
+            let b = Transform {
+                yaw: a.yaw + (f * 0.13).cos() * 10f32.powi(-(i % 7)),
+                translation: a
+                    .translation
+                    .map(|t| t + (f * 0.07).sin() * 10f32.powi(-(i % 5))),
+            };
+            let scale = 10f32.powi(i % 4);
+            let points: Vec<[f32; 3]> = (0..20)
+                .map(|j| {
+                    let g = (i * 20 + j) as f32;
+                    [
+                        (g * 0.9).sin() * scale,
+                        (g * 0.4).cos() * scale,
+                        (g * 0.2).sin(),
+                    ]
+                })
+                .collect();
+            let reach = points
+                .iter()
+                .map(|p| Vector3::from(*p).norm())
+                .fold(0.0, f32::max);
+            let exact = a.disagreement(&b, points);
+            assert!(a.disagreement_bound(&b, reach) >= exact, "case {i}");
+        }
     }
 }

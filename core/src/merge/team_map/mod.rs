@@ -271,8 +271,20 @@ pub struct RobotState {
     evidence: u64,
     // The kind of the latest decision about it (live or replayed).
     last_decision: Option<AlignmentKind>,
+    // At least the distance of every node's centre from the robot's origin
+    // (never lowered; made again from the graph on a load): the re-alignment
+    // check's bound (`Transform::disagreement_bound`), so that a transform
+    // moved by less than it needs leaves the robot's nodes unread.
+    reach: f32,
     // Taken anew whenever the state can have changed (`robots.rs`).
     edit: u64,
+}
+
+/// The farthest of `nodes`' centres from the origin, or `from` if farther.
+pub(super) fn reach<'a>(nodes: impl Iterator<Item = &'a crate::graph::Node>, from: f32) -> f32 {
+    nodes
+        .map(|n| nalgebra::Vector3::from(n.position).norm())
+        .fold(from, f32::max)
 }
 
 impl RobotState {
@@ -300,6 +312,7 @@ impl RobotState {
             .collect();
         let explored = self.graph.explored().len();
         self.graph.apply(delta)?;
+        self.reach = reach(delta.nodes.iter(), self.reach);
         let mut changed = heading_changed
             || !delta.removed_nodes.is_empty()
             || self.graph.explored().len() != explored;
@@ -669,6 +682,7 @@ impl TeamMap {
             evidence_at: BTreeMap::new(),
             evidence: 0,
             last_decision: None,
+            reach: 0.0,
             edit: 0,
         });
         let heading_changed = delta.heading.is_some() && delta.heading != state.heading;

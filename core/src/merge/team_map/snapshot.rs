@@ -137,8 +137,10 @@ impl LoadedRobot<'_> {
             || postcard::from_bytes::<CoGraph>(self.graph),
             || postcard::from_bytes::<MatchIndex>(self.index),
         );
+        let graph = graph?;
         Ok(RobotState {
-            graph: graph?,
+            reach: super::reach(graph.nodes().values(), 0.0),
+            graph,
             index: index?,
             heading: self.heading,
             alignment: self.alignment,
