@@ -28,8 +28,16 @@ use super::{MapService, State, views};
 use crate::error::ServiceError;
 use crate::store::{DeltaWrite, SnapshotWrite};
 
-/// Most deltas stored in one transaction.
+/// Most deltas the writer applies between two hand-overs to the committer.
 const MAX_BATCH: usize = 64;
+
+/// Most deltas the committer stores in one transaction: the batches that
+/// waited for it, joined (`commit_loop`).
+const MAX_COMMIT: usize = 256;
+
+/// Applied batches waiting for the committer, at most: the writer goes on
+/// applying while one is stored, and waits only once this many wait.
+const BATCHES_WAITING: usize = 8;
 
 /// When to send again a delta refused for a passing reason (its first copy
 /// still being stored; an earlier batch failed): a commit takes milliseconds.
@@ -229,13 +237,12 @@ impl MapService {
 
     /// The writer, in two stages that run at once: this task takes the
     /// deltas waiting and applies them to the team map in order, while the
-    /// committer ([`Self::commit_loop`]) stores the batch before in one
-    /// transaction (one fsync for the batch: group commit), then answers
-    /// each delta and announces the changes. Runs until the job channel
-    /// closes, then waits for the committer to finish.
+    /// committer ([`Self::commit_loop`]) stores the batches applied before,
+    /// all that wait, in one transaction (one fsync for them: group commit),
+    /// then answers each delta and announces the changes. Runs until the job
+    /// channel closes, then waits for the committer to finish.
     pub(super) async fn write_loop(self, mut jobs: mpsc::Receiver<Job>) {
-        // Two batches in flight at most: one being stored, one waiting.
-        let (to_commit, batches) = mpsc::channel(1);
+        let (to_commit, batches) = mpsc::channel(BATCHES_WAITING);
         let committer = tokio::spawn(tracing::Instrument::in_current_span(
             self.clone().commit_loop(batches),
         ));
@@ -392,11 +399,38 @@ impl MapService {
         }
     }
 
-    // The committer: stores each applied batch, then answers and announces.
+    // The committer: stores the applied batches, then answers and announces.
+    // Every batch the writer applied while the one before was being stored
+    // goes into one transaction (group commit): a commit's fixed cost (its
+    // fsync) is shared by all the deltas that waited for it, and a batch of
+    // one delta, applied while the writer waited, takes no commit of its own.
     async fn commit_loop(self, mut batches: mpsc::Receiver<ToCommit>) {
-        while let Some(next) = batches.recv().await {
+        let mut waiting = None;
+        loop {
+            let next = match waiting.take() {
+                Some(n) => n,
+                None => match batches.recv().await {
+                    Some(n) => n,
+                    None => break,
+                },
+            };
             match next {
-                ToCommit::Batch(batch) => self.commit_batch(batch).await,
+                ToCommit::Batch(mut batch) => {
+                    while batch.prepared.len() < MAX_COMMIT {
+                        match batches.try_recv() {
+                            Ok(ToCommit::Batch(b)) if b.generation == batch.generation => {
+                                batch.prepared.extend(b.prepared);
+                            }
+                            // Stored after this group, in order.
+                            Ok(other) => {
+                                waiting = Some(other);
+                                break;
+                            }
+                            Err(_) => break,
+                        }
+                    }
+                    self.commit_batch(batch).await;
+                }
                 ToCommit::Saved(generation, w) => self.store_idle_save(generation, &w).await,
             }
         }
