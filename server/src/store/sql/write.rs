@@ -42,11 +42,16 @@ async fn write_one(
     let d = w.delta;
     let robot = d.robot.as_str();
     let v = d.seq as i64;
-    sqlx::query("INSERT INTO robots (name, created_at) VALUES ($1, $2) ON CONFLICT DO NOTHING")
-        .bind(robot)
-        .bind(at)
-        .execute(&mut **tx)
-        .await?;
+    // A robot's row is made with its first delta (seq 1: the writer takes a
+    // robot's deltas in order from 1, and no row is ever deleted), so a later
+    // delta spends no statement on it.
+    if d.seq <= 1 {
+        sqlx::query("INSERT INTO robots (name, created_at) VALUES ($1, $2) ON CONFLICT DO NOTHING")
+            .bind(robot)
+            .bind(at)
+            .execute(&mut **tx)
+            .await?;
+    }
     let order: i64 = sqlx::query(
         "INSERT INTO deltas (robot, seq, content_hash, codec, heading, explored, bytes, receipt, received_at, tier_counts)
          VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10) RETURNING ingest_order",
