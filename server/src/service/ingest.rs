@@ -582,9 +582,11 @@ impl MapService {
         let (closed, opened) = edge_changes(state, &dense);
         let ladder = dense.codec.as_ref().and_then(|c| inner.codecs.get(&c.id));
         let anchors = super::codecs::anchors(ladder, &dense.nodes, &codes);
-        let outcome = state
-            .team
-            .apply_anchored(&dense, AlignMode::Search, &anchors)?;
+        let outcome = off_the_workers(|| {
+            state
+                .team
+                .apply_anchored(&dense, AlignMode::Search, &anchors)
+        })?;
         inner.metrics.decided(&outcome.decisions);
         let receipt = UploadReceipt {
             robot: dense.robot.to_string(),
@@ -644,6 +646,18 @@ impl MapService {
             .map(|n| n.feature.code().map(<[i8]>::to_vec))
             .collect();
         Ok((dense, codes))
+    }
+}
+
+// Runs `f`, the writer's one long piece of work (a delta's merge), on a
+// thread that holds no runtime worker: the worker's other tasks (uploads
+// decoding, the committer, answers) move to another thread meanwhile, where
+// they would otherwise wait behind it. In place on a runtime of one thread.
+fn off_the_workers<T>(f: impl FnOnce() -> T) -> T {
+    use tokio::runtime::{Handle, RuntimeFlavor};
+    match Handle::try_current().map(|h| h.runtime_flavor()) {
+        Ok(RuntimeFlavor::MultiThread) => tokio::task::block_in_place(f),
+        _ => f(),
     }
 }
 
