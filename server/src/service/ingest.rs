@@ -3,8 +3,9 @@
 //! codes, in the upload's task; then check against the robot's history
 //! (retry, conflict, gap), merge
 //! (the writer task, a batch at a time, the map's write lock taken for one
-//! delta at a time; every `snapshot_every` deltas the map is saved (and
-//! once the writer is idle for `snapshot_idle_ms`, `snapshot.rs`), and
+//! delta at a time and its merge run off the runtime's workers; every
+//! `snapshot_every` deltas the map is saved (and once the writer is idle
+//! for `snapshot_idle_ms`, `snapshot.rs`), and
 //! when the timeline is due the global map is taken whole as a view, both
 //! under the read lock, to be stored with the delta), store with its batch
 //! and each delta's change to the global map (the timeline) in one
@@ -403,7 +404,7 @@ impl MapService {
     // Every batch the writer applied while the one before was being stored
     // goes into one transaction (group commit): a commit's fixed cost (its
     // fsync) is shared by all the deltas that waited for it, and a batch of
-    // one delta, applied while the writer waited, takes no commit of its own.
+    // one delta takes no commit of its own.
     async fn commit_loop(self, mut batches: mpsc::Receiver<ToCommit>) {
         let mut waiting = None;
         loop {
