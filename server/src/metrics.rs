@@ -34,6 +34,7 @@ pub struct ServiceMetrics {
     queries: Family<Labels, Counter>,
     ingest_seconds: Histogram,
     query_seconds: Histogram,
+    commit_deltas: Histogram,
     global_nodes: Gauge,
     robots: Family<Labels, Gauge>,
     ann_nodes: Gauge,
@@ -54,6 +55,8 @@ impl Default for ServiceMetrics {
             queries: Family::default(),
             ingest_seconds: latency(),
             query_seconds: latency(),
+            // 1 to 256, the most one transaction holds.
+            commit_deltas: Histogram::new(exponential_buckets(1.0, 2.0, 9)),
             global_nodes: Gauge::default(),
             robots: Family::default(),
             ann_nodes: Gauge::default(),
@@ -99,6 +102,11 @@ impl Default for ServiceMetrics {
             m.query_seconds.clone(),
         );
         registry.register(
+            "commit_deltas",
+            "Deltas stored per transaction (group commit: the batches that waited for the one before)",
+            m.commit_deltas.clone(),
+        );
+        registry.register(
             "global_nodes",
             "Nodes of the global map",
             m.global_nodes.clone(),
@@ -129,6 +137,11 @@ impl Default for ServiceMetrics {
 }
 
 impl ServiceMetrics {
+    /// One transaction of the writer's stored, holding `deltas` deltas.
+    pub fn committed(&self, deltas: usize) {
+        self.commit_deltas.observe(deltas as f64);
+    }
+
     /// One delta taken in from `robot`.
     pub fn accepted(&self, robot: &str, bytes: usize, took: Duration) {
         self.accepted.get_or_create(&labels("robot", robot)).inc();

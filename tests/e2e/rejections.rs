@@ -277,6 +277,12 @@ async fn metrics_count_deltas_refusals_alignments_and_queries() {
         "{text}"
     );
     assert!(has("cograph_ingest_seconds_count 2"), "{text}");
+    // Both deltas stored, in one transaction or two.
+    assert!(has("cograph_commit_deltas_sum 2.0"), "{text}");
+    assert!(
+        has("cograph_commit_deltas_count 1") || has("cograph_commit_deltas_count 2"),
+        "{text}"
+    );
     assert!(has("cograph_robots{state=\"aligned\"} 2"), "{text}");
     let nodes = c.map(false).await.unwrap().nodes.len();
     assert!(has(&format!("cograph_global_nodes {nodes}")), "{text}");

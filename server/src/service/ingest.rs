@@ -464,6 +464,9 @@ impl MapService {
             write_ms = started.elapsed().as_secs_f64() * 1e3,
             "stored"
         );
+        if stored.is_ok() {
+            inner.metrics.committed(prepared.len());
+        }
         let mut state = inner.state.write().await;
         if let Ok(mut pending) = inner.pending.lock() {
             for (p, _) in &prepared {
