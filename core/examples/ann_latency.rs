@@ -1,7 +1,8 @@
 //! Times the ANN index in this process, with no server beside it: an
 //! `AnnIndex` over N clustered float rows (the shipped table's rows plus
-//! noise, `simulation::clustered`, as `cogctl bench query` draws them), then top-10 queries drawn the same way, each its candidates and
-//! the exact ranking of those, as the service runs them. Three rounds of
+//! noise, `simulation::clustered`, as `cogctl bench query` draws them),
+//! then top-10 queries drawn the same way, each its candidates and the
+//! exact ranking of those, as the service runs them. Three rounds of
 //! 200 queries, each round's p50; a quick A/B of the index's code from one
 //! commit to another (`cogctl bench query` times the same while the server
 //! it filled may still be saving).

@@ -294,8 +294,7 @@ impl TeamMap {
             match current {
                 None => self.decide(&p.robot, alignment, first_kind, via, out),
                 Some(cur) => {
-                    let least = self.config.realign_distance.min(self.config.d_merge);
-                    let moved = self.moved(&p.robot, &cur.transform, &p.transform, least);
+                    let moved = self.moved(&p.robot, &cur.transform, &p.transform);
                     if moved > self.config.d_merge {
                         self.withdraw(&p.robot, out);
                         self.decide(&p.robot, alignment, first_kind, via, out);
@@ -308,13 +307,14 @@ impl TeamMap {
     }
 
     // How far `to` puts any of `robot`'s nodes from where `from` does; 0
-    // when the robot's reach shows it is no more than `least` (the smallest
-    // distance the caller tells apart), without reading its nodes: at every
+    // when the robot's reach shows it is no more than the smaller of the two
+    // distances `follow` tells apart, without reading its nodes: at every
     // delta each robot down the tree can be placed a hair's breadth apart.
-    fn moved(&self, robot: &RobotName, from: &Transform, to: &Transform, least: f32) -> f32 {
+    fn moved(&self, robot: &RobotName, from: &Transform, to: &Transform) -> f32 {
         if from == to {
             return 0.0;
         }
+        let least = self.config.realign_distance.min(self.config.d_merge);
         self.robots.get(robot).map_or(0.0, |s| {
             if from.disagreement_bound(to, s.reach) <= least {
                 return 0.0;
