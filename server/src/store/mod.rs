@@ -39,6 +39,8 @@ mod rows;
 mod snapshot;
 mod sqlite;
 mod timeline;
+#[cfg(test)]
+mod write_tests;
 
 pub use location::Location;
 pub use postgres::Commits;

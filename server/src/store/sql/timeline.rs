@@ -7,31 +7,38 @@ use sqlx::Row;
 use super::{Backend, Conn};
 use crate::store::{StoreError, TimelineRows, time_bound};
 
-/// Stores delta `order`'s change (None: not known, so a look back over it
-/// rebuilds) and, when given, the view right after it. Runs inside the
-/// caller's transaction.
-pub(super) async fn insert(
+/// Stores the deltas' changes, each by its ingest order, a few statements
+/// for all (a delta without one: not known, so a look back over it
+/// rebuilds). Runs inside the caller's transaction.
+pub(super) async fn insert_changes(
+    conn: &mut Conn,
+    changes: &[(i64, &[u8])],
+) -> Result<(), StoreError> {
+    for chunk in changes.chunks(crate::store::ROWS_PER_STATEMENT) {
+        let mut q =
+            sqlx::QueryBuilder::<super::Db>::new("INSERT INTO map_changes (ingest_order, bytes) ");
+        q.push_values(chunk, |mut b, (order, bytes)| {
+            b.push_bind(*order).push_bind(*bytes);
+        });
+        q.build().execute(&mut *conn).await?;
+    }
+    Ok(())
+}
+
+/// Stores the map's view right after delta `order`, inside the caller's
+/// transaction.
+pub(super) async fn insert_view(
     conn: &mut Conn,
     order: i64,
-    change: Option<&[u8]>,
-    view: Option<&[u8]>,
+    view: &[u8],
 ) -> Result<(), StoreError> {
-    if let Some(change) = change {
-        sqlx::query("INSERT INTO map_changes (ingest_order, bytes) VALUES ($1, $2)")
-            .bind(order)
-            .bind(change)
-            .execute(&mut *conn)
-            .await?;
-    }
-    if let Some(view) = view {
-        let by = super::chunk::received_by(conn, "map_views", order).await?;
-        sqlx::query("INSERT INTO map_views (ingest_order, received_by, bytes) VALUES ($1, $2, $3)")
-            .bind(order)
-            .bind(by)
-            .bind(view)
-            .execute(&mut *conn)
-            .await?;
-    }
+    let by = super::chunk::received_by(conn, "map_views", order).await?;
+    sqlx::query("INSERT INTO map_views (ingest_order, received_by, bytes) VALUES ($1, $2, $3)")
+        .bind(order)
+        .bind(by)
+        .bind(view)
+        .execute(&mut *conn)
+        .await?;
     Ok(())
 }
 

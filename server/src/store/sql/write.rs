@@ -2,6 +2,8 @@
 //! and edge rows it starts and ends, its decisions, and with it its timeline
 //! rows and saved map, all in one transaction.
 
+use std::collections::HashSet;
+
 use cograph_core::graph::NodeId;
 use sqlx::{QueryBuilder, Row};
 
@@ -17,13 +19,32 @@ impl Backend {
         // First: a writer that lost its lease stores nothing.
         self.fence(&mut tx).await?;
         let mut last = None;
-        for w in writes {
-            let order = write_one(&mut tx, w, &at).await?;
-            last = Some(order);
-            timeline::insert(&mut tx, order, w.map_change, w.map_view).await?;
-            if let Some(s) = w.snapshot {
-                snapshot::insert(&mut tx, order, s).await?;
+        // Each statement is a round trip (to SQLite's thread, or to
+        // PostgreSQL): the rows that open versions, and the deltas' changes,
+        // go for a whole round of deltas at once.
+        for round in rounds(writes) {
+            let mut orders = Vec::with_capacity(round.len());
+            for w in round {
+                orders.push(open_delta(&mut tx, w, &at).await?);
             }
+            insert_nodes(&mut tx, round).await?;
+            insert_edges(&mut tx, round).await?;
+            let changes: Vec<(i64, &[u8])> = round
+                .iter()
+                .zip(&orders)
+                .filter_map(|(w, &order)| w.map_change.map(|c| (order, c)))
+                .collect();
+            timeline::insert_changes(&mut tx, &changes).await?;
+            for (w, &order) in round.iter().zip(&orders) {
+                insert_decisions(&mut tx, w, order, &at).await?;
+                if let Some(view) = w.map_view {
+                    timeline::insert_view(&mut tx, order, view).await?;
+                }
+                if let Some(s) = w.snapshot {
+                    snapshot::insert(&mut tx, order, s).await?;
+                }
+            }
+            last = orders.last().copied().or(last);
         }
         if let Some(notify) = dialect::NOTIFY {
             sqlx::query(notify).execute(&mut *tx).await?;
@@ -33,8 +54,31 @@ impl Backend {
     }
 }
 
-// One delta's rows, in the batch's transaction; its ingest order.
-async fn write_one(
+// The batch cut into runs of consecutive deltas in which no robot comes
+// twice: in a round, every delta's old versions are closed before any new
+// one is opened, which is right only when no delta closes a version that
+// another delta of the round opens (the same robot's).
+fn rounds<'a, 'w>(writes: &'a [DeltaWrite<'w>]) -> Vec<&'a [DeltaWrite<'w>]> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    let mut seen = HashSet::new();
+    for (i, w) in writes.iter().enumerate() {
+        if !seen.insert(w.delta.robot.as_str()) {
+            out.push(&writes[start..i]);
+            start = i;
+            seen.clear();
+            seen.insert(w.delta.robot.as_str());
+        }
+    }
+    if start < writes.len() {
+        out.push(&writes[start..]);
+    }
+    out
+}
+
+// A delta's row (and its robot's, with its first delta), and the node and
+// edge versions it ends; its ingest order.
+async fn open_delta(
     tx: &mut sqlx::Transaction<'_, Db>,
     w: &DeltaWrite<'_>,
     at: &str,
@@ -69,13 +113,10 @@ async fn write_one(
     .fetch_one(&mut **tx)
     .await?
     .try_get(0)?;
-    // Rows go in a few statements per delta, not one per node: each
-    // statement is a round trip (to SQLite's thread, or to PostgreSQL).
-    let kept = |id: &NodeId| w.unchanged.binary_search(id).is_ok();
     let touched: Vec<i64> = d
         .removed_nodes
         .iter()
-        .chain(d.nodes.iter().map(|n| &n.id).filter(|id| !kept(id)))
+        .chain(d.nodes.iter().map(|n| &n.id).filter(|id| !kept(w, id)))
         .map(|&id| id as i64)
         .collect();
     for chunk in touched.chunks(ROWS_PER_STATEMENT) {
@@ -89,46 +130,6 @@ async fn write_one(
             ids.push_bind(*id);
         }
         q.push(")");
-        q.build().execute(&mut **tx).await?;
-    }
-    let mut rows = Vec::with_capacity(d.nodes.len());
-    for (n, code) in d.nodes.iter().zip(w.codes).filter(|(n, _)| !kept(&n.id)) {
-        if n.feature.code().is_some() {
-            return Err(StoreError::Corrupt(format!(
-                "node {} reached the store coded",
-                n.id
-            )));
-        }
-        let code = code
-            .as_ref()
-            .map(|c| c.iter().map(|&b| b as u8).collect::<Vec<u8>>());
-        // A coded node's feature is its code decoded: the code alone is
-        // kept (3 bytes, not 1.5 KB), and decoded again on replay.
-        let (feature, raw_scale) = match &code {
-            Some(_) => (Vec::new(), None),
-            None => crate::store::rows::feature_blob(&n.feature).unwrap_or_default(),
-        };
-        rows.push((n, code, feature, raw_scale));
-    }
-    for chunk in rows.chunks(ROWS_PER_STATEMENT) {
-        let mut q = QueryBuilder::<Db>::new(
-            "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature, raw_scale) ",
-        );
-        q.push_values(chunk, |mut b, (n, code, feature, raw_scale)| {
-            b.push_bind(robot)
-                .push_bind(n.id as i64)
-                .push_bind(v)
-                .push_bind(n.position[0] as f64)
-                .push_bind(n.position[1] as f64)
-                .push_bind(n.position[2] as f64)
-                .push_bind(n.size[0] as f64)
-                .push_bind(n.size[1] as f64)
-                .push_bind(n.size[2] as f64)
-                .push_bind(n.label.as_str())
-                .push_bind(code.as_deref())
-                .push_bind(feature.as_slice())
-                .push_bind(*raw_scale);
-        });
         q.build().execute(&mut **tx).await?;
     }
     for chunk in w.closed_edges.chunks(ROWS_PER_STATEMENT) {
@@ -149,17 +150,116 @@ async fn write_one(
         q.push(")");
         q.build().execute(&mut **tx).await?;
     }
-    for chunk in w.opened_edges.chunks(ROWS_PER_STATEMENT) {
-        let mut q =
-            QueryBuilder::<Db>::new("INSERT INTO edge_versions (robot, a, b, from_version) ");
-        q.push_values(chunk, |mut b, e| {
-            b.push_bind(robot)
-                .push_bind(e.low() as i64)
-                .push_bind(e.high() as i64)
-                .push_bind(v);
+    Ok(order)
+}
+
+// A node the delta sent exactly as its graph held it: its version goes on.
+fn kept(w: &DeltaWrite<'_>, id: &NodeId) -> bool {
+    w.unchanged.binary_search(id).is_ok()
+}
+
+// A node version's columns, as a row of the insert.
+struct NodeRow<'a> {
+    robot: &'a str,
+    version: i64,
+    node: &'a cograph_core::graph::Node,
+    code: Option<Vec<u8>>,
+    feature: Vec<u8>,
+    raw_scale: Option<f64>,
+}
+
+// The node versions the round's deltas open, a few statements for all.
+async fn insert_nodes(
+    tx: &mut sqlx::Transaction<'_, Db>,
+    round: &[DeltaWrite<'_>],
+) -> Result<(), StoreError> {
+    let mut rows = Vec::new();
+    for w in round {
+        let d = w.delta;
+        for (n, code) in d.nodes.iter().zip(w.codes).filter(|(n, _)| !kept(w, &n.id)) {
+            if n.feature.code().is_some() {
+                return Err(StoreError::Corrupt(format!(
+                    "node {} reached the store coded",
+                    n.id
+                )));
+            }
+            let code = code
+                .as_ref()
+                .map(|c| c.iter().map(|&b| b as u8).collect::<Vec<u8>>());
+            // A coded node's feature is its code decoded: the code alone is
+            // kept (3 bytes, not 1.5 KB), and decoded again on replay.
+            let (feature, raw_scale) = match &code {
+                Some(_) => (Vec::new(), None),
+                None => crate::store::rows::feature_blob(&n.feature).unwrap_or_default(),
+            };
+            rows.push(NodeRow {
+                robot: d.robot.as_str(),
+                version: d.seq as i64,
+                node: n,
+                code,
+                feature,
+                raw_scale,
+            });
+        }
+    }
+    for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+        let mut q = QueryBuilder::<Db>::new(
+            "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature, raw_scale) ",
+        );
+        q.push_values(chunk, |mut b, r| {
+            let n = r.node;
+            b.push_bind(r.robot)
+                .push_bind(n.id as i64)
+                .push_bind(r.version)
+                .push_bind(n.position[0] as f64)
+                .push_bind(n.position[1] as f64)
+                .push_bind(n.position[2] as f64)
+                .push_bind(n.size[0] as f64)
+                .push_bind(n.size[1] as f64)
+                .push_bind(n.size[2] as f64)
+                .push_bind(n.label.as_str())
+                .push_bind(r.code.as_deref())
+                .push_bind(r.feature.as_slice())
+                .push_bind(r.raw_scale);
         });
         q.build().execute(&mut **tx).await?;
     }
+    Ok(())
+}
+
+// The edge versions the round's deltas open, a statement for all.
+async fn insert_edges(
+    tx: &mut sqlx::Transaction<'_, Db>,
+    round: &[DeltaWrite<'_>],
+) -> Result<(), StoreError> {
+    let rows: Vec<(&str, i64, &cograph_core::graph::Edge)> = round
+        .iter()
+        .flat_map(|w| {
+            let (robot, v) = (w.delta.robot.as_str(), w.delta.seq as i64);
+            w.opened_edges.iter().map(move |e| (robot, v, e))
+        })
+        .collect();
+    for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+        let mut q =
+            QueryBuilder::<Db>::new("INSERT INTO edge_versions (robot, a, b, from_version) ");
+        q.push_values(chunk, |mut b, (robot, v, e)| {
+            b.push_bind(*robot)
+                .push_bind(e.low() as i64)
+                .push_bind(e.high() as i64)
+                .push_bind(*v);
+        });
+        q.build().execute(&mut **tx).await?;
+    }
+    Ok(())
+}
+
+// The alignment decisions a delta's merge made.
+async fn insert_decisions(
+    tx: &mut sqlx::Transaction<'_, Db>,
+    w: &DeltaWrite<'_>,
+    order: i64,
+    at: &str,
+) -> Result<(), StoreError> {
     for dec in w.decisions {
         let t = dec.alignment.transform;
         sqlx::query(
@@ -183,5 +283,5 @@ async fn write_one(
         .execute(&mut **tx)
         .await?;
     }
-    Ok(order)
+    Ok(())
 }
