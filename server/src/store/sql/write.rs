@@ -27,6 +27,7 @@ impl Backend {
             for w in round {
                 orders.push(open_delta(&mut tx, w, &at).await?);
             }
+            close_nodes(&mut tx, round).await?;
             insert_nodes(&mut tx, round).await?;
             insert_edges(&mut tx, round).await?;
             let changes: Vec<(i64, &[u8])> = round
@@ -76,8 +77,8 @@ fn rounds<'a, 'w>(writes: &'a [DeltaWrite<'w>]) -> Vec<&'a [DeltaWrite<'w>]> {
     out
 }
 
-// A delta's row (and its robot's, with its first delta), and the node and
-// edge versions it ends; its ingest order.
+// A delta's row (and its robot's, with its first delta), and the edge
+// versions it ends; its ingest order.
 async fn open_delta(
     tx: &mut sqlx::Transaction<'_, Db>,
     w: &DeltaWrite<'_>,
@@ -113,25 +114,6 @@ async fn open_delta(
     .fetch_one(&mut **tx)
     .await?
     .try_get(0)?;
-    let touched: Vec<i64> = d
-        .removed_nodes
-        .iter()
-        .chain(d.nodes.iter().map(|n| &n.id).filter(|id| !kept(w, id)))
-        .map(|&id| id as i64)
-        .collect();
-    for chunk in touched.chunks(ROWS_PER_STATEMENT) {
-        let mut q = QueryBuilder::<Db>::new("UPDATE node_versions SET to_version = ");
-        q.push_bind(v)
-            .push(" WHERE robot = ")
-            .push_bind(robot)
-            .push(" AND to_version IS NULL AND node IN (");
-        let mut ids = q.separated(", ");
-        for id in chunk {
-            ids.push_bind(*id);
-        }
-        q.push(")");
-        q.build().execute(&mut **tx).await?;
-    }
     for chunk in w.closed_edges.chunks(ROWS_PER_STATEMENT) {
         let mut q = QueryBuilder::<Db>::new("UPDATE edge_versions SET to_version = ");
         q.push_bind(v)
@@ -151,6 +133,41 @@ async fn open_delta(
         q.build().execute(&mut **tx).await?;
     }
     Ok(order)
+}
+
+// Ends the node versions the round's deltas remove or update (all a delta
+// sends but its unchanged nodes), a few statements for all: each row of
+// `t` names a robot's open version by its node, and the version that ends
+// it. The open versions' index finds each (the plan SQLite gives: a search
+// of `node_versions_open` per row of `t`).
+async fn close_nodes(
+    tx: &mut sqlx::Transaction<'_, Db>,
+    round: &[DeltaWrite<'_>],
+) -> Result<(), StoreError> {
+    let ends: Vec<(&str, i64, i64)> = round
+        .iter()
+        .flat_map(|w| {
+            let d = w.delta;
+            let (robot, v) = (d.robot.as_str(), d.seq as i64);
+            d.removed_nodes
+                .iter()
+                .chain(d.nodes.iter().map(|n| &n.id).filter(move |id| !kept(w, id)))
+                .map(move |&id| (robot, id as i64, v))
+        })
+        .collect();
+    for chunk in ends.chunks(ROWS_PER_STATEMENT) {
+        let mut q = QueryBuilder::<Db>::new("WITH t (robot, node, v) AS (");
+        q.push_values(chunk, |mut b, (robot, node, v)| {
+            b.push_bind(*robot).push_bind(*node).push_bind(*v);
+        });
+        q.push(
+            ") UPDATE node_versions SET to_version = t.v FROM t
+             WHERE node_versions.robot = t.robot AND node_versions.node = t.node
+             AND node_versions.to_version IS NULL",
+        );
+        q.build().execute(&mut **tx).await?;
+    }
+    Ok(())
 }
 
 // A node the delta sent exactly as its graph held it: its version goes on.
