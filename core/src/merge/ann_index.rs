@@ -373,8 +373,8 @@ impl AnnIndex {
     /// ranking picks among more than `k`. Not more: each candidate is a
     /// lookup and a row read from anywhere on the heap. On clustered rows
     /// (`examples/ann_latency`) 30 kept recall@10 at 1.000 at 1e5 and 1e6
-    /// rows, as 64 did, and a query at 1e5 took 0.115 ms (p50) against
-    /// 0.146 ms.
+    /// rows, as 64 did, and a query at 1e5 took 0.098 to 0.103 ms (p50)
+    /// against 0.128 to 0.136 ms.
     pub fn proposals(&self, k: usize) -> usize {
         (3 * k).max(MIN_PROPOSALS)
     }

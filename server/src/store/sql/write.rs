@@ -20,8 +20,8 @@ impl Backend {
         self.fence(&mut tx).await?;
         let mut last = None;
         // Each statement is a round trip (to SQLite's thread, or to
-        // PostgreSQL): the rows that open versions, and the deltas' changes,
-        // go for a whole round of deltas at once.
+        // PostgreSQL): the node versions the deltas end, the versions they
+        // open and their changes go for a whole round of deltas at once.
         for round in rounds(writes) {
             let mut orders = Vec::with_capacity(round.len());
             for w in round {
