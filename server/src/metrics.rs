@@ -55,8 +55,12 @@ impl Default for ServiceMetrics {
             queries: Family::default(),
             ingest_seconds: latency(),
             query_seconds: latency(),
-            // 1 to 256, the most one transaction holds.
-            commit_deltas: Histogram::new(exponential_buckets(1.0, 2.0, 9)),
+            // Powers of two from 1 to the most one transaction holds.
+            commit_deltas: Histogram::new(exponential_buckets(
+                1.0,
+                2.0,
+                crate::service::MAX_COMMIT.ilog2() as u16 + 1,
+            )),
             global_nodes: Gauge::default(),
             robots: Family::default(),
             ann_nodes: Gauge::default(),

@@ -34,7 +34,7 @@ const MAX_BATCH: usize = 64;
 
 /// Most deltas the committer stores in one transaction: the batches that
 /// waited for it, joined (`commit_loop`).
-const MAX_COMMIT: usize = 256;
+pub(crate) const MAX_COMMIT: usize = 256;
 
 /// Applied batches waiting for the committer, at most: the writer goes on
 /// applying while one is stored, and waits only once this many wait.

@@ -28,6 +28,7 @@ mod changes;
 pub mod codecs;
 mod disk;
 mod ingest;
+pub(crate) use ingest::MAX_COMMIT;
 mod lease;
 mod maps;
 mod replay;
