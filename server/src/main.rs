@@ -10,6 +10,12 @@ use cograph_server::auth::Exposure;
 use cograph_server::store::Location;
 use tracing_subscriber::EnvFilter;
 
+// mimalloc, not the system's malloc: the merge and the store allocate and
+// free many small buffers per delta from several threads, and glibc's
+// per-thread arenas kept the memory freed after a fill or a save resident.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// cograph's map service: robots upload graph deltas over REST or gRPC, SQLite
 /// keeps every version, the graphs merge into one global map.
 #[derive(Parser, Debug)]
