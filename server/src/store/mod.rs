@@ -205,9 +205,28 @@ pub enum Durability {
     Normal,
 }
 
-/// Rows per multi-row statement: 12 columns each stays far under SQLite's
-/// 32766 bound variables.
-const ROWS_PER_STATEMENT: usize = 500;
+/// Most rows in one multi-row statement: 13 columns each stays far under
+/// SQLite's 32766 bound variables (and PostgreSQL's 65535).
+const ROWS_PER_STATEMENT: usize = 256;
+
+/// `rows` cut for multi-row statements: as many chunks of
+/// [`ROWS_PER_STATEMENT`] as fit, then one of each smaller power of two the
+/// rest holds. A statement's text depends on its row count only, so each of
+/// these few sizes is parsed once per connection and found in its statement
+/// cache after: cut anyhow, every batch's statements were new, and SQLite
+/// spent a tenth of its time parsing them.
+fn statement_chunks<T>(rows: &[T]) -> impl Iterator<Item = &[T]> {
+    let mut rest = rows;
+    std::iter::from_fn(move || {
+        if rest.is_empty() {
+            return None;
+        }
+        let n = ROWS_PER_STATEMENT.min(1 << rest.len().ilog2());
+        let (chunk, after) = rest.split_at(n);
+        rest = after;
+        Some(chunk)
+    })
+}
 
 /// Deltas per chunk of [`Store::history`] when the whole history is loaded.
 pub const LOAD_CHUNK: usize = 1000;
@@ -692,3 +711,36 @@ pub const NO_RETENTION: &str = "history retention ([retention]) compacts a SQLit
 /// Why PostgreSQL refuses a copy.
 pub const NO_COPY: &str = "a backup copies a SQLite file; back up PostgreSQL with pg_dump or \
     pg_basebackup";
+
+#[cfg(test)]
+mod statement_chunk_tests {
+    use super::*;
+
+    /// Every row once, in order, in chunks of a few fixed sizes: the
+    /// largest first, each smaller power of two at most once.
+    #[test]
+    fn rows_are_cut_into_few_sizes() {
+        let sizes = |n: usize| -> Vec<usize> {
+            let rows: Vec<usize> = (0..n).collect();
+            let chunks: Vec<&[usize]> = statement_chunks(&rows).collect();
+            assert_eq!(chunks.concat(), rows, "{n} rows");
+            chunks.iter().map(|c| c.len()).collect()
+        };
+        assert!(sizes(0).is_empty());
+        assert_eq!(sizes(1), [1]);
+        assert_eq!(sizes(255), [128, 64, 32, 16, 8, 4, 2, 1]);
+        assert_eq!(sizes(256), [256]);
+        assert_eq!(sizes(672), [256, 256, 128, 32]);
+        for n in 0..2000 {
+            let s = sizes(n);
+            assert!(
+                s.iter()
+                    .all(|c| c.is_power_of_two() && *c <= ROWS_PER_STATEMENT)
+            );
+            assert!(
+                s.windows(2)
+                    .all(|w| w[0] >= w[1] && (w[0] == ROWS_PER_STATEMENT || w[0] > w[1]))
+            );
+        }
+    }
+}

@@ -8,7 +8,7 @@ use cograph_core::graph::NodeId;
 use sqlx::{QueryBuilder, Row};
 
 use super::{Backend, Db, dialect, snapshot, timeline};
-use crate::store::{DeltaWrite, ROWS_PER_STATEMENT, StoreError, now};
+use crate::store::{DeltaWrite, StoreError, now};
 
 impl Backend {
     /// Stores `writes` in one transaction, in order: all or none. One
@@ -114,7 +114,7 @@ async fn open_delta(
     .fetch_one(&mut **tx)
     .await?
     .try_get(0)?;
-    for chunk in w.closed_edges.chunks(ROWS_PER_STATEMENT) {
+    for chunk in crate::store::statement_chunks(&w.closed_edges) {
         let mut q = QueryBuilder::<Db>::new("UPDATE edge_versions SET to_version = ");
         q.push_bind(v)
             .push(" WHERE robot = ")
@@ -155,7 +155,7 @@ async fn close_nodes(
                 .map(move |&id| (robot, id as i64, v))
         })
         .collect();
-    for chunk in ends.chunks(ROWS_PER_STATEMENT) {
+    for chunk in crate::store::statement_chunks(&ends) {
         let mut q = QueryBuilder::<Db>::new("WITH t (robot, node, v) AS (");
         q.push_values(chunk, |mut b, (robot, node, v)| {
             b.push_bind(*robot).push_bind(*node).push_bind(*v);
@@ -219,7 +219,7 @@ async fn insert_nodes(
             });
         }
     }
-    for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+    for chunk in crate::store::statement_chunks(&rows) {
         let mut q = QueryBuilder::<Db>::new(
             "INSERT INTO node_versions (robot, node, from_version, x, y, z, sx, sy, sz, label, code, feature, raw_scale) ",
         );
@@ -256,7 +256,7 @@ async fn insert_edges(
             w.opened_edges.iter().map(move |e| (robot, v, e))
         })
         .collect();
-    for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+    for chunk in crate::store::statement_chunks(&rows) {
         let mut q =
             QueryBuilder::<Db>::new("INSERT INTO edge_versions (robot, a, b, from_version) ");
         q.push_values(chunk, |mut b, (robot, v, e)| {
