@@ -115,8 +115,9 @@ enum Command {
     /// queries per second for T seconds; errors, throughput and latency.
     Load(stress::load::LoadArgs),
     #[cfg(feature = "full")]
-    /// Benchmarks against a running server (`bench query`), for the
-    /// README's tables; `scripts/bench-anchors` runs them beside faiss.
+    /// Benchmarks (`bench query` against a running server, `bench merge`
+    /// in this process), for the README's tables; `scripts/bench-anchors`
+    /// runs them beside faiss.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
     #[cfg(feature = "full")]
