@@ -215,6 +215,15 @@ impl HeldRow {
     pub fn floats(&self) -> Vec<f32> {
         floats_of(&self.codes, self.scale).collect()
     }
+
+    /// Whether its floats are `feature`'s (as `floats() == feature`, with
+    /// nothing made).
+    pub fn holds(&self, feature: &[f32]) -> bool {
+        self.codes.len() == feature.len()
+            && floats_of(&self.codes, self.scale)
+                .zip(feature)
+                .all(|(a, &b)| a == b)
+    }
 }
 
 impl FeatureIndex {

@@ -488,9 +488,13 @@ impl TeamMap {
         };
         let mut out: Vec<Option<Vec<f32>>> = vec![None; delta.nodes.len()];
         self.decode_anchors(delta, anchors, &mut out);
-        for (m, n) in out.iter_mut().zip(&delta.nodes) {
+        // A known node's matching feature is held already: its held form is
+        // itself, bit for bit, so it is not rounded to codes again.
+        let mut held = vec![false; delta.nodes.len()];
+        for ((m, n), h) in out.iter_mut().zip(&delta.nodes).zip(&mut held) {
             if m.is_none() {
                 *m = known(n);
+                *h = m.is_some();
             }
         }
         let fresh: Vec<std::borrow::Cow<'_, [f32]>> = delta
@@ -508,8 +512,8 @@ impl TeamMap {
             }
         }
         out.into_iter()
-            .flatten()
-            .map(|m| FeatureIndex::held_form(&m))
+            .zip(held)
+            .filter_map(|(m, h)| m.map(|m| if h { m } else { FeatureIndex::held_form(&m) }))
             .collect()
     }
 
@@ -700,7 +704,7 @@ impl TeamMap {
             .zip(&matching)
             .filter(|(n, m)| {
                 state.graph.nodes().get(&n.id) == Some(*n)
-                    && state.matching(n.id).as_deref() == Some(m.as_slice())
+                    && state.matching_row(n.id).is_some_and(|r| r.holds(m))
             })
             .map(|(n, _)| n.id)
             .collect();
