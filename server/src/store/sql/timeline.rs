@@ -14,7 +14,7 @@ pub(super) async fn insert_changes(
     conn: &mut Conn,
     changes: &[(i64, &[u8])],
 ) -> Result<(), StoreError> {
-    for chunk in crate::store::statement_chunks(&changes) {
+    for chunk in crate::store::statement_chunks(changes) {
         let mut q =
             sqlx::QueryBuilder::<super::Db>::new("INSERT INTO map_changes (ingest_order, bytes) ");
         q.push_values(chunk, |mut b, (order, bytes)| {

@@ -114,7 +114,7 @@ async fn open_delta(
     .fetch_one(&mut **tx)
     .await?
     .try_get(0)?;
-    for chunk in crate::store::statement_chunks(&w.closed_edges) {
+    for chunk in crate::store::statement_chunks(w.closed_edges) {
         let mut q = QueryBuilder::<Db>::new("UPDATE edge_versions SET to_version = ");
         q.push_bind(v)
             .push(" WHERE robot = ")
