@@ -11,8 +11,9 @@ use cograph_server::store::Location;
 use tracing_subscriber::EnvFilter;
 
 // mimalloc, not the system's malloc: the merge and the store allocate and
-// free many small buffers per delta from several threads, and glibc's
-// per-thread arenas kept the memory freed after a fill or a save resident.
+// free many small buffers per delta on several threads. Under the 64-robot
+// load the writer spent 7 to 20% less a delta with it, and a 1e6-node map
+// held 2.17 KB a node resident against glibc's 2.37 (README, *At scale*).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
