@@ -31,6 +31,27 @@ pub fn decode_nodes(ladder: &CodecLadder, delta: &mut GraphDelta) -> Result<(), 
     Ok(())
 }
 
+/// A delta and its codes as they came: the delta with every coded node
+/// decoded under `ladder` (the one its codec names; None: it names none),
+/// and per node the code it came as. What an upload is decoded to before
+/// the writer takes it (`cogctl bench merge` times the same).
+#[allow(clippy::type_complexity)]
+pub fn decode_delta(
+    ladder: Option<&CodecLadder>,
+    delta: &GraphDelta,
+) -> Result<(GraphDelta, Vec<Option<Vec<i8>>>), CodecError> {
+    let mut dense = delta.clone();
+    if let Some(l) = ladder {
+        decode_nodes(l, &mut dense)?;
+    }
+    let codes = delta
+        .nodes
+        .iter()
+        .map(|n| n.feature.code().map(<[i8]>::to_vec))
+        .collect();
+    Ok((dense, codes))
+}
+
 /// The first-tier codes the coded nodes of a delta carried (`codes`: each
 /// node's code as sent, in `nodes` order) under `ladder`: what the merge
 /// compares those nodes by. Used on ingest and again on replay, so both

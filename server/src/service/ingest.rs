@@ -639,17 +639,8 @@ impl MapService {
                 ServiceError::Internal(format!("codec {} passed the accept path unknown", tag.id))
             })?),
         };
-        let mut dense = delta.clone();
-        if let Some(c) = codec {
-            super::codecs::decode_nodes(c, &mut dense)
-                .map_err(|e| ServiceError::invalid("bad_code", "codec", e.to_string()))?;
-        }
-        let codes = delta
-            .nodes
-            .iter()
-            .map(|n| n.feature.code().map(<[i8]>::to_vec))
-            .collect();
-        Ok((dense, codes))
+        super::codecs::decode_delta(codec, delta)
+            .map_err(|e| ServiceError::invalid("bad_code", "codec", e.to_string()))
     }
 }
 

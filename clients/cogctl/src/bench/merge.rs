@@ -14,7 +14,7 @@ use cograph_core::merge::{AlignMode, TeamMap};
 use cograph_core::wire::{AcceptRules, DeltaBody, accept_delta};
 use cograph_server::ServiceConfig;
 use cograph_server::service::CodecRegistry;
-use cograph_server::service::codecs::{anchors, decode_nodes};
+use cograph_server::service::codecs::{anchors, decode_delta};
 use serde::Serialize;
 
 use crate::stress::load::percentile;
@@ -79,7 +79,8 @@ pub struct MergeReport {
     pub nodes: usize,
     /// The accept path and decoding (the upload's own task), past the warm-up.
     pub decode: StageTimes,
-    /// The merge (`TeamMap::apply_anchored`, the writer's), past the warm-up.
+    /// The merge (the anchors and `TeamMap::apply_anchored`: the writer's),
+    /// past the warm-up.
     pub merge: StageTimes,
     /// The merge of the warm-up deltas.
     pub warmup_merge: StageTimes,
@@ -131,19 +132,12 @@ fn measure(args: &MergeBenchArgs) -> anyhow::Result<MergeReport> {
             let t = Instant::now();
             let delta = accept_delta(DeltaBody::Protobuf(&r.bodies[i]), Some(robot), &rules)
                 .with_context(|| format!("{robot}'s delta {}", i + 1))?;
-            let codes: Vec<Option<Vec<i8>>> = delta
-                .nodes
-                .iter()
-                .map(|n| n.feature.code().map(<[i8]>::to_vec))
-                .collect();
             let ladder = delta.codec.as_ref().and_then(|c| codecs.get(&c.id));
-            let mut dense = delta;
-            if let Some(l) = ladder {
-                decode_nodes(l, &mut dense)?;
-            }
-            let anchors = anchors(ladder, &dense.nodes, &codes);
+            let (dense, codes) = decode_delta(ladder, &delta)?;
             let decoded = t.elapsed().as_secs_f64() * 1e3;
+            // The writer takes the anchors, as the service's does.
             let t = Instant::now();
+            let anchors = anchors(ladder, &dense.nodes, &codes);
             team.apply_anchored(&dense, AlignMode::Search, &anchors)?;
             let merged = t.elapsed().as_secs_f64() * 1e3;
             if i < args.warmup {
