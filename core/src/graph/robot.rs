@@ -1,4 +1,5 @@
 use std::fmt;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -6,10 +7,13 @@ use super::GraphError;
 
 /// A robot's name: 1 to 64 of `[A-Za-z0-9_-]`, so it is safe in URLs, file
 /// names and log lines without escaping.
+///
+/// Held as one shared `Arc<str>`: every global node's member names its
+/// robot, and a clone is a count, not a copy of the text.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema), schema(value_type = String, pattern = "^[A-Za-z0-9_-]{1,64}$"))]
-pub struct RobotName(String);
+pub struct RobotName(Arc<str>);
 
 impl RobotName {
     /// Longest accepted name, in bytes.
@@ -22,7 +26,7 @@ impl RobotName {
         if name.is_empty() || name.len() > Self::MAX_LEN || !name.chars().all(ok_char) {
             return Err(GraphError::BadRobotName(name));
         }
-        Ok(Self(name))
+        Ok(Self(name.into()))
     }
 
     /// The name as text.
@@ -40,7 +44,7 @@ impl TryFrom<String> for RobotName {
 
 impl From<RobotName> for String {
     fn from(r: RobotName) -> String {
-        r.0
+        r.0.to_string()
     }
 }
 
