@@ -1,6 +1,6 @@
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 
-use super::{Edge, GraphDelta, GraphError, Node, NodeId, RobotName};
+use super::{Edge, GraphDelta, GraphError, NodeId, Nodes, RobotName};
 
 /// One robot's COGraph at some version: its nodes and edges in its own frame.
 ///
@@ -10,7 +10,7 @@ pub struct CoGraph {
     robot: RobotName,
     version: u64,
     #[serde(with = "saved_nodes")]
-    nodes: BTreeMap<NodeId, Node>,
+    nodes: Nodes,
     edges: BTreeSet<Edge>,
     explored: BTreeSet<[i32; 2]>,
 }
@@ -21,7 +21,7 @@ impl CoGraph {
         Self {
             robot,
             version: 0,
-            nodes: BTreeMap::new(),
+            nodes: Nodes::default(),
             edges: BTreeSet::new(),
             explored: BTreeSet::new(),
         }
@@ -38,7 +38,7 @@ impl CoGraph {
     }
 
     /// Nodes by id.
-    pub fn nodes(&self) -> &BTreeMap<NodeId, Node> {
+    pub fn nodes(&self) -> &Nodes {
         &self.nodes
     }
 
@@ -67,7 +67,7 @@ impl CoGraph {
             self.edges.retain(|e| !e.touches(*id));
         }
         for n in &delta.nodes {
-            self.nodes.insert(n.id, n.clone());
+            self.nodes.insert(n);
         }
         self.edges.extend(delta.added_edges.iter().copied());
         self.explored.extend(delta.explored.iter().copied());
@@ -116,7 +116,7 @@ impl CoGraph {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::graph::Feature;
+    use crate::graph::{Feature, Node};
 
     fn node(id: NodeId) -> Node {
         Node {
@@ -177,11 +177,9 @@ mod tests {
 
 // The nodes in the saved form of a team map: features as runs of bytes.
 mod saved_nodes {
-    use std::collections::BTreeMap;
-
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-    use crate::graph::{Feature, Node, NodeId, QuantizedFeature};
+    use crate::graph::{Feature, Node, NodeId, Nodes, QuantizedFeature};
 
     #[derive(Serialize)]
     struct Out<'a> {
@@ -220,10 +218,7 @@ mod saved_nodes {
         scale: [f32; 2],
     }
 
-    pub fn serialize<S: Serializer>(
-        nodes: &BTreeMap<NodeId, Node>,
-        s: S,
-    ) -> Result<S::Ok, S::Error> {
+    pub fn serialize<S: Serializer>(nodes: &Nodes, s: S) -> Result<S::Ok, S::Error> {
         s.collect_seq(nodes.values().map(|n| {
             let (kind, values, code, scale): (Kind, &[f32], &[i8], [f32; 2]) = match &n.feature {
                 Feature::Dense(f) => (Kind::Dense, f, &[], [0.0; 2]),
@@ -243,9 +238,7 @@ mod saved_nodes {
         }))
     }
 
-    pub fn deserialize<'de, D: Deserializer<'de>>(
-        d: D,
-    ) -> Result<BTreeMap<NodeId, Node>, D::Error> {
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Nodes, D::Error> {
         let nodes: Vec<In> = Vec::deserialize(d)?;
         Ok(nodes
             .into_iter()

@@ -6,6 +6,7 @@ mod delta;
 mod edge;
 mod error;
 mod node;
+mod nodes;
 mod robot;
 
 pub use cograph::CoGraph;
@@ -13,4 +14,5 @@ pub use delta::{CodecTag, EXPLORED_CELL_M, GraphDelta, MAX_CELL_INDEX, explored_
 pub use edge::Edge;
 pub use error::GraphError;
 pub use node::{Feature, MAX_LABEL_BYTES, Node, NodeId, QuantizedFeature};
+pub use nodes::Nodes;
 pub use robot::RobotName;

@@ -65,7 +65,9 @@ fn distance2(a: [f32; 3], b: [f32; 3]) -> f32 {
 /// counted by how many robot edges support them.
 #[derive(Clone, Debug, Default)]
 pub struct GlobalMap {
-    nodes: BTreeMap<GlobalNodeId, GlobalNode>,
+    // Boxed, as a graph's nodes are (`graph::Nodes`): ids come in
+    // ascending order, which leaves the B-tree's leaves half full.
+    nodes: BTreeMap<GlobalNodeId, Box<GlobalNode>>,
     next_id: GlobalNodeId,
     // Each node's unit-norm mean of its members' unit features (what
     // queries rank by), the one copy, as rows that a query scans from a
@@ -153,12 +155,12 @@ pub struct QueryHit {
 impl GlobalMap {
     /// Nodes in id order.
     pub fn nodes(&self) -> impl Iterator<Item = &GlobalNode> {
-        self.nodes.values()
+        self.nodes.values().map(|n| &**n)
     }
 
     /// The node `id`.
     pub fn node(&self, id: GlobalNodeId) -> Option<&GlobalNode> {
-        self.nodes.get(&id)
+        self.nodes.get(&id).map(|n| &**n)
     }
 
     /// The node's feature (what queries rank by).
@@ -298,11 +300,11 @@ impl GlobalMap {
             Some((center, radius)) => self
                 .within(center, radius)
                 .into_iter()
-                .filter_map(|id| self.nodes.get(&id))
+                .filter_map(|id| self.node(id))
                 .filter(keep)
                 .map(score)
                 .collect(),
-            None => self.nodes.values().filter(keep).map(score).collect(),
+            None => self.nodes().filter(keep).map(score).collect(),
         };
         let order =
             |a: &QueryHit, b: &QueryHit| b.score.total_cmp(&a.score).then(a.node.cmp(&b.node));
@@ -330,7 +332,7 @@ impl GlobalMap {
         self.features.upsert_row(id, feature);
         self.matching.upsert_held(id, &node.label, match_feature);
         self.index.insert(Point::new(node.position, id));
-        self.nodes.insert(id, node);
+        self.nodes.insert(id, Box::new(node));
         id
     }
 
@@ -379,7 +381,7 @@ impl GlobalMap {
 
     /// Removes a node (its edges must already be gone).
     pub(crate) fn remove(&mut self, id: GlobalNodeId) -> Option<GlobalNode> {
-        let n = self.nodes.remove(&id)?;
+        let n = *self.nodes.remove(&id)?;
         self.touch(id);
         self.head_stamp = next_edit();
         self.index.remove(&Point::new(n.position, id));

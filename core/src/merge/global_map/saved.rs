@@ -225,7 +225,7 @@ impl GlobalMap {
             nodes: self
                 .nodes
                 .range(ids.clone())
-                .map(|(_, n)| (n, how(n, Space::Query), how(n, Space::Matching)))
+                .map(|(_, n)| (&**n, how(n, Space::Query), how(n, Space::Matching)))
                 .collect(),
             edges: self.edges.range((ids.start, 0)..(ids.end, 0)).collect(),
         }
@@ -325,7 +325,7 @@ impl GlobalMap {
         for c in chunks {
             for (n, _, _) in c.nodes {
                 stamps.entry(chunk_of(n.id)).or_insert_with(next_edit);
-                nodes.insert(n.id, n);
+                nodes.insert(n.id, Box::new(n));
             }
             for (e, count) in c.edges {
                 stamps.entry(chunk_of(e.0)).or_insert_with(next_edit);
@@ -335,7 +335,7 @@ impl GlobalMap {
         let index = RTree::bulk_load(
             nodes
                 .values()
-                .map(|n: &GlobalNode| Point::new(n.position, n.id))
+                .map(|n| Point::new(n.position, n.id))
                 .collect(),
         );
         Ok(Self {
