@@ -232,8 +232,10 @@ impl Backend {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(synchronous)
             // Every delta adds whole pages of feature blobs: a small page
-            // cache made each insert re-read B-tree pages from the OS.
-            .pragma("cache_size", "-65536")
+            // cache made each insert re-read B-tree pages from the OS. 16
+            // MiB a connection ingests as fast as 64 did, and the pool's
+            // four no longer hold up to 256 MB whatever the map's size.
+            .pragma("cache_size", "-16384")
             .pragma("mmap_size", "268435456")
             // No commit checkpoints the WAL: one that did took 40 to 70 ms
             // every few seconds, the slowest answers at 16 robots x 10 Hz.
