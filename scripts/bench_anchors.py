@@ -108,6 +108,7 @@ def bench(d):
         "hnsw_build_s": build_s,
         "fill_nodes_per_second": report["fill_nodes_per_second"],
         "server_rss_bytes": report.get("server_rss_bytes"),
+        "server_rss_peak_bytes": report.get("server_rss_peak_bytes"),
     }
 
 
@@ -115,12 +116,15 @@ def table(rows):
     out = [
         "| nodes | cograph p50 / p99 (REST) | in-process p50 / p99 | recall@10 | faiss Flat p50 / p99 "
         "| cograph / Flat p50 (REST, in-process) | faiss HNSW32 p50 / p99 (efSearch, recall) "
-        "| server RSS per node |",
+        "| server RSS per node, settled (peak) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         rss = r["server_rss_bytes"]
-        per_node = f"{rss / r['nodes'] / 1024:.1f} KB" if rss else "n/a"
+        peak = r.get("server_rss_peak_bytes")
+        per_node = f"{rss / r['nodes']:,.0f} B" if rss else "n/a"
+        if rss and peak:
+            per_node += f" ({peak / r['nodes']:,.0f} B)"
         out.append(
             f"| {r['nodes']:,} | {r['cograph_p50_ms']:.2f} / {r['cograph_p99_ms']:.2f} ms "
             f"| {r['engine_p50_ms']:.2f} / {r['engine_p99_ms']:.2f} ms "

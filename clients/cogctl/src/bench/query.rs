@@ -110,8 +110,12 @@ pub struct QueryBenchReport {
     pub engine_ann_p99_ms: f64,
     /// Its answers.
     pub engine_ann_results: Vec<Vec<cograph_core::graph::NodeId>>,
-    /// The server's resident memory after the queries (with --server-pid).
+    /// The server's resident memory once it has settled after the queries
+    /// (with --server-pid): [`settled_rss`], not a moment of the save that
+    /// follows a fill.
     pub server_rss_bytes: Option<u64>,
+    /// The most it held at any time (`VmHWM`), the save's copy included.
+    pub server_rss_peak_bytes: Option<u64>,
     /// Each timed `exact` query's answer: node ids (= rows of base.f32),
     /// best first.
     pub results: Vec<Vec<cograph_core::graph::NodeId>>,
@@ -180,6 +184,7 @@ pub fn run(a: QueryBenchArgs) -> anyhow::Result<()> {
     let rows = load_rows(&a, dim)?;
     let engine = engine_ms(&rows, a.k, &queries[WARMUP..]);
     let ann = engine_ann(&rows, a.k, &queries[WARMUP..]);
+    let server_rss_bytes = a.server_pid.and_then(settled_rss);
     let report = QueryBenchReport {
         nodes: a.nodes,
         dim,
@@ -199,7 +204,8 @@ pub fn run(a: QueryBenchArgs) -> anyhow::Result<()> {
         engine_ann_p50_ms: ann.0.percentile(0.5),
         engine_ann_p99_ms: ann.0.percentile(0.99),
         engine_ann_results: ann.0.results,
-        server_rss_bytes: a.server_pid.and_then(rss_bytes),
+        server_rss_bytes,
+        server_rss_peak_bytes: a.server_pid.and_then(|p| status_bytes(p, "VmHWM:")),
         results: exact.results,
     };
     println!(
@@ -391,12 +397,43 @@ fn engine_ann(index: &QueryIndex, k: usize, queries: &[(usize, Vec<f32>)]) -> (T
     (timed, build)
 }
 
-// VmRSS of process `pid`, from /proc.
-fn rss_bytes(pid: u32) -> Option<u64> {
+// A `/proc/{pid}/status` line's figure (`VmRSS:`, `VmHWM:`) in bytes.
+fn status_bytes(pid: u32, field: &str) -> Option<u64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+/// Readings a second apart that must agree for the RSS to count as settled.
+const SETTLED_READINGS: usize = 5;
+/// Longest wait for it, in readings.
+const MAX_READINGS: usize = 120;
+
+/// VmRSS of process `pid` once it is steady: the last of
+/// [`SETTLED_READINGS`] readings a second apart within 1% of each other, or
+/// the last reading after [`MAX_READINGS`]. After a fill the server saves
+/// the map once it is idle, a copy of about 0.7 KB a node held for seconds:
+/// a reading at one moment measured that copy or not by chance.
+fn settled_rss(pid: u32) -> Option<u64> {
+    let mut readings: Vec<u64> = Vec::new();
+    for _ in 0..MAX_READINGS {
+        readings.push(status_bytes(pid, "VmRSS:")?);
+        let recent = &readings[readings.len().saturating_sub(SETTLED_READINGS)..];
+        if is_settled(recent) {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_secs(1));
+    }
+    readings.last().copied()
+}
+
+// Whether `recent` holds SETTLED_READINGS readings within 1% of each other.
+fn is_settled(recent: &[u64]) -> bool {
+    let (Some(lo), Some(hi)) = (recent.iter().min(), recent.iter().max()) else {
+        return false;
+    };
+    recent.len() >= SETTLED_READINGS && (hi - lo) * 100 <= *lo
 }
 
 fn write_rows<'a>(
@@ -411,4 +448,19 @@ fn write_rows<'a>(
     }
     w.flush()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn memory_is_settled_only_after_enough_readings_that_agree() {
+        let steady = [1000, 1005, 1002, 1009, 1001];
+        assert!(is_settled(&steady));
+        // Too few readings, or a save's copy still being freed.
+        assert!(!is_settled(&steady[1..]));
+        assert!(!is_settled(&[1400, 1200, 1000, 1000, 1000]));
+        assert!(!is_settled(&[]));
+    }
 }
