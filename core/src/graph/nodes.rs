@@ -3,9 +3,9 @@
 //! A robot's ids mostly come in ascending order, and std's B-tree splits a
 //! full leaf so that such inserts leave every leaf about half full (6 of
 //! 11 entries). A half-empty leaf of 8-byte boxes wastes a tenth of what one
-//! of 80-byte nodes does: on a 1e6-node map the boxes and their leaves took
-//! about 60 bytes a node less than the nodes in the leaves (README, *At
-//! scale*).
+//! of 80-byte nodes does. The global map boxes its nodes for the same
+//! reason; with both, a 1e6-node map's RSS fell by about a tenth (README,
+//! *At scale*).
 
 use std::collections::BTreeMap;
 use std::collections::btree_map;
