@@ -18,6 +18,7 @@
 //! - [`ann_index`]: [`AnnIndex`], an inverted file (rows in lists by their
 //!   nearest k-means centroid) that follows the query index and proposes
 //!   candidates on a large map.
+//! - [`spatial`]: [`spatial::Spatial`], the R-trees of node centres.
 //! - [`global_map`]: [`GlobalMap`], the fused nodes, their members and edges,
 //!   and ranked queries over them.
 //! - [`team_map`]: [`TeamMap`], which applies deltas, judges the links
@@ -39,6 +40,7 @@ pub mod global_map;
 pub mod match_index;
 pub mod place_recognition;
 pub mod query_index;
+pub mod spatial;
 pub mod team_map;
 pub mod transform;
 

@@ -161,12 +161,12 @@ fn bytes_of_another_form_or_basis_are_told_apart() {
         t.apply(&d, AlignMode::Search).unwrap();
     }
     let bytes = t.save().unwrap().to_vec().unwrap();
-    // The form leads: another one is refused by name.
+    // The form leads: another one (the one before) is refused by name.
     let mut other = bytes.clone();
-    other[0] = 9;
+    other[0] = 8;
     assert!(matches!(
         TeamMap::load(MergeConfig::default(), Some(default_codec()), &other),
-        Err(SnapshotError::Format { found: 9 })
+        Err(SnapshotError::Format { found: 8 })
     ));
     // Cut short: refused, not half loaded.
     assert!(matches!(

@@ -9,7 +9,7 @@ pub(crate) use saved::{Derived, LoadedChunk, LoadedHead, Space};
 
 use std::collections::BTreeMap;
 
-use rstar::RTree;
+use crate::merge::spatial::Spatial;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
@@ -76,7 +76,7 @@ pub struct GlobalMap {
     // Centres for radius look-ups (fusion and `near` queries); kept in step
     // with `nodes` by every mutation below. Not saved: its shape is never
     // seen (`within` sorts), so a loaded map builds it again.
-    index: RTree<Point>,
+    index: Spatial<Point>,
     // (low, high) → number of robot edges that map onto it; the edge exists
     // while the count is positive, so removing one robot's edge keeps another's.
     edges: BTreeMap<(GlobalNodeId, GlobalNodeId), u32>,

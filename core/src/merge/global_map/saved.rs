@@ -13,7 +13,7 @@ use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::Mutex;
 
-use rstar::RTree;
+use crate::merge::spatial::Spatial;
 use serde::{Deserialize, Serialize};
 
 use super::{GlobalMap, GlobalNode, GlobalNodeId, Point};
@@ -332,7 +332,7 @@ impl GlobalMap {
                 edges.insert(e, count);
             }
         }
-        let index = RTree::bulk_load(
+        let index = Spatial::bulk_load_with_params(
             nodes
                 .values()
                 .map(|n| Point::new(n.position, n.id))

@@ -10,14 +10,13 @@
 //! evidence, empty space is not. Both directions count: the source's nodes
 //! inside the target's footprint, and the target's nodes inside the source's.
 
-use rstar::RTree;
 use rstar::primitives::GeomWithData;
 
 use super::{RobotState, TeamMap};
 use crate::graph::{EXPLORED_CELL_M, NodeId, explored_cell};
 use crate::merge::Transform;
 
-type Spatial = RTree<GeomWithData<[f32; 3], NodeId>>;
+type Spatial = crate::merge::spatial::Spatial<GeomWithData<[f32; 3], NodeId>>;
 
 impl TeamMap {
     /// Nodes of either robot that `t` (source frame → target frame) puts

@@ -27,7 +27,6 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use rustc_hash::FxHashSet as HashSet;
 
-use rstar::RTree;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
@@ -35,6 +34,7 @@ use super::feature_index::HeldRow;
 use super::{FeatureIndex, GlobalMap, GlobalNodeId, MapQuery, MatchIndex, MergeConfig, Transform};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, Edge, Feature, GraphDelta, GraphError, Node, NodeId, RobotName};
+use crate::merge::spatial::Spatial;
 
 /// How a robot's frame was tied to the global frame, and on what evidence.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -259,7 +259,7 @@ pub struct RobotState {
     index: MatchIndex,
     // Node centres in its own frame as the evidence holds them
     // (`evidence_at`): what negative evidence looks up.
-    spatial: RTree<GeomWithData<[f32; 3], NodeId>>,
+    spatial: Spatial<GeomWithData<[f32; 3], NodeId>>,
     // Per node, the graph version at which its evidence last changed and
     // its centre then: what the links read. A node's evidence changes when
     // it is new, its label or matching feature changes, or it has moved
@@ -359,7 +359,7 @@ impl RobotState {
             .values()
             .map(|n| (n.id, (version, n.position)))
             .collect();
-        self.spatial = RTree::bulk_load(
+        self.spatial = Spatial::bulk_load_with_params(
             self.evidence_at
                 .iter()
                 .map(|(&id, &(_, p))| GeomWithData::new(p, id))
@@ -682,7 +682,7 @@ impl TeamMap {
             last_attempt: (0, 0, 0),
             assigned: BTreeMap::new(),
             index: MatchIndex::default(),
-            spatial: RTree::new(),
+            spatial: Spatial::new_with_params(),
             evidence_at: BTreeMap::new(),
             evidence: 0,
             last_decision: None,

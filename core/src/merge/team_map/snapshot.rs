@@ -21,7 +21,6 @@ use std::collections::BTreeMap;
 use std::hash::{Hash, Hasher};
 
 use rayon::prelude::*;
-use rstar::RTree;
 use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
@@ -31,6 +30,7 @@ use super::{Alignment, AlignmentKind, RobotState, TeamMap};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, NodeId, RobotName};
 use crate::merge::global_map::{LoadedChunk, LoadedHead};
+use crate::merge::spatial::Spatial;
 use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 
 /// Bumped whenever the saved form changes, or what the same deltas build
@@ -40,9 +40,10 @@ use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 /// by place, a raw feature as the wire's bytes; 7: the global map as a head
 /// and chunks of ids, without its spatial index; 8: matching features held
 /// as int8 codes and a scale per row, which also changes what the same
-/// deltas build): older bytes are then refused, and the map is replayed
-/// under the new rule.
-const FORMAT: u32 = 8;
+/// deltas build; 9: each robot's spatial tree with nodes of up to 16
+/// entries, `merge::spatial`): older bytes are then refused, and the map is
+/// replayed under the new rule.
+const FORMAT: u32 = 9;
 
 // The saved form, in postcard, piece by piece (`SavedBytes`):
 // - the top: the form, the anchor, the number of chunks and the number of
@@ -64,7 +65,7 @@ struct SavedFields<'a> {
     alignment: &'a Option<Alignment>,
     last_attempt: (usize, usize, usize),
     assigned: &'a BTreeMap<NodeId, GlobalNodeId>,
-    spatial: &'a RTree<GeomWithData<[f32; 3], NodeId>>,
+    spatial: &'a Spatial<GeomWithData<[f32; 3], NodeId>>,
     evidence_at: &'a BTreeMap<NodeId, (u64, [f32; 3])>,
     evidence: u64,
     last_decision: Option<AlignmentKind>,
@@ -78,7 +79,7 @@ struct LoadedRobot<'a> {
     alignment: Option<Alignment>,
     last_attempt: (usize, usize, usize),
     assigned: BTreeMap<NodeId, GlobalNodeId>,
-    spatial: RTree<GeomWithData<[f32; 3], NodeId>>,
+    spatial: Spatial<GeomWithData<[f32; 3], NodeId>>,
     evidence_at: BTreeMap<NodeId, (u64, [f32; 3])>,
     evidence: u64,
     last_decision: Option<AlignmentKind>,
