@@ -124,12 +124,35 @@ const MIN_PROPOSALS: usize = 30;
 
 // Where a row is: its list, its place there (in the list's raw rows when
 // `wire`), and a hash of its exact values (what tells that it changed).
+// Whether it is raw is the top bit of `slot`: 16 bytes, not 24 (one per
+// row of the map).
 #[derive(Clone, Copy, Debug)]
 struct Place {
     list: u32,
-    row: u32,
-    wire: bool,
+    slot: u32,
     print: u64,
+}
+
+// The bit of `Place::slot` that says the row is raw.
+const WIRE_BIT: u32 = 1 << 31;
+
+impl Place {
+    fn new(list: u32, row: usize, wire: bool, print: u64) -> Self {
+        // A list holds at most one row per map node, far fewer than 2^31.
+        let row = u32::try_from(row).unwrap_or(u32::MAX) & !WIRE_BIT;
+        let slot = if wire { row | WIRE_BIT } else { row };
+        Self { list, slot, print }
+    }
+
+    // Its place in the list's rows of its kind.
+    fn row(&self) -> usize {
+        (self.slot & !WIRE_BIT) as usize
+    }
+
+    // Whether it is among the list's raw rows.
+    fn wire(&self) -> bool {
+        self.slot & WIRE_BIT != 0
+    }
 }
 
 // A row as a list is given it: a raw row's bytes as the query row holds
@@ -210,16 +233,7 @@ impl Lists {
                 (l.wire_ids.len() - 1, true)
             }
         };
-        let row = row as u32;
-        self.at.insert(
-            id,
-            Place {
-                list,
-                row,
-                wire,
-                print,
-            },
-        );
+        self.at.insert(id, Place::new(list, row, wire, print));
     }
 
     // Takes `id` out of its list (the last row of its kind moves into its
@@ -230,8 +244,8 @@ impl Lists {
         };
         let dim = self.dim;
         let l = &mut self.lists[p.list as usize];
-        let r = p.row as usize;
-        let ids = if p.wire {
+        let r = p.row();
+        let ids = if p.wire() {
             l.wire.swap_remove(r);
             &mut l.wire_ids
         } else {
@@ -244,7 +258,7 @@ impl Lists {
         if let Some(&moved) = ids.get(r)
             && let Some(m) = self.at.get_mut(&moved)
         {
-            m.row = p.row;
+            *m = Place::new(m.list, r, m.wire(), m.print);
         }
     }
 }
@@ -645,8 +659,8 @@ mod tests {
         let lists = ann.lists.read().unwrap();
         for (id, q) in &raw {
             let p = lists.at[id];
-            assert!(p.wire, "row {id} is held by its bytes");
-            let held = &lists.lists[p.list as usize].wire[p.row as usize];
+            assert!(p.wire(), "row {id} is held by its bytes");
+            let held = &lists.lists[p.list as usize].wire[p.row()];
             assert!(Arc::ptr_eq(&held.0, &q.bytes), "row {id}");
         }
         drop(lists);
@@ -666,11 +680,11 @@ mod tests {
         let lists = ann.lists.read().unwrap();
         for (&id, p) in &lists.at {
             let l = &lists.lists[p.list as usize];
-            let ids = if p.wire { &l.wire_ids } else { &l.ids };
-            assert_eq!(ids[p.row as usize], id);
+            let ids = if p.wire() { &l.wire_ids } else { &l.ids };
+            assert_eq!(ids[p.row()], id);
             assert_eq!(l.codes.len(), l.ids.len() * dim);
         }
-        assert!(!lists.at[&2_000].wire && lists.at[&2_400].wire);
+        assert!(!lists.at[&2_000].wire() && lists.at[&2_400].wire());
     }
 
     #[test]
