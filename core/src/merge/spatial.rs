@@ -2,10 +2,11 @@
 //! evidence; the global map's, for fusion and `near` queries), with nodes of
 //! up to 16 entries instead of rstar's default 6.
 //!
-//! An entry is a 48-byte tree node whatever it holds, and a node's vector
-//! keeps room for a full one: on 1e6 inserted points the default tree took
-//! 92.6 bytes an entry, this one 74.1, at the same look-up time and about
-//! 8% more insert time (a counting allocator, one run).
+//! An entry is a 48-byte tree node whatever it holds, plus its share of the
+//! nodes above it and of the nodes' spare room, which fewer, fuller nodes
+//! cut: on 1e6 inserted points the default tree took 92.6 bytes an entry,
+//! this one 74.1, at the same look-up time and about 8% more insert time
+//! (a counting allocator, one run).
 
 use rstar::{RStarInsertionStrategy, RTree, RTreeParams};
 
