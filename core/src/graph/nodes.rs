@@ -47,11 +47,6 @@ impl Nodes {
         self.0.values().map(|n| &**n)
     }
 
-    /// (id, node) by ascending id.
-    pub fn iter(&self) -> impl DoubleEndedIterator<Item = (&NodeId, &Node)> + ExactSizeIterator {
-        self.0.iter().map(|(id, n)| (id, &**n))
-    }
-
     /// Puts `node` under its id, replacing the node there (in its box).
     pub(crate) fn insert(&mut self, node: &Node) {
         match self.0.entry(node.id) {
@@ -80,17 +75,5 @@ impl std::ops::Index<&NodeId> for Nodes {
 impl FromIterator<(NodeId, Node)> for Nodes {
     fn from_iter<I: IntoIterator<Item = (NodeId, Node)>>(iter: I) -> Self {
         Self(iter.into_iter().map(|(id, n)| (id, Box::new(n))).collect())
-    }
-}
-
-impl<'a> IntoIterator for &'a Nodes {
-    type Item = (&'a NodeId, &'a Node);
-    type IntoIter = std::iter::Map<
-        btree_map::Iter<'a, NodeId, Box<Node>>,
-        fn((&'a NodeId, &'a Box<Node>)) -> (&'a NodeId, &'a Node),
-    >;
-
-    fn into_iter(self) -> Self::IntoIter {
-        self.0.iter().map(|(id, n)| (id, &**n))
     }
 }

@@ -10,13 +10,9 @@
 //! evidence, empty space is not. Both directions count: the source's nodes
 //! inside the target's footprint, and the target's nodes inside the source's.
 
-use rstar::primitives::GeomWithData;
-
-use super::{RobotState, TeamMap};
+use super::{Centres, RobotState, TeamMap};
 use crate::graph::{EXPLORED_CELL_M, NodeId, explored_cell};
 use crate::merge::Transform;
-
-type Spatial = crate::merge::spatial::Spatial<GeomWithData<[f32; 3], NodeId>>;
 
 impl TeamMap {
     /// Nodes of either robot that `t` (source frame → target frame) puts
@@ -143,7 +139,7 @@ impl TeamMap {
     }
 }
 
-fn within(index: &Spatial, at: [f32; 3], radius: f32) -> Vec<NodeId> {
+fn within(index: &Centres, at: [f32; 3], radius: f32) -> Vec<NodeId> {
     index
         .locate_within_distance(at, radius * radius)
         .map(|p| p.data)

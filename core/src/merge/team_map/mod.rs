@@ -242,6 +242,10 @@ pub enum MergeError {
     Coded(NodeId),
 }
 
+// A robot's node centres in its own frame, by node (what negative evidence
+// looks up; saved with the robot).
+pub(super) type Centres = Spatial<GeomWithData<[f32; 3], NodeId>>;
+
 /// One robot as the team map knows it (saved by [`snapshot`]).
 #[derive(Clone, Debug)]
 pub struct RobotState {
@@ -259,7 +263,7 @@ pub struct RobotState {
     index: MatchIndex,
     // Node centres in its own frame as the evidence holds them
     // (`evidence_at`): what negative evidence looks up.
-    spatial: Spatial<GeomWithData<[f32; 3], NodeId>>,
+    spatial: Centres,
     // Per node, the graph version at which its evidence last changed and
     // its centre then: what the links read. A node's evidence changes when
     // it is new, its label or matching feature changes, or it has moved

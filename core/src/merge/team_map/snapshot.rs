@@ -21,16 +21,14 @@ use std::collections::BTreeMap;
 use std::hash::{Hash, Hasher};
 
 use rayon::prelude::*;
-use rstar::primitives::GeomWithData;
 use serde::{Deserialize, Serialize};
 
 use super::fusion::{copied_row, copied_wire, member_feature};
 use super::saved_bytes::{PieceKey, SavedBytes, SavedPiece, Segments};
-use super::{Alignment, AlignmentKind, RobotState, TeamMap};
+use super::{Alignment, AlignmentKind, Centres, RobotState, TeamMap};
 use crate::codec::FeatureCodec;
 use crate::graph::{CoGraph, NodeId, RobotName};
 use crate::merge::global_map::{LoadedChunk, LoadedHead};
-use crate::merge::spatial::Spatial;
 use crate::merge::{GlobalMap, GlobalNodeId, MatchIndex, MergeConfig};
 
 /// Bumped whenever the saved form changes, or what the same deltas build
@@ -65,7 +63,7 @@ struct SavedFields<'a> {
     alignment: &'a Option<Alignment>,
     last_attempt: (usize, usize, usize),
     assigned: &'a BTreeMap<NodeId, GlobalNodeId>,
-    spatial: &'a Spatial<GeomWithData<[f32; 3], NodeId>>,
+    spatial: &'a Centres,
     evidence_at: &'a BTreeMap<NodeId, (u64, [f32; 3])>,
     evidence: u64,
     last_decision: Option<AlignmentKind>,
@@ -79,7 +77,7 @@ struct LoadedRobot<'a> {
     alignment: Option<Alignment>,
     last_attempt: (usize, usize, usize),
     assigned: BTreeMap<NodeId, GlobalNodeId>,
-    spatial: Spatial<GeomWithData<[f32; 3], NodeId>>,
+    spatial: Centres,
     evidence_at: BTreeMap<NodeId, (u64, [f32; 3])>,
     evidence: u64,
     last_decision: Option<AlignmentKind>,
