@@ -90,6 +90,36 @@ struct Pairs {
     n_target: usize,
 }
 
+// The source and target nodes an inlier count has taken: a node is taken
+// in the current count when its mark is the count's stamp, so a count
+// clears nothing.
+struct Used {
+    source: Vec<u32>,
+    target: Vec<u32>,
+    stamp: u32,
+}
+
+impl Used {
+    fn new(pairs: &Pairs) -> Self {
+        Self {
+            source: vec![0; pairs.n_source],
+            target: vec![0; pairs.n_target],
+            stamp: 0,
+        }
+    }
+
+    // The next count's stamp; every mark is cleared once the stamps run out.
+    fn next(&mut self) -> u32 {
+        if self.stamp == u32::MAX {
+            self.source.fill(0);
+            self.target.fill(0);
+            self.stamp = 0;
+        }
+        self.stamp += 1;
+        self.stamp
+    }
+}
+
 impl Pairs {
     fn new(mut list: Vec<Correspondence>) -> Self {
         list.sort_by(|a, b| {
@@ -122,16 +152,32 @@ impl Pairs {
     // Indices of the correspondences that agree with `t`, one-to-one, greedy
     // in similarity order.
     fn inliers(&self, t: &Transform, radius: f32) -> Vec<usize> {
-        let r2 = radius * radius;
-        let mut used_s = vec![false; self.n_source];
-        let mut used_t = vec![false; self.n_target];
         let mut kept = Vec::new();
+        self.agreeing(t, radius, &mut Used::new(self), |k| kept.push(k));
+        kept
+    }
+
+    // How many correspondences agree with `t` (`inliers`' length), with
+    // `used` kept from count to count: a vote counts every proposal's
+    // inliers but lists those of a few.
+    fn inlier_count(&self, t: &Transform, radius: f32, used: &mut Used) -> usize {
+        let mut n = 0;
+        self.agreeing(t, radius, used, |_| n += 1);
+        n
+    }
+
+    // Passes each correspondence that agrees with `t` to `keep`, one-to-one,
+    // greedy in similarity order: the one rule `inliers` and
+    // `inlier_count` share.
+    fn agreeing(&self, t: &Transform, radius: f32, used: &mut Used, mut keep: impl FnMut(usize)) {
+        let r2 = radius * radius;
+        let stamp = used.next();
         // `Transform::apply` by hand: one sin/cos per call, not per pair.
         let (sin, cos) = t.yaw.sin_cos();
         let tr = t.translation;
         for (k, c) in self.list.iter().enumerate() {
             let (s, g) = (self.source[k], self.target[k]);
-            if used_s[s] || used_t[g] {
+            if used.source[s] == stamp || used.target[g] == stamp {
                 continue;
             }
             let [x, y, z] = c.local;
@@ -142,12 +188,11 @@ impl Pairs {
             ];
             let e2: f32 = (0..3).map(|j| (p[j] - c.target_position[j]).powi(2)).sum();
             if e2 <= r2 {
-                used_s[s] = true;
-                used_t[g] = true;
-                kept.push(k);
+                used.source[s] = stamp;
+                used.target[g] = stamp;
+                keep(k);
             }
         }
-        kept
     }
 
     // Least squares over the inliers, then count again, twice.
@@ -206,27 +251,30 @@ impl<'a> PlaceRecognizer<'a> {
             None => self.rigid_proposals(&pairs),
         };
         let d = self.config.vote_radius;
-        // Every proposal with its inliers, most inliers first (then by order).
-        let mut scored: Vec<(Transform, Vec<usize>)> = proposals
+        // Every proposal with its inlier count, most inliers first (then by
+        // order); the inliers themselves are listed only for the proposals
+        // the greedy pass below looks at.
+        let mut used = Used::new(&pairs);
+        let mut scored: Vec<(Transform, usize)> = proposals
             .into_iter()
             .map(|t| {
-                let inl = pairs.inliers(&t, d);
-                (t, inl)
+                let n = pairs.inlier_count(&t, d, &mut used);
+                (t, n)
             })
-            .filter(|(_, inl)| !inl.is_empty())
+            .filter(|&(_, n)| n > 0)
             .collect();
-        scored.sort_by_key(|s| std::cmp::Reverse(s.1.len()));
+        scored.sort_by_key(|s| std::cmp::Reverse(s.1));
         // Greedy: a proposal becomes a hypothesis when it contradicts every
         // one kept so far (the first is the winner, the next its runner-up).
         let mut kept: Vec<(Transform, Vec<[f32; 3]>)> = Vec::new();
-        for (t, inl) in &scored {
+        for (t, _) in &scored {
             if kept.len() == MAX_HYPOTHESES {
                 break;
             }
             if !kept.iter().all(|(k, pts)| contradicts(k, pts, t, d)) {
                 continue;
             }
-            let (t, inl) = pairs.refine(*t, inl.clone(), yaw, d);
+            let (t, inl) = pairs.refine(*t, pairs.inliers(t, d), yaw, d);
             // Refinement can pull a variant onto a kept hypothesis.
             if !kept.iter().all(|(k, pts)| contradicts(k, pts, &t, d)) {
                 continue;
