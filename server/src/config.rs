@@ -70,6 +70,16 @@ pub struct ServiceConfig {
     /// in the traffic that follows, and a restart then replays nothing. 0:
     /// only every `snapshot_every` deltas and at shutdown.
     pub snapshot_idle_ms: u64,
+    /// Save the team map every `snapshot_every` deltas, but no sooner than
+    /// this long after the writer last saved it, ms. A save is stored in
+    /// its delta's transaction, so that batch and the batches behind it
+    /// wait while the whole map is written: under heavy traffic, a save
+    /// every `snapshot_every` deltas is a stall every second or two (see
+    /// the README's Snapshots). A restart after a crash then replays up to
+    /// this long's deltas (or `snapshot_every`, whichever is more); a clean
+    /// shutdown saves the map either way. 0: every `snapshot_every` deltas,
+    /// however fast they come.
+    pub snapshot_min_ms: u64,
     /// Saved maps kept, the newest; older ones are deleted. 0: every one is
     /// kept (a look back with features or a query then loads a saved map
     /// near any time, at the cost of the database's size; without features
@@ -101,7 +111,8 @@ pub struct ServiceConfig {
 /// needs saved maps (`snapshot_every` > 0): the base is the newest saved
 /// map older than `keep_secs`, and one of each eighth of `keep_secs` is
 /// kept for it, so the history kept whole is `keep_secs` and at most an
-/// eighth more (and `snapshot_every` deltas).
+/// eighth more (and `snapshot_every` deltas or `snapshot_min_ms`, whichever
+/// is longer).
 ///
 /// ```toml
 /// [retention]
@@ -208,6 +219,7 @@ impl Default for ServiceConfig {
             text_model: None,
             snapshot_every: 1000,
             snapshot_idle_ms: 1000,
+            snapshot_min_ms: 10_000,
             snapshot_keep: 4,
             ann: AnnConfig::default(),
             retention: RetentionConfig::default(),

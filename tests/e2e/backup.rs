@@ -188,6 +188,7 @@ async fn a_restore_refuses_damaged_copies_live_databases_and_existing_targets() 
     let sim = cograph_tests::twin_room_team();
     let config = ServiceConfig {
         snapshot_every: 8,
+        snapshot_min_ms: 0,
         ..ServiceConfig::default()
     };
     let server = TestServer::start(&db, config.clone()).await;

@@ -18,6 +18,7 @@ use cograph_tests::{TestServer, coded_protobuf, sqlite, twin_room_team};
 fn config() -> ServiceConfig {
     ServiceConfig {
         snapshot_every: 4,
+        snapshot_min_ms: 0,
         retention: RetentionConfig {
             keep_secs: 1,
             period_secs: 1,
@@ -190,6 +191,7 @@ async fn a_compaction_that_stopped_after_writing_its_base_is_finished_by_the_nex
     // A history with every version kept, saved maps along it.
     let keep_all = ServiceConfig {
         snapshot_every: 4,
+        snapshot_min_ms: 0,
         ..ServiceConfig::default()
     };
     let server = TestServer::start(&db, keep_all).await;

@@ -10,13 +10,15 @@ use cograph_server::ServiceConfig;
 use cograph_server::store::StoreError;
 use cograph_tests::{TestDb, TestServer, coded_protobuf, push_timed, twin_room_team};
 
-// Saves every `every` deltas, `keep` kept, none for being idle (so the
-// snapshots are where the tests expect them, however slow the machine).
+// Saves every `every` deltas however fast they come, `keep` kept, none for
+// being idle (so the snapshots are where the tests expect them, however
+// slow or fast the machine).
 fn config(every: usize, keep: usize) -> ServiceConfig {
     ServiceConfig {
         snapshot_every: every,
         snapshot_keep: keep,
         snapshot_idle_ms: 0,
+        snapshot_min_ms: 0,
         ..ServiceConfig::default()
     }
 }
@@ -305,6 +307,25 @@ async fn a_chunk_of_the_global_map_unchanged_since_a_save_is_stored_once() {
     let full = TestServer::start(&db, config(0, 2)).await;
     assert_eq!(full.client.map(true).await.unwrap(), live);
     full.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn saves_wait_for_snapshot_min_ms_after_the_last() {
+    // Every 2 deltas, but a minute apart: of the team's deltas, sent in
+    // seconds, only the second is saved with (and the map at shutdown).
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("cograph.db");
+    let spaced = ServiceConfig {
+        snapshot_min_ms: 60_000,
+        ..config(2, 0)
+    };
+    let server = TestServer::start(&db, spaced).await;
+    let n = stream_team(&server).await.len() as i64;
+    assert!(n >= 6, "{n} deltas");
+    // Stored with their deltas: all there once the last is answered.
+    assert_eq!(snapshots_until(&db, |_| true).await, vec![2]);
+    server.stop().await;
+    assert_eq!(snapshots_until(&db, |_| true).await, vec![n, 2]);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

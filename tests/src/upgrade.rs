@@ -18,6 +18,7 @@ pub fn fixture_config() -> ServiceConfig {
     ServiceConfig {
         auth: true,
         snapshot_every: 16,
+        snapshot_min_ms: 0,
         ..ServiceConfig::default()
     }
 }

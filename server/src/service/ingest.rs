@@ -4,7 +4,8 @@
 //! (retry, conflict, gap), merge
 //! (the writer task, a batch at a time, the map's write lock taken for one
 //! delta at a time and its merge run off the runtime's workers; every
-//! `snapshot_every` deltas the map is saved (and once the writer is idle
+//! `snapshot_every` deltas, no sooner than `snapshot_min_ms` after the last
+//! save, the map is saved (and once the writer is idle
 //! for `snapshot_idle_ms`, `snapshot.rs`), and
 //! when the timeline is due the global map is taken whole as a view, both
 //! under the read lock, to be stored with the delta), store with its batch
@@ -345,6 +346,7 @@ impl MapService {
                     if snapshot {
                         // Due again after as many more if this one fails.
                         state.since_snapshot = 0;
+                        state.saved_at = Some(std::time::Instant::now());
                     }
                     if view || snapshot {
                         // Under the read lock: queries go on meanwhile.

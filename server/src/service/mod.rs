@@ -123,6 +123,9 @@ struct State {
     // Deltas applied since the map was last saved (or loaded from a saved
     // map): the writer saves it again after `snapshot_every`.
     since_snapshot: usize,
+    // When the writer last saved the map (None: not since the map was
+    // built): the next save waits for `snapshot_min_ms` after it.
+    saved_at: Option<std::time::Instant>,
     // The digest of the deltas the map holds (`store::digest_step` over
     // their content hashes, in order), saved with it.
     digest: [u8; 32],

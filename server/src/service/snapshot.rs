@@ -19,9 +19,13 @@ use super::{MapService, RobotMeta, State};
 use crate::config::ServiceConfig;
 use crate::store::SnapshotWrite;
 
-/// Whether the map in `state` is due to be saved.
+/// Whether the map in `state` is due to be saved: `snapshot_every` deltas
+/// since the last save, and `snapshot_min_ms` since the writer took it.
 pub(super) fn due(config: &ServiceConfig, state: &State) -> bool {
-    config.snapshot_every > 0 && state.since_snapshot >= config.snapshot_every
+    let spaced = state
+        .saved_at
+        .is_none_or(|at| at.elapsed() >= std::time::Duration::from_millis(config.snapshot_min_ms));
+    config.snapshot_every > 0 && state.since_snapshot >= config.snapshot_every && spaced
 }
 
 /// The map in `state`, saved, to be stored.
@@ -105,6 +109,7 @@ impl MapService {
         }
         // Due again after `snapshot_every` more if this one fails.
         state.since_snapshot = 0;
+        state.saved_at = Some(std::time::Instant::now());
         // Under the read lock: queries go on meanwhile.
         let state = state.downgrade();
         match save(&inner.config, &state) {

@@ -101,8 +101,9 @@ pub struct CrashArgs {
     #[arg(long, default_value_t = 400)]
     pub max_ms: u64,
     /// The server saves its map every this many deltas (its
-    /// `snapshot_every`), so that restarts load snapshots the kills may
-    /// have caught half-written; 0: no snapshots, every restart replays all.
+    /// `snapshot_every`, with `snapshot_min_ms = 0`), so that restarts load
+    /// snapshots the kills may have caught half-written; 0: no snapshots,
+    /// every restart replays all.
     #[arg(long, default_value_t = 25)]
     pub snapshot_every: usize,
     /// Keep the database and the server's logs in this folder (default: a
@@ -277,7 +278,10 @@ pub fn crash_test(args: &CrashArgs) -> anyhow::Result<CrashReport> {
     let config = dir.join("server.toml");
     std::fs::write(
         &config,
-        format!("snapshot_every = {}\n", args.snapshot_every),
+        format!(
+            "snapshot_every = {}\nsnapshot_min_ms = 0\n",
+            args.snapshot_every
+        ),
     )
     .with_context(|| format!("writing {}", config.display()))?;
     let server = ServerProcess {
