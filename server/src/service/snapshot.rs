@@ -20,7 +20,8 @@ use crate::config::ServiceConfig;
 use crate::store::SnapshotWrite;
 
 /// Whether the map in `state` is due to be saved: `snapshot_every` deltas
-/// since the last save, and `snapshot_min_ms` since the writer took it.
+/// since the last save, and `snapshot_min_ms` since the writer last saved
+/// it (at once for the first save after the map was built).
 pub(super) fn due(config: &ServiceConfig, state: &State) -> bool {
     let spaced = state
         .saved_at
