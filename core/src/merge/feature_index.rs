@@ -448,10 +448,11 @@ impl FeatureIndex {
             .iter()
             .flat_map(|&q| queries[q].iter().copied())
             .collect();
-        // A block's scores, no longer than the rows: a small bucket searched
-        // by many queries would otherwise zero (and fault in) megabytes.
-        let mut scores = vec![0.0f32; m * BLOCK.min(self.first.len())];
-        let mut b = Vec::with_capacity(BLOCK.min(self.first.len()) * self.dim);
+        // A block no longer than the rows: a small bucket searched by many
+        // queries would otherwise zero (and fault in) megabytes of scores.
+        let block = BLOCK.min(self.first.len());
+        let mut scores = vec![0.0f32; m * block];
+        let mut b = Vec::with_capacity(block * self.dim);
         for start in (0..self.first.len()).step_by(BLOCK) {
             let n = BLOCK.min(self.first.len() - start);
             b.clear();

@@ -344,9 +344,7 @@ impl MapService {
                         state.since_view = 0;
                     }
                     if snapshot {
-                        // Due again after as many more if this one fails.
-                        state.since_snapshot = 0;
-                        state.saved_at = Some(std::time::Instant::now());
+                        super::snapshot::taken(&mut state);
                     }
                     if view || snapshot {
                         // Under the read lock: queries go on meanwhile.

@@ -23,10 +23,18 @@ use crate::store::SnapshotWrite;
 /// since the last save, and `snapshot_min_ms` since the writer last saved
 /// it (at once for the first save after the map was built).
 pub(super) fn due(config: &ServiceConfig, state: &State) -> bool {
-    let spaced = state
-        .saved_at
-        .is_none_or(|at| at.elapsed() >= std::time::Duration::from_millis(config.snapshot_min_ms));
-    config.snapshot_every > 0 && state.since_snapshot >= config.snapshot_every && spaced
+    let min = std::time::Duration::from_millis(config.snapshot_min_ms);
+    config.snapshot_every > 0
+        && state.since_snapshot >= config.snapshot_every
+        && state.saved_at.is_none_or(|at| at.elapsed() >= min)
+}
+
+/// Notes that the writer is taking a save of the map now: the next is due
+/// `snapshot_every` deltas and `snapshot_min_ms` later (after as many more
+/// if this one fails).
+pub(super) fn taken(state: &mut State) {
+    state.since_snapshot = 0;
+    state.saved_at = Some(std::time::Instant::now());
 }
 
 /// The map in `state`, saved, to be stored.
@@ -108,9 +116,7 @@ impl MapService {
         if state.since_snapshot == 0 {
             return None;
         }
-        // Due again after `snapshot_every` more if this one fails.
-        state.since_snapshot = 0;
-        state.saved_at = Some(std::time::Instant::now());
+        taken(&mut state);
         // Under the read lock: queries go on meanwhile.
         let state = state.downgrade();
         match save(&inner.config, &state) {
