@@ -213,7 +213,12 @@ impl HeldRow {
 
     /// Its floats ([`floats_of`]).
     pub fn floats(&self) -> Vec<f32> {
-        floats_of(&self.codes, self.scale).collect()
+        self.values().collect()
+    }
+
+    /// Its floats, made one by one as read.
+    pub fn values(&self) -> impl Iterator<Item = f32> + '_ {
+        floats_of(&self.codes, self.scale)
     }
 
     /// Whether its floats are `feature`'s (as `floats() == feature`, with
@@ -233,6 +238,11 @@ impl FeatureIndex {
         self.scales.reserve(more);
         self.first.reserve(more);
         self.row_of.reserve(more);
+    }
+
+    /// The length of the features held (0 before the first).
+    pub(crate) fn dim(&self) -> usize {
+        self.dim
     }
 
     /// Number of features held (ids, not distinct rows).
@@ -388,6 +398,13 @@ impl FeatureIndex {
             self.each_on_row(r, |id| out.push(id));
         }
         out
+    }
+
+    /// The floats of `id`'s feature as held, made one by one as read (what
+    /// [`Self::get`] collects).
+    pub(crate) fn values(&self, id: u64) -> Option<impl Iterator<Item = f32> + '_> {
+        let r = *self.row_of.get(&id)?;
+        Some(floats_of(self.codes(r), self.scales[r]))
     }
 
     /// The feature of `id`, as held.

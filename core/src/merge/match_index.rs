@@ -107,24 +107,23 @@ impl MatchIndex {
     /// [`Self::upsert`] of a row another index holds: held as that very row
     /// ([`FeatureIndex::upsert_held`]).
     pub(crate) fn upsert_held(&mut self, id: u64, label: &str, row: &HeldRow) {
-        let held = row.floats();
-        let feature = &held[..];
         // The same label, others in the bucket: replaced in its row, the sum
-        // changed as a removal and an insertion would change it (a bucket of
-        // one is emptied and filled again, its sum from zero, as before).
+        // changed as a removal and an insertion would change it, value by
+        // value (a bucket of one is emptied and filled again, its sum from
+        // zero, as before).
         if let Some(&slot) = self.label_of.get(&id)
             && let Some(bucket) = self.buckets.get_mut(slot as usize)
             && bucket.label == label
             && bucket.features.len() > 1
-            && let Some(old) = bucket.features.get(id)
-            && old.len() == feature.len()
+            && bucket.features.dim() == row.codes.len()
         {
-            bucket.sum.iter_mut().zip(&old).for_each(|(a, b)| *a -= b);
-            bucket
-                .sum
-                .iter_mut()
-                .zip(feature)
-                .for_each(|(a, b)| *a += b);
+            if let Some(old) = bucket.features.values(id) {
+                bucket
+                    .sum
+                    .iter_mut()
+                    .zip(old.zip(row.values()))
+                    .for_each(|(a, (was, is))| *a = *a - was + is);
+            }
             bucket.features.upsert_held(id, row);
             return;
         }
@@ -133,12 +132,12 @@ impl MatchIndex {
         let bucket = &mut self.buckets[slot];
         if bucket.features.upsert_held(id, row) {
             if bucket.sum.is_empty() {
-                bucket.sum = vec![0.0; feature.len()];
+                bucket.sum = vec![0.0; row.codes.len()];
             }
             bucket
                 .sum
                 .iter_mut()
-                .zip(feature)
+                .zip(row.values())
                 .for_each(|(a, b)| *a += b);
             self.label_of.insert(id, slot as u32);
         }
@@ -152,8 +151,8 @@ impl MatchIndex {
         let Some(bucket) = self.buckets.get_mut(slot as usize) else {
             return;
         };
-        if let Some(f) = bucket.features.get(id) {
-            bucket.sum.iter_mut().zip(&f).for_each(|(a, b)| *a -= b);
+        if let Some(f) = bucket.features.values(id) {
+            bucket.sum.iter_mut().zip(f).for_each(|(a, b)| *a -= b);
         }
         bucket.features.remove(id);
         if bucket.features.is_empty() {
