@@ -1,6 +1,7 @@
 //! [`Spatial`]: the R-trees of node centres (each robot's, for negative
-//! evidence; the global map's, for fusion and `near` queries), with nodes of
-//! up to 16 entries instead of rstar's default 6.
+//! evidence; the global map's, for fusion and `near` queries, which holds
+//! each centre on a grid, `global_map::on_grid`), with nodes of up to 16
+//! entries instead of rstar's default 6.
 //!
 //! An entry is a 48-byte tree node whatever it holds, plus its share of the
 //! nodes above it and of the nodes' spare room, which fewer, fuller nodes

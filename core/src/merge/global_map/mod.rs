@@ -56,9 +56,28 @@ impl GlobalNode {
 
 type Point = GeomWithData<[f32; 3], GlobalNodeId>;
 
-// Squared distance, as the spatial index measures `within`.
+// Squared distance, as `within` measures it.
 fn distance2(a: [f32; 3], b: [f32; 3]) -> f32 {
     a.iter().zip(&b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// The grid (metres) the spatial index holds centres on: a fused node's
+/// centre moves by millimetres each time a member is seen again, and on the
+/// grid most of those moves leave the index as it is.
+const GRID: f32 = 0.1;
+
+/// How far a centre can lie from its point on the grid, at most: half a
+/// cell's diagonal (0.087 m) with room for rounding.
+const GRID_REACH: f32 = GRID;
+
+/// Where the spatial index holds the centre `p`: on the [`GRID`].
+fn on_grid(p: [f32; 3]) -> [f32; 3] {
+    p.map(|x| (x / GRID).round() * GRID)
+}
+
+/// The spatial index's entry of the node `id` centred at `p`.
+fn point(p: [f32; 3], id: GlobalNodeId) -> Point {
+    Point::new(on_grid(p), id)
 }
 
 /// The global map: nodes, a spatial index over their centres, and edges
@@ -73,9 +92,10 @@ pub struct GlobalMap {
     // queries rank by), the one copy, as rows that a query scans from a
     // snapshot ([`GlobalMap::query_plan`]).
     features: QueryIndex,
-    // Centres for radius look-ups (fusion and `near` queries); kept in step
-    // with `nodes` by every mutation below. Not saved: its shape is never
-    // seen (`within` sorts), so a loaded map builds it again.
+    // Centres for radius look-ups (fusion and `near` queries), each on the
+    // grid (`point`); kept in step with `nodes` by every mutation below. Not
+    // saved: its shape is never seen (`within` measures the centres
+    // themselves and sorts), so a loaded map builds it again.
     index: Spatial<Point>,
     // (low, high) → number of robot edges that map onto it; the edge exists
     // while the count is positive, so removing one robot's edge keeps another's.
@@ -212,10 +232,18 @@ impl GlobalMap {
 
     /// Ids of the nodes whose centre is within `radius` of `center`, sorted.
     pub fn within(&self, center: [f32; 3], radius: f32) -> Vec<GlobalNodeId> {
+        // The index holds centres on the grid: look as much further, then
+        // measure each centre itself.
+        let reach = radius + GRID_REACH;
         let mut ids: Vec<GlobalNodeId> = self
             .index
-            .locate_within_distance(center, radius * radius)
+            .locate_within_distance(center, reach * reach)
             .map(|p| p.data)
+            .filter(|id| {
+                self.nodes
+                    .get(id)
+                    .is_some_and(|n| distance2(n.position, center) <= radius * radius)
+            })
             .collect();
         ids.sort_unstable();
         ids
@@ -331,7 +359,7 @@ impl GlobalMap {
         node.id = id;
         self.features.upsert_row(id, feature);
         self.matching.upsert_held(id, &node.label, match_feature);
-        self.index.insert(Point::new(node.position, id));
+        self.index.insert(point(node.position, id));
         self.nodes.insert(id, Box::new(node));
         id
     }
@@ -361,11 +389,11 @@ impl GlobalMap {
             return;
         };
         self.matching.upsert(id, &label, match_feature);
-        if n.position != position {
-            self.index.remove(&Point::new(n.position, id));
-            self.index.insert(Point::new(position, id));
-            n.position = position;
+        if on_grid(n.position) != on_grid(position) {
+            self.index.remove(&point(n.position, id));
+            self.index.insert(point(position, id));
         }
+        n.position = position;
         n.size = size;
         n.label = label;
     }
@@ -384,7 +412,7 @@ impl GlobalMap {
         let n = *self.nodes.remove(&id)?;
         self.touch(id);
         self.head_stamp = next_edit();
-        self.index.remove(&Point::new(n.position, id));
+        self.index.remove(&point(n.position, id));
         self.features.remove(id);
         self.matching.remove(id);
         Some(n)
@@ -418,5 +446,63 @@ impl GlobalMap {
     // Marks the chunk of `id` changed.
     fn touch(&mut self, id: GlobalNodeId) {
         self.stamps.insert(saved::chunk_of(id), next_edit());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    // `within` holds centres on the grid but answers by the centres
+    // themselves: the same ids a scan of every node gives, as nodes move by
+    // millimetres (most moves stay in their cell) and by metres.
+    #[test]
+    fn within_answers_by_the_centres_whatever_the_grid_holds() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut map = GlobalMap::default();
+        let feature = [1.0f32, 0.0, 0.0];
+        let row = HeldRow::of(&feature);
+        let mut at = |rng: &mut rand_chacha::ChaCha8Rng| -> [f32; 3] {
+            [(); 3].map(|_| rng.random_range(-3.0f32..3.0))
+        };
+        let ids: Vec<GlobalNodeId> = (0..300)
+            .map(|_| {
+                let node = GlobalNode {
+                    id: 0,
+                    position: at(&mut rng),
+                    size: [0.1; 3],
+                    label: "chair".into(),
+                    members: Vec::new(),
+                };
+                map.insert(node, QueryRow::Floats(&feature), &row)
+            })
+            .collect();
+        let scan = |map: &GlobalMap, center: [f32; 3], radius: f32| -> Vec<GlobalNodeId> {
+            map.nodes()
+                .filter(|n| distance2(n.position, center) <= radius * radius)
+                .map(|n| n.id)
+                .collect()
+        };
+        for round in 0..400 {
+            let id = ids[rng.random_range(0..ids.len())];
+            let Some(was) = map.node(id).map(|n| n.position) else {
+                continue;
+            };
+            let step = if round % 10 == 0 { 1.0 } else { 0.004 };
+            let to = was.map(|x| x + rng.random_range(-step..step));
+            map.set_summary(id, to, [0.1; 3], "chair".into(), &feature);
+            let center = at(&mut rng);
+            // Radii down to far less than a cell, and one node's own centre.
+            for (c, r) in [(center, 0.5f32), (center, 0.03), (to, 0.0), (to, 0.051)] {
+                assert_eq!(map.within(c, r), scan(&map, c, r), "round {round}");
+            }
+        }
+        // Removed nodes leave the index.
+        for &id in &ids[..100] {
+            map.remove(id);
+        }
+        assert_eq!(map.within([0.0; 3], 10.0), scan(&map, [0.0; 3], 10.0));
+        assert_eq!(map.within([0.0; 3], 10.0).len(), 200);
     }
 }

@@ -16,7 +16,7 @@ use std::sync::Mutex;
 use crate::merge::spatial::Spatial;
 use serde::{Deserialize, Serialize};
 
-use super::{GlobalMap, GlobalNode, GlobalNodeId, Point};
+use super::{GlobalMap, GlobalNode, GlobalNodeId, point};
 use crate::graph::{QuantizedFeature, RobotName};
 use crate::merge::edit_stamp::next_edit;
 use crate::merge::feature_index::HeldRow;
@@ -333,10 +333,7 @@ impl GlobalMap {
             }
         }
         let index = Spatial::bulk_load_with_params(
-            nodes
-                .values()
-                .map(|n| Point::new(n.position, n.id))
-                .collect(),
+            nodes.values().map(|n| point(n.position, n.id)).collect(),
         );
         Ok(Self {
             nodes,
