@@ -463,7 +463,7 @@ mod tests {
         let mut map = GlobalMap::default();
         let feature = [1.0f32, 0.0, 0.0];
         let row = HeldRow::of(&feature);
-        let mut at = |rng: &mut rand_chacha::ChaCha8Rng| -> [f32; 3] {
+        let at = |rng: &mut rand_chacha::ChaCha8Rng| -> [f32; 3] {
             [(); 3].map(|_| rng.random_range(-3.0f32..3.0))
         };
         let ids: Vec<GlobalNodeId> = (0..300)
