@@ -66,13 +66,25 @@ fn distance2(a: [f32; 3], b: [f32; 3]) -> f32 {
 /// grid most of those moves leave the index as it is.
 const GRID: f32 = 0.1;
 
+/// Coordinates (metres) beyond which a centre is held as it is: an `f32`
+/// step there (1 mm at 10 km, half a metre at UTM's 4,500 km) would make the
+/// grid's rounding unbounded by [`GRID_REACH`].
+const GRID_SPAN: f32 = 1.0e4;
+
 /// How far a centre can lie from its point on the grid, at most: half a
-/// cell's diagonal (0.087 m) with room for rounding.
+/// cell's diagonal (0.087 m) with room for rounding within [`GRID_SPAN`].
 const GRID_REACH: f32 = GRID;
 
-/// Where the spatial index holds the centre `p`: on the [`GRID`].
+/// Where the spatial index holds the centre `p`: on the [`GRID`], each
+/// coordinate within [`GRID_SPAN`].
 fn on_grid(p: [f32; 3]) -> [f32; 3] {
-    p.map(|x| (x / GRID).round() * GRID)
+    p.map(|x| {
+        if x.abs() <= GRID_SPAN {
+            (x / GRID).round() * GRID
+        } else {
+            x
+        }
+    })
 }
 
 /// The spatial index's entry of the node `id` centred at `p`.
@@ -496,6 +508,34 @@ mod tests {
             // Radii down to far less than a cell, and one node's own centre.
             for (c, r) in [(center, 0.5f32), (center, 0.03), (to, 0.0), (to, 0.051)] {
                 assert_eq!(map.within(c, r), scan(&map, c, r), "round {round}");
+            }
+        }
+        // Far from the origin (UTM-like coordinates, beyond the grid's span,
+        // and either side of its edge) the same.
+        for base in [4.5e6f32, 1.0e6, 2.0e5, 1.0e4, -1.0e4] {
+            let far: Vec<GlobalNodeId> = (0..50)
+                .map(|_| {
+                    let node = GlobalNode {
+                        id: 0,
+                        position: at(&mut rng).map(|x| base + 0.2 * x),
+                        size: [0.1; 3],
+                        label: "chair".into(),
+                        members: Vec::new(),
+                    };
+                    map.insert(node, QueryRow::Floats(&feature), &row)
+                })
+                .collect();
+            for &id in &far {
+                let Some(to) = map.node(id).map(|n| n.position.map(|x| x + 0.003)) else {
+                    continue;
+                };
+                map.set_summary(id, to, [0.1; 3], "chair".into(), &feature);
+                for r in [0.0f32, 0.05, 0.5] {
+                    assert_eq!(map.within(to, r), scan(&map, to, r), "base {base}");
+                }
+            }
+            for id in far {
+                map.remove(id);
             }
         }
         // Removed nodes leave the index.
