@@ -224,10 +224,7 @@ impl HeldRow {
     /// Whether its floats are `feature`'s (as `floats() == feature`, with
     /// nothing made).
     pub fn holds(&self, feature: &[f32]) -> bool {
-        self.codes.len() == feature.len()
-            && floats_of(&self.codes, self.scale)
-                .zip(feature)
-                .all(|(a, &b)| a == b)
+        self.codes.len() == feature.len() && self.values().zip(feature).all(|(a, &b)| a == b)
     }
 }
 
@@ -238,11 +235,6 @@ impl FeatureIndex {
         self.scales.reserve(more);
         self.first.reserve(more);
         self.row_of.reserve(more);
-    }
-
-    /// The length of the features held (0 before the first).
-    pub(crate) fn dim(&self) -> usize {
-        self.dim
     }
 
     /// Number of features held (ids, not distinct rows).
@@ -269,10 +261,6 @@ impl FeatureIndex {
 
     fn codes(&self, r: usize) -> &[i8] {
         &self.rows[r]
-    }
-
-    fn row(&self, r: usize) -> Vec<f32> {
-        floats_of(self.codes(r), self.scales[r]).collect()
     }
 
     fn same_row(&self, r: usize, codes: &[i8], scale: f32) -> bool {
@@ -409,8 +397,7 @@ impl FeatureIndex {
 
     /// The feature of `id`, as held.
     pub fn get(&self, id: u64) -> Option<Vec<f32>> {
-        let r = *self.row_of.get(&id)?;
-        Some(self.row(r))
+        self.values(id).map(Iterator::collect)
     }
 
     /// The cosine of unit `query` with `id`'s feature as held, summed from

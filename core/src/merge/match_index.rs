@@ -115,7 +115,7 @@ impl MatchIndex {
             && let Some(bucket) = self.buckets.get_mut(slot as usize)
             && bucket.label == label
             && bucket.features.len() > 1
-            && bucket.features.dim() == row.codes.len()
+            && bucket.sum.len() == row.codes.len()
         {
             if let Some(old) = bucket.features.values(id) {
                 bucket

@@ -478,18 +478,17 @@ mod tests {
         let at = |rng: &mut rand_chacha::ChaCha8Rng| -> [f32; 3] {
             [(); 3].map(|_| rng.random_range(-3.0f32..3.0))
         };
-        let ids: Vec<GlobalNodeId> = (0..300)
-            .map(|_| {
-                let node = GlobalNode {
-                    id: 0,
-                    position: at(&mut rng),
-                    size: [0.1; 3],
-                    label: "chair".into(),
-                    members: Vec::new(),
-                };
-                map.insert(node, QueryRow::Floats(&feature), &row)
-            })
-            .collect();
+        let add = |map: &mut GlobalMap, position: [f32; 3]| {
+            let node = GlobalNode {
+                id: 0,
+                position,
+                size: [0.1; 3],
+                label: "chair".into(),
+                members: Vec::new(),
+            };
+            map.insert(node, QueryRow::Floats(&feature), &row)
+        };
+        let ids: Vec<GlobalNodeId> = (0..300).map(|_| add(&mut map, at(&mut rng))).collect();
         let scan = |map: &GlobalMap, center: [f32; 3], radius: f32| -> Vec<GlobalNodeId> {
             map.nodes()
                 .filter(|n| distance2(n.position, center) <= radius * radius)
@@ -514,16 +513,7 @@ mod tests {
         // and either side of its edge) the same.
         for base in [4.5e6f32, 1.0e6, 2.0e5, 1.0e4, -1.0e4] {
             let far: Vec<GlobalNodeId> = (0..50)
-                .map(|_| {
-                    let node = GlobalNode {
-                        id: 0,
-                        position: at(&mut rng).map(|x| base + 0.2 * x),
-                        size: [0.1; 3],
-                        label: "chair".into(),
-                        members: Vec::new(),
-                    };
-                    map.insert(node, QueryRow::Floats(&feature), &row)
-                })
+                .map(|_| add(&mut map, at(&mut rng).map(|x| base + 0.2 * x)))
                 .collect();
             for &id in &far {
                 let Some(to) = map.node(id).map(|n| n.position.map(|x| x + 0.003)) else {
