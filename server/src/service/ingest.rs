@@ -2,8 +2,8 @@
 //! (`cograph_core::wire::accept_delta`: parse and check) and decoding its
 //! codes, in the upload's task; then check against the robot's history
 //! (retry, conflict, gap), merge
-//! (the writer task, a batch at a time, the map's write lock taken for one
-//! delta at a time and its merge run off the runtime's workers; every
+//! (the writer task, a batch at a time, the batch run off the runtime's
+//! workers and the map's write lock taken for one delta at a time; every
 //! `snapshot_every` deltas, no sooner than `snapshot_min_ms` after the last
 //! save, the map is saved (and once the writer is idle
 //! for `snapshot_idle_ms`, `snapshot.rs`), and
@@ -280,7 +280,7 @@ impl MapService {
                     Err(_) => break,
                 }
             }
-            if let Some(b) = self.apply_batch(batch).await
+            if let Some(b) = off_the_workers(self.apply_batch(batch)).await
                 && to_commit.send(ToCommit::Batch(b)).await.is_err()
             {
                 break;
@@ -586,11 +586,9 @@ impl MapService {
         let (closed, opened) = edge_changes(state, &dense);
         let ladder = dense.codec.as_ref().and_then(|c| inner.codecs.get(&c.id));
         let anchors = super::codecs::anchors(ladder, &dense.nodes, &codes);
-        let outcome = off_the_workers(|| {
-            state
-                .team
-                .apply_anchored(&dense, AlignMode::Search, &anchors)
-        })?;
+        let outcome = state
+            .team
+            .apply_anchored(&dense, AlignMode::Search, &anchors)?;
         inner.metrics.decided(&outcome.decisions);
         let receipt = UploadReceipt {
             robot: dense.robot.to_string(),
@@ -644,15 +642,19 @@ impl MapService {
     }
 }
 
-// Runs `f`, the writer's one long piece of work (a delta's merge), on a
-// thread that holds no runtime worker: the worker's other tasks (uploads
+// Runs `work`, the writer's long piece (a batch's merges), on a thread
+// that holds no runtime worker: the worker's other tasks (uploads'
 // decoding, the committer, answers) move to another thread meanwhile, where
-// they would otherwise wait behind it. In place on a runtime of one thread.
-fn off_the_workers<T>(f: impl FnOnce() -> T) -> T {
+// they would otherwise wait behind it. Once a batch, not once a delta: each
+// hand-over wakes threads, and per delta that cost the server a fifth of
+// its CPU under load. In place on a runtime of one thread.
+async fn off_the_workers<F: std::future::Future>(work: F) -> F::Output {
     use tokio::runtime::{Handle, RuntimeFlavor};
     match Handle::try_current().map(|h| h.runtime_flavor()) {
-        Ok(RuntimeFlavor::MultiThread) => tokio::task::block_in_place(f),
-        _ => f(),
+        Ok(RuntimeFlavor::MultiThread) => {
+            tokio::task::block_in_place(|| Handle::current().block_on(work))
+        }
+        _ => work.await,
     }
 }
 
