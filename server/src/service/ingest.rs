@@ -646,8 +646,8 @@ impl MapService {
 // that holds no runtime worker: the worker's other tasks (uploads'
 // decoding, the committer, answers) move to another thread meanwhile, where
 // they would otherwise wait behind it. Once a batch, not once a delta: each
-// hand-over wakes threads, and per delta that cost the server a fifth of
-// its CPU under load. In place on a runtime of one thread.
+// hand-over wakes threads. The batch's saves and views of the map run here
+// too. In place on a runtime of one thread.
 async fn off_the_workers<F: std::future::Future>(work: F) -> F::Output {
     use tokio::runtime::{Handle, RuntimeFlavor};
     match Handle::try_current().map(|h| h.runtime_flavor()) {
