@@ -1,21 +1,13 @@
 //! [`FeatureCodec`]: the encoder and decoder ready for inference.
 
-use std::sync::Arc;
-
-use quick_cache::sync::Cache;
-
 use super::dense::Dense;
+use super::memo::Decoded;
 use super::{CodecError, CodecWeights};
 use crate::graph::CodecTag;
 use crate::vector::normalize;
 
 /// Scale of the int8 code: component value = byte / 127.
 pub const CODE_SCALE: f32 = 127.0;
-
-/// How many decoded codes a codec keeps. Codes cluster: 257,402 coded nodes
-/// of 16 robots' load held 424 distinct codes; each kept one costs `4 D`
-/// bytes (1.5 KB at D = 384), so this bounds the memo at about 6 MB.
-const DECODED_KEPT: usize = 4096;
 
 /// A loaded codec: BatchNorm folded into the encoder's linear layers, so a
 /// forward pass is a chain of matrix products.
@@ -30,11 +22,9 @@ pub struct FeatureCodec {
     vocabulary_labels: Vec<String>,
     // C × D, unit rows; kept here because validation ranks against it.
     vocabulary: Vec<f32>,
-    // Decoded codes by code, shared by the clones of this codec. A code's
-    // feature is a function of the code alone (decoded row by row, never by
-    // a batch kernel that rounds otherwise), so a code seen again is looked
-    // up: still objects re-sent cost no forward pass.
-    decoded: Arc<Cache<Vec<i8>, Arc<[f32]>>>,
+    // Decoded codes by code (`decode_rows` runs row by row): still objects
+    // re-sent cost no forward pass.
+    decoded: Decoded,
 }
 
 impl FeatureCodec {
@@ -98,7 +88,7 @@ impl FeatureCodec {
             training: w.training.clone(),
             vocabulary_labels: w.vocabulary_labels.clone(),
             vocabulary,
-            decoded: Arc::new(Cache::new(DECODED_KEPT)),
+            decoded: Decoded::default(),
         })
     }
 
@@ -192,29 +182,10 @@ impl FeatureCodec {
     /// the codes kept decoded are looked up, the others decoded in one batch
     /// and kept.
     pub(crate) fn decode_trusted(&self, codes: &[i8], rows: usize) -> Vec<f32> {
-        let k = self.code_len;
-        let mut out = vec![0.0; rows * self.dim];
-        let mut missing: Vec<usize> = Vec::new();
-        for (r, code) in codes.chunks_exact(k).enumerate() {
-            match self.decoded.get(code) {
-                Some(f) => out[r * self.dim..(r + 1) * self.dim].copy_from_slice(&f),
-                None => missing.push(r),
-            }
-        }
-        if missing.is_empty() {
-            return out;
-        }
-        let flat: Vec<i8> = missing
-            .iter()
-            .flat_map(|&r| codes[r * k..(r + 1) * k].iter().copied())
-            .collect();
-        let fresh = self.decode_rows(&flat, missing.len());
-        for (&r, f) in missing.iter().zip(fresh.chunks_exact(self.dim)) {
-            out[r * self.dim..(r + 1) * self.dim].copy_from_slice(f);
-            self.decoded
-                .insert(codes[r * k..(r + 1) * k].to_vec(), f.into());
-        }
-        out
+        debug_assert_eq!(codes.len(), rows * self.code_len);
+        self.decoded.decode(codes, self.code_len, self.dim, |c, r| {
+            self.decode_rows(c, r)
+        })
     }
 
     /// Forgets the codes kept decoded, so the next decode runs the decoder

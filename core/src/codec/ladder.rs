@@ -126,6 +126,15 @@ impl Tier {
             Tier::Transform(c) => c.decode_trusted(codes, rows),
         }
     }
+
+    /// Forgets the codes kept decoded (tests of the decoder itself).
+    #[cfg(test)]
+    fn forget_decoded(&self) {
+        match self {
+            Tier::Learned(c) => c.forget_decoded(),
+            Tier::Transform(c) => c.forget_decoded(),
+        }
+    }
 }
 
 /// Tiers cheapest first, under one id and fingerprint.
@@ -389,6 +398,47 @@ mod tests {
                 // Equal up to the row's positive factor: the same order.
                 let order = |r: &[f32]| crate::vector::top_k(r, 10);
                 assert_eq!(order(f), order(s), "tier {}", tier.tag().id);
+            }
+        }
+    }
+
+    /// Every tier decodes a code to one feature bit for bit: alone, in a
+    /// batch of any size (the GEMM's threshold included), looked up or
+    /// decoded afresh. What the decoded-codes memo and replay's equality
+    /// with live ingest rest on.
+    #[test]
+    fn each_tier_decodes_a_code_to_the_same_bits_in_any_batch() {
+        let ladder = crate::shipped::ladder(crate::shipped::DEFAULT_LADDER)
+            .unwrap()
+            .unwrap();
+        let t = crate::shipped::table();
+        let rows = 40;
+        let x: Vec<f32> = (0..rows)
+            .flat_map(|i| t.embedding(i * 31 + 5).to_vec())
+            .collect();
+        let bits = |f: &[f32]| f.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+        let d = ladder.dim();
+        for tier in ladder.tiers() {
+            let k = tier.code_len();
+            let codes = tier.encode(&x, rows).unwrap();
+            let alone: Vec<Vec<u32>> = codes
+                .chunks_exact(k)
+                .map(|c| {
+                    tier.forget_decoded();
+                    bits(&tier.decode_trusted(c, 1))
+                })
+                .collect();
+            for n in [1usize, 5, 16, 40] {
+                for cold in [true, false] {
+                    if cold {
+                        tier.forget_decoded();
+                    }
+                    let got = tier.decode_trusted(&codes[..n * k], n);
+                    for (i, f) in got.chunks_exact(d).enumerate() {
+                        let id = &tier.tag().id;
+                        assert_eq!(bits(f), alone[i], "{id}: row {i} of {n}, cold {cold}");
+                    }
+                }
             }
         }
     }

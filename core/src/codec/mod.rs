@@ -9,6 +9,8 @@
 //! - [`feature_codec`]: [`FeatureCodec`], encode and decode, one or batched.
 //! - [`transform`]: [`TransformBasis`] and [`TransformCodec`], the transform
 //!   codes of the middle tiers.
+//! - `memo`: the decoded codes a codec keeps, looked up when a code comes
+//!   again.
 //! - [`ladder`]: [`CodecLadder`], the tiers a node may travel at, named on the
 //!   wire as one codec.
 //! - [`validation`]: [`CompressionPolicy`] and [`Compressor`], which pick per
@@ -18,6 +20,7 @@ pub mod dense;
 mod error;
 pub mod feature_codec;
 pub mod ladder;
+mod memo;
 pub mod transform;
 pub mod validation;
 pub mod weights;

@@ -19,6 +19,7 @@ use std::collections::HashMap;
 
 use super::CodecError;
 use super::dense::Dense;
+use super::memo::Decoded;
 use super::weights::{f32_bytes, file_err, open, read_f32, write_f32};
 use crate::graph::CodecTag;
 use crate::vector::normalize;
@@ -274,6 +275,9 @@ pub struct TransformCodec {
     scorer: Dense,
     vocabulary_labels: Vec<String>,
     vocabulary: Vec<f32>,
+    // Decoded codes by code (`decode_trusted` runs row by row): still
+    // objects re-sent cost no forward pass.
+    decoded: Decoded,
 }
 
 impl TransformCodec {
@@ -341,6 +345,7 @@ impl TransformCodec {
             scorer,
             vocabulary_labels: basis.vocabulary_labels.clone(),
             vocabulary,
+            decoded: Decoded::default(),
         })
     }
 
@@ -409,13 +414,22 @@ impl TransformCodec {
         self.scorer.forward(&self.coordinates_of(codes, rows), rows)
     }
 
-    /// Decodes `rows × code_len` bytes to `rows × D` unit-norm features.
+    /// Decodes `rows × code_len` bytes to `rows × D` unit-norm features:
+    /// the codes kept decoded are looked up, the others decoded row by row
+    /// (so that a code's feature does not depend on its batch) and kept.
     pub(crate) fn decode_trusted(&self, codes: &[i8], rows: usize) -> Vec<f32> {
-        let mut x = self
-            .decoder
-            .forward(&self.coordinates_of(codes, rows), rows);
-        x.chunks_exact_mut(self.dim).for_each(normalize);
-        x
+        debug_assert_eq!(codes.len(), rows * self.code_len);
+        self.decoded.decode(codes, self.code_len, self.dim, |c, r| {
+            let mut x = self.decoder.forward_rowwise(&self.coordinates_of(c, r), r);
+            x.chunks_exact_mut(self.dim).for_each(normalize);
+            x
+        })
+    }
+
+    /// Forgets the codes kept decoded, so the next decode runs the decoder.
+    #[cfg(test)]
+    pub(crate) fn forget_decoded(&self) {
+        self.decoded.clear();
     }
 
     // The quantized coordinates of `rows` codes (`rows × coordinates`).
