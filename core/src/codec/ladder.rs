@@ -378,16 +378,26 @@ impl CodecLadder {
 mod tests {
     use crate::codec::dense::matmul_transposed;
 
-    #[test]
-    fn validation_scores_rank_as_the_decoded_features_do() {
+    // The default ladder and `rows` rows of the shipped table (row `pick(i)`
+    // as the i-th), one after another.
+    fn ladder_and_rows(
+        rows: usize,
+        pick: impl Fn(usize) -> usize,
+    ) -> (super::CodecLadder, Vec<f32>) {
         let ladder = crate::shipped::ladder(crate::shipped::DEFAULT_LADDER)
             .unwrap()
             .unwrap();
         let t = crate::shipped::table();
-        let rows = 40;
-        let x: Vec<f32> = (0..rows)
-            .flat_map(|i| t.embedding(i * 37).to_vec())
+        let x = (0..rows)
+            .flat_map(|i| t.embedding(pick(i)).to_vec())
             .collect();
+        (ladder, x)
+    }
+
+    #[test]
+    fn validation_scores_rank_as_the_decoded_features_do() {
+        let rows = 40;
+        let (ladder, x) = ladder_and_rows(rows, |i| i * 37);
         let (d, v) = (ladder.dim(), ladder.vocabulary());
         let c = v.len() / d;
         for tier in ladder.tiers() {
@@ -408,14 +418,8 @@ mod tests {
     /// with live ingest rest on.
     #[test]
     fn each_tier_decodes_a_code_to_the_same_bits_in_any_batch() {
-        let ladder = crate::shipped::ladder(crate::shipped::DEFAULT_LADDER)
-            .unwrap()
-            .unwrap();
-        let t = crate::shipped::table();
         let rows = 40;
-        let x: Vec<f32> = (0..rows)
-            .flat_map(|i| t.embedding(i * 31 + 5).to_vec())
-            .collect();
+        let (ladder, x) = ladder_and_rows(rows, |i| i * 31 + 5);
         let bits = |f: &[f32]| f.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
         let d = ladder.dim();
         for tier in ladder.tiers() {
