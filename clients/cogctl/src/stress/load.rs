@@ -288,8 +288,7 @@ async fn load(args: &LoadArgs) -> anyhow::Result<LoadReport> {
         let phase = period.mul_f64(r as f64 / args.robots as f64);
         tasks.push(tokio::spawn(async move {
             let robot = &work.robots[r];
-            let mut tick = tokio::time::interval_at(tokio::time::Instant::now() + phase, period);
-            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let mut tick = frame_clock(phase, period);
             for body in &robot.bodies {
                 tick.tick().await;
                 if started.elapsed() >= duration {
@@ -452,9 +451,51 @@ async fn watch_standby(
     }
 }
 
+/// A robot's frame clock: a tick every `period`, the first `phase` from
+/// now. After an answer that came later than the next tick, the robot sends
+/// once at once (what it saw meanwhile), then on its own phase again, as
+/// its sensor would. Resuming one period after a late answer instead let
+/// one stall of the service (the opening's link judging, under a second)
+/// line the whole team up: every robot then sent in the same few
+/// milliseconds of each period.
+fn frame_clock(phase: Duration, period: Duration) -> tokio::time::Interval {
+    let mut tick = tokio::time::interval_at(tokio::time::Instant::now() + phase, period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    tick
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    // Two robots a half period apart; the first one's first answer takes
+    // 3.3 periods. Afterwards each sends on its own phase again, not one
+    // period after that answer (which would put it beside the other).
+    #[tokio::test(start_paused = true)]
+    async fn a_late_answer_keeps_the_robot_on_its_phase() {
+        let period = Duration::from_millis(100);
+        let start = tokio::time::Instant::now();
+        let mut sent = Vec::new();
+        for (robot, phase) in [(0, 0), (1, 50)] {
+            let mut tick = frame_clock(Duration::from_millis(phase), period);
+            let mut at = Vec::new();
+            for i in 0..4 {
+                tick.tick().await;
+                at.push((tokio::time::Instant::now() - start).as_millis());
+                if robot == 0 && i == 0 {
+                    tokio::time::sleep(Duration::from_millis(330)).await;
+                }
+            }
+            sent.push(at);
+        }
+        // Robot 0: sent at 0, answered at 330 and sent at once; then 400 and
+        // 500 (its phase), not 430 and 530.
+        assert_eq!(sent[0], vec![0, 330, 400, 500]);
+        // Robot 1 (started after robot 0's loop): 50 ms past its own grid.
+        let offset = sent[1][0] % 100;
+        assert_eq!(offset, 50);
+        assert!(sent[1].windows(2).all(|w| w[1] - w[0] == 100));
+    }
 
     #[test]
     fn percentiles_are_taken_from_the_sorted_samples() {
