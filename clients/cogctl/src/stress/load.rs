@@ -468,33 +468,23 @@ fn frame_clock(phase: Duration, period: Duration) -> tokio::time::Interval {
 mod tests {
     use super::*;
 
-    // Two robots a half period apart; the first one's first answer takes
-    // 3.3 periods. Afterwards each sends on its own phase again, not one
-    // period after that answer (which would put it beside the other).
+    // A robot whose first answer takes 3.1 periods sends once at once, then
+    // on its own phase again (the old clock, a period after the answer,
+    // gave 20, 330, 430, 530, 630: a phase learnt from the service's stall).
     #[tokio::test(start_paused = true)]
     async fn a_late_answer_keeps_the_robot_on_its_phase() {
         let period = Duration::from_millis(100);
         let start = tokio::time::Instant::now();
+        let mut tick = frame_clock(Duration::from_millis(20), period);
         let mut sent = Vec::new();
-        for (robot, phase) in [(0, 0), (1, 50)] {
-            let mut tick = frame_clock(Duration::from_millis(phase), period);
-            let mut at = Vec::new();
-            for i in 0..4 {
-                tick.tick().await;
-                at.push((tokio::time::Instant::now() - start).as_millis());
-                if robot == 0 && i == 0 {
-                    tokio::time::sleep(Duration::from_millis(330)).await;
-                }
+        for i in 0..5 {
+            tick.tick().await;
+            sent.push((tokio::time::Instant::now() - start).as_millis());
+            if i == 0 {
+                tokio::time::sleep(Duration::from_millis(310)).await;
             }
-            sent.push(at);
         }
-        // Robot 0: sent at 0, answered at 330 and sent at once; then 400 and
-        // 500 (its phase), not 430 and 530.
-        assert_eq!(sent[0], vec![0, 330, 400, 500]);
-        // Robot 1 (started after robot 0's loop): 50 ms past its own grid.
-        let offset = sent[1][0] % 100;
-        assert_eq!(offset, 50);
-        assert!(sent[1].windows(2).all(|w| w[1] - w[0] == 100));
+        assert_eq!(sent, vec![20, 330, 420, 520, 620]);
     }
 
     #[test]
