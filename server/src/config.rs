@@ -71,14 +71,13 @@ pub struct ServiceConfig {
     /// only every `snapshot_every` deltas and at shutdown.
     pub snapshot_idle_ms: u64,
     /// Save the team map every `snapshot_every` deltas, but no sooner than
-    /// this long after the writer last saved it, ms. A save is stored in
-    /// its delta's transaction, so that batch and the batches behind it
-    /// wait while the whole map is written: under heavy traffic, a save
-    /// every `snapshot_every` deltas is a stall every second or two (see
-    /// the README's Snapshots). A restart after a crash then replays up to
-    /// this long's deltas (or `snapshot_every`, whichever is more); a clean
-    /// shutdown saves the map either way. 0: every `snapshot_every` deltas,
-    /// however fast they come.
+    /// this long after the writer last saved it, ms. The writer makes a save while the map's lock is held,
+    /// and its parts go with the commits of the batches after it, so under
+    /// heavy traffic a save every `snapshot_every` deltas is a stall every
+    /// second or two (see the README's Snapshots). A restart after a crash
+    /// then replays up to this long's deltas (or `snapshot_every`,
+    /// whichever is more); a clean shutdown saves the map either way. 0:
+    /// every `snapshot_every` deltas, however fast they come.
     pub snapshot_min_ms: u64,
     /// Saved maps kept, the newest; older ones are deleted. 0: every one is
     /// kept (a look back with features or a query then loads a saved map

@@ -26,6 +26,7 @@ use tokio::sync::{mpsc, oneshot};
 
 use cograph_core::wire::api::{MapChange, MapView};
 
+use super::snapshot::SaveAhead;
 use super::{MapService, State, views};
 use crate::error::ServiceError;
 use crate::store::{DeltaWrite, SnapshotWrite};
@@ -118,7 +119,7 @@ struct Prepared {
     counts: cograph_core::codec::TierCounts,
     // The change to announce once stored (numbered then).
     event: Option<MapChange>,
-    // The map right after it, saved, to store with it.
+    // The map right after it, saved, to store from its batch on.
     snapshot: Option<SnapshotWrite>,
     // The global map right after it, when the timeline takes a view here.
     view: Option<MapView>,
@@ -140,7 +141,6 @@ impl Prepared {
             opened_edges: &self.opened,
             decisions: &self.decisions,
             unchanged: &self.unchanged,
-            snapshot: self.snapshot.as_ref(),
             map_change: self.map_change.as_deref(),
             map_view: self.map_view.as_deref(),
         }
@@ -407,6 +407,7 @@ impl MapService {
     // one delta takes no commit of its own.
     async fn commit_loop(self, mut batches: mpsc::Receiver<ToCommit>) {
         let mut waiting = None;
+        let mut ahead = None;
         loop {
             let next = match waiting.take() {
                 Some(n) => n,
@@ -430,14 +431,20 @@ impl MapService {
                             Err(_) => break,
                         }
                     }
-                    self.commit_batch(batch).await;
+                    self.commit_batch(batch, &mut ahead).await;
                 }
-                ToCommit::Saved(generation, w) => self.store_idle_save(generation, &w).await,
+                ToCommit::Saved(generation, w) => {
+                    self.finish_ahead(&mut ahead).await;
+                    self.store_idle_save(generation, &w).await;
+                }
             }
         }
+        self.finish_ahead(&mut ahead).await;
     }
 
-    async fn commit_batch(&self, batch: Batch) {
+    // Stores a batch with the steps of the saved maps due (`ahead`: the one
+    // being stored a few parts a batch), then answers it.
+    async fn commit_batch(&self, batch: Batch, ahead: &mut Option<SaveAhead>) {
         let inner = &self.inner;
         let Batch {
             generation,
@@ -449,12 +456,26 @@ impl MapService {
         // Applied on top of a batch that failed to store (and so was undone
         // by a rebuild): it must not be stored either.
         let stale = generation != inner.generation.load(Ordering::SeqCst);
+        if ahead.as_ref().is_some_and(|a| a.generation != generation) {
+            *ahead = None;
+        }
         let started = std::time::Instant::now();
+        let mut saved = Vec::new();
         let stored = if stale {
             Err(retry_later())
         } else {
             let writes: Vec<DeltaWrite<'_>> = prepared.iter().map(|(p, _)| p.write()).collect();
-            inner.store.write_batch(&writes).await.map_err(|e| {
+            let taken: Vec<(usize, &SnapshotWrite)> = prepared
+                .iter()
+                .enumerate()
+                .filter_map(|(i, (p, _))| Some((i, p.snapshot.as_ref()?)))
+                .collect();
+            let steps = super::snapshot::steps(ahead.as_ref(), &taken);
+            saved = steps
+                .iter()
+                .map(|s| (s.after, s.parts.clone(), s.finish))
+                .collect();
+            inner.store.write_batch(&writes, &steps).await.map_err(|e| {
                 self.note_write_failure(&e);
                 ServiceError::from(e)
             })
@@ -473,12 +494,22 @@ impl MapService {
                 pending.remove(&(p.dense.robot.clone(), p.dense.seq));
             }
         }
-        let stored = stored.map(|last| {
-            if let Some(order) = last {
+        let stored = stored.map(|orders| {
+            if let Some(&order) = orders.last() {
                 state.order = order;
             }
+            super::snapshot::after_steps(
+                &mut state,
+                ahead,
+                generation,
+                &orders,
+                |i| prepared.get_mut(i)?.0.snapshot.take(),
+                &saved,
+            );
         });
         if let Err(e) = stored {
+            // Its parts stored before are deleted when the next save begins.
+            *ahead = None;
             if !stale {
                 // The map holds this batch (and maybe the next): rebuild it
                 // from what is stored, and retire the batches applied since.
@@ -501,9 +532,6 @@ impl MapService {
             return;
         }
         for (p, reply) in prepared {
-            if let Some(w) = &p.snapshot {
-                super::snapshot::stored(&mut state, w);
-            }
             let codec = p.dense.codec.as_ref().map(|c| c.id.as_str());
             for (&len, &n) in &p.counts {
                 let tier = inner.codecs.tier_name(codec, len);

@@ -1,9 +1,12 @@
 //! Saving the team map (snapshots): the writer saves it every
-//! `snapshot_every` deltas, stored in the transaction of the delta it
-//! follows with the robots' facts as of that delta, and
+//! `snapshot_every` deltas with the robots' facts as of the delta it
+//! follows, and the committer stores it a few parts a batch
+//! ([`SaveAhead`]: in the transaction of that delta and those after it, its
+//! rows with the last parts), so that no one commit carries the whole map;
 //! [`MapService::close`] saves it once more after the last delta; so does
 //! a writer idle for `snapshot_idle_ms` ([`MapService::save_when_idle`]),
-//! stored by the committer after the batches before it. A piece
+//! stored by the committer after the batches before it, whole, in a
+//! transaction of its own (the save being stored first finished). A piece
 //! (a robot, a chunk of the global map's ids) with the edit stamp the
 //! newest stored save holds for it is left out of the save (neither
 //! serialised nor stored again: a large robot that sent nothing since, or
@@ -17,7 +20,104 @@ use cograph_core::merge::SnapshotError;
 
 use super::{MapService, RobotMeta, State};
 use crate::config::ServiceConfig;
-use crate::store::SnapshotWrite;
+use crate::store::{PARTS_A_BATCH, SaveAfter, SaveStep, SnapshotWrite};
+
+/// A saved map the committer is storing a few parts a batch, after the
+/// stored delta `order`; readable once its rows are stored with its last
+/// parts.
+pub(super) struct SaveAhead {
+    /// The map's generation it was saved in: after a rebuild it is dropped
+    /// (the next save deletes its parts), as its edit stamps are not the
+    /// rebuilt map's.
+    pub generation: u64,
+    order: i64,
+    save: SnapshotWrite,
+    stored: usize,
+    parts: usize,
+}
+
+/// The steps of saved maps that a batch's transaction stores: the parts
+/// of `ahead` due ([`PARTS_A_BATCH`]; all that are left when the batch
+/// begins another, so that one is stored at a time), then each save the
+/// batch took (`taken`: its index in the batch), the last a first step and
+/// any before it whole.
+pub(super) fn steps<'a>(
+    ahead: Option<&'a SaveAhead>,
+    taken: &[(usize, &'a SnapshotWrite)],
+) -> Vec<SaveStep<'a>> {
+    let mut out = Vec::new();
+    if let Some(a) = ahead {
+        let end = if taken.is_empty() {
+            (a.stored + PARTS_A_BATCH).min(a.parts)
+        } else {
+            a.parts
+        };
+        out.push(SaveStep {
+            save: &a.save,
+            after: SaveAfter::Stored(a.order),
+            parts: a.stored..end,
+            finish: end == a.parts,
+        });
+    }
+    for (k, &(i, w)) in taken.iter().enumerate() {
+        let parts = w.parts();
+        let end = if k + 1 == taken.len() {
+            PARTS_A_BATCH.min(parts)
+        } else {
+            parts
+        };
+        out.push(SaveStep {
+            save: w,
+            after: SaveAfter::InBatch(i),
+            parts: 0..end,
+            finish: end == parts,
+        });
+    }
+    out
+}
+
+/// After `steps` (of [`steps`]) were stored with a batch whose deltas took
+/// `orders`: the saves they finished, noted as stored in `state`, and the
+/// one left to store, as `ahead` then holds it (`take` gives the save
+/// taken at a batch index, moved out of the batch).
+pub(super) fn after_steps(
+    state: &mut State,
+    ahead: &mut Option<SaveAhead>,
+    generation: u64,
+    orders: &[i64],
+    mut take: impl FnMut(usize) -> Option<SnapshotWrite>,
+    steps: &[(SaveAfter, std::ops::Range<usize>, bool)],
+) {
+    for &(after, ref parts, finish) in steps {
+        match after {
+            SaveAfter::Stored(_) => {
+                if let Some(a) = ahead.as_mut() {
+                    a.stored = parts.end;
+                }
+                if finish && let Some(a) = ahead.take() {
+                    stored(state, &a.save);
+                }
+            }
+            SaveAfter::InBatch(i) => {
+                let (Some(save), Some(&order)) = (take(i), orders.get(i)) else {
+                    continue;
+                };
+                if finish {
+                    stored(state, &save);
+                } else {
+                    let parts_total = save.parts();
+                    *ahead = Some(SaveAhead {
+                        generation,
+                        order,
+                        save,
+                        stored: parts.end,
+                        parts: parts_total,
+                    });
+                }
+            }
+        }
+    }
+}
 
 /// Whether the map in `state` is due to be saved: `snapshot_every` deltas
 /// since the last save, and `snapshot_min_ms` since the writer last saved
@@ -153,6 +253,38 @@ impl MapService {
             Err(e) => {
                 self.note_write_failure(&e);
                 tracing::warn!("storing the map saved while idle failed: {e}");
+            }
+        }
+    }
+
+    /// Stores what is left of `ahead` in a transaction of its own (before
+    /// an idle save, and once the last batch is stored). A failure loses
+    /// nothing: the deltas are stored, and the next save holds them.
+    pub(super) async fn finish_ahead(&self, ahead: &mut Option<SaveAhead>) {
+        let inner = &self.inner;
+        let current = || inner.generation.load(std::sync::atomic::Ordering::SeqCst);
+        let Some(a) = ahead.take() else {
+            return;
+        };
+        if a.generation != current() {
+            return;
+        }
+        let step = SaveStep {
+            save: &a.save,
+            after: SaveAfter::Stored(a.order),
+            parts: a.stored..a.parts,
+            finish: true,
+        };
+        match inner.store.write_save_step(&step).await {
+            Ok(()) => {
+                let mut state = inner.state.write().await;
+                if a.generation == current() {
+                    stored(&mut state, &a.save);
+                }
+            }
+            Err(e) => {
+                self.note_write_failure(&e);
+                tracing::warn!("storing the rest of a saved map failed: {e}");
             }
         }
     }

@@ -46,7 +46,9 @@ pub use location::Location;
 pub use postgres::Commits;
 pub use retention::{Compaction, HistoryBase, pause_after};
 pub use rows::{StoredDecision, StoredNode};
-pub use snapshot::{RobotTotals, SnapshotInfo, SnapshotWrite, digest_step};
+pub use snapshot::{
+    PARTS_A_BATCH, RobotTotals, SaveAfter, SaveStep, SnapshotInfo, SnapshotWrite, digest_step,
+};
 pub use sqlite::backup::{CopyFacts, copy_facts};
 pub use timeline::{TimelineRows, encode_change, encode_view};
 
@@ -144,8 +146,6 @@ pub struct DeltaWrite<'a> {
     /// (ascending; `IngestOutcome::unchanged`): their open rows stay as they
     /// are, neither closed nor written again.
     pub unchanged: &'a [NodeId],
-    /// The team map right after it, to store with it.
-    pub snapshot: Option<&'a SnapshotWrite>,
     /// Its change to the global map ([`encode_change`]; empty: none), for
     /// the timeline; None when it could not be encoded (a look back over
     /// it then rebuilds the map).
@@ -458,12 +458,24 @@ impl Store {
         on_backend!(self, b => b.receipt(robot, seq).await)
     }
 
-    /// Stores `writes` in one transaction, in order: all or none. One
-    /// commit (and, with `Durability::Full`, one fsync) for the whole batch;
-    /// the ingest order of its last delta. On PostgreSQL nothing is stored
-    /// unless this instance holds the writer's lease (`Fenced`).
-    pub async fn write_batch(&self, writes: &[DeltaWrite<'_>]) -> Result<Option<i64>, StoreError> {
-        on_backend!(self, b => b.write_batch(writes).await)
+    /// Stores `writes` in one transaction, in order, with the steps of
+    /// saved maps in `saves` after them: all or none. One commit (and, with
+    /// `Durability::Full`, one fsync) for the whole batch; each delta's
+    /// ingest order. On PostgreSQL nothing is stored unless this instance
+    /// holds the writer's lease (`Fenced`).
+    pub async fn write_batch(
+        &self,
+        writes: &[DeltaWrite<'_>],
+        saves: &[SaveStep<'_>],
+    ) -> Result<Vec<i64>, StoreError> {
+        on_backend!(self, b => b.write_batch(writes, saves).await)
+    }
+
+    /// Stores one step of a saved map after a stored delta
+    /// ([`SaveAfter::Stored`]) in a transaction of its own: the rest of a
+    /// save, before an idle save or at shutdown.
+    pub async fn write_save_step(&self, s: &SaveStep<'_>) -> Result<(), StoreError> {
+        on_backend!(self, b => b.write_save_step(s).await)
     }
 
     /// Every stored delta in the order it was accepted, rebuilt from the

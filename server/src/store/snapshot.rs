@@ -1,8 +1,10 @@
 //! Saved team maps (`snapshots`, `snapshot_pieces`, `snapshot_parts`):
-//! stored with the delta they follow, in its transaction (or at shutdown,
-//! after the last delta), a robot or a chunk of the global map unchanged
-//! since the last save as the piece stored then, found for a time, and read back checked against each
-//! piece's checksum and against the deltas stored before them.
+//! stored with the delta they follow, a few parts in its transaction and
+//! a few in each batch's after it, its rows with the last parts (or at
+//! shutdown, after the last delta, all at once), a robot or a chunk of the
+//! global map unchanged since the last save as the piece stored then, found
+//! for a time, and read back checked against each piece's checksum and
+//! against the deltas stored before them.
 
 use sha2::{Digest, Sha256};
 
@@ -12,6 +14,39 @@ use sha2::{Digest, Sha256};
 /// 8 MB parts each copy grew the heap into fresh pages, and reading a 327 MB
 /// snapshot took 550 to 690 ms instead of 350 to 450.
 pub(super) const PART_BYTES: usize = 256 << 10;
+
+/// Parts of a saved map that one batch's transaction stores besides its
+/// deltas, while the map is stored a few parts a batch ([`SaveStep`]):
+/// 512 KB, a few milliseconds more on a commit, where all 9.6 MB of a
+/// 64-robot map in one commit held its batch's answers for 61 to 107 ms.
+pub const PARTS_A_BATCH: usize = 2;
+
+/// A step of storing a saved map in a batch's transaction: some of its
+/// parts, and with the last of them its rows, which is when it can be read
+/// (never half of it). Parts stored ahead of the rows of a save that never
+/// gets them (a failed batch, a crash) are deleted when the next save
+/// begins: they are the only parts after the newest snapshot.
+#[derive(Debug)]
+pub struct SaveStep<'a> {
+    /// The save.
+    pub save: &'a SnapshotWrite,
+    /// The delta it follows.
+    pub after: SaveAfter,
+    /// Its parts to store now, numbered from 0 in the order of its pieces
+    /// (of [`SnapshotWrite::parts`]).
+    pub parts: std::ops::Range<usize>,
+    /// Whether its rows go too (its last step: every part stored by then).
+    pub finish: bool,
+}
+
+/// The delta a saved map follows, for a [`SaveStep`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SaveAfter {
+    /// A delta stored before: its ingest order.
+    Stored(i64),
+    /// The delta at this index of the batch being stored.
+    InBatch(usize),
+}
 
 /// A saved team map to store.
 #[derive(Debug)]
@@ -35,6 +70,18 @@ pub struct SnapshotWrite {
     /// The service's facts about each robot at that point (JSON, read back
     /// as written): what a start would otherwise total over every delta.
     pub robots: String,
+}
+
+impl SnapshotWrite {
+    /// How many parts of [`PART_BYTES`] its pieces take (each piece its own).
+    pub fn parts(&self) -> usize {
+        self.bytes
+            .pieces()
+            .iter()
+            .filter_map(|p| p.bytes())
+            .map(|b| b.len().div_ceil(PART_BYTES))
+            .sum()
+    }
 }
 
 /// A stored snapshot, without its bytes.

@@ -1,10 +1,11 @@
 //! The saved maps' rows (`snapshots`, `snapshot_pieces`, `snapshot_parts`;
-//! the forms are `store::snapshot`): stored with the delta they follow, in
-//! its transaction (or at shutdown, after the last delta), found for a time,
-//! and read back checked against each piece's checksum and against the
-//! deltas stored before them. A piece left out of a save (a robot or a chunk
-//! of the global map unchanged since) is stored as a row naming the parts
-//! that hold it already; a part
+//! the forms are `store::snapshot`): stored with the delta they follow, a
+//! few parts in its transaction and in those of the batches after it, the
+//! rows with the last ([`step`]), or all at once ([`insert`]: at shutdown,
+//! after the last delta), found for a time, and read back checked against
+//! each piece's checksum and against the deltas stored before them. A piece
+//! left out of a save (a robot or a chunk of the global map unchanged
+//! since) is stored as a row naming the parts that hold it already; a part
 //! is deleted once no piece names it ([`sweep_parts`]).
 
 use futures_util::TryStreamExt;
@@ -12,7 +13,9 @@ use sqlx::{Connection, Row};
 
 use super::{Backend, Conn, dialect};
 use crate::store::snapshot::{PART_BYTES, checksum, checksum_segments};
-use crate::store::{RobotTotals, SnapshotInfo, SnapshotWrite, StoreError, digest_step, now};
+use crate::store::{
+    RobotTotals, SaveAfter, SaveStep, SnapshotInfo, SnapshotWrite, StoreError, digest_step, now,
+};
 
 // The digest of the deltas up to `upto`, from the stored content hashes:
 // from the compacted history's base digest on, when there is one (a saved
@@ -41,15 +44,42 @@ async fn stored_digest(conn: &mut Conn, upto: i64) -> Result<[u8; 32], StoreErro
     Ok(digest)
 }
 
-/// Stores `w` as the map right after delta `order`, and deletes the
-/// snapshots beyond the newest `w.keep` (none when 0) but the newest of
-/// every `w.spaced_secs` and the compacted history's base. Runs inside the
-/// caller's transaction.
+/// Stores `w` as the map right after delta `order`, all of it (parts and
+/// rows), and deletes the snapshots beyond the newest `w.keep` (none when
+/// 0) but the newest of every `w.spaced_secs` and the compacted history's
+/// base. Runs inside the caller's transaction.
 pub(super) async fn insert(
     conn: &mut Conn,
     order: i64,
     w: &SnapshotWrite,
 ) -> Result<(), StoreError> {
+    step(
+        conn,
+        order,
+        &SaveStep {
+            save: w,
+            after: SaveAfter::Stored(order),
+            parts: 0..w.parts(),
+            finish: true,
+        },
+    )
+    .await
+}
+
+/// One step of storing a saved map as the map right after delta `order`
+/// (`s.after` resolved): its parts in `s.parts` (the first step deletes
+/// first the parts of a save that never got its rows), then, when
+/// `s.finish`, its rows, and the snapshots beyond those kept are deleted
+/// as [`insert`] says. Runs inside the caller's transaction.
+pub(super) async fn step(conn: &mut Conn, order: i64, s: &SaveStep<'_>) -> Result<(), StoreError> {
+    if s.parts.start == 0 {
+        drop_unfinished(conn).await?;
+    }
+    insert_parts(conn, order, &s.save.bytes, s.parts.clone()).await?;
+    if !s.finish {
+        return Ok(());
+    }
+    let w = s.save;
     let by = super::chunk::received_by(conn, "snapshots", order).await?;
     sqlx::query(
         "INSERT INTO snapshots (ingest_order, basis, digest, size, received_by, created_at, robots)
@@ -74,6 +104,19 @@ pub(super) async fn insert(
     delete_older(conn, w).await
 }
 
+// Deletes the parts of a save that never got its rows: those after the
+// newest snapshot (a saved map's parts are stored under its own order, and
+// one save is stored at a time, so a stored save's are never among them).
+async fn drop_unfinished(conn: &mut Conn) -> Result<(), StoreError> {
+    sqlx::query(
+        "DELETE FROM snapshot_parts
+         WHERE ingest_order > (SELECT COALESCE(MAX(ingest_order), 0) FROM snapshots)",
+    )
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
+}
+
 // A piece left out, as its newest row with its stamp ($3) holds it: a
 // robot's ($4), or a part of the global map's (its head or a chunk: no
 // robot, and its stamp alone tells it).
@@ -88,8 +131,41 @@ const COPY_GLOBAL: &str = "INSERT INTO snapshot_pieces
      FROM snapshot_pieces WHERE edit = $3 AND robot IS NULL AND piece > 0
      ORDER BY ingest_order DESC LIMIT 1";
 
-// Each piece of `bytes` as snapshot `order`'s: made this time, in parts of
-// its own; left out, as a row naming the parts that hold it already.
+// The parts `in_range` of `bytes` as snapshot `order`'s: each piece made
+// this time in parts of its own, numbered on from the piece before.
+async fn insert_parts(
+    conn: &mut Conn,
+    order: i64,
+    bytes: &cograph_core::merge::SavedBytes,
+    in_range: std::ops::Range<usize>,
+) -> Result<(), StoreError> {
+    let mut first = 0;
+    for made in bytes.pieces().iter().filter_map(|p| p.bytes()) {
+        let n = made.len().div_ceil(PART_BYTES);
+        if first + n > in_range.start && first < in_range.end {
+            for (k, part) in made.parts(PART_BYTES).iter().enumerate() {
+                let number = first + k;
+                if !in_range.contains(&number) {
+                    continue;
+                }
+                sqlx::query(
+                    "INSERT INTO snapshot_parts (ingest_order, part, bytes) VALUES ($1, $2, $3)",
+                )
+                .bind(order)
+                .bind(number as i64)
+                .bind(&part[..])
+                .execute(&mut *conn)
+                .await?;
+            }
+        }
+        first += n;
+    }
+    Ok(())
+}
+
+// Each piece of `bytes` as snapshot `order`'s: made this time, naming its
+// parts ([`insert_parts`]); left out, as a row naming the parts that hold
+// it already.
 async fn insert_pieces(
     conn: &mut Conn,
     order: i64,
@@ -128,17 +204,7 @@ async fn insert_pieces(
             continue;
         };
         let first = next_part;
-        for part in bytes.parts(PART_BYTES) {
-            sqlx::query(
-                "INSERT INTO snapshot_parts (ingest_order, part, bytes) VALUES ($1, $2, $3)",
-            )
-            .bind(order)
-            .bind(next_part)
-            .bind(&part[..])
-            .execute(&mut *conn)
-            .await?;
-            next_part += 1;
-        }
+        next_part += bytes.len().div_ceil(PART_BYTES) as i64;
         sqlx::query(
             "INSERT INTO snapshot_pieces
                  (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)

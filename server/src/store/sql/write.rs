@@ -1,6 +1,6 @@
 //! Storing a batch of deltas (`write_batch`): each delta's row, the node
 //! and edge rows it starts and ends, its decisions, and with it its timeline
-//! rows and saved map, all in one transaction.
+//! rows and the steps of saved maps due, all in one transaction.
 
 use std::collections::HashSet;
 
@@ -8,17 +8,23 @@ use cograph_core::graph::NodeId;
 use sqlx::{QueryBuilder, Row};
 
 use super::{Backend, Db, dialect, snapshot, timeline};
-use crate::store::{DeltaWrite, StoreError, now};
+use crate::store::{DeltaWrite, SaveAfter, SaveStep, StoreError, now};
 
 impl Backend {
-    /// Stores `writes` in one transaction, in order: all or none. One
-    /// commit (and, with `Durability::Full`, one fsync) for the whole batch.
-    pub async fn write_batch(&self, writes: &[DeltaWrite<'_>]) -> Result<Option<i64>, StoreError> {
+    /// Stores `writes` in one transaction, in order, then the steps of
+    /// saved maps in `saves`: all or none. One commit (and, with
+    /// `Durability::Full`, one fsync) for the whole batch; each delta's
+    /// ingest order.
+    pub async fn write_batch(
+        &self,
+        writes: &[DeltaWrite<'_>],
+        saves: &[SaveStep<'_>],
+    ) -> Result<Vec<i64>, StoreError> {
         let at = now();
         let mut tx = self.pool.begin().await?;
         // First: a writer that lost its lease stores nothing.
         self.fence(&mut tx).await?;
-        let mut last = None;
+        let mut stored = Vec::with_capacity(writes.len());
         // Each statement is a round trip (to SQLite's thread, or to
         // PostgreSQL): the node versions the deltas end, the versions they
         // open and their changes go for a whole round of deltas at once.
@@ -41,17 +47,41 @@ impl Backend {
                 if let Some(view) = w.map_view {
                     timeline::insert_view(&mut tx, order, view).await?;
                 }
-                if let Some(s) = w.snapshot {
-                    snapshot::insert(&mut tx, order, s).await?;
-                }
             }
-            last = orders.last().copied().or(last);
+            stored.extend(orders);
+        }
+        for s in saves {
+            let order = match s.after {
+                SaveAfter::Stored(order) => order,
+                SaveAfter::InBatch(i) => *stored.get(i).ok_or_else(|| {
+                    StoreError::Corrupt(format!(
+                        "a save after delta {i} of a batch of {}",
+                        writes.len()
+                    ))
+                })?,
+            };
+            snapshot::step(&mut tx, order, s).await?;
         }
         if let Some(notify) = dialect::NOTIFY {
             sqlx::query(notify).execute(&mut *tx).await?;
         }
         tx.commit().await?;
-        Ok(last)
+        Ok(stored)
+    }
+
+    /// Stores `s` (a step of a save after a stored delta) in a transaction
+    /// of its own.
+    pub async fn write_save_step(&self, s: &SaveStep<'_>) -> Result<(), StoreError> {
+        let SaveAfter::Stored(order) = s.after else {
+            return Err(StoreError::Corrupt(
+                "a save step after no stored delta".into(),
+            ));
+        };
+        let mut tx = self.pool.begin().await?;
+        self.fence(&mut tx).await?;
+        snapshot::step(&mut tx, order, s).await?;
+        tx.commit().await?;
+        Ok(())
     }
 }
 
