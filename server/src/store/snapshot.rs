@@ -79,9 +79,15 @@ impl SnapshotWrite {
             .pieces()
             .iter()
             .filter_map(|p| p.bytes())
-            .map(|b| b.len().div_ceil(PART_BYTES))
+            .map(parts_of)
             .sum()
     }
+}
+
+/// How many parts of [`PART_BYTES`] a piece made this time is stored in
+/// (numbered on from the piece before it).
+pub(super) fn parts_of(piece: &cograph_core::merge::Segments) -> usize {
+    piece.len().div_ceil(PART_BYTES)
 }
 
 /// A stored snapshot, without its bytes.

@@ -12,7 +12,7 @@ use futures_util::TryStreamExt;
 use sqlx::{Connection, Row};
 
 use super::{Backend, Conn, dialect};
-use crate::store::snapshot::{PART_BYTES, checksum, checksum_segments};
+use crate::store::snapshot::{PART_BYTES, checksum, checksum_segments, parts_of};
 use crate::store::{
     RobotTotals, SaveAfter, SaveStep, SnapshotInfo, SnapshotWrite, StoreError, digest_step, now,
 };
@@ -141,7 +141,7 @@ async fn insert_parts(
 ) -> Result<(), StoreError> {
     let mut first = 0;
     for made in bytes.pieces().iter().filter_map(|p| p.bytes()) {
-        let n = made.len().div_ceil(PART_BYTES);
+        let n = parts_of(made);
         if first + n > in_range.start && first < in_range.end {
             for (k, part) in made.parts(PART_BYTES).iter().enumerate() {
                 let number = first + k;
@@ -204,7 +204,7 @@ async fn insert_pieces(
             continue;
         };
         let first = next_part;
-        next_part += bytes.len().div_ceil(PART_BYTES) as i64;
+        next_part += parts_of(bytes) as i64;
         sqlx::query(
             "INSERT INTO snapshot_pieces
                  (ingest_order, piece, robot, edit, origin, first_part, last_part, size, checksum)
