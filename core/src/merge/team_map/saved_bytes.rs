@@ -66,26 +66,41 @@ impl Segments {
     /// cut up would give them; a part within one segment is borrowed.
     pub fn parts(&self, size: usize) -> Vec<Cow<'_, [u8]>> {
         let size = size.max(1);
-        let mut parts = Vec::with_capacity(self.len / size + 1);
-        let mut pending: Vec<u8> = Vec::new();
-        for segment in &self.segments {
-            let mut rest = segment.as_slice();
-            if !pending.is_empty() {
-                let take = rest.len().min(size - pending.len());
-                pending.extend_from_slice(&rest[..take]);
-                rest = &rest[take..];
-                if pending.len() == size {
-                    parts.push(Cow::Owned(std::mem::take(&mut pending)));
-                }
+        self.parts_in(size, 0..self.len.div_ceil(size))
+    }
+
+    /// The parts of [`Self::parts`] numbered in `range` only, made without
+    /// the others (a large piece stored a few parts at a time).
+    pub fn parts_in(&self, size: usize, range: std::ops::Range<usize>) -> Vec<Cow<'_, [u8]>> {
+        let size = size.max(1);
+        let end = range.end.min(self.len.div_ceil(size));
+        let mut out = Vec::with_capacity(end.saturating_sub(range.start));
+        // The segment holding byte `at` and where it begins, moved on only.
+        let (mut seg, mut seg_start) = (0usize, 0usize);
+        for i in range.start..end {
+            let (from, to) = (i * size, ((i + 1) * size).min(self.len));
+            while seg_start + self.segments[seg].len() <= from {
+                seg_start += self.segments[seg].len();
+                seg += 1;
             }
-            let mut whole = rest.chunks_exact(size);
-            parts.extend(whole.by_ref().map(Cow::Borrowed));
-            pending.extend_from_slice(whole.remainder());
+            let first = &self.segments[seg];
+            if to <= seg_start + first.len() {
+                out.push(Cow::Borrowed(&first[from - seg_start..to - seg_start]));
+                continue;
+            }
+            let mut part = Vec::with_capacity(to - from);
+            let (mut k, mut k_start) = (seg, seg_start);
+            while k_start < to {
+                let s = &self.segments[k];
+                let lo = from.max(k_start) - k_start;
+                let hi = to.min(k_start + s.len()) - k_start;
+                part.extend_from_slice(&s[lo..hi]);
+                k_start += s.len();
+                k += 1;
+            }
+            out.push(Cow::Owned(part));
         }
-        if !pending.is_empty() {
-            parts.push(Cow::Owned(pending));
-        }
-        parts
+        out
     }
 
     /// The bytes in one buffer.
@@ -218,6 +233,26 @@ mod tests {
                 cut.iter().map(|c| c.len()).collect::<Vec<_>>(),
                 "pieces of {size}"
             );
+        }
+    }
+
+    #[test]
+    fn parts_in_a_range_are_those_parts_of_all() {
+        let mut saved = Segments::default();
+        saved.push_small(&[1, 2]);
+        saved.push_large((10..30).collect());
+        saved.push_small(&[4]);
+        saved.push_large(vec![5; 7]);
+        for size in [1, 3, 8, 64] {
+            let all = saved.parts(size);
+            for (a, b) in [(0, 1), (1, 3), (2, all.len()), (0, all.len() + 5)] {
+                let some = saved.parts_in(size, a..b);
+                assert_eq!(
+                    some,
+                    all[a.min(all.len())..b.min(all.len())],
+                    "{size}: {a}..{b}"
+                );
+            }
         }
     }
 }

@@ -143,11 +143,11 @@ async fn insert_parts(
     for made in bytes.pieces().iter().filter_map(|p| p.bytes()) {
         let n = parts_of(made);
         if first + n > in_range.start && first < in_range.end {
-            for (k, part) in made.parts(PART_BYTES).iter().enumerate() {
-                let number = first + k;
-                if !in_range.contains(&number) {
-                    continue;
-                }
+            // Only the parts due now: a large piece takes many steps.
+            let from = in_range.start.saturating_sub(first);
+            let to = (in_range.end - first).min(n);
+            for (k, part) in made.parts_in(PART_BYTES, from..to).iter().enumerate() {
+                let number = first + from + k;
                 sqlx::query(
                     "INSERT INTO snapshot_parts (ingest_order, part, bytes) VALUES ($1, $2, $3)",
                 )
