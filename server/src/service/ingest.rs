@@ -2,8 +2,8 @@
 //! (`cograph_core::wire::accept_delta`: parse and check) and decoding its
 //! codes, in the upload's task; then check against the robot's history
 //! (retry, conflict, gap), merge
-//! (the writer task, a batch at a time, the batch run off the runtime's
-//! workers and the map's write lock taken for one delta at a time; every
+//! (the writer, a batch at a time, on a thread of its own, the map's write
+//! lock taken for one delta at a time; every
 //! `snapshot_every` deltas, no sooner than `snapshot_min_ms` after the last
 //! save, the map is saved (and once the writer is idle
 //! for `snapshot_idle_ms`, `snapshot.rs`), and
@@ -237,17 +237,19 @@ impl MapService {
         answer.await.map_err(|_| shutting_down())?
     }
 
-    /// The writer, in two stages that run at once: this task takes the
-    /// deltas waiting and applies them to the team map in order, while the
-    /// committer ([`Self::commit_loop`]) stores the batches applied before,
+    /// The writer, in two stages that run at once, each on a thread of its
+    /// own ([`on_own_thread`]): this one takes the deltas waiting and
+    /// applies them to the team map in order, while the committer
+    /// ([`Self::commit_loop`]) stores the batches applied before,
     /// all that wait, in one transaction (one fsync for them: group commit),
     /// then answers each delta and announces the changes. Runs until the job
     /// channel closes, then waits for the committer to finish.
     pub(super) async fn write_loop(self, mut jobs: mpsc::Receiver<Job>) {
         let (to_commit, batches) = mpsc::channel(BATCHES_WAITING);
-        let committer = tokio::spawn(tracing::Instrument::in_current_span(
-            self.clone().commit_loop(batches),
-        ));
+        let committer = on_own_thread(
+            "cograph-committer",
+            tracing::Instrument::in_current_span(self.clone().commit_loop(batches)),
+        );
         let idle = self.inner.config.snapshot_idle_ms;
         loop {
             let next = if idle == 0 {
@@ -280,7 +282,7 @@ impl MapService {
                     Err(_) => break,
                 }
             }
-            if let Some(b) = off_the_workers(self.apply_batch(batch)).await
+            if let Some(b) = self.apply_batch(batch).await
                 && to_commit.send(ToCommit::Batch(b)).await.is_err()
             {
                 break;
@@ -670,19 +672,58 @@ impl MapService {
     }
 }
 
-// Runs `work`, the writer's long piece (a batch's merges), on a thread
-// that holds no runtime worker: the worker's other tasks (uploads'
-// decoding, the committer, answers) move to another thread meanwhile, where
-// they would otherwise wait behind it. Once a batch, not once a delta: each
-// hand-over wakes threads. The batch's saves and views of the map run here
-// too. In place on a runtime of one thread.
-async fn off_the_workers<F: std::future::Future>(work: F) -> F::Output {
-    use tokio::runtime::{Handle, RuntimeFlavor};
-    match Handle::try_current().map(|h| h.runtime_flavor()) {
-        Ok(RuntimeFlavor::MultiThread) => {
-            tokio::task::block_in_place(|| Handle::current().block_on(work))
+/// Runs `work` on a thread of its own, driven by the runtime it is called
+/// on (its timers, its spawns); what it returns ends with `work`, or when
+/// that runtime shuts down before `work` ends (a test's, say: `work` is
+/// then dropped, as a task would be). The writer's two stages run so: each
+/// is a queue's one server, and as a task among the runtime's others
+/// (uploads' decoding, answers) it waited for a worker behind them at
+/// every hand-over (a statement's answer, the map's lock). Without a thread
+/// (the system has none to give), `work` runs as a task.
+pub(super) fn on_own_thread<F>(name: &str, work: F) -> tokio::task::JoinHandle<()>
+where
+    F: std::future::Future<Output = ()> + Send + 'static,
+{
+    let handle = tokio::runtime::Handle::current();
+    let (give, take) = std::sync::mpsc::channel::<F>();
+    let (done, ended) = oneshot::channel::<()>();
+    // Cancelled when the waiter below is dropped: by the runtime's shutdown
+    // (its timers would fail `work` next), or once `work` ended.
+    let gone = tokio_util::sync::CancellationToken::new();
+    let runtime = (handle.clone(), gone.clone());
+    let thread = std::thread::Builder::new()
+        .name(name.into())
+        .spawn(move || {
+            let (runtime, gone) = runtime;
+            if let Ok(work) = take.recv() {
+                runtime.block_on(async move {
+                    tokio::select! {
+                        biased;
+                        _ = gone.cancelled() => {}
+                        _ = work => {}
+                    }
+                });
+            }
+            let _ = done.send(());
+        });
+    match thread {
+        Ok(_) => {
+            // The thread is waiting for it: it cannot have gone.
+            let _ = give.send(work);
+            let name = name.to_owned();
+            // Held by the waiter's future, so dropped with it even unpolled.
+            let guard = gone.drop_guard();
+            handle.spawn(async move {
+                let _guard = guard;
+                if ended.await.is_err() {
+                    tracing::error!("{name} stopped half-way (a panic)");
+                }
+            })
         }
-        _ => work.await,
+        Err(e) => {
+            tracing::warn!("no thread for {name} ({e}): it runs as a task");
+            handle.spawn(work)
+        }
     }
 }
 
@@ -707,4 +748,49 @@ fn edge_changes(state: &State, delta: &GraphDelta) -> (Vec<Edge>, Vec<Edge>) {
         .copied()
         .collect();
     (closed.into_iter().collect(), opened.into_iter().collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    // Dropped with the work that holds it: tells the test so.
+    struct Dropped(std::sync::mpsc::Sender<()>);
+
+    impl Drop for Dropped {
+        fn drop(&mut self) {
+            let _ = self.0.send(());
+        }
+    }
+
+    #[tokio::test]
+    async fn work_runs_on_its_named_thread_with_the_runtimes_timers() {
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        let ran = super::on_own_thread("cograph-test-own", async move {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+            let _ = tx.send(std::thread::current().name().map(str::to_owned));
+        });
+        ran.await.unwrap();
+        assert_eq!(rx.await.unwrap().as_deref(), Some("cograph-test-own"));
+    }
+
+    #[test]
+    fn a_runtime_shut_down_drops_the_work_and_ends_its_thread() {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        rt.block_on(async {
+            let held = Dropped(tx);
+            drop(super::on_own_thread("cograph-test-forever", async move {
+                let _held = held;
+                std::future::pending::<()>().await;
+            }));
+        });
+        drop(rt);
+        rx.recv_timeout(Duration::from_secs(30))
+            .expect("the work was dropped with the runtime");
+    }
 }

@@ -158,7 +158,7 @@ struct Inner {
     // vocabulary, codecs, dimension): the accept path's rules.
     rules: AcceptRules,
     store: Store,
-    // The team map and what is known of each robot. Only the writer task
+    // The team map and what is known of each robot. Only the writer
     // changes the map: it holds the write lock while it applies one delta
     // (a batch's deltas one lock at a time), not while the batch is stored
     // (the committer stores it meanwhile and takes the lock briefly to
@@ -169,8 +169,8 @@ struct Inner {
     // Set when the server shuts down, so that change streams end and a
     // graceful shutdown does not wait on them forever.
     closing: tokio::sync::watch::Sender<bool>,
-    // Deltas to the writer (ingest::write_loop), the one task that changes
-    // the map; None once closing began, so no new delta is taken.
+    // Deltas to the writer (ingest::write_loop), the one that changes the
+    // map; None once closing began, so no new delta is taken.
     jobs: std::sync::Mutex<Option<tokio::sync::mpsc::Sender<ingest::Job>>>,
     // Deltas applied to the map and not yet stored, by (robot, seq): their
     // hash and answer, so a retry meanwhile is recognised.
@@ -331,10 +331,10 @@ impl MapService {
             }),
         };
         let span = tracing::info_span!("writer", map = %service.map_name());
-        let writer = tokio::spawn(tracing::Instrument::instrument(
-            service.clone().write_loop(queue),
-            span,
-        ));
+        let writer = ingest::on_own_thread(
+            "cograph-writer",
+            tracing::Instrument::instrument(service.clone().write_loop(queue), span),
+        );
         if let Ok(mut w) = service.inner.writer.lock() {
             *w = Some(writer);
         }
