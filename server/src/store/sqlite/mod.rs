@@ -246,6 +246,11 @@ impl Backend {
         let options = cap::capped(options, max_db_mb).await?;
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
+            // No ping before each use: a connection to a file in this
+            // process does not go stale as a socket does, and the ping is a
+            // round trip to the connection's thread before every
+            // transaction's BEGIN, on the committer's path.
+            .test_before_acquire(false)
             .connect_with(options.clone())
             .await?;
         sqlx::migrate!("../migrations/sqlite").run(&pool).await?;
