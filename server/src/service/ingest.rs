@@ -690,16 +690,15 @@ where
     // Cancelled when the waiter below is dropped: by the runtime's shutdown
     // (its timers would fail `work` next), or once `work` ended.
     let gone = tokio_util::sync::CancellationToken::new();
-    let runtime = (handle.clone(), gone.clone());
+    let (runtime, cancelled) = (handle.clone(), gone.clone());
     let thread = std::thread::Builder::new()
         .name(name.into())
         .spawn(move || {
-            let (runtime, gone) = runtime;
             if let Ok(work) = take.recv() {
                 runtime.block_on(async move {
                     tokio::select! {
                         biased;
-                        _ = gone.cancelled() => {}
+                        _ = cancelled.cancelled() => {}
                         _ = work => {}
                     }
                 });
